@@ -1,0 +1,19 @@
+//! Linear time-invariant systems: representations and the algorithms that act on them.
+//!
+//! Representations ([`StateSpace`], [`TransferFunction`], [`ImproperStateSpace`]) are kept
+//! apart from the algorithms (interconnection, frequency response, discretization), in the
+//! manner of python-control and ControlSystems.jl.
+
+mod discretize;
+mod freqresp;
+mod improper;
+mod interconnect;
+mod state_space;
+mod transfer_function;
+
+pub use discretize::{Discretization, DiscretizeError, FohStepper};
+pub use freqresp::FrequencyResponse;
+pub use improper::ImproperStateSpace;
+pub use interconnect::InterconnectError;
+pub use state_space::{Domain, StateSpace, StateSpaceError};
+pub use transfer_function::{TransferFunction, TransferFunctionError};

@@ -1,0 +1,167 @@
+//! Systems with a derivative feedthrough, `G(s) = C (sI - A)^-1 B + D + s E`.
+//!
+//! A loop closed by the paper's PID with an ideal derivative (eq. 13) is not proper: the
+//! derivative acts on the exogenous motion and noise. It is proper once the derivatives
+//! of those inputs are treated as inputs of their own, which is how it is built
+//! ([`ImproperStateSpace::from_input_derivatives`]); this type then folds them back into
+//! a proper part plus `s E`, so that gains, peaks and responses stay exact.
+
+use nalgebra::DMatrix;
+
+use super::{Domain, InterconnectError, StateSpace};
+
+/// `G(s) = proper(s) + s E` in continuous time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImproperStateSpace {
+    /// The proper part.
+    pub proper: StateSpace,
+    /// Coefficient of `s` (outputs x inputs); zero for a proper system.
+    pub e: DMatrix<f64>,
+}
+
+impl From<StateSpace> for ImproperStateSpace {
+    fn from(proper: StateSpace) -> Self {
+        let e = DMatrix::zeros(proper.outputs(), proper.inputs());
+        Self { proper, e }
+    }
+}
+
+impl ImproperStateSpace {
+    /// From a proper system whose inputs are `[u; du/dt]` (`m` of each), the map
+    /// `u -> y`: `H1 + s H2 = (A, B1 + A B2, C, D1 + C B2) + s D2`, since
+    /// `s C (sI - A)^-1 B2 = C B2 + C A (sI - A)^-1 B2`.
+    pub fn from_input_derivatives(aug: &StateSpace, m: usize) -> Result<Self, InterconnectError> {
+        if aug.inputs() != 2 * m {
+            return Err(InterconnectError::Size(format!(
+                "{} inputs is not [u; du/dt] with {m} each",
+                aug.inputs()
+            )));
+        }
+        if aug.domain != Domain::Continuous {
+            return Err(InterconnectError::Domain(aug.domain, Domain::Continuous));
+        }
+        let b1 = aug.b.columns(0, m);
+        let b2 = aug.b.columns(m, m);
+        let d1 = aug.d.columns(0, m);
+        let d2 = aug.d.columns(m, m);
+        let proper = StateSpace {
+            a: aug.a.clone(),
+            b: b1 + &aug.a * b2,
+            c: aug.c.clone(),
+            d: d1 + &aug.c * b2,
+            domain: Domain::Continuous,
+        };
+        Ok(Self {
+            proper,
+            e: d2.into_owned(),
+        })
+    }
+
+    /// True when `E = 0`.
+    pub fn is_proper(&self) -> bool {
+        self.e.iter().all(|&v| v == 0.0)
+    }
+
+    /// Number of inputs.
+    pub fn inputs(&self) -> usize {
+        self.proper.inputs()
+    }
+
+    /// Number of outputs.
+    pub fn outputs(&self) -> usize {
+        self.proper.outputs()
+    }
+
+    /// The subsystem from the listed inputs to the listed outputs.
+    pub fn subsystem(&self, outputs: &[usize], inputs: &[usize]) -> Self {
+        Self {
+            proper: self.proper.subsystem(outputs, inputs),
+            e: self.e.select_rows(outputs).select_columns(inputs),
+        }
+    }
+
+    /// The same system with the output signs flipped.
+    pub fn negate(&self) -> Self {
+        Self {
+            proper: self.proper.negate(),
+            e: -&self.e,
+        }
+    }
+
+    /// `w * self`: the outputs of `self` filtered by the proper system `w`.
+    pub fn then(&self, w: &StateSpace) -> Result<Self, InterconnectError> {
+        let m = self.inputs();
+        let e_gain = StateSpace::gain(self.e.clone(), Domain::Continuous);
+        let aug = self.proper.stack_inputs(&e_gain)?.series(w)?;
+        Self::from_input_derivatives(&aug, m)
+    }
+
+    /// `self / s` as a proper system, when `self` has no feedthrough (`G(0)` finite):
+    /// `(P + s E) / s = P / s + E`. Used for the paper's `Zbar = Z / s` (eq. 5).
+    pub fn divided_by_s(&self) -> Result<StateSpace, InterconnectError> {
+        let p = self.outputs();
+        let integrators = StateSpace {
+            a: DMatrix::zeros(p, p),
+            b: DMatrix::identity(p, p),
+            c: DMatrix::identity(p, p),
+            d: DMatrix::zeros(p, p),
+            domain: Domain::Continuous,
+        };
+        let over_s = self.proper.series(&integrators)?;
+        over_s.parallel(&StateSpace::gain(self.e.clone(), Domain::Continuous))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lti::{FrequencyResponse, TransferFunction};
+    use num_complex::Complex64;
+
+    #[test]
+    fn derivative_inputs_fold_into_proper_part_plus_s() {
+        // y = H1 u + H2 du/dt with H1 = 1/(s+1), H2 = (s+3)/(s+2):
+        // G(s) = 1/(s+1) + s (s+3)/(s+2) has E = 1.
+        let h1 = TransferFunction::new(&[1.0], &[1.0, 1.0], Domain::Continuous).unwrap();
+        let h2 = TransferFunction::new(&[1.0, 3.0], &[1.0, 2.0], Domain::Continuous).unwrap();
+        let aug = h1
+            .to_state_space()
+            .unwrap()
+            .stack_inputs(&h2.to_state_space().unwrap())
+            .unwrap();
+        let g = ImproperStateSpace::from_input_derivatives(&aug, 1).unwrap();
+        assert!((g.e[(0, 0)] - 1.0).abs() < 1e-14);
+        let fr = FrequencyResponse::improper(&g);
+        for w in [0.0, 0.5, 10.0, 300.0] {
+            let s = Complex64::new(0.0, w);
+            let want = h1.eval(s) + s * h2.eval(s);
+            assert!(
+                (fr.siso(w) - want).norm() < 1e-10 * (1.0 + want.norm()),
+                "w={w}"
+            );
+        }
+        assert!(fr.siso(f64::INFINITY).norm().is_infinite());
+    }
+
+    #[test]
+    fn division_by_s_and_output_filter() {
+        // G = 2/(s+1) + 0.5 s; G/s = 2/(s(s+1)) + 0.5; W G with W = 10/(s+10).
+        let p = TransferFunction::new(&[2.0], &[1.0, 1.0], Domain::Continuous)
+            .unwrap()
+            .to_state_space()
+            .unwrap();
+        let g = ImproperStateSpace {
+            e: DMatrix::from_element(1, 1, 0.5),
+            proper: p,
+        };
+        let w = TransferFunction::new(&[10.0], &[1.0, 10.0], Domain::Continuous).unwrap();
+        let over_s = FrequencyResponse::new(&g.divided_by_s().unwrap());
+        let filtered = FrequencyResponse::improper(&g.then(&w.to_state_space().unwrap()).unwrap());
+        for om in [0.1, 2.0, 50.0] {
+            let s = Complex64::new(0.0, om);
+            let gv = 2.0 / (s + 1.0) + 0.5 * s;
+            assert!((over_s.siso(om) - gv / s).norm() < 1e-10 * (gv / s).norm());
+            assert!((filtered.siso(om) - w.eval(s) * gv).norm() < 1e-10 * gv.norm());
+        }
+    }
+}

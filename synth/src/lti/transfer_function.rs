@@ -1,0 +1,172 @@
+//! SISO transfer functions as coefficient vectors in descending powers of `s` (or `z`).
+
+use nalgebra::DMatrix;
+use num_complex::Complex64;
+
+use super::{Domain, StateSpace};
+
+/// Errors building or realizing a transfer function.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum TransferFunctionError {
+    /// The denominator is empty or all zeros.
+    #[error("denominator is empty or zero")]
+    ZeroDenominator,
+    /// More zeros than poles: no state-space realization exists.
+    #[error("improper transfer function: numerator degree {num} > denominator degree {den}")]
+    Improper {
+        /// Degree of the numerator.
+        num: usize,
+        /// Degree of the denominator.
+        den: usize,
+    },
+    /// A coefficient is NaN or infinite.
+    #[error("coefficient {0} is not finite")]
+    NonFinite(f64),
+}
+
+/// A SISO rational transfer function `num(s) / den(s)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferFunction {
+    /// Numerator coefficients, highest power first.
+    pub num: Vec<f64>,
+    /// Denominator coefficients, highest power first.
+    pub den: Vec<f64>,
+    /// Continuous (`s`) or discrete (`z`).
+    pub domain: Domain,
+}
+
+fn strip_leading_zeros(p: &[f64]) -> Vec<f64> {
+    let first = p.iter().position(|&c| c != 0.0).unwrap_or(p.len());
+    p[first..].to_vec()
+}
+
+/// Evaluates a polynomial (highest power first) at a complex point by Horner's rule.
+pub(crate) fn polyval(p: &[f64], x: Complex64) -> Complex64 {
+    p.iter()
+        .fold(Complex64::new(0.0, 0.0), |acc, &c| acc * x + c)
+}
+
+impl TransferFunction {
+    /// Builds `num/den`, removing leading zero coefficients and checking finiteness.
+    pub fn new(num: &[f64], den: &[f64], domain: Domain) -> Result<Self, TransferFunctionError> {
+        if let Some(&bad) = num.iter().chain(den).find(|c| !c.is_finite()) {
+            return Err(TransferFunctionError::NonFinite(bad));
+        }
+        let den = strip_leading_zeros(den);
+        if den.is_empty() {
+            return Err(TransferFunctionError::ZeroDenominator);
+        }
+        let mut num = strip_leading_zeros(num);
+        if num.is_empty() {
+            num.push(0.0);
+        }
+        Ok(Self { num, den, domain })
+    }
+
+    /// Degree of the denominator (the order of a minimal realization at most).
+    pub fn order(&self) -> usize {
+        self.den.len() - 1
+    }
+
+    /// True when the numerator degree does not exceed the denominator degree.
+    pub fn is_proper(&self) -> bool {
+        self.num.len() <= self.den.len()
+    }
+
+    /// Value at a point of the complex plane (for tests and spot checks; frequency
+    /// responses of interconnections go through [`super::FrequencyResponse`]).
+    pub fn eval(&self, x: Complex64) -> Complex64 {
+        polyval(&self.num, x) / polyval(&self.den, x)
+    }
+
+    /// Controllable canonical realization. The result is then balanced, since printed
+    /// controllers (coefficients near 1e10) give badly scaled companion matrices.
+    pub fn to_state_space(&self) -> Result<StateSpace, TransferFunctionError> {
+        if !self.is_proper() {
+            return Err(TransferFunctionError::Improper {
+                num: self.num.len() - 1,
+                den: self.order(),
+            });
+        }
+        let n = self.order();
+        let lead = self.den[0];
+        let den: Vec<f64> = self.den.iter().map(|c| c / lead).collect();
+        // Pad the numerator to length n+1 and normalize.
+        let mut num = vec![0.0; n + 1 - self.num.len()];
+        num.extend(self.num.iter().map(|c| c / lead));
+        let d0 = num[0];
+        // Strictly proper remainder: num - d0*den, coefficients of s^{n-1} .. s^0.
+        let rem: Vec<f64> = (1..=n).map(|i| num[i] - d0 * den[i]).collect();
+        let mut a = DMatrix::zeros(n, n);
+        for j in 0..n {
+            a[(0, j)] = -den[j + 1];
+        }
+        for i in 1..n {
+            a[(i, i - 1)] = 1.0;
+        }
+        let mut b = DMatrix::zeros(n, 1);
+        if n > 0 {
+            b[(0, 0)] = 1.0;
+        }
+        let c = DMatrix::from_row_slice(1, n, &rem);
+        let d = DMatrix::from_element(1, 1, d0);
+        let ss = StateSpace {
+            a,
+            b,
+            c,
+            d,
+            domain: self.domain,
+        };
+        Ok(ss.balanced())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lti::FrequencyResponse;
+
+    #[test]
+    fn realization_matches_direct_evaluation() {
+        // The paper's K1(s), eq. in Section 4.2: coefficients spanning ten decades.
+        let tf = TransferFunction::new(
+            &[4953.0, 2.925e7, 4.346e10, -8.294e9],
+            &[1.0, 3208.0, 8.408e6, 8.026e9],
+            Domain::Continuous,
+        )
+        .unwrap();
+        let ss = tf.to_state_space().unwrap();
+        let fr = FrequencyResponse::new(&ss);
+        for w in [0.0, 1.0, 37.7, 1000.0, 1e5] {
+            let direct = tf.eval(Complex64::new(0.0, w));
+            let via_ss = fr.siso(w);
+            assert!(
+                (direct - via_ss).norm() < 1e-10 * direct.norm(),
+                "w={w}: {direct} vs {via_ss}"
+            );
+        }
+    }
+
+    #[test]
+    fn improper_is_refused_and_leading_zeros_dropped() {
+        let tf = TransferFunction::new(&[0.0, 1.0, 0.0], &[0.0, 1.0], Domain::Continuous).unwrap();
+        assert_eq!(tf.num, vec![1.0, 0.0]);
+        assert_eq!(tf.den, vec![1.0]);
+        assert_eq!(
+            tf.to_state_space(),
+            Err(TransferFunctionError::Improper { num: 1, den: 0 })
+        );
+        assert_eq!(
+            TransferFunction::new(&[1.0], &[0.0], Domain::Continuous),
+            Err(TransferFunctionError::ZeroDenominator)
+        );
+    }
+
+    #[test]
+    fn static_gain_realizes_without_states() {
+        let tf = TransferFunction::new(&[3.0], &[2.0], Domain::Continuous).unwrap();
+        let ss = tf.to_state_space().unwrap();
+        assert_eq!(ss.order(), 0);
+        assert_eq!(ss.d[(0, 0)], 1.5);
+    }
+}

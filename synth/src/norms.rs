@@ -1,0 +1,511 @@
+//! Peak gains over frequency bands, and the H-infinity norm.
+//!
+//! For proper continuous systems the peak of the largest singular value over a band
+//! `[w_lo, w_hi]` is found by the Hamiltonian level-set iteration of Boyd-Balakrishnan
+//! and Bruinsma-Steinbuch (1990), restricted to the band: at a level `gamma` the
+//! imaginary eigenvalues `j w` of the Hamiltonian `H(gamma)` are exactly the frequencies
+//! where a singular value of `G(j w)` equals `gamma`, so the intervals above `gamma` are
+//! known without a grid and the level converges quadratically. The peak frequency is
+//! then polished by a golden-section search in the last interval. Discrete systems are
+//! mapped to continuous time by the inverse bilinear transform, which preserves the
+//! response on a warped frequency axis. Improper systems (an ideal derivative) are
+//! handled on a dense logarithmic grid with local refinement.
+
+use nalgebra::DMatrix;
+use num_complex::Complex64;
+
+use crate::lti::{Domain, FrequencyResponse, ImproperStateSpace, StateSpace};
+
+/// A frequency band `[lo_rad_s, hi_rad_s]` in rad/s; `hi_rad_s` may be infinite.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Band {
+    /// Lower edge, rad/s (>= 0).
+    pub lo_rad_s: f64,
+    /// Upper edge, rad/s (may be `f64::INFINITY`).
+    pub hi_rad_s: f64,
+}
+
+impl Band {
+    /// The whole frequency axis `[0, inf)`.
+    pub const ALL: Band = Band {
+        lo_rad_s: 0.0,
+        hi_rad_s: f64::INFINITY,
+    };
+
+    /// `[0, hi]`.
+    pub fn up_to(hi_rad_s: f64) -> Self {
+        Band {
+            lo_rad_s: 0.0,
+            hi_rad_s,
+        }
+    }
+
+    /// `[lo, inf)`.
+    pub fn from(lo_rad_s: f64) -> Self {
+        Band {
+            lo_rad_s,
+            hi_rad_s: f64::INFINITY,
+        }
+    }
+
+    fn contains(&self, w: f64) -> bool {
+        w >= self.lo_rad_s && w <= self.hi_rad_s
+    }
+}
+
+/// The largest gain over a band and where it occurs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    /// Largest singular value (modulus for SISO); infinite for a pole on the axis.
+    pub gain: f64,
+    /// Frequency of the peak in rad/s (infinite when the peak is at `w -> inf`).
+    pub w_rad_s: f64,
+}
+
+/// Options of the peak-gain computation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PeakOptions {
+    /// Relative accuracy of the level iteration.
+    pub rel_tol: f64,
+    /// Most level iterations before giving up refining.
+    pub max_iter: usize,
+    /// Points of the logarithmic starting grid (and of the grid for improper systems,
+    /// times 16).
+    pub grid_points: usize,
+}
+
+impl Default for PeakOptions {
+    fn default() -> Self {
+        Self {
+            rel_tol: 1e-10,
+            max_iter: 60,
+            grid_points: 48,
+        }
+    }
+}
+
+/// Errors of norm computations.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum NormError {
+    /// The H-infinity norm is only defined for stable systems.
+    #[error("system is unstable (spectral abscissa {0:.3e}): its H-infinity norm is infinite")]
+    Unstable(f64),
+    /// The band is empty or not within `[0, inf)` (discrete: `[0, pi/dt]`).
+    #[error("bad frequency band [{0}, {1}] rad/s")]
+    BadBand(f64, f64),
+    /// The discrete system has a pole at z = -1, where the bilinear map is singular.
+    #[error("discrete system has a pole at z = -1")]
+    PoleAtNyquist,
+}
+
+/// H-infinity norm of a stable system: the peak gain over all frequencies.
+pub fn hinf_norm(sys: &StateSpace) -> Result<Peak, NormError> {
+    if !sys.is_stable() {
+        return Err(NormError::Unstable(sys.spectral_abscissa()));
+    }
+    band_peak(sys, Band::ALL, &PeakOptions::default())
+}
+
+/// Peak gain of `sys` over `band` (frequency-domain bound; stability is not required,
+/// but a pole on the imaginary axis (unit circle) inside the band gives an infinite peak).
+pub fn band_peak(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Result<Peak, NormError> {
+    if !(band.lo_rad_s >= 0.0 && band.hi_rad_s >= band.lo_rad_s) {
+        return Err(NormError::BadBand(band.lo_rad_s, band.hi_rad_s));
+    }
+    match sys.domain {
+        Domain::Continuous => Ok(peak_continuous(&sys.balanced(), band, opts)),
+        Domain::Discrete { dt_s } => {
+            let nyquist = std::f64::consts::PI / dt_s;
+            if band.lo_rad_s > nyquist {
+                return Err(NormError::BadBand(band.lo_rad_s, band.hi_rad_s));
+            }
+            let warp = |w: f64| {
+                if w >= nyquist {
+                    f64::INFINITY
+                } else {
+                    2.0 / dt_s * (w * dt_s / 2.0).tan()
+                }
+            };
+            let unwarp = |wc: f64| 2.0 / dt_s * (wc * dt_s / 2.0).atan();
+            let cont = sys
+                .bilinear_to_continuous()
+                .map_err(|_| NormError::PoleAtNyquist)?;
+            let cband = Band {
+                lo_rad_s: warp(band.lo_rad_s),
+                hi_rad_s: warp(band.hi_rad_s.min(nyquist)),
+            };
+            let p = peak_continuous(&cont.balanced(), cband, opts);
+            Ok(Peak {
+                gain: p.gain,
+                w_rad_s: unwarp(p.w_rad_s),
+            })
+        }
+    }
+}
+
+/// Peak gain over `band` of a system that may carry a derivative term `s E`.
+pub fn band_peak_improper(
+    sys: &ImproperStateSpace,
+    band: Band,
+    opts: &PeakOptions,
+) -> Result<Peak, NormError> {
+    if sys.is_proper() {
+        return band_peak(&sys.proper, band, opts);
+    }
+    if !(band.lo_rad_s >= 0.0 && band.hi_rad_s >= band.lo_rad_s) {
+        return Err(NormError::BadBand(band.lo_rad_s, band.hi_rad_s));
+    }
+    if band.hi_rad_s.is_infinite() {
+        // |G| grows like |E| w: unbounded over an unbounded band.
+        return Ok(Peak {
+            gain: f64::INFINITY,
+            w_rad_s: f64::INFINITY,
+        });
+    }
+    let fr = FrequencyResponse::improper(sys);
+    let poles = sys.proper.poles();
+    if let Some(p) = axis_pole_in_band(&poles, band) {
+        return Ok(p);
+    }
+    let grid = log_grid(band, &poles, opts.grid_points * 16);
+    let sigma = |w: f64| fr.sigma_max(w);
+    let (mut best, mut w_best) = (f64::NEG_INFINITY, band.lo_rad_s);
+    for &w in &grid {
+        let g = sigma(w);
+        if g > best {
+            best = g;
+            w_best = w;
+        }
+    }
+    // Refine between the grid neighbours of the best point.
+    let i = grid.iter().position(|&w| w == w_best).unwrap_or(0);
+    let lo = grid[i.saturating_sub(1)];
+    let hi = grid[(i + 1).min(grid.len() - 1)];
+    let (w_ref, g_ref) = golden_max(&sigma, lo, hi);
+    Ok(if g_ref > best {
+        Peak {
+            gain: g_ref,
+            w_rad_s: w_ref,
+        }
+    } else {
+        Peak {
+            gain: best,
+            w_rad_s: w_best,
+        }
+    })
+}
+
+/// A pole on the imaginary axis within the band (gain unbounded there).
+fn axis_pole_in_band(poles: &[Complex64], band: Band) -> Option<Peak> {
+    poles
+        .iter()
+        .find(|p| p.re.abs() <= 1e-12 * (1.0 + p.norm()) && band.contains(p.im.abs()))
+        .map(|p| Peak {
+            gain: f64::INFINITY,
+            w_rad_s: p.im.abs(),
+        })
+}
+
+/// Logarithmic grid over the band, spanning the poles' frequencies, with the band edges
+/// and the poles' natural frequencies and damped frequencies added.
+fn log_grid(band: Band, poles: &[Complex64], points: usize) -> Vec<f64> {
+    let mags: Vec<f64> = poles
+        .iter()
+        .map(|p| p.norm())
+        .filter(|m| *m > 0.0)
+        .collect();
+    let pmin = mags.iter().copied().fold(f64::INFINITY, f64::min);
+    let pmax = mags.iter().copied().fold(0.0, f64::max);
+    let (pmin, pmax) = if mags.is_empty() {
+        (1.0, 1.0)
+    } else {
+        (pmin, pmax)
+    };
+    let lo = if band.lo_rad_s > 0.0 {
+        band.lo_rad_s
+    } else {
+        (pmin * 1e-3).min(band.hi_rad_s)
+    };
+    let hi = if band.hi_rad_s.is_finite() {
+        band.hi_rad_s
+    } else {
+        (pmax * 1e3).max(lo * 10.0)
+    };
+    let mut grid = vec![band.lo_rad_s];
+    if hi > lo && lo > 0.0 {
+        let (l0, l1) = (lo.ln(), hi.ln());
+        for k in 0..points {
+            grid.push((l0 + (l1 - l0) * k as f64 / (points - 1).max(1) as f64).exp());
+        }
+    }
+    for p in poles {
+        for w in [p.norm(), p.im.abs()] {
+            if band.contains(w) {
+                grid.push(w);
+            }
+        }
+    }
+    if band.hi_rad_s.is_finite() {
+        grid.push(band.hi_rad_s);
+    }
+    grid.retain(|w| band.contains(*w));
+    grid.sort_by(f64::total_cmp);
+    grid.dedup();
+    grid
+}
+
+/// Golden-section search for a maximum of `f` on `[a, b]` (interior local maximum).
+fn golden_max(f: &dyn Fn(f64) -> f64, mut a: f64, mut b: f64) -> (f64, f64) {
+    const INV_PHI: f64 = 0.618_033_988_749_894_9;
+    if !(b > a) {
+        return (a, f(a));
+    }
+    let mut c = b - INV_PHI * (b - a);
+    let mut d = a + INV_PHI * (b - a);
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..100 {
+        if (b - a) <= 1e-13 * b.abs().max(1e-300) {
+            break;
+        }
+        if fc > fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - INV_PHI * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + INV_PHI * (b - a);
+            fd = f(d);
+        }
+    }
+    if fc > fd { (c, fc) } else { (d, fd) }
+}
+
+/// The Bruinsma-Steinbuch Hamiltonian at level `gamma` (`gamma` not a singular value of
+/// `D`): its imaginary eigenvalues are the frequencies where `sigma(G(j w)) = gamma`.
+fn hamiltonian(sys: &StateSpace, gamma: f64) -> Option<DMatrix<f64>> {
+    let (n, m, p) = (sys.order(), sys.inputs(), sys.outputs());
+    let (a, b, c, d) = (&sys.a, &sys.b, &sys.c, &sys.d);
+    let g2 = gamma * gamma;
+    let r = d.transpose() * d - DMatrix::identity(m, m) * g2;
+    let s = d * d.transpose() - DMatrix::identity(p, p) * g2;
+    let ri = r.try_inverse()?;
+    let si = s.try_inverse()?;
+    let h11 = a - b * &ri * d.transpose() * c;
+    let h12 = -(b * &ri * b.transpose()) * gamma;
+    let h21 = (c.transpose() * &si * c) * gamma;
+    let h22 = -a.transpose() + c.transpose() * d * &ri * b.transpose();
+    let mut h = DMatrix::zeros(2 * n, 2 * n);
+    h.view_mut((0, 0), (n, n)).copy_from(&h11);
+    h.view_mut((0, n), (n, n)).copy_from(&h12);
+    h.view_mut((n, 0), (n, n)).copy_from(&h21);
+    h.view_mut((n, n), (n, n)).copy_from(&h22);
+    Some(h)
+}
+
+/// Frequencies in the band where a singular value crosses `gamma`.
+fn crossings(sys: &StateSpace, gamma: f64, band: Band) -> Vec<f64> {
+    // gamma exactly a singular value of D makes R singular: nudge it.
+    let h = hamiltonian(sys, gamma).or_else(|| hamiltonian(sys, gamma * (1.0 + 1e-12)));
+    let Some(h) = h else { return Vec::new() };
+    let scale = h.norm().max(1.0);
+    let mut ws: Vec<f64> = h
+        .complex_eigenvalues()
+        .iter()
+        .filter(|l| l.im >= 0.0 && l.re.abs() <= 1e-7 * (l.norm() + 1e-6 * scale))
+        .map(|l| l.im)
+        .filter(|w| band.contains(*w))
+        .collect();
+    ws.sort_by(f64::total_cmp);
+    ws.dedup();
+    ws
+}
+
+fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Peak {
+    let fr = FrequencyResponse::new(sys);
+    let poles = sys.poles();
+    if let Some(p) = axis_pole_in_band(&poles, band) {
+        return p;
+    }
+    let sigma = |w: f64| fr.sigma_max(w);
+    // Lower bound from the band edges, the pole frequencies and a coarse grid.
+    let mut best = Peak {
+        gain: f64::NEG_INFINITY,
+        w_rad_s: band.lo_rad_s,
+    };
+    let mut grid = log_grid(band, &poles, opts.grid_points);
+    if band.hi_rad_s.is_infinite() {
+        grid.push(f64::INFINITY);
+    }
+    for &w in &grid {
+        let g = sigma(w);
+        if g > best.gain {
+            best = Peak {
+                gain: g,
+                w_rad_s: w,
+            };
+        }
+    }
+    if sys.order() == 0 || best.gain <= 0.0 || !best.gain.is_finite() {
+        return best;
+    }
+    let mut bracket: Option<(f64, f64)> = None;
+    for _ in 0..opts.max_iter {
+        let gamma = best.gain * (1.0 + 2.0 * opts.rel_tol);
+        let ws = crossings(sys, gamma, band);
+        let mut improved = false;
+        for pair in ws.windows(2) {
+            let mid = 0.5 * (pair[0] + pair[1]);
+            let g = sigma(mid);
+            if g > best.gain * (1.0 + opts.rel_tol) {
+                best = Peak {
+                    gain: g,
+                    w_rad_s: mid,
+                };
+                bracket = Some((pair[0], pair[1]));
+                improved = true;
+            }
+        }
+        if !improved {
+            break;
+        }
+    }
+    // Polish the location (and value) inside the last interval found above a level,
+    // or between the grid neighbours of the best grid point.
+    let (a, b) = bracket.unwrap_or_else(|| {
+        let i = grid.iter().position(|&w| w == best.w_rad_s).unwrap_or(0);
+        (grid[i.saturating_sub(1)], grid[(i + 1).min(grid.len() - 1)])
+    });
+    if a.is_finite() && b.is_finite() && b > a {
+        let (w, g) = golden_max(&sigma, a, b);
+        if g > best.gain {
+            best = Peak {
+                gain: g,
+                w_rad_s: w,
+            };
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lti::TransferFunction;
+
+    fn tf(num: &[f64], den: &[f64]) -> StateSpace {
+        TransferFunction::new(num, den, Domain::Continuous)
+            .unwrap()
+            .to_state_space()
+            .unwrap()
+    }
+
+    #[test]
+    fn second_order_resonance_peak_is_closed_form() {
+        // |wn^2/(s^2 + 2 zeta wn s + wn^2)| peaks at w = wn sqrt(1 - 2 zeta^2) with value
+        // 1 / (2 zeta sqrt(1 - zeta^2)) (any control text, e.g. Ogata 5th ed. eq. 7-12).
+        for (wn, zeta) in [(1.0, 0.1), (76.3, 0.08), (2500.0, 0.3), (10.0, 0.005)] {
+            let g = tf(&[wn * wn], &[1.0, 2.0 * zeta * wn, wn * wn]);
+            let p = hinf_norm(&g).unwrap();
+            let want = 1.0 / (2.0 * zeta * (1.0 - zeta * zeta).sqrt());
+            let w_want = wn * (1.0 - 2.0 * zeta * zeta).sqrt();
+            assert!((p.gain - want).abs() < 1e-9 * want, "{} vs {want}", p.gain);
+            assert!(
+                (p.w_rad_s - w_want).abs() < 1e-5 * w_want,
+                "{} vs {w_want}",
+                p.w_rad_s
+            );
+        }
+    }
+
+    #[test]
+    fn band_restricted_peaks() {
+        let (wn, zeta) = (10.0, 0.05);
+        let g = tf(&[wn * wn], &[1.0, 2.0 * zeta * wn, wn * wn]);
+        let opts = PeakOptions::default();
+        // Below the resonance the gain rises monotonically: the peak is at the band edge,
+        // |G(j w)| = wn^2 / |wn^2 - w^2 + 2 j zeta wn w|.
+        let w1 = 5.0;
+        let want = wn * wn / ((wn * wn - w1 * w1).powi(2) + (2.0 * zeta * wn * w1).powi(2)).sqrt();
+        let p = band_peak(&g, Band::up_to(w1), &opts).unwrap();
+        assert!((p.gain - want).abs() < 1e-12 * want);
+        assert_eq!(p.w_rad_s, w1);
+        // Above 20 rad/s the gain falls: the peak is at 20.
+        let w2 = 20.0;
+        let want2 = wn * wn / ((wn * wn - w2 * w2).powi(2) + (2.0 * zeta * wn * w2).powi(2)).sqrt();
+        let p2 = band_peak(&g, Band::from(w2), &opts).unwrap();
+        assert!((p2.gain - want2).abs() < 1e-12 * want2);
+    }
+
+    #[test]
+    fn feedthrough_and_peak_at_infinity() {
+        // (s + 1)/(s + 10): gain rises from 0.1 to 1 at infinity.
+        let g = tf(&[1.0, 1.0], &[1.0, 10.0]);
+        let p = hinf_norm(&g).unwrap();
+        assert!((p.gain - 1.0).abs() < 1e-12);
+        assert!(p.w_rad_s.is_infinite());
+        // Two resonances side by side (zeta 0.1 at 1 rad/s, zeta 0.05 at 10 rad/s): the
+        // norm of the block-diagonal system is the larger closed-form peak, the second's.
+        let g1 = tf(&[1.0], &[1.0, 0.2, 1.0]);
+        let g2 = tf(&[100.0], &[1.0, 1.0, 100.0]);
+        let mimo = g1.append(&g2).unwrap();
+        let p = hinf_norm(&mimo).unwrap();
+        let want = 1.0 / (2.0 * 0.05 * (1.0f64 - 0.0025).sqrt());
+        assert!((p.gain - want).abs() < 1e-9 * want, "{p:?} vs {want}");
+    }
+
+    #[test]
+    fn unstable_has_no_hinf_norm_and_axis_pole_is_infinite() {
+        let g = tf(&[1.0], &[1.0, -1.0]);
+        assert!(matches!(hinf_norm(&g), Err(NormError::Unstable(_))));
+        let integ = tf(&[1.0], &[1.0, 0.0]);
+        let p = band_peak(&integ, Band::ALL, &PeakOptions::default()).unwrap();
+        assert!(p.gain.is_infinite());
+    }
+
+    #[test]
+    fn discrete_peak_matches_closed_form() {
+        // y[k+1] = a y[k] + (1 - a) u[k]: |G| peaks at w = 0 (gain 1), and at Nyquist
+        // it is (1 - a)/(1 + a).
+        let a = 0.9;
+        let dt = 0.001;
+        let g = StateSpace::new(
+            DMatrix::from_element(1, 1, a),
+            DMatrix::from_element(1, 1, 1.0 - a),
+            DMatrix::from_element(1, 1, 1.0),
+            DMatrix::from_element(1, 1, 0.0),
+            Domain::Discrete { dt_s: dt },
+        )
+        .unwrap();
+        let p = hinf_norm(&g).unwrap();
+        assert!((p.gain - 1.0).abs() < 1e-10);
+        let nyq = std::f64::consts::PI / dt;
+        let hi = band_peak(&g, Band::from(nyq * 0.999_999), &PeakOptions::default()).unwrap();
+        assert!((hi.gain - (1.0 - a) / (1.0 + a)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn improper_derivative_channel() {
+        // G = 1/(s+1) + 0.01 s on [0, 100]: |G(j w)|^2 = 1/(1+w^2) + ... evaluated exactly
+        // against a brute-force dense scan.
+        let g = ImproperStateSpace {
+            proper: tf(&[1.0], &[1.0, 1.0]),
+            e: DMatrix::from_element(1, 1, 0.01),
+        };
+        let p = band_peak_improper(&g, Band::up_to(100.0), &PeakOptions::default()).unwrap();
+        let f = |w: f64| {
+            let s = Complex64::new(0.0, w);
+            (1.0 / (s + 1.0) + 0.01 * s).norm()
+        };
+        let brute = (0..=200_000)
+            .map(|k| f(k as f64 * 100.0 / 200_000.0))
+            .fold(0.0, f64::max);
+        assert!(p.gain >= brute * (1.0 - 1e-9), "{} < {brute}", p.gain);
+        assert!((p.gain - brute).abs() < 1e-6 * brute);
+        let all = band_peak_improper(&g, Band::ALL, &PeakOptions::default()).unwrap();
+        assert!(all.gain.is_infinite());
+    }
+}
