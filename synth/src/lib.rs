@@ -3,5 +3,14 @@
 //! stiffness controllers `u = K1 y + K2 e` against them.
 #![deny(missing_docs)]
 
+pub mod analysis;
+pub mod closed_loop;
+pub mod controller;
 pub mod lti;
 pub mod norms;
+pub mod plant;
+pub mod plot;
+pub mod report;
+pub mod requirements;
+pub mod simulate;
+pub mod toml_file;

@@ -112,6 +112,81 @@ impl ImproperStateSpace {
     }
 }
 
+impl StateSpace {
+    /// Lower LFT with a controller that may differentiate its inputs (`k = Kp + s E`).
+    ///
+    /// A proper `k` is closed directly by [`StateSpace::lft_lower`]. Otherwise the plant
+    /// is augmented with the derivatives of its measurements,
+    /// `y' = C_y (A x + B_w w + B_u u) + D_yw w'`, which needs `D_yu = 0` (no `u'` in `y'`),
+    /// and its exogenous inputs with `w'`; the controller `[Kp, E]` on `[y; y']` is then
+    /// proper, and the resulting map `[w; w'] -> z` is folded into `proper + s E_cl`.
+    pub fn lft_lower_improper(
+        &self,
+        k: &ImproperStateSpace,
+        ny: usize,
+        nu: usize,
+    ) -> Result<ImproperStateSpace, InterconnectError> {
+        if k.is_proper() {
+            return Ok(self.lft_lower(&k.proper, ny, nu)?.into());
+        }
+        if self.domain != Domain::Continuous {
+            return Err(InterconnectError::Domain(self.domain, Domain::Continuous));
+        }
+        if ny > self.outputs() || nu > self.inputs() || k.inputs() != ny || k.outputs() != nu {
+            return Err(InterconnectError::Size(format!(
+                "LFT: plant {}x{} with ny={ny}, nu={nu}; controller {}x{}",
+                self.outputs(),
+                self.inputs(),
+                k.outputs(),
+                k.inputs()
+            )));
+        }
+        let (n, nz, nw) = (self.order(), self.outputs() - ny, self.inputs() - nu);
+        let c_y = self.c.rows(nz, ny);
+        let d_yw = self.d.view((nz, 0), (ny, nw));
+        let d_yu = self.d.view((nz, nw), (ny, nu));
+        if d_yu.iter().any(|&v| v != 0.0) {
+            return Err(InterconnectError::Size(
+                "an ideal derivative in the controller needs a plant without feedthrough \
+                 from u to y; give the derivative a filter time constant"
+                    .to_string(),
+            ));
+        }
+        // Augmented plant: inputs [w; w'; u], outputs [z; y; y'].
+        let mut b = DMatrix::zeros(n, 2 * nw + nu);
+        b.view_mut((0, 0), (n, nw))
+            .copy_from(&self.b.columns(0, nw));
+        b.view_mut((0, 2 * nw), (n, nu))
+            .copy_from(&self.b.columns(nw, nu));
+        let mut c = DMatrix::zeros(nz + 2 * ny, n);
+        c.view_mut((0, 0), (nz + ny, n)).copy_from(&self.c);
+        c.view_mut((nz + ny, 0), (ny, n))
+            .copy_from(&(c_y * &self.a));
+        let mut d = DMatrix::zeros(nz + 2 * ny, 2 * nw + nu);
+        d.view_mut((0, 0), (nz + ny, nw))
+            .copy_from(&self.d.columns(0, nw));
+        d.view_mut((0, 2 * nw), (nz + ny, nu))
+            .copy_from(&self.d.columns(nw, nu));
+        d.view_mut((nz + ny, 0), (ny, nw))
+            .copy_from(&(c_y * self.b.columns(0, nw)));
+        d.view_mut((nz + ny, nw), (ny, nw)).copy_from(&d_yw);
+        d.view_mut((nz + ny, 2 * nw), (ny, nu))
+            .copy_from(&(c_y * self.b.columns(nw, nu)));
+        let plant = StateSpace {
+            a: self.a.clone(),
+            b,
+            c,
+            d,
+            domain: Domain::Continuous,
+        };
+        let k_aug = k
+            .proper
+            .stack_inputs(&StateSpace::gain(k.e.clone(), Domain::Continuous))?;
+        let cl = plant.lft_lower(&k_aug, 2 * ny, nu)?;
+        ImproperStateSpace::from_input_derivatives(&cl, nw)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -141,6 +216,37 @@ mod tests {
             );
         }
         assert!(fr.siso(f64::INFINITY).norm().is_infinite());
+    }
+
+    #[test]
+    fn loop_closed_by_ideal_pd_matches_rational_algebra() {
+        // Plant y = G (w + u) with G = 1/(s^2 + s + 1), z = y; controller u = -(2 + 0.5 s) y.
+        // Then T_wz = G / (1 + G (2 + 0.5 s)).
+        let g = TransferFunction::new(&[1.0], &[1.0, 1.0, 1.0], Domain::Continuous).unwrap();
+        let gs = g.to_state_space().unwrap();
+        let plant = StateSpace {
+            a: gs.a.clone(),
+            // Inputs [w, u] enter alike; outputs [z, y] are both y.
+            b: DMatrix::from_fn(2, 2, |i, _| gs.b[(i, 0)]),
+            c: DMatrix::from_fn(2, 2, |_, j| gs.c[(0, j)]),
+            d: DMatrix::zeros(2, 2),
+            domain: Domain::Continuous,
+        };
+        let k = ImproperStateSpace {
+            proper: StateSpace::gain(DMatrix::from_element(1, 1, -2.0), Domain::Continuous),
+            e: DMatrix::from_element(1, 1, -0.5),
+        };
+        let cl = plant.lft_lower_improper(&k, 1, 1).unwrap();
+        let fr = FrequencyResponse::improper(&cl);
+        for w in [0.0, 0.7, 3.0, 50.0] {
+            let s = Complex64::new(0.0, w);
+            let gv = g.eval(s);
+            let want = gv / (1.0 + gv * (2.0 + 0.5 * s));
+            assert!(
+                (fr.siso(w) - want).norm() < 1e-10 * (1.0 + want.norm()),
+                "w={w}"
+            );
+        }
     }
 
     #[test]

@@ -1,0 +1,382 @@
+//! Analysis of a controller against the requirements: the numbers of the paper's
+//! Section 4.2, as a typed result. Rendering lives in [`crate::report`] and
+//! [`crate::plot`].
+
+use std::f64::consts::PI;
+
+use num_complex::Complex64;
+use serde::Serialize;
+
+use crate::closed_loop::{ClosedLoop, Input, Output};
+use crate::controller::Controller;
+use crate::lti::{DiscretizeError, FrequencyResponse, ImproperStateSpace, InterconnectError};
+use crate::norms::{Band, PeakOptions, band_peak_improper};
+use crate::plant::SeaPlant;
+use crate::requirements::{Requirements, SpecKind};
+use crate::simulate::{Chirp, simulate_chirp};
+
+/// Options of [`analyze`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnalysisOptions {
+    /// The handle motion of the time simulation.
+    pub chirp: Chirp,
+    /// Step of the time simulation, s.
+    pub sim_dt_s: f64,
+    /// Peak-gain computation.
+    pub peak: PeakOptions,
+    /// Points of the logarithmic grid for the phase and real-part scan of `Zbar`.
+    pub passivity_grid_points: usize,
+}
+
+impl Default for AnalysisOptions {
+    fn default() -> Self {
+        Self {
+            chirp: Chirp::default(),
+            sim_dt_s: 1e-4,
+            peak: PeakOptions::default(),
+            passivity_grid_points: 4000,
+        }
+    }
+}
+
+/// Errors of the analysis.
+#[derive(Debug, thiserror::Error)]
+pub enum AnalysisError {
+    /// The loop could not be formed.
+    #[error("cannot close the loop: {0}")]
+    Interconnect(#[from] InterconnectError),
+    /// The time simulation could not be set up.
+    #[error("cannot simulate: {0}")]
+    Simulate(#[from] DiscretizeError),
+    /// A requirement could not be evaluated.
+    #[error("cannot evaluate requirement `{0}`: {1}")]
+    Norm(&'static str, crate::norms::NormError),
+}
+
+/// A pole of the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Pole {
+    /// Real part, 1/s.
+    pub re: f64,
+    /// Imaginary part, rad/s.
+    pub im: f64,
+    /// Natural frequency, Hz.
+    pub wn_hz: f64,
+    /// Damping ratio.
+    pub zeta: f64,
+}
+
+impl From<Complex64> for Pole {
+    fn from(p: Complex64) -> Self {
+        let wn = p.norm();
+        Self {
+            re: p.re,
+            im: p.im,
+            wn_hz: wn / (2.0 * PI),
+            zeta: if wn > 0.0 { -p.re / wn } else { 1.0 },
+        }
+    }
+}
+
+/// One requirement evaluated.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SpecResult {
+    /// Which requirement.
+    pub name: SpecKind,
+    /// The transfer it bounds.
+    pub transfer: &'static str,
+    /// Band `[lo, hi]` in Hz (`hi` null for infinity).
+    pub band_hz: [Option<f64>; 2],
+    /// The bound; null when the requirement is off.
+    pub bound: Option<f64>,
+    /// The achieved peak over the band.
+    pub peak: f64,
+    /// Where the peak is, Hz (null for infinity).
+    pub peak_hz: Option<f64>,
+    /// Met (or not required).
+    pub ok: bool,
+}
+
+impl SpecResult {
+    /// `peak / bound`, the normalized value the synthesis minimizes.
+    pub fn ratio(&self) -> Option<f64> {
+        self.bound.map(|b| self.peak / b)
+    }
+}
+
+/// Passivity of the rendered impedance (Colgate & Hogan 1988; paper Section 3.1).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PassivityReport {
+    /// `Zbar` positive real: loop stable, `Z(0) >= 0`, and `|S| <= 1 + tol` everywhere.
+    pub passive: bool,
+    /// `max |S(j w)|`, `S = (Zbar - 1)/(Zbar + 1)`.
+    pub scattering_peak: f64,
+    /// Where, Hz.
+    pub scattering_peak_hz: Option<f64>,
+    /// `min Re Zbar / |Zbar|` (the cosine of the phase farthest from 0).
+    pub min_re_over_abs: f64,
+    /// Where, Hz.
+    pub min_re_over_abs_hz: f64,
+    /// Phase range of `Zbar(j w)`, degrees.
+    pub phase_min_deg: f64,
+    /// Phase range of `Zbar(j w)`, degrees.
+    pub phase_max_deg: f64,
+    /// `min Re Zbar`, Nm s/rad: the most negative damping rendered (0 when passive).
+    pub min_re_zbar: f64,
+}
+
+/// Result of the chirp simulation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ChirpReport {
+    /// The motion.
+    pub motion: Chirp,
+    /// `max |e|`, Nm.
+    pub max_abs_e: f64,
+    /// `max |omega_d|`, rad/s.
+    pub max_abs_u: f64,
+}
+
+/// Everything `sea-synth analyze` reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Analysis {
+    /// Controller name.
+    pub controller: String,
+    /// Desired stiffness ratio analysed.
+    pub zd_ratio: f64,
+    /// All requirements met, loop stable and passive.
+    pub ok: bool,
+    /// Closed-loop stability.
+    pub stable: bool,
+    /// The pole with the largest real part.
+    pub slowest_pole: Option<Pole>,
+    /// All closed-loop poles.
+    pub poles: Vec<Pole>,
+    /// Passivity.
+    pub passive: bool,
+    /// Passivity details.
+    pub passivity: PassivityReport,
+    /// `Z(0) / Ks`: the rendered DC stiffness (should equal `zd_ratio`).
+    pub dc_stiffness_ratio: Option<f64>,
+    /// `max |T_{phi_h e}|` over `[0, w_e]`, Nm/rad: the unweighted error.
+    pub error_peak_unweighted: f64,
+    /// Where, Hz.
+    pub error_peak_hz: Option<f64>,
+    /// The requirements.
+    pub specs: Vec<SpecResult>,
+    /// The time simulation (absent for an unstable loop).
+    pub chirp: Option<ChirpReport>,
+    /// The requirements used.
+    pub requirements: Requirements,
+}
+
+fn hz(w: f64) -> Option<f64> {
+    w.is_finite().then_some(w / (2.0 * PI))
+}
+
+/// Logarithmic frequency grid, rad/s, `points` from `lo_hz` to `hi_hz`.
+pub fn log_grid_rad_s(lo_hz: f64, hi_hz: f64, points: usize) -> Vec<f64> {
+    let (l0, l1) = (lo_hz.ln(), hi_hz.ln());
+    (0..points)
+        .map(|k| 2.0 * PI * (l0 + (l1 - l0) * k as f64 / (points - 1).max(1) as f64).exp())
+        .collect()
+}
+
+/// The closed-loop transfer a requirement bounds.
+pub fn spec_transfer(
+    cl: &ClosedLoop,
+    req: &Requirements,
+    kind: SpecKind,
+) -> Result<ImproperStateSpace, InterconnectError> {
+    Ok(match kind {
+        SpecKind::Passivity => cl.scattering()?.into(),
+        SpecKind::E => cl.weighted_error(&req.weight_e)?,
+        SpecKind::U => cl.transfer(Input::PhiH, Output::U),
+        SpecKind::D => cl.transfer(Input::D, Output::TauH),
+        SpecKind::Du => cl.transfer(Input::D, Output::U),
+        SpecKind::N => cl.transfer(Input::N, Output::TauH),
+        SpecKind::Nu => cl.transfer(Input::N, Output::U),
+    })
+}
+
+fn passivity_scan(
+    cl: &ClosedLoop,
+    points: usize,
+) -> Result<(f64, f64, f64, f64, f64), InterconnectError> {
+    let fr = FrequencyResponse::new(&cl.zbar()?);
+    let grid = log_grid_rad_s(1e-3, 1e5, points);
+    let ratio = |w: f64| {
+        let z = fr.siso(w);
+        z.re / z.norm()
+    };
+    let (mut rmin, mut w_rmin) = (f64::INFINITY, grid[0]);
+    let (mut pmin, mut pmax) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut re_min = f64::INFINITY;
+    for &w in &grid {
+        let z = fr.siso(w);
+        let r = z.re / z.norm();
+        if r < rmin {
+            rmin = r;
+            w_rmin = w;
+        }
+        let ph = z.arg().to_degrees();
+        pmin = pmin.min(ph);
+        pmax = pmax.max(ph);
+        re_min = re_min.min(z.re);
+    }
+    // Refine the minimum between its grid neighbours by golden section.
+    let i = grid.iter().position(|&w| w == w_rmin).unwrap_or(0);
+    let (mut a, mut b) = (grid[i.saturating_sub(1)], grid[(i + 1).min(grid.len() - 1)]);
+    const G: f64 = 0.618_033_988_749_894_9;
+    for _ in 0..80 {
+        let (c, d) = (b - G * (b - a), a + G * (b - a));
+        if ratio(c) < ratio(d) { b = d } else { a = c }
+    }
+    let w_ref = 0.5 * (a + b);
+    if ratio(w_ref) < rmin {
+        rmin = ratio(w_ref);
+        w_rmin = w_ref;
+    }
+    Ok((rmin, w_rmin, pmin, pmax, re_min.min(0.0)))
+}
+
+/// Analyses `controller` on `plant` against `req` at stiffness `zd_ratio`.
+pub fn analyze(
+    plant: &SeaPlant,
+    controller: &Controller,
+    zd_ratio: f64,
+    req: &Requirements,
+    opts: &AnalysisOptions,
+) -> Result<Analysis, AnalysisError> {
+    let cl = ClosedLoop::with_zd(plant, controller, zd_ratio)?;
+    let mut poles: Vec<Pole> = cl.poles().into_iter().map(Pole::from).collect();
+    poles.sort_by(|a, b| b.re.total_cmp(&a.re).then(a.im.total_cmp(&b.im)));
+    let stable = poles.iter().all(|p| p.re < 0.0);
+    let slowest_pole = poles.first().copied();
+    let dc_stiffness_ratio = cl.dc_stiffness_ratio();
+
+    let mut specs = Vec::new();
+    for spec in req.specs() {
+        let sys = spec_transfer(&cl, req, spec.kind)?;
+        let peak = band_peak_improper(&sys, spec.band, &opts.peak)
+            .map_err(|e| AnalysisError::Norm(spec.kind.name(), e))?;
+        let slack = if spec.kind == SpecKind::Passivity {
+            req.passivity_tol
+        } else {
+            0.0
+        };
+        let ok = spec.bound.is_none_or(|b| peak.gain <= b + slack);
+        specs.push(SpecResult {
+            name: spec.kind,
+            transfer: spec.kind.transfer(),
+            band_hz: [hz(spec.band.lo_rad_s), hz(spec.band.hi_rad_s)],
+            bound: spec.bound,
+            peak: peak.gain,
+            peak_hz: hz(peak.w_rad_s),
+            ok,
+        });
+    }
+
+    let (min_re_over_abs, w_min, phase_min_deg, phase_max_deg, min_re_zbar) =
+        passivity_scan(&cl, opts.passivity_grid_points)?;
+    let scattering = &specs[0];
+    let passive = stable && dc_stiffness_ratio.is_some_and(|z| z >= 0.0) && scattering.ok;
+    let passivity = PassivityReport {
+        passive,
+        scattering_peak: scattering.peak,
+        scattering_peak_hz: scattering.peak_hz,
+        min_re_over_abs,
+        min_re_over_abs_hz: w_min / (2.0 * PI),
+        phase_min_deg,
+        phase_max_deg,
+        min_re_zbar,
+    };
+    specs[0].ok = passive;
+
+    let e_band = Band::up_to(2.0 * PI * req.w_e_hz);
+    let e_peak = band_peak_improper(&cl.transfer(Input::PhiH, Output::E), e_band, &opts.peak)
+        .map_err(|e| AnalysisError::Norm("e (unweighted)", e))?;
+
+    let chirp = if stable {
+        let r = simulate_chirp(&cl, &opts.chirp, opts.sim_dt_s)?;
+        Some(ChirpReport {
+            motion: opts.chirp,
+            max_abs_e: r.max_abs_e(),
+            max_abs_u: r.max_abs_omega_d(),
+        })
+    } else {
+        None
+    };
+
+    let ok = stable && passive && specs.iter().all(|s| s.ok);
+    Ok(Analysis {
+        controller: controller.name.clone(),
+        zd_ratio,
+        ok,
+        stable,
+        slowest_pole,
+        poles,
+        passive,
+        passivity,
+        dc_stiffness_ratio,
+        error_peak_unweighted: e_peak.gain,
+        error_peak_hz: hz(e_peak.w_rad_s),
+        specs,
+        chirp,
+        requirements: req.clone(),
+    })
+}
+
+/// The frequency responses of the paper's Fig. 5 (a)-(f), for plotting.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fig5Curves {
+    /// Frequencies, Hz.
+    pub f_hz: Vec<f64>,
+    /// (a) `|T_{phi_h e~}|`.
+    pub weighted_error: Vec<f64>,
+    /// (b) `|T_{phi_h u}|`.
+    pub control: Vec<f64>,
+    /// (c) `|T_{d tau_h}|`.
+    pub disturbance: Vec<f64>,
+    /// (d) `|T_{n tau_h}|`.
+    pub noise: Vec<f64>,
+    /// (e) `|(Zbar - 1)/(Zbar + 1)|`.
+    pub scattering: Vec<f64>,
+    /// (f) `|Zbar|`, Nm s/rad.
+    pub zbar_mag: Vec<f64>,
+    /// (f) phase of `Zbar`, degrees.
+    pub zbar_phase_deg: Vec<f64>,
+    /// (f) `|Zbar_d| = Zd / w`, the desired impedance.
+    pub zbar_d_mag: Vec<f64>,
+}
+
+/// Evaluates the curves of Fig. 5 on a logarithmic grid from `lo_hz` to `hi_hz`.
+pub fn fig5_curves(
+    plant: &SeaPlant,
+    controller: &Controller,
+    zd_ratio: f64,
+    req: &Requirements,
+    lo_hz: f64,
+    hi_hz: f64,
+    points: usize,
+) -> Result<Fig5Curves, InterconnectError> {
+    let cl = ClosedLoop::with_zd(plant, controller, zd_ratio)?;
+    let grid = log_grid_rad_s(lo_hz, hi_hz, points);
+    let mag = |sys: ImproperStateSpace| {
+        let fr = FrequencyResponse::improper(&sys);
+        grid.iter().map(|&w| fr.siso(w).norm()).collect::<Vec<_>>()
+    };
+    let zbar = FrequencyResponse::new(&cl.zbar()?);
+    let zvals: Vec<Complex64> = grid.iter().map(|&w| zbar.siso(w)).collect();
+    let zd = zd_ratio * plant.ks_nm_per_rad;
+    Ok(Fig5Curves {
+        f_hz: grid.iter().map(|w| w / (2.0 * PI)).collect(),
+        weighted_error: mag(spec_transfer(&cl, req, SpecKind::E)?),
+        control: mag(spec_transfer(&cl, req, SpecKind::U)?),
+        disturbance: mag(spec_transfer(&cl, req, SpecKind::D)?),
+        noise: mag(spec_transfer(&cl, req, SpecKind::N)?),
+        scattering: mag(spec_transfer(&cl, req, SpecKind::Passivity)?),
+        zbar_mag: zvals.iter().map(|z| z.norm()).collect(),
+        zbar_phase_deg: zvals.iter().map(|z| z.arg().to_degrees()).collect(),
+        zbar_d_mag: grid.iter().map(|w| zd / w).collect(),
+    })
+}

@@ -1,0 +1,349 @@
+//! The seven frequency-domain requirements of the paper's Section 3, as data.
+
+use std::f64::consts::PI;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::lti::{Domain, StateSpace, TransferFunction};
+use crate::norms::Band;
+use crate::toml_file::{self, FileError};
+
+/// Which requirement: the names used in files, JSON and tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpecKind {
+    /// Passivity, `|(Zbar - 1)/(Zbar + 1)| <= 1` for all `w` (eq. 6).
+    Passivity,
+    /// Weighted error, `|T_{phi_h e~}| <= gamma_1` on `|w| <= w_e` (eq. 7).
+    E,
+    /// Control effort, `|T_{phi_h u}| <= gamma_2` on `|w| <= w_u` (eq. 8).
+    U,
+    /// Disturbance attenuation, `|T_{d tau_h}| <= gamma_3` for all `w` (eq. 9).
+    D,
+    /// Disturbance to control, `|T_{d u}| <= gamma_4` for all `w` (eq. 10).
+    Du,
+    /// Noise rejection, `|T_{n tau_h}| <= gamma_5` on `|w| >= w_n` (eq. 11).
+    N,
+    /// Noise to control, `|T_{n u}| <= gamma_6` on `|w| >= w_n` (eq. 12).
+    Nu,
+}
+
+impl SpecKind {
+    /// All requirements in the paper's order.
+    pub const ALL: [SpecKind; 7] = [
+        SpecKind::Passivity,
+        SpecKind::E,
+        SpecKind::U,
+        SpecKind::D,
+        SpecKind::Du,
+        SpecKind::N,
+        SpecKind::Nu,
+    ];
+
+    /// Short name, as in JSON (`"passivity"`, `"e"`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            SpecKind::Passivity => "passivity",
+            SpecKind::E => "e",
+            SpecKind::U => "u",
+            SpecKind::D => "d",
+            SpecKind::Du => "du",
+            SpecKind::N => "n",
+            SpecKind::Nu => "nu",
+        }
+    }
+
+    /// The transfer it bounds, for tables.
+    pub fn transfer(self) -> &'static str {
+        match self {
+            SpecKind::Passivity => "(Zbar-1)/(Zbar+1)",
+            SpecKind::E => "phi_h -> e~ (W_e e)",
+            SpecKind::U => "phi_h -> u",
+            SpecKind::D => "d -> tau_h",
+            SpecKind::Du => "d -> u",
+            SpecKind::N => "n -> tau_h",
+            SpecKind::Nu => "n -> u",
+        }
+    }
+
+    /// The paper's equation number.
+    pub fn equation(self) -> u8 {
+        match self {
+            SpecKind::Passivity => 6,
+            SpecKind::E => 7,
+            SpecKind::U => 8,
+            SpecKind::D => 9,
+            SpecKind::Du => 10,
+            SpecKind::N => 11,
+            SpecKind::Nu => 12,
+        }
+    }
+}
+
+/// One requirement: a bound on a closed-loop gain over a band.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spec {
+    /// Which transfer.
+    pub kind: SpecKind,
+    /// Where it applies.
+    pub band: Band,
+    /// The bound (`gamma_i`; 1 for passivity); `None` when the requirement is off.
+    pub bound: Option<f64>,
+}
+
+/// The sensitivity-shaped weight on the error, `W_e(s) = (s/M + w_b) / (s + w_b A)`
+/// (Zhou, Doyle & Glover, "Essentials of Robust Control", 1998, Sec. 6.2). Its gain is
+/// `1/A` at DC, falls through about `w_b`, and levels at `1/M` at high frequency. The
+/// paper does not print its `W_e`; the defaults (`M = 2`, `A = 0.1`, `w_b = 6 Hz`, the
+/// edge of the interaction band) weight the error 10x at DC, ~1.1x at 6 Hz, and give
+/// the paper's printed 0.6 Ks controller a weighted peak of 0.0080 <= gamma_1 = 0.016.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ErrorWeight {
+    /// High-frequency gain is `1/m`.
+    pub m: f64,
+    /// DC gain is `1/a`.
+    pub a: f64,
+    /// Corner frequency, Hz.
+    pub wb_hz: f64,
+}
+
+impl Default for ErrorWeight {
+    fn default() -> Self {
+        Self {
+            m: 2.0,
+            a: 0.1,
+            wb_hz: 6.0,
+        }
+    }
+}
+
+impl ErrorWeight {
+    /// `W_e` as a transfer function.
+    pub fn transfer_function(&self) -> TransferFunction {
+        let wb = 2.0 * PI * self.wb_hz;
+        TransferFunction::new(&[1.0 / self.m, wb], &[1.0, wb * self.a], Domain::Continuous)
+            .expect("weight coefficients are checked when loaded")
+    }
+
+    /// `W_e` as a state-space system.
+    pub fn state_space(&self) -> StateSpace {
+        self.transfer_function()
+            .to_state_space()
+            .expect("W_e is proper")
+    }
+}
+
+/// The paper's error bounds gamma_1 by stiffness (Section 4.3): 0.054, 0.029, 0.016,
+/// 0.004 at Zd = 0, 0.3, 0.6, 0.9 Ks.
+pub const PAPER_GAMMA_1: [(f64, f64); 4] = [(0.0, 0.054), (0.3, 0.029), (0.6, 0.016), (0.9, 0.004)];
+
+/// gamma_1 for a stiffness ratio: the paper's values, linearly interpolated between
+/// them and held at the ends.
+pub fn paper_gamma_1(zd_ratio: f64) -> f64 {
+    let t = &PAPER_GAMMA_1;
+    if zd_ratio <= t[0].0 {
+        return t[0].1;
+    }
+    for w in t.windows(2) {
+        let ((z0, g0), (z1, g1)) = (w[0], w[1]);
+        if zd_ratio <= z1 {
+            return g0 + (g1 - g0) * (zd_ratio - z0) / (z1 - z0);
+        }
+    }
+    t[t.len() - 1].1
+}
+
+/// All requirements with their bounds and bands. Frequencies in Hz as the paper gives
+/// them (`w_e = w_u = 12 pi rad/s = 6 Hz`, `w_n = 40 pi rad/s = 20 Hz`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Requirements {
+    /// Bound on the weighted error over `[0, w_e]` (depends on the stiffness).
+    pub gamma_1: f64,
+    /// Bound on the control effort over `[0, w_u]`, rad/s per rad (44: the motor limit).
+    pub gamma_2: f64,
+    /// Bound on `d -> tau_h` over all frequencies (0.03, about -30 dB).
+    pub gamma_3: f64,
+    /// Bound on `d -> u` over all frequencies; off when `None`.
+    pub gamma_4: Option<f64>,
+    /// Bound on `n -> tau_h` above `w_n` (0.3, about -10 dB).
+    pub gamma_5: f64,
+    /// Bound on `n -> u` above `w_n`; off when `None`.
+    pub gamma_6: Option<f64>,
+    /// Interaction band edge for the error, Hz.
+    pub w_e_hz: f64,
+    /// Band edge for the control effort, Hz.
+    pub w_u_hz: f64,
+    /// Start of the noise band, Hz.
+    pub w_n_hz: f64,
+    /// Slack on the passivity bound: `|S| <= 1 + passivity_tol`. The default 1e-6 absorbs
+    /// the rounding of printed coefficients (four digits) on a loop that renders a pure
+    /// spring, which is lossless and so sits on the bound at low frequency.
+    pub passivity_tol: f64,
+    /// The error weight.
+    pub weight_e: ErrorWeight,
+}
+
+impl Requirements {
+    /// The paper's requirements for a desired stiffness `zd_ratio` x Ks.
+    pub fn paper(zd_ratio: f64) -> Self {
+        Self {
+            gamma_1: paper_gamma_1(zd_ratio),
+            gamma_2: 44.0,
+            gamma_3: 0.03,
+            gamma_4: None,
+            gamma_5: 0.3,
+            gamma_6: None,
+            w_e_hz: 6.0,
+            w_u_hz: 6.0,
+            w_n_hz: 20.0,
+            passivity_tol: 1e-6,
+            weight_e: ErrorWeight::default(),
+        }
+    }
+
+    /// The requirements as a list, in the paper's order.
+    pub fn specs(&self) -> Vec<Spec> {
+        let hz = |f: f64| 2.0 * PI * f;
+        SpecKind::ALL
+            .iter()
+            .map(|&kind| {
+                let (band, bound) = match kind {
+                    SpecKind::Passivity => (Band::ALL, Some(1.0)),
+                    SpecKind::E => (Band::up_to(hz(self.w_e_hz)), Some(self.gamma_1)),
+                    SpecKind::U => (Band::up_to(hz(self.w_u_hz)), Some(self.gamma_2)),
+                    SpecKind::D => (Band::ALL, Some(self.gamma_3)),
+                    SpecKind::Du => (Band::ALL, self.gamma_4),
+                    SpecKind::N => (Band::from(hz(self.w_n_hz)), Some(self.gamma_5)),
+                    SpecKind::Nu => (Band::from(hz(self.w_n_hz)), self.gamma_6),
+                };
+                Spec { kind, band, bound }
+            })
+            .collect()
+    }
+
+    /// Applies a requirements file (TOML) over these values. Every key is optional;
+    /// unknown keys are an error.
+    pub fn apply_file(&mut self, path: &Path) -> Result<(), FileError> {
+        let (f, text): (RequirementsFile, _) = toml_file::read(path)?;
+        let check = |key: &str, v: f64| -> Result<f64, FileError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(FileError::at_key(
+                    path,
+                    &text,
+                    key,
+                    format!("`{key}` must be a positive number, got {v}"),
+                ))
+            }
+        };
+        macro_rules! set {
+            ($($key:ident),*) => {$(
+                if let Some(v) = f.$key { self.$key = check(stringify!($key), v)?; }
+            )*};
+        }
+        set!(gamma_1, gamma_2, gamma_3, gamma_5, w_e_hz, w_u_hz, w_n_hz);
+        if let Some(v) = f.gamma_4 {
+            self.gamma_4 = Some(check("gamma_4", v)?);
+        }
+        if let Some(v) = f.gamma_6 {
+            self.gamma_6 = Some(check("gamma_6", v)?);
+        }
+        if let Some(v) = f.passivity_tol {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(FileError::at_key(
+                    path,
+                    &text,
+                    "passivity_tol",
+                    format!("`passivity_tol` must be >= 0, got {v}"),
+                ));
+            }
+            self.passivity_tol = v;
+        }
+        if let Some(w) = f.weight_e {
+            check("m", w.m)?;
+            check("a", w.a)?;
+            check("wb_hz", w.wb_hz)?;
+            self.weight_e = w;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RequirementsFile {
+    gamma_1: Option<f64>,
+    gamma_2: Option<f64>,
+    gamma_3: Option<f64>,
+    gamma_4: Option<f64>,
+    gamma_5: Option<f64>,
+    gamma_6: Option<f64>,
+    w_e_hz: Option<f64>,
+    w_u_hz: Option<f64>,
+    w_n_hz: Option<f64>,
+    passivity_tol: Option<f64>,
+    weight_e: Option<ErrorWeight>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_gamma_1_interpolates_the_table() {
+        assert_eq!(paper_gamma_1(0.6), 0.016);
+        assert_eq!(paper_gamma_1(0.0), 0.054);
+        assert!((paper_gamma_1(0.45) - 0.0225).abs() < 1e-12);
+        assert_eq!(paper_gamma_1(1.0), 0.004);
+    }
+
+    #[test]
+    fn defaults_are_the_papers() {
+        let r = Requirements::paper(0.6);
+        let specs = r.specs();
+        assert_eq!(specs.len(), 7);
+        let e = &specs[1];
+        assert_eq!(e.kind, SpecKind::E);
+        assert!((e.band.hi_rad_s - 12.0 * PI).abs() < 1e-12);
+        let n = &specs[5];
+        assert!((n.band.lo_rad_s - 40.0 * PI).abs() < 1e-12);
+        assert!(specs[4].bound.is_none() && specs[6].bound.is_none());
+    }
+
+    #[test]
+    fn file_overrides_and_errors() {
+        let dir = std::env::temp_dir().join(format!("sea-req-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ok = dir.join("ok.toml");
+        std::fs::write(
+            &ok,
+            "gamma_4 = 0.5\nw_n_hz = 25.0\n[weight_e]\nm = 3.0\na = 0.05\nwb_hz = 4.0\n",
+        )
+        .unwrap();
+        let mut r = Requirements::paper(0.6);
+        r.apply_file(&ok).unwrap();
+        assert_eq!(r.gamma_4, Some(0.5));
+        assert_eq!(r.w_n_hz, 25.0);
+        assert_eq!(r.weight_e.m, 3.0);
+
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, "gamma_1 = 0.01\ngamma_7 = 1.0\n").unwrap();
+        let err = r.apply_file(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains("bad.toml:2") && err.contains("gamma_7"),
+            "{err}"
+        );
+
+        let neg = dir.join("neg.toml");
+        std::fs::write(&neg, "\ngamma_3 = -0.03\n").unwrap();
+        let err = r.apply_file(&neg).unwrap_err().to_string();
+        assert!(
+            err.contains("neg.toml:2") && err.contains("gamma_3"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
