@@ -257,7 +257,7 @@ fn log_grid(band: Band, poles: &[Complex64], points: usize) -> Vec<f64> {
 /// Golden-section search for a maximum of `f` on `[a, b]` (interior local maximum).
 fn golden_max(f: &dyn Fn(f64) -> f64, mut a: f64, mut b: f64) -> (f64, f64) {
     const INV_PHI: f64 = 0.618_033_988_749_894_9;
-    if !(b > a) {
+    if b.partial_cmp(&a) != Some(std::cmp::Ordering::Greater) {
         return (a, f(a));
     }
     let mut c = b - INV_PHI * (b - a);

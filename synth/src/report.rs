@@ -6,9 +6,9 @@ use crate::analysis::{Analysis, SpecResult};
 
 fn fmt_band(s: &SpecResult) -> String {
     match s.band_hz {
-        [Some(lo), None] if lo == 0.0 => "all w".to_string(),
+        [Some(0.0), None] => "all w".to_string(),
         [Some(lo), None] => format!(">= {lo} Hz"),
-        [Some(lo), Some(hi)] if lo == 0.0 => format!("<= {hi} Hz"),
+        [Some(0.0), Some(hi)] => format!("<= {hi} Hz"),
         [Some(lo), Some(hi)] => format!("{lo}..{hi} Hz"),
         _ => "?".to_string(),
     }

@@ -1,0 +1,69 @@
+//! The `sea-synth analyze` command as a user runs it.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn sea_synth(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_sea-synth")).current_dir(repo()).args(args).output().unwrap()
+}
+
+#[test]
+fn json_output_has_the_documented_keys() {
+    let out = sea_synth(&["analyze", "controllers/paper-hinf-0.6.toml", "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["stable"], true);
+    assert_eq!(v["passive"], true);
+    assert!(v["dc_stiffness_ratio"].as_f64().unwrap() > 0.59);
+    assert!(v["error_peak_unweighted"].as_f64().unwrap() > 0.0);
+    let specs = v["specs"].as_array().unwrap();
+    let names: Vec<&str> = specs.iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["passivity", "e", "u", "d", "du", "n", "nu"]);
+    for s in specs {
+        for key in ["band_hz", "bound", "peak", "peak_hz", "ok"] {
+            assert!(s.get(key).is_some(), "spec {} lacks {key}", s["name"]);
+        }
+    }
+    // The noise band is [20 Hz, inf): infinity is null.
+    assert_eq!(specs[5]["band_hz"][0].as_f64().unwrap(), 20.0);
+    assert!(specs[5]["band_hz"][1].is_null());
+    assert!((v["chirp"]["max_abs_e"].as_f64().unwrap() - 0.0072).abs() < 5e-5);
+    assert!((v["chirp"]["max_abs_u"].as_f64().unwrap() - 16.7).abs() < 0.05);
+}
+
+#[test]
+fn table_says_where_and_by_how_much_a_requirement_fails() {
+    let out = sea_synth(&["analyze", "controllers/paper-hinf-pid-0.6.toml"]);
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let line = text.lines().find(|l| l.starts_with("passivity")).unwrap();
+    assert!(line.contains("FAIL") && line.contains("exceeds by") && line.contains("Hz"), "{line}");
+    assert!(text.contains("verdict: FAILS"));
+}
+
+#[test]
+fn bad_input_is_one_line_and_exit_2() {
+    let dir = std::env::temp_dir().join(format!("sea-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("typo.toml");
+    std::fs::write(&f, "name = \"x\"\nzd_ratio = 0.6\n[k2]\nkp = -1000.0\nkdd = -20.0\n").unwrap();
+    let out = sea_synth(&["analyze", f.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("typo.toml:5") && err.contains("kdd"), "{err}");
+    for args in [
+        &["analyze", "controllers/does-not-exist.toml"][..],
+        &["analyze", "controllers/paper-pid.toml", "--zd", "-1"][..],
+        &["analyze", "controllers/paper-pid.toml", "--requirements", f.to_str().unwrap()][..],
+    ] {
+        let out = sea_synth(args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(!out.stderr.is_empty());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
