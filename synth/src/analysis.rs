@@ -13,6 +13,7 @@ use crate::lti::{DiscretizeError, FrequencyResponse, ImproperStateSpace, Interco
 use crate::norms::{Band, PeakOptions, band_peak_improper};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
+use crate::sampled::{SampledReport, analyze_sampled};
 use crate::simulate::{Chirp, simulate_chirp};
 
 /// Options of [`analyze`].
@@ -26,6 +27,9 @@ pub struct AnalysisOptions {
     pub peak: PeakOptions,
     /// Points of the logarithmic grid for the phase and real-part scan of `Zbar`.
     pub passivity_grid_points: usize,
+    /// Check the sampled loop at this rate (Hz) too; `None` checks it at the rate of the
+    /// controller's `[discrete]` table, if it has one.
+    pub rate_hz: Option<f64>,
 }
 
 impl Default for AnalysisOptions {
@@ -35,6 +39,7 @@ impl Default for AnalysisOptions {
             sim_dt_s: 1e-4,
             peak: PeakOptions::default(),
             passivity_grid_points: 4000,
+            rate_hz: None,
         }
     }
 }
@@ -165,6 +170,8 @@ pub struct Analysis {
     pub specs: Vec<SpecResult>,
     /// The time simulation (absent for an unstable loop).
     pub chirp: Option<ChirpReport>,
+    /// The sampled loop at the rate it runs at, with its one-sample delay.
+    pub sampled: Option<SampledReport>,
     /// The requirements used.
     pub requirements: Requirements,
 }
@@ -307,7 +314,23 @@ pub fn analyze(
         None
     };
 
-    let ok = stable && passive && specs.iter().all(|s| s.ok);
+    let rate = opts
+        .rate_hz
+        .or(controller.discrete.as_ref().map(|d| d.rate_hz));
+    let sampled = rate
+        .map(|r| {
+            analyze_sampled(
+                plant,
+                &controller.discrete_at(r),
+                zd_ratio,
+                req.min_env_damping,
+                4000,
+            )
+        })
+        .transpose()?;
+
+    let ok =
+        stable && passive && specs.iter().all(|s| s.ok) && sampled.as_ref().is_none_or(|s| s.ok);
     Ok(Analysis {
         controller: controller.name.clone(),
         zd_ratio,
@@ -322,6 +345,7 @@ pub fn analyze(
         error_peak_hz: hz(e_peak.w_rad_s),
         specs,
         chirp,
+        sampled,
         requirements: req.clone(),
     })
 }

@@ -41,8 +41,12 @@ pub enum Output {
 /// The generalized plant `P`: inputs `[phi_h, d, n, u]`, outputs `[tau_h, e, u, y, e_m]`
 /// where `y = tau_h + n` and `e_m = tau_d - y` are what the controller measures.
 pub fn generalized_plant(plant: &SeaPlant, zd_ratio: f64) -> StateSpace {
-    let g1 = plant.g1_state_space();
-    let ks = plant.ks_nm_per_rad;
+    generalized_plant_with(&plant.g1_state_space(), plant.ks_nm_per_rad, zd_ratio)
+}
+
+/// [`generalized_plant`] around a given realization of the path `u -> tau_h` (continuous
+/// `G1`, or a sampled `G1` with its delay), `Ks` in Nm/rad.
+pub fn generalized_plant_with(g1: &StateSpace, ks: f64, zd_ratio: f64) -> StateSpace {
     let zd = zd_ratio * ks;
     let n = g1.order();
     let (bg, cg, dg) = (g1.b.column(0), g1.c.row(0), g1.d[(0, 0)]);
@@ -70,7 +74,7 @@ pub fn generalized_plant(plant: &SeaPlant, zd_ratio: f64) -> StateSpace {
         b,
         c,
         d,
-        domain: Domain::Continuous,
+        domain: g1.domain,
     }
 }
 
@@ -185,17 +189,13 @@ mod tests {
             Domain::Continuous,
         )
         .unwrap();
-        let c = Controller {
-            name: "t".into(),
-            zd_ratio: 0.6,
-            k1: Channel::Rational(k1),
-            k2: Channel::Pid {
-                kp: -1000.0,
-                ki: -10.0,
-                kd: -20.0,
-                tf_s: 0.0,
-            },
+        let pid = Channel::Pid {
+            kp: -1000.0,
+            ki: -10.0,
+            kd: -20.0,
+            tf_s: 0.0,
         };
+        let c = Controller::new("t", 0.6, Channel::Rational(k1), pid);
         let cl = ClosedLoop::new(&plant, &c).unwrap();
         let ks = plant.ks_nm_per_rad;
         let zd = 0.6 * ks;

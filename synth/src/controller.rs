@@ -11,16 +11,19 @@
 //! ki = -10.0
 //! kd = -20.0
 //! ```
-//! A missing `[k1]` or `[k2]` is zero; unknown keys are an error.
+//! A missing `[k1]` or `[k2]` is zero. `sea-synth tune` adds a `[design]` table (how the
+//! controller was made and what it achieved) and a `[discrete]` table (the controller
+//! the driver runs, coefficients in descending powers of `z`). Unknown keys are errors.
 
-use std::fmt::Write as _;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::DMatrix;
 use num_complex::Complex64;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::lti::{Domain, ImproperStateSpace, InterconnectError, StateSpace, TransferFunction};
+use crate::requirements::Requirements;
 use crate::toml_file::{self, FileError};
 
 /// One channel of the controller, `K1` (on the measured torque) or `K2` (on the error).
@@ -28,7 +31,7 @@ use crate::toml_file::{self, FileError};
 pub enum Channel {
     /// No feedback from this signal.
     Zero,
-    /// A proper rational transfer function.
+    /// A proper rational transfer function in `s`.
     Rational(TransferFunction),
     /// `kp + ki/s + kd s/(tf_s s + 1)`; `tf_s = 0` is the ideal derivative of the
     /// paper's eq. (13).
@@ -44,6 +47,10 @@ pub enum Channel {
     },
 }
 
+fn tf_c(num: &[f64], den: &[f64]) -> TransferFunction {
+    TransferFunction::new(num, den, Domain::Continuous).expect("finite coefficients")
+}
+
 impl Channel {
     /// Value at a point `s` of the complex plane.
     pub fn eval(&self, s: Complex64) -> Complex64 {
@@ -56,13 +63,8 @@ impl Channel {
 
     /// A realization `proper + s E` (SISO).
     pub fn realize(&self) -> ImproperStateSpace {
-        let c = Domain::Continuous;
-        let gain = |k: f64| StateSpace::gain(DMatrix::from_element(1, 1, k), c);
-        let tf = |num: &[f64], den: &[f64]| {
-            TransferFunction::new(num, den, c)
-                .and_then(|t| t.to_state_space())
-                .expect("PID terms are proper")
-        };
+        let gain = |k: f64| StateSpace::gain(DMatrix::from_element(1, 1, k), Domain::Continuous);
+        let ss = |t: TransferFunction| t.to_state_space().expect("PID terms are proper");
         match self {
             Channel::Zero => gain(0.0).into(),
             Channel::Rational(t) => t
@@ -73,11 +75,11 @@ impl Channel {
                 let mut sys = gain(*kp);
                 let join = |a: StateSpace, b: StateSpace| a.parallel(&b).expect("SISO blocks");
                 if *ki != 0.0 {
-                    sys = join(sys, tf(&[*ki], &[1.0, 0.0]));
+                    sys = join(sys, ss(tf_c(&[*ki], &[1.0, 0.0])));
                 }
                 let mut e = 0.0;
                 if *tf_s > 0.0 {
-                    sys = join(sys, tf(&[*kd, 0.0], &[*tf_s, 1.0]));
+                    sys = join(sys, ss(tf_c(&[*kd, 0.0], &[*tf_s, 1.0])));
                 } else {
                     e = *kd;
                 }
@@ -89,45 +91,81 @@ impl Channel {
         }
     }
 
-    fn to_toml(&self, table: &str, out: &mut String) {
+    /// The discrete channel the loop runs at period `dt_s`: Tustin's map of the rational
+    /// part, and for an ideal derivative the backward difference `kd (1 - 1/z)/dt`
+    /// (Tustin would put a pole at `z = -1` that rings at Nyquist).
+    pub fn discretize(&self, dt_s: f64) -> TransferFunction {
+        let disc = |t: TransferFunction| t.tustin(dt_s).expect("finite coefficients");
+        let d = Domain::Discrete { dt_s };
         match self {
-            Channel::Zero => {}
-            Channel::Rational(tf) => {
-                let _ = writeln!(
-                    out,
-                    "\n[{table}]\nnum = {}\nden = {}",
-                    fmt_list(&tf.num),
-                    fmt_list(&tf.den)
-                );
-            }
+            Channel::Zero => TransferFunction::new(&[0.0], &[1.0], d).expect("zero"),
+            Channel::Rational(t) => disc(t.clone()),
             Channel::Pid { kp, ki, kd, tf_s } => {
-                let _ = writeln!(
-                    out,
-                    "\n[{table}]\nkp = {}\nki = {}\nkd = {}\ntf = {}",
-                    fmt_num(*kp),
-                    fmt_num(*ki),
-                    fmt_num(*kd),
-                    fmt_num(*tf_s)
-                );
+                let mut k = TransferFunction::new(&[*kp], &[1.0], d).expect("gain");
+                let add =
+                    |a: TransferFunction, b: TransferFunction| a.add(&b).expect("same domain");
+                if *ki != 0.0 {
+                    k = add(k, disc(tf_c(&[*ki], &[1.0, 0.0])));
+                }
+                if *tf_s > 0.0 {
+                    k = add(k, disc(tf_c(&[*kd, 0.0], &[*tf_s, 1.0])));
+                } else if *kd != 0.0 {
+                    let bd = TransferFunction::new(&[kd / dt_s, -kd / dt_s], &[1.0, 0.0], d)
+                        .expect("finite");
+                    k = add(k, bd);
+                }
+                k
             }
         }
     }
 }
 
-/// Shortest representation that reads back to the same `f64`, always with a decimal
-/// point or exponent so TOML keeps it a float.
-fn fmt_num(v: f64) -> String {
-    let s = format!("{v:?}");
-    if s.contains(['.', 'e', 'E']) || !v.is_finite() {
-        s
-    } else {
-        format!("{s}.0")
+/// The discrete controller the driver runs (the `[discrete]` table).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiscreteController {
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// The command delay the design assumed, in samples (1: applied at the next SYNC).
+    pub delay_samples: u32,
+    /// `K1(z)`.
+    pub k1: TransferFunction,
+    /// `K2(z)`.
+    pub k2: TransferFunction,
+}
+
+impl DiscreteController {
+    /// Period, s.
+    pub fn dt_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// `K = [K1, K2]` as one discrete 1x2 system with inputs `[y, e]`.
+    pub fn realize(&self) -> Result<StateSpace, InterconnectError> {
+        let ss = |t: &TransferFunction| t.to_state_space().expect("checked proper when built");
+        ss(&self.k1).stack_inputs(&ss(&self.k2))
     }
 }
 
-fn fmt_list(v: &[f64]) -> String {
-    let items: Vec<String> = v.iter().map(|x| fmt_num(*x)).collect();
-    format!("[{}]", items.join(", "))
+/// How a tuned controller was made and what it achieved (the `[design]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Design {
+    /// The tunable structure, as given to `--structure`.
+    pub structure: String,
+    /// Seed of the random starts.
+    pub seed: u64,
+    /// Number of starts.
+    pub starts: u32,
+    /// All hard requirements met.
+    pub feasible: bool,
+    /// Designed in continuous time only (`--continuous`).
+    pub continuous: bool,
+    /// Rate of the sampled-data constraints, Hz.
+    pub rate_hz: f64,
+    /// The requirements used.
+    pub requirements: Requirements,
+    /// Achieved peaks by requirement name (and `b_def_n_s_per_m`, `error_unweighted`).
+    pub peaks: BTreeMap<String, f64>,
 }
 
 /// A stiffness controller for a desired stiffness `Zd = zd_ratio * Ks`.
@@ -141,58 +179,108 @@ pub struct Controller {
     pub k1: Channel,
     /// Channel on the measured error `e = tau_d - y`.
     pub k2: Channel,
+    /// How it was designed, for tuned controllers.
+    pub design: Option<Design>,
+    /// The discrete form the driver runs, for tuned controllers.
+    pub discrete: Option<DiscreteController>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ControllerFile {
     name: String,
     zd_ratio: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
     k1: Option<ChannelTable>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     k2: Option<ChannelTable>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    design: Option<Design>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    discrete: Option<DiscreteTable>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ChannelTable {
+    #[serde(skip_serializing_if = "Option::is_none")]
     num: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     den: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     kp: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     ki: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     kd: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     tf: Option<f64>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DiscreteTable {
+    rate_hz: f64,
+    delay_samples: u32,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    k1: Option<TfTable>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    k2: Option<TfTable>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TfTable {
+    num: Vec<f64>,
+    den: Vec<f64>,
+}
+
+/// Checks one `num`/`den` pair and builds the transfer function.
+fn rational(
+    path: &Path,
+    text: &str,
+    table: &str,
+    num: &[f64],
+    den: &[f64],
+    domain: Domain,
+) -> Result<TransferFunction, FileError> {
+    let err = |m: String| FileError::at_key(path, text, table, format!("[{table}]: {m}"));
+    toml_file::check_finite(path, text, "num", num)?;
+    toml_file::check_finite(path, text, "den", den)?;
+    let tf = TransferFunction::new(num, den, domain).map_err(|e| err(e.to_string()))?;
+    if !tf.is_proper() {
+        return Err(err(format!(
+            "improper: numerator degree {} exceeds denominator degree {}; \
+             write a PID table for an ideal derivative",
+            tf.num.len() - 1,
+            tf.order()
+        )));
+    }
+    Ok(tf)
 }
 
 impl ChannelTable {
     fn into_channel(self, path: &Path, text: &str, table: &str) -> Result<Channel, FileError> {
-        let err = |m: String| FileError::at_key(path, text, table, format!("[{table}]: {m}"));
+        let err = |m: &str| FileError::at_key(path, text, table, format!("[{table}]: {m}"));
         let pid = self.kp.is_some() || self.ki.is_some() || self.kd.is_some() || self.tf.is_some();
-        let rational = self.num.is_some() || self.den.is_some();
-        match (rational, pid) {
-            (true, true) => Err(err(
-                "give either num and den, or kp/ki/kd/tf, not both".into()
-            )),
+        let has_tf = self.num.is_some() || self.den.is_some();
+        match (has_tf, pid) {
+            (true, true) => Err(err("give either num and den, or kp/ki/kd/tf, not both")),
             (false, false) => Err(err(
-                "empty: give num and den, or kp/ki/kd (or drop the table for a zero channel)"
-                    .into(),
+                "empty: give num and den, or kp/ki/kd (or drop the table for a zero channel)",
             )),
             (true, false) => {
                 let (Some(num), Some(den)) = (self.num, self.den) else {
-                    return Err(err("a transfer function needs both `num` and `den`".into()));
+                    return Err(err("a transfer function needs both `num` and `den`"));
                 };
-                toml_file::check_finite(path, text, "num", &num)?;
-                toml_file::check_finite(path, text, "den", &den)?;
-                let tf = TransferFunction::new(&num, &den, Domain::Continuous)
-                    .map_err(|e| err(e.to_string()))?;
-                if !tf.is_proper() {
-                    return Err(err(format!(
-                        "improper: numerator degree {} exceeds denominator degree {}; \
-                         write a PID table for an ideal derivative",
-                        tf.num.len() - 1,
-                        tf.order()
-                    )));
-                }
-                Ok(Channel::Rational(tf))
+                Ok(Channel::Rational(rational(
+                    path,
+                    text,
+                    table,
+                    &num,
+                    &den,
+                    Domain::Continuous,
+                )?))
             }
             (false, true) => {
                 let (kp, ki, kd, tf_s) = (
@@ -203,11 +291,11 @@ impl ChannelTable {
                 );
                 for (k, v) in [("kp", kp), ("ki", ki), ("kd", kd), ("tf", tf_s)] {
                     if !v.is_finite() {
-                        return Err(err(format!("`{k}` = {v} is not a finite number")));
+                        return Err(err(&format!("`{k}` = {v} is not a finite number")));
                     }
                 }
                 if tf_s < 0.0 {
-                    return Err(err(format!(
+                    return Err(err(&format!(
                         "`tf` = {tf_s} s must be >= 0 (0: ideal derivative)"
                     )));
                 }
@@ -215,9 +303,68 @@ impl ChannelTable {
             }
         }
     }
+
+    fn from_channel(c: &Channel) -> Option<Self> {
+        match c {
+            Channel::Zero => None,
+            Channel::Rational(t) => Some(Self {
+                num: Some(t.num.clone()),
+                den: Some(t.den.clone()),
+                ..Self::default()
+            }),
+            Channel::Pid { kp, ki, kd, tf_s } => Some(Self {
+                kp: Some(*kp),
+                ki: Some(*ki),
+                kd: Some(*kd),
+                tf: Some(*tf_s),
+                ..Self::default()
+            }),
+        }
+    }
+}
+
+impl DiscreteTable {
+    fn into_controller(self, path: &Path, text: &str) -> Result<DiscreteController, FileError> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return Err(FileError::at_key(
+                path,
+                text,
+                "rate_hz",
+                format!(
+                    "[discrete]: `rate_hz` must be a positive number, got {}",
+                    self.rate_hz
+                ),
+            ));
+        }
+        let domain = Domain::Discrete {
+            dt_s: 1.0 / self.rate_hz,
+        };
+        let channel = |t: Option<TfTable>, name: &str| match t {
+            Some(t) => rational(path, text, name, &t.num, &t.den, domain),
+            None => Ok(TransferFunction::new(&[0.0], &[1.0], domain).expect("zero")),
+        };
+        Ok(DiscreteController {
+            rate_hz: self.rate_hz,
+            delay_samples: self.delay_samples,
+            k1: channel(self.k1, "discrete.k1")?,
+            k2: channel(self.k2, "discrete.k2")?,
+        })
+    }
 }
 
 impl Controller {
+    /// A continuous controller without design or discrete tables.
+    pub fn new(name: impl Into<String>, zd_ratio: f64, k1: Channel, k2: Channel) -> Self {
+        Self {
+            name: name.into(),
+            zd_ratio,
+            k1,
+            k2,
+            design: None,
+            discrete: None,
+        }
+    }
+
     /// Reads a controller file.
     pub fn from_file(path: &Path) -> Result<Self, FileError> {
         let (file, text): (ControllerFile, _) = toml_file::read(path)?;
@@ -232,36 +379,55 @@ impl Controller {
                 ),
             ));
         }
-        let k1 = match file.k1 {
-            Some(t) => t.into_channel(path, &text, "k1")?,
-            None => Channel::Zero,
+        let channel = |t: Option<ChannelTable>, name: &str| match t {
+            Some(t) => t.into_channel(path, &text, name),
+            None => Ok(Channel::Zero),
         };
-        let k2 = match file.k2 {
-            Some(t) => t.into_channel(path, &text, "k2")?,
-            None => Channel::Zero,
-        };
+        let k1 = channel(file.k1, "k1")?;
+        let k2 = channel(file.k2, "k2")?;
         if k1 == Channel::Zero && k2 == Channel::Zero {
             return Err(FileError::new(
                 path,
                 "neither [k1] nor [k2] is given: no controller",
             ));
         }
+        let discrete = file
+            .discrete
+            .map(|d| d.into_controller(path, &text))
+            .transpose()?;
         Ok(Self {
             name: file.name,
             zd_ratio: file.zd_ratio,
             k1,
             k2,
+            design: file.design,
+            discrete,
         })
     }
 
-    /// The file text for this controller (reads back to the same values).
+    /// The file text for this controller (reads back to the same values: floats are
+    /// written in their shortest round-trip form).
     pub fn to_toml(&self) -> String {
-        let mut out = String::new();
-        let _ = writeln!(out, "name = {:?}", self.name);
-        let _ = writeln!(out, "zd_ratio = {}", fmt_num(self.zd_ratio));
-        self.k1.to_toml("k1", &mut out);
-        self.k2.to_toml("k2", &mut out);
-        out
+        let file = ControllerFile {
+            name: self.name.clone(),
+            zd_ratio: self.zd_ratio,
+            k1: ChannelTable::from_channel(&self.k1),
+            k2: ChannelTable::from_channel(&self.k2),
+            design: self.design.clone(),
+            discrete: self.discrete.as_ref().map(|d| DiscreteTable {
+                rate_hz: d.rate_hz,
+                delay_samples: d.delay_samples,
+                k1: Some(TfTable {
+                    num: d.k1.num.clone(),
+                    den: d.k1.den.clone(),
+                }),
+                k2: Some(TfTable {
+                    num: d.k2.num.clone(),
+                    den: d.k2.den.clone(),
+                }),
+            }),
+        };
+        toml::to_string(&file).expect("a controller always serializes")
     }
 
     /// `K = [K1, K2]` as one 1x2 system with inputs `[y, e]`.
@@ -271,6 +437,24 @@ impl Controller {
             proper: k1.proper.stack_inputs(&k2.proper)?,
             e: DMatrix::from_row_slice(1, 2, &[k1.e[(0, 0)], k2.e[(0, 0)]]),
         })
+    }
+
+    /// The discrete controller at `rate_hz`: the file's `[discrete]` table when it is at
+    /// that rate, otherwise the discretization of the continuous channels
+    /// ([`Channel::discretize`]) with a one-sample delay.
+    pub fn discrete_at(&self, rate_hz: f64) -> DiscreteController {
+        if let Some(d) = &self.discrete
+            && d.rate_hz == rate_hz
+        {
+            return d.clone();
+        }
+        let dt = 1.0 / rate_hz;
+        DiscreteController {
+            rate_hz,
+            delay_samples: 1,
+            k1: self.k1.discretize(dt),
+            k2: self.k2.discretize(dt),
+        }
     }
 }
 
@@ -309,21 +493,47 @@ mod tests {
     }
 
     #[test]
+    fn discrete_pid_uses_tustin_and_backward_difference() {
+        let dt = 1e-3;
+        let ch = Channel::Pid {
+            kp: -1000.0,
+            ki: -10.0,
+            kd: -20.0,
+            tf_s: 0.0,
+        };
+        let d = ch.discretize(dt);
+        let z = Complex64::from_polar(1.0, 0.3);
+        let want = -1000.0 - 10.0 * dt / 2.0 * (z + 1.0) / (z - 1.0) - 20.0 * (1.0 - 1.0 / z) / dt;
+        assert!((d.eval(z) - want).norm() < 1e-9 * want.norm());
+    }
+
+    #[test]
     fn round_trip_through_toml() {
-        let c = Controller {
-            name: "test \"quoted\"".into(),
-            zd_ratio: 0.3,
-            k1: Channel::Rational(
-                TransferFunction::new(&[1.5, 2.0], &[1.0, 3.0, 1e9], Domain::Continuous).unwrap(),
-            ),
-            k2: Channel::Pid {
+        let mut c = Controller::new(
+            "test \"quoted\"",
+            0.3,
+            Channel::Rational(tf_c(&[1.5, 2.0], &[1.0, 3.0, 1e9])),
+            Channel::Pid {
                 kp: -1000.0,
                 ki: -10.0,
                 kd: -20.0,
                 tf_s: 0.0,
             },
-        };
+        );
         let p = write("rt.toml", &c.to_toml());
+        assert_eq!(Controller::from_file(&p).unwrap(), c);
+        c.discrete = Some(c.discrete_at(1000.0));
+        c.design = Some(Design {
+            structure: "pid".into(),
+            seed: 7,
+            starts: 4,
+            feasible: true,
+            continuous: false,
+            rate_hz: 1000.0,
+            requirements: Requirements::paper(0.3),
+            peaks: BTreeMap::from([("e".to_string(), 0.01)]),
+        });
+        let p = write("rt2.toml", &c.to_toml());
         assert_eq!(Controller::from_file(&p).unwrap(), c);
     }
 
@@ -361,6 +571,11 @@ mod tests {
                 "syntax.toml",
                 "name = \"x\nzd_ratio = 0.6\n",
                 "syntax.toml:1",
+            ),
+            (
+                "rate.toml",
+                "name = \"x\"\nzd_ratio = 0.6\n[k2]\nkp = 1.0\n[discrete]\nrate_hz = 0.0\ndelay_samples = 1\n",
+                "rate_hz",
             ),
         ];
         for (file, text, needle) in cases {

@@ -12,5 +12,6 @@ pub mod plant;
 pub mod plot;
 pub mod report;
 pub mod requirements;
+pub mod sampled;
 pub mod simulate;
 pub mod toml_file;

@@ -42,6 +42,10 @@ enum Command {
         /// Write the panels of the paper's Fig. 5 as SVG into this directory.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Also check the sampled loop (ZOH plant, discrete controller, one-sample
+        /// delay) at this rate, Hz; default: the rate of the file's [discrete] table.
+        #[arg(long)]
+        rate: Option<f64>,
     },
 }
 
@@ -76,7 +80,13 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             requirements,
             json,
             plot,
+            rate,
         } => {
+            if let Some(r) = rate
+                && !(r.is_finite() && r > 0.0)
+            {
+                anyhow::bail!("--rate {r}: give a loop rate in Hz > 0");
+            }
             let k = Controller::from_file(&controller)?;
             let plant = match plant {
                 Some(p) => SeaPlant::from_file(&p)?,
@@ -93,7 +103,11 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             if let Some(r) = requirements {
                 req.apply_file(&r)?;
             }
-            let a = analyze(&plant, &k, zd, &req, &AnalysisOptions::default())?;
+            let opts = AnalysisOptions {
+                rate_hz: rate,
+                ..AnalysisOptions::default()
+            };
+            let a = analyze(&plant, &k, zd, &req, &opts)?;
             let text = if json {
                 serde_json::to_string_pretty(&a)?
             } else {

@@ -133,6 +133,23 @@ impl Display for Analysis {
                 let _ = writeln!(out, "chirp: not simulated (loop unstable)");
             }
         }
+        if let Some(sm) = &self.sampled {
+            let _ = writeln!(
+                out,
+                "sampled at {} Hz, {}-sample delay: {}, spectral radius {:.6}; DC stiffness {}; \
+                 passivity deficit b_def = {:.3} N s/m at {:.2} Hz (bound min_env_damping = {} N s/m): {}",
+                sm.rate_hz,
+                sm.delay_samples,
+                if sm.stable { "stable" } else { "UNSTABLE" },
+                sm.spectral_radius,
+                sm.dc_stiffness_ratio
+                    .map_or("undefined".to_string(), |z| format!("{z:.4}")),
+                sm.b_def_n_s_per_m,
+                sm.b_def_hz,
+                sm.min_env_damping,
+                if sm.ok { "ok" } else { "FAIL" }
+            );
+        }
         let _ = write!(
             out,
             "verdict: {}",

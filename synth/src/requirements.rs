@@ -157,7 +157,8 @@ pub fn paper_gamma_1(zd_ratio: f64) -> f64 {
 
 /// All requirements with their bounds and bands. Frequencies in Hz as the paper gives
 /// them (`w_e = w_u = 12 pi rad/s = 6 Hz`, `w_n = 40 pi rad/s = 20 Hz`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Requirements {
     /// Bound on the weighted error over `[0, w_e]` (depends on the stiffness).
     pub gamma_1: f64,
@@ -181,6 +182,11 @@ pub struct Requirements {
     /// the rounding of printed coefficients (four digits) on a loop that renders a pure
     /// spring, which is lossless and so sits on the bound at low frequency.
     pub passivity_tol: f64,
+    /// Least damping, N s/m at the handle, that the environment (the hand) must add for
+    /// the sampled loop to stay dissipative: the bound on its passivity deficit `b_def`.
+    /// 0 asks for strict passivity of the sampled loop. Default 1.0, below the damping
+    /// measured for a human finger or hand.
+    pub min_env_damping: f64,
     /// The error weight.
     pub weight_e: ErrorWeight,
 }
@@ -199,6 +205,7 @@ impl Requirements {
             w_u_hz: 6.0,
             w_n_hz: 20.0,
             passivity_tol: 1e-6,
+            min_env_damping: 1.0,
             weight_e: ErrorWeight::default(),
         }
     }
@@ -262,6 +269,17 @@ impl Requirements {
             }
             self.passivity_tol = v;
         }
+        if let Some(v) = f.min_env_damping {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(FileError::at_key(
+                    path,
+                    &text,
+                    "min_env_damping",
+                    format!("`min_env_damping` must be >= 0 N s/m, got {v}"),
+                ));
+            }
+            self.min_env_damping = v;
+        }
         if let Some(w) = f.weight_e {
             check("m", w.m)?;
             check("a", w.a)?;
@@ -285,6 +303,7 @@ struct RequirementsFile {
     w_u_hz: Option<f64>,
     w_n_hz: Option<f64>,
     passivity_tol: Option<f64>,
+    min_env_damping: Option<f64>,
     weight_e: Option<ErrorWeight>,
 }
 

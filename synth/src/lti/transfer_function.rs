@@ -46,6 +46,33 @@ pub(crate) fn polyval(p: &[f64], x: Complex64) -> Complex64 {
         .fold(Complex64::new(0.0, 0.0), |acc, &c| acc * x + c)
 }
 
+/// Product of two polynomials (highest power first).
+pub(crate) fn poly_mul(a: &[f64], b: &[f64]) -> Vec<f64> {
+    if a.is_empty() || b.is_empty() {
+        return Vec::new();
+    }
+    let mut out = vec![0.0; a.len() + b.len() - 1];
+    for (i, x) in a.iter().enumerate() {
+        for (j, y) in b.iter().enumerate() {
+            out[i + j] += x * y;
+        }
+    }
+    out
+}
+
+/// Sum of two polynomials (highest power first), aligned at the constant term.
+pub(crate) fn poly_add(a: &[f64], b: &[f64]) -> Vec<f64> {
+    let n = a.len().max(b.len());
+    let mut out = vec![0.0; n];
+    for (k, v) in a.iter().rev().enumerate() {
+        out[n - 1 - k] += v;
+    }
+    for (k, v) in b.iter().rev().enumerate() {
+        out[n - 1 - k] += v;
+    }
+    out
+}
+
 impl TransferFunction {
     /// Builds `num/den`, removing leading zero coefficients and checking finiteness.
     pub fn new(num: &[f64], den: &[f64], domain: Domain) -> Result<Self, TransferFunctionError> {
@@ -77,6 +104,50 @@ impl TransferFunction {
     /// responses of interconnections go through [`super::FrequencyResponse`]).
     pub fn eval(&self, x: Complex64) -> Complex64 {
         polyval(&self.num, x) / polyval(&self.den, x)
+    }
+
+    /// Sum `self + other` (same domain).
+    pub fn add(&self, other: &TransferFunction) -> Result<TransferFunction, TransferFunctionError> {
+        let num = poly_add(
+            &poly_mul(&self.num, &other.den),
+            &poly_mul(&other.num, &self.den),
+        );
+        let den = poly_mul(&self.den, &other.den);
+        TransferFunction::new(&num, &den, self.domain)
+    }
+
+    /// Tustin's map `s = (2/dt)(z - 1)/(z + 1)` applied to the coefficients: the
+    /// discrete transfer function whose response at `w` is this one's at the warped
+    /// frequency `(2/dt) tan(w dt / 2)`. The result is normalized to a monic denominator.
+    pub fn tustin(&self, dt_s: f64) -> Result<TransferFunction, TransferFunctionError> {
+        let n = self.order().max(self.num.len() - 1);
+        let c = 2.0 / dt_s;
+        // sum_i p_i s^i (z+1)^n  ->  sum_i p_i c^i (z-1)^i (z+1)^(n-i)
+        let map = |p: &[f64]| {
+            let deg = p.len() - 1;
+            let mut out = vec![0.0];
+            for (k, coef) in p.iter().enumerate() {
+                let i = deg - k;
+                let mut term = vec![coef * c.powi(i as i32)];
+                for _ in 0..i {
+                    term = poly_mul(&term, &[1.0, -1.0]);
+                }
+                for _ in 0..(n - i) {
+                    term = poly_mul(&term, &[1.0, 1.0]);
+                }
+                out = poly_add(&out, &term);
+            }
+            out
+        };
+        let num = map(&self.num);
+        let den = map(&self.den);
+        let lead = den
+            .iter()
+            .copied()
+            .find(|v| *v != 0.0)
+            .ok_or(TransferFunctionError::ZeroDenominator)?;
+        let norm = |p: Vec<f64>| p.into_iter().map(|v| v / lead).collect::<Vec<_>>();
+        TransferFunction::new(&norm(num), &norm(den), Domain::Discrete { dt_s })
     }
 
     /// Controllable canonical realization. The result is then balanced, since printed
@@ -160,6 +231,37 @@ mod tests {
             TransferFunction::new(&[1.0], &[0.0], Domain::Continuous),
             Err(TransferFunctionError::ZeroDenominator)
         );
+    }
+
+    #[test]
+    fn tustin_of_coefficients_matches_the_warped_response() {
+        let tf = TransferFunction::new(
+            &[-2180.0, -7.023e6, -1.984e9, -7.179e11],
+            &[1.0, 1444.0, 2.133e6, 4.533e8],
+            Domain::Continuous,
+        )
+        .unwrap();
+        let dt = 1e-3;
+        let d = tf.tustin(dt).unwrap();
+        assert_eq!(d.den[0], 1.0);
+        for w in [1.0, 100.0, 2000.0] {
+            let z = Complex64::from_polar(1.0, w * dt);
+            let wc = 2.0 / dt * (w * dt / 2.0).tan();
+            let want = tf.eval(Complex64::new(0.0, wc));
+            assert!((d.eval(z) - want).norm() < 1e-9 * want.norm(), "w={w}");
+        }
+        // A PI controller: 1 + 1/s has an integrator that maps to a pole at z = 1.
+        let pi = TransferFunction::new(&[1.0, 1.0], &[1.0, 0.0], Domain::Continuous).unwrap();
+        let pd = pi.tustin(0.01).unwrap();
+        assert!(polyval(&pd.den, Complex64::new(1.0, 0.0)).norm() < 1e-14);
+    }
+
+    #[test]
+    fn sum_of_fractions() {
+        let a = TransferFunction::new(&[1.0], &[1.0, 1.0], Domain::Continuous).unwrap();
+        let b = TransferFunction::new(&[2.0, 0.0], &[1.0, 3.0], Domain::Continuous).unwrap();
+        let s = Complex64::new(0.3, 2.0);
+        assert!((a.add(&b).unwrap().eval(s) - (a.eval(s) + b.eval(s))).norm() < 1e-14);
     }
 
     #[test]
