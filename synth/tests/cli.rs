@@ -8,13 +8,22 @@ fn repo() -> PathBuf {
 }
 
 fn sea_synth(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_sea-synth")).current_dir(repo()).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_sea-synth"))
+        .current_dir(repo())
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 #[test]
 fn json_output_has_the_documented_keys() {
     let out = sea_synth(&["analyze", "controllers/paper-hinf-0.6.toml", "--json"]);
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["stable"], true);
     assert_eq!(v["passive"], true);
@@ -41,7 +50,10 @@ fn table_says_where_and_by_how_much_a_requirement_fails() {
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8(out.stdout).unwrap();
     let line = text.lines().find(|l| l.starts_with("passivity")).unwrap();
-    assert!(line.contains("FAIL") && line.contains("exceeds by") && line.contains("Hz"), "{line}");
+    assert!(
+        line.contains("FAIL") && line.contains("exceeds by") && line.contains("Hz"),
+        "{line}"
+    );
     assert!(text.contains("verdict: FAILS"));
 }
 
@@ -50,7 +62,11 @@ fn bad_input_is_one_line_and_exit_2() {
     let dir = std::env::temp_dir().join(format!("sea-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let f = dir.join("typo.toml");
-    std::fs::write(&f, "name = \"x\"\nzd_ratio = 0.6\n[k2]\nkp = -1000.0\nkdd = -20.0\n").unwrap();
+    std::fs::write(
+        &f,
+        "name = \"x\"\nzd_ratio = 0.6\n[k2]\nkp = -1000.0\nkdd = -20.0\n",
+    )
+    .unwrap();
     let out = sea_synth(&["analyze", f.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8(out.stderr).unwrap();
@@ -59,7 +75,12 @@ fn bad_input_is_one_line_and_exit_2() {
     for args in [
         &["analyze", "controllers/does-not-exist.toml"][..],
         &["analyze", "controllers/paper-pid.toml", "--zd", "-1"][..],
-        &["analyze", "controllers/paper-pid.toml", "--requirements", f.to_str().unwrap()][..],
+        &[
+            "analyze",
+            "controllers/paper-pid.toml",
+            "--requirements",
+            f.to_str().unwrap(),
+        ][..],
     ] {
         let out = sea_synth(args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

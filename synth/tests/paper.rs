@@ -15,12 +15,21 @@ use sea_synth::plant::SeaPlant;
 use sea_synth::requirements::{Requirements, SpecKind};
 
 fn controller(file: &str) -> Controller {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../controllers").join(file);
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../controllers")
+        .join(file);
     Controller::from_file(&p).unwrap()
 }
 
 fn run_at(k: &Controller, zd: f64) -> Analysis {
-    analyze(&SeaPlant::default(), k, zd, &Requirements::paper(zd), &AnalysisOptions::default()).unwrap()
+    analyze(
+        &SeaPlant::default(),
+        k,
+        zd,
+        &Requirements::paper(zd),
+        &AnalysisOptions::default(),
+    )
+    .unwrap()
 }
 
 fn run(file: &str) -> Analysis {
@@ -36,15 +45,27 @@ fn spec(a: &Analysis, kind: SpecKind) -> &SpecResult {
 fn hinf_3rd_order_reproduces_section_4_2() {
     let a = run("paper-hinf-0.6.toml");
     assert!(a.stable, "closed loop must be stable");
-    assert!(a.passive, "passive up to the printed rounding: {:?}", a.passivity);
+    assert!(
+        a.passive,
+        "passive up to the printed rounding: {:?}",
+        a.passivity
+    );
     assert!(a.ok, "every bound met:\n{a}");
     // Phase of Zbar within [-90, 90] deg up to the rounding of the printed coefficients.
     assert!(a.passivity.phase_min_deg > -90.05 && a.passivity.phase_max_deg < 90.0);
     assert!((a.passivity.phase_min_deg - -90.012).abs() < 1e-3);
     // The chirp numbers the paper prints: 0.0072 Nm and 16.7 rad/s.
     let c = a.chirp.as_ref().unwrap();
-    assert!((c.max_abs_e - 0.0072).abs() < 0.00005, "max |e| = {}", c.max_abs_e);
-    assert!((c.max_abs_u - 16.7).abs() < 0.05, "max |omega_d| = {}", c.max_abs_u);
+    assert!(
+        (c.max_abs_e - 0.0072).abs() < 0.00005,
+        "max |e| = {}",
+        c.max_abs_e
+    );
+    assert!(
+        (c.max_abs_u - 16.7).abs() < 0.05,
+        "max |omega_d| = {}",
+        c.max_abs_u
+    );
     // Exact peaks against the independent scan (a grid max is a lower bound).
     assert!((a.error_peak_unweighted - 0.007_206_029_0).abs() < 1e-6 * 0.0072);
     assert!(a.error_peak_unweighted >= 0.007_206_029_0);
@@ -76,7 +97,11 @@ fn printed_hinf_pid_is_not_passive_in_this_model() {
     let a = run("paper-hinf-pid-0.6.toml");
     assert!(a.stable);
     assert!(!a.passive);
-    assert!((a.passivity.phase_min_deg - -114.14).abs() < 0.05, "{}", a.passivity.phase_min_deg);
+    assert!(
+        (a.passivity.phase_min_deg - -114.14).abs() < 0.05,
+        "{}",
+        a.passivity.phase_min_deg
+    );
     let p = spec(&a, SpecKind::Passivity);
     assert!(!p.ok && p.peak > 1.0);
     // Its error lies between the PID's and the 3rd-order controller's (Table 2 order).
