@@ -129,10 +129,14 @@ fn write_reference(s: &Setup, path: &str) {
             )
         })
         .collect();
+    let we = &s.req.weight_e;
     let doc = json!({
         "controller": CONTROLLER,
         "zd_ratio": s.controller.zd_ratio,
         "ks_nm_per_rad": s.plant.ks_nm_per_rad,
+        "g1": {"num": s.plant.g1.num, "den": s.plant.g1.den},
+        "weight_e": {"m": we.m, "a": we.a, "wb_hz": we.wb_hz},
+        "spec_order": SpecKind::ALL.map(SpecKind::name),
         "order": s.cl.sys.proper.order(),
         "inputs": ["phi_h", "d", "n"],
         "outputs": ["tau_h", "e", "u"],
