@@ -286,7 +286,7 @@ pub fn analyze(
     let (min_re_over_abs, w_min, phase_min_deg, phase_max_deg, min_re_zbar) =
         passivity_scan(&cl, opts.passivity_grid_points)?;
     let scattering = &specs[0];
-    let passive = stable && dc_stiffness_ratio.is_some_and(|z| z >= 0.0) && scattering.ok;
+    let passive = stable && dc_stiffness_ratio.is_some_and(|z| z >= -1e-9) && scattering.ok;
     let passivity = PassivityReport {
         passive,
         scattering_peak: scattering.peak,

@@ -14,4 +14,6 @@ pub mod report;
 pub mod requirements;
 pub mod sampled;
 pub mod simulate;
+pub mod sweep;
 pub mod toml_file;
+pub mod tune;

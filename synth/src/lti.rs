@@ -16,4 +16,4 @@ pub use freqresp::FrequencyResponse;
 pub use improper::ImproperStateSpace;
 pub use interconnect::InterconnectError;
 pub use state_space::{Domain, StateSpace, StateSpaceError};
-pub use transfer_function::{TransferFunction, TransferFunctionError};
+pub use transfer_function::{TransferFunction, TransferFunctionError, poly_mul};

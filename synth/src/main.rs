@@ -1,14 +1,18 @@
-//! `sea-synth`: analysis (and, later, synthesis) of SEA stiffness controllers.
+//! `sea-synth`: analysis and synthesis of SEA stiffness controllers.
 
-use std::path::PathBuf;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use sea_synth::analysis::{AnalysisOptions, analyze, fig5_curves};
 use sea_synth::controller::Controller;
 use sea_synth::plant::SeaPlant;
 use sea_synth::requirements::Requirements;
+use sea_synth::sweep::{SweepRow, parse_range, sweep};
+use sea_synth::tune::structure::Structure;
+use sea_synth::tune::{Progress, TuneOptions, tune};
 
 #[derive(Parser)]
 #[command(
@@ -21,6 +25,41 @@ struct Cli {
     command: Command,
 }
 
+/// Inputs shared by the commands.
+#[derive(Args)]
+struct Model {
+    /// Plant file (TOML) overriding the paper's Table 1 and G1.
+    #[arg(long)]
+    plant: Option<PathBuf>,
+    /// Requirements file (TOML) overriding the paper's bounds.
+    #[arg(long)]
+    requirements: Option<PathBuf>,
+}
+
+/// Options of the synthesis, shared by `tune` and `sweep`.
+#[derive(Args)]
+struct Synthesis {
+    /// Controller structure: order:N (N = 1..6), ss:N (shared poles), pid, pidf.
+    #[arg(long, default_value = "order:3")]
+    structure: Structure,
+    /// Loop rate of the sampled-data constraints and the [discrete] table, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Design in continuous time only, as the paper did (the sampled loop is reported,
+    /// not constrained).
+    #[arg(long)]
+    continuous: bool,
+    /// Number of random starts.
+    #[arg(long, default_value_t = 8)]
+    starts: usize,
+    /// Seed of the random starts.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// No progress display.
+    #[arg(long)]
+    quiet: bool,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Check a controller against the paper's requirements and reproduce Section 4.2.
@@ -30,12 +69,8 @@ enum Command {
         /// Desired stiffness Zd/Ks to analyse (default: the controller's own).
         #[arg(long)]
         zd: Option<f64>,
-        /// Plant file (TOML) overriding the paper's Table 1 and G1.
-        #[arg(long)]
-        plant: Option<PathBuf>,
-        /// Requirements file (TOML) overriding the paper's bounds.
-        #[arg(long)]
-        requirements: Option<PathBuf>,
+        #[command(flatten)]
+        model: Model,
         /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
@@ -46,6 +81,38 @@ enum Command {
         /// delay) at this rate, Hz; default: the rate of the file's [discrete] table.
         #[arg(long)]
         rate: Option<f64>,
+    },
+    /// Synthesize a fixed-structure controller meeting the requirements.
+    Tune {
+        /// Desired stiffness Zd/Ks.
+        #[arg(long)]
+        zd: f64,
+        /// Bound on the weighted error (soft); without it, tune minimizes it.
+        #[arg(long)]
+        gamma_e: Option<f64>,
+        #[command(flatten)]
+        model: Model,
+        #[command(flatten)]
+        synthesis: Synthesis,
+        /// Write the result even if it fails a hard requirement (marked infeasible).
+        #[arg(long)]
+        allow_infeasible: bool,
+        /// Output controller file.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Tune every stiffness of a range, each warm-started from its neighbour.
+    Sweep {
+        /// Stiffness range START:END:STEP in units of Ks, e.g. 0:1:0.05.
+        #[arg(long)]
+        zd: String,
+        #[command(flatten)]
+        model: Model,
+        #[command(flatten)]
+        synthesis: Synthesis,
+        /// Directory for the controllers, the table and the plot.
+        #[arg(long, default_value = "docs/sweep")]
+        out_dir: PathBuf,
     },
 }
 
@@ -62,13 +129,92 @@ fn main() -> ExitCode {
     }
 }
 
-/// Prints a line to stdout; a closed pipe (`| head`) is not an error.
+/// Prints to stdout; a closed pipe (`| head`) is not an error.
 fn print_stdout(text: &str) -> anyhow::Result<()> {
-    use std::io::Write;
     match writeln!(std::io::stdout().lock(), "{text}") {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         r => Ok(r?),
     }
+}
+
+fn check_positive(what: &str, v: f64) -> anyhow::Result<f64> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        anyhow::bail!("{what} {v}: give a positive number")
+    }
+}
+
+fn check_zd(z: f64) -> anyhow::Result<f64> {
+    if z.is_finite() && z >= 0.0 {
+        Ok(z)
+    } else {
+        anyhow::bail!("--zd {z}: give a stiffness ratio >= 0")
+    }
+}
+
+fn load_model(model: &Model, zd: f64) -> anyhow::Result<(SeaPlant, Requirements)> {
+    let plant = match &model.plant {
+        Some(p) => SeaPlant::from_file(p)?,
+        None => SeaPlant::default(),
+    };
+    let mut req = Requirements::paper(zd);
+    if let Some(r) = &model.requirements {
+        req.apply_file(r)?;
+    }
+    Ok((plant, req))
+}
+
+fn tune_options(s: &Synthesis, zd: f64) -> anyhow::Result<TuneOptions> {
+    if s.starts == 0 {
+        anyhow::bail!("--starts 0: give at least one start");
+    }
+    Ok(TuneOptions {
+        structure: s.structure,
+        zd_ratio: zd,
+        rate_hz: check_positive("--rate", s.rate)?,
+        continuous: s.continuous,
+        starts: s.starts,
+        seed: s.seed,
+        ..TuneOptions::default()
+    })
+}
+
+/// The progress line: rewritten in place on a terminal, one line per start otherwise.
+fn progress_printer(quiet: bool) -> impl Fn(Progress) + Sync {
+    let tty = std::io::stderr().is_terminal();
+    move |p: Progress| {
+        if quiet {
+            return;
+        }
+        let best = p.best_gamma_e.map_or("none feasible yet".to_string(), |g| {
+            format!("best gamma_e {g:.6}")
+        });
+        let line = format!(
+            "tune: start {}/{} done, {best}, worst hard ratio {:.4}, {:.1} s",
+            p.done,
+            p.total,
+            p.best_worst_ratio,
+            p.elapsed.as_secs_f64()
+        );
+        let mut err = std::io::stderr().lock();
+        let _ = if tty {
+            write!(
+                err,
+                "\r{line}\x1b[K{}",
+                if p.done == p.total { "\n" } else { "" }
+            )
+        } else {
+            writeln!(err, "{line}")
+        };
+    }
+}
+
+fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 fn run(cli: Cli) -> anyhow::Result<bool> {
@@ -76,33 +222,17 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::Analyze {
             controller,
             zd,
-            plant,
-            requirements,
+            model,
             json,
             plot,
             rate,
         } => {
-            if let Some(r) = rate
-                && !(r.is_finite() && r > 0.0)
-            {
-                anyhow::bail!("--rate {r}: give a loop rate in Hz > 0");
+            if let Some(r) = rate {
+                check_positive("--rate", r)?;
             }
             let k = Controller::from_file(&controller)?;
-            let plant = match plant {
-                Some(p) => SeaPlant::from_file(&p)?,
-                None => SeaPlant::default(),
-            };
-            let zd = match zd {
-                Some(z) if !(z.is_finite() && z >= 0.0) => {
-                    anyhow::bail!("--zd {z}: give a stiffness ratio >= 0")
-                }
-                Some(z) => z,
-                None => k.zd_ratio,
-            };
-            let mut req = Requirements::paper(zd);
-            if let Some(r) = requirements {
-                req.apply_file(&r)?;
-            }
+            let zd = check_zd(zd.unwrap_or(k.zd_ratio))?;
+            let (plant, req) = load_model(&model, zd)?;
             let opts = AnalysisOptions {
                 rate_hz: rate,
                 ..AnalysisOptions::default()
@@ -123,6 +253,80 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 }
             }
             Ok(a.ok)
+        }
+        Command::Tune {
+            zd,
+            gamma_e,
+            model,
+            synthesis,
+            allow_infeasible,
+            output,
+        } => {
+            let zd = check_zd(zd)?;
+            let (plant, req) = load_model(&model, zd)?;
+            let mut opts = tune_options(&synthesis, zd)?;
+            opts.gamma_e = gamma_e
+                .map(|g| check_positive("--gamma-e", g))
+                .transpose()?;
+            let r = tune(&plant, &req, &opts, &progress_printer(synthesis.quiet))?;
+            print_stdout(&r.analysis.to_string())?;
+            if !r.feasible {
+                eprintln!(
+                    "sea-synth: no {} controller meets the hard requirements at Zd = {zd} Ks: {}",
+                    opts.structure,
+                    r.failures.join("; ")
+                );
+                if !allow_infeasible {
+                    eprintln!(
+                        "sea-synth: not writing {} (use --allow-infeasible to write it marked infeasible)",
+                        output.display()
+                    );
+                    return Ok(false);
+                }
+            }
+            write_file(&output, &r.controller.to_toml())?;
+            eprintln!(
+                "wrote {} (gamma_e {:.6}, unweighted error peak {:.6} Nm/rad, start {} of {}, {:.2} s)",
+                output.display(),
+                r.gamma_e,
+                r.analysis.error_peak_unweighted,
+                r.best_start,
+                opts.starts,
+                r.elapsed.as_secs_f64()
+            );
+            Ok(r.feasible)
+        }
+        Command::Sweep {
+            zd,
+            model,
+            synthesis,
+            out_dir,
+        } => {
+            let zds = parse_range(&zd).map_err(|e| anyhow::anyhow!("--zd {zd}: {e}"))?;
+            let (plant, _) = load_model(&model, 0.0)?;
+            let base = tune_options(&synthesis, 0.0)?;
+            let cases = zds
+                .iter()
+                .map(|&z| load_model(&model, z).map(|(_, r)| (z, r)))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let rows: Vec<SweepRow> = sweep(&plant, &cases, &base, &out_dir, &|row: &SweepRow| {
+                if !synthesis.quiet {
+                    eprintln!(
+                        "sweep: Zd = {:.2} Ks: {} gamma_e {:.5}, error peak {:.5} Nm/rad, {:.2} s",
+                        row.zd_ratio,
+                        if row.feasible {
+                            "feasible,"
+                        } else {
+                            "INFEASIBLE,"
+                        },
+                        row.gamma_e,
+                        row.error_unweighted,
+                        row.seconds
+                    );
+                }
+            })?;
+            print_stdout(&sea_synth::sweep::table_markdown(&rows))?;
+            Ok(rows.iter().all(|r| r.feasible))
         }
     }
 }

@@ -164,7 +164,7 @@ pub fn band_peak_improper(
     }
     let fr = FrequencyResponse::improper(sys);
     let poles = sys.proper.poles();
-    if let Some(p) = axis_pole_in_band(&poles, band) {
+    if let Some(p) = axis_pole_in_band(&poles, band, &|w| fr.sigma_max(w)) {
         return Ok(p);
     }
     let grid = log_grid(band, &poles, opts.grid_points * 16);
@@ -195,11 +195,21 @@ pub fn band_peak_improper(
     })
 }
 
-/// A pole on the imaginary axis within the band (gain unbounded there).
-fn axis_pole_in_band(poles: &[Complex64], band: Band) -> Option<Peak> {
+/// A pole on the imaginary axis within the band where the gain is unbounded. A pole
+/// that the realization carries but the transfer does not (uncontrollable or
+/// unobservable: a pole-zero cancellation, such as `Zbar = Z/s` when `Z(0) = 0`) leaves
+/// the gain bounded near it and is skipped: the gain is sampled at two distances from
+/// the pole and must grow like `1/distance` for the pole to count.
+fn axis_pole_in_band(poles: &[Complex64], band: Band, sigma: &dyn Fn(f64) -> f64) -> Option<Peak> {
     poles
         .iter()
-        .find(|p| p.re.abs() <= 1e-12 * (1.0 + p.norm()) && band.contains(p.im.abs()))
+        .filter(|p| p.re.abs() <= 1e-12 * (1.0 + p.norm()) && band.contains(p.im.abs()))
+        .find(|p| {
+            let w = p.im.abs();
+            let d = 1e-7 * (1.0 + w);
+            let (near, far) = (sigma(w + d), sigma(w + 100.0 * d));
+            !(near.is_finite() && far.is_finite()) || near > 10.0 * far
+        })
         .map(|p| Peak {
             gain: f64::INFINITY,
             w_rad_s: p.im.abs(),
@@ -327,7 +337,7 @@ fn crossings(sys: &StateSpace, gamma: f64, band: Band) -> Vec<f64> {
 fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Peak {
     let fr = FrequencyResponse::new(sys);
     let poles = sys.poles();
-    if let Some(p) = axis_pole_in_band(&poles, band) {
+    if let Some(p) = axis_pole_in_band(&poles, band, &|w| fr.sigma_max(w)) {
         return p;
     }
     let sigma = |w: f64| fr.sigma_max(w);

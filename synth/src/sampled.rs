@@ -22,6 +22,11 @@ use crate::controller::DiscreteController;
 use crate::lti::{Discretization, Domain, FrequencyResponse, InterconnectError, StateSpace};
 use crate::plant::SeaPlant;
 
+/// A passivity deficit below this counts as none, N s/m: 1 mN s/m, a thousandth of the
+/// default margin, is numerical (the rendered spring is lossless, so `Re Zbar` sits at
+/// zero over wide bands), not a physical energy source.
+pub const DAMPING_TOL_N_S_PER_M: f64 = 1e-3;
+
 /// A chain of `n` unit delays, `z^-n`, at period `dt_s`.
 pub fn delay(n: u32, dt_s: f64) -> StateSpace {
     let n = n as usize;
@@ -176,7 +181,7 @@ pub fn analyze_sampled(
         b_def_hz: w_min / (2.0 * PI),
         min_re_over_abs: ratio_min,
         min_env_damping,
-        ok: stable && b_def <= min_env_damping,
+        ok: stable && b_def <= min_env_damping + DAMPING_TOL_N_S_PER_M,
     })
 }
 

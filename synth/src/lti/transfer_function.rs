@@ -47,7 +47,7 @@ pub(crate) fn polyval(p: &[f64], x: Complex64) -> Complex64 {
 }
 
 /// Product of two polynomials (highest power first).
-pub(crate) fn poly_mul(a: &[f64], b: &[f64]) -> Vec<f64> {
+pub fn poly_mul(a: &[f64], b: &[f64]) -> Vec<f64> {
     if a.is_empty() || b.is_empty() {
         return Vec::new();
     }
@@ -98,6 +98,17 @@ impl TransferFunction {
     /// True when the numerator degree does not exceed the denominator degree.
     pub fn is_proper(&self) -> bool {
         self.num.len() <= self.den.len()
+    }
+
+    /// Sign of the DC gain (`G(0)` continuous, `G(1)` discrete): +1, -1, or +1 when it
+    /// is zero or infinite.
+    pub fn dc_sign(&self) -> f64 {
+        let x = match self.domain {
+            Domain::Continuous => Complex64::new(0.0, 0.0),
+            Domain::Discrete { .. } => Complex64::new(1.0, 0.0),
+        };
+        let g = self.eval(x).re;
+        if g.is_finite() && g < 0.0 { -1.0 } else { 1.0 }
     }
 
     /// Value at a point of the complex plane (for tests and spot checks; frequency

@@ -1,0 +1,395 @@
+//! Structured multi-band H-infinity synthesis with guaranteed passivity (paper Sec. 3.3).
+//!
+//! [`tune`] minimizes the weighted error peak `max |W_e T_{phi_h e}|` over `[0, w_e]`
+//! for a fixed controller structure, subject to the hard requirements as constraints:
+//! passivity over the whole axis, the control, disturbance and noise bounds, stability,
+//! and, unless purely continuous, stability and a bounded passivity deficit of the loop
+//! as it runs (ZOH plant, Tustin controller, one-sample delay). Each of several seeded
+//! starts is optimized by the SQP of [`sqp`] on the frequency samples of [`problem`];
+//! the starts run in parallel, and the best is kept by a rule that does not depend on
+//! which finished first, so a seed always gives the same controller.
+
+pub mod problem;
+pub mod rng;
+pub mod sqp;
+pub mod structure;
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use crate::analysis::{Analysis, AnalysisError, AnalysisOptions, analyze};
+use crate::controller::{Controller, Design};
+use crate::plant::SeaPlant;
+use crate::requirements::{Requirements, SpecKind};
+use problem::Problem;
+use rng::SplitMix64;
+use sqp::{SqpOptions, minimize};
+use structure::Structure;
+
+/// Options of [`tune`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TuneOptions {
+    /// The controller structure.
+    pub structure: Structure,
+    /// Desired stiffness `Zd / Ks`.
+    pub zd_ratio: f64,
+    /// The (soft) bound on the weighted error; `None` minimizes it and reports it.
+    pub gamma_e: Option<f64>,
+    /// Loop rate of the sampled-data constraints and of the `[discrete]` table, Hz.
+    pub rate_hz: f64,
+    /// Design in continuous time only (the paper's design); the sampled loop is still
+    /// reported, not constrained.
+    pub continuous: bool,
+    /// Number of random starts.
+    pub starts: usize,
+    /// Seed of the starts.
+    pub seed: u64,
+    /// Worker threads (0: one per available core).
+    pub threads: usize,
+    /// Parameter vectors to start from besides the random ones (a warm start, e.g. the
+    /// neighbouring stiffness of a sweep).
+    pub warm_starts: Vec<Vec<f64>>,
+    /// For `order:N`, first tune a filtered PID and start from it too (continuation in
+    /// the structure: the richer structure then starts from a good basin).
+    pub pidf_warm_start: bool,
+    /// Local optimizer options.
+    pub sqp: SqpOptions,
+}
+
+impl Default for TuneOptions {
+    fn default() -> Self {
+        Self {
+            structure: Structure::Order(3),
+            zd_ratio: 0.6,
+            gamma_e: None,
+            rate_hz: 1000.0,
+            continuous: false,
+            starts: 8,
+            seed: 1,
+            threads: 0,
+            warm_starts: Vec::new(),
+            pidf_warm_start: true,
+            sqp: SqpOptions::default(),
+        }
+    }
+}
+
+/// Errors of the synthesis.
+#[derive(Debug, thiserror::Error)]
+pub enum TuneError {
+    /// No start gave a stable loop to begin from.
+    #[error("no stabilizing start found for {0}: the plant may be unstable; give a warm start")]
+    NoStart(Structure),
+    /// The result could not be analysed.
+    #[error(transparent)]
+    Analysis(#[from] AnalysisError),
+    /// An option is out of range.
+    #[error("{0}")]
+    BadOption(String),
+}
+
+/// Progress of a running synthesis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Starts finished.
+    pub done: usize,
+    /// Starts in all.
+    pub total: usize,
+    /// Best weighted error peak among feasible results so far.
+    pub best_gamma_e: Option<f64>,
+    /// Best worst-case hard-requirement ratio so far (`<= 1` feasible).
+    pub best_worst_ratio: f64,
+    /// Time since the start.
+    pub elapsed: Duration,
+}
+
+/// The outcome of [`tune`].
+#[derive(Debug, Clone)]
+pub struct TuneResult {
+    /// The controller, with `[design]` and `[discrete]` tables.
+    pub controller: Controller,
+    /// Its analysis (with the sampled loop at the design rate).
+    pub analysis: Analysis,
+    /// Every hard requirement met (by the analysis, not the optimizer's own numbers).
+    pub feasible: bool,
+    /// The requirements that failed, with their peaks and bounds.
+    pub failures: Vec<String>,
+    /// The optimizer's parameters of the result.
+    pub theta: Vec<f64>,
+    /// The weighted error peak reached, `max |W_e T_{phi_h e}|` on `[0, w_e]`.
+    pub gamma_e: f64,
+    /// Which start gave it.
+    pub best_start: usize,
+    /// Wall time.
+    pub elapsed: Duration,
+}
+
+struct StartResult {
+    index: usize,
+    theta: Vec<f64>,
+    objective: f64,
+    violation: f64,
+}
+
+/// The start of index `i` (warm starts first, then seeded random ones): denominators
+/// with real poles log-uniform over a decade either side of 1000 rad/s, numerators
+/// drawn with the sign of `G1(0)` so that the error feedback starts out negative, the
+/// whole shrunk toward `K = 0` (stabilizing for the open-loop stable plant) until the
+/// loop is stable.
+pub fn start_point(
+    pr: &Problem,
+    st: Structure,
+    seed: u64,
+    i: usize,
+    sign: f64,
+) -> Option<Vec<f64>> {
+    let mut r = SplitMix64::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let poles: Vec<f64> = (0..st.start_poles())
+        .map(|_| (r.next_f64() * 4.0 - 2.0).exp())
+        .collect();
+    let draws: Vec<f64> = (0..st.dim()).map(|_| sign * r.next_f64()).collect();
+    let mut gain = 1.0;
+    for _ in 0..40 {
+        let th = st.start(&poles, &draws, gain);
+        if pr.is_stable(&th) {
+            return Some(th);
+        }
+        gain *= 0.3;
+    }
+    None
+}
+
+/// Synthesizes a controller for `opts.zd_ratio` on `plant` against `req`, reporting
+/// each finished start to `progress`.
+pub fn tune(
+    plant: &SeaPlant,
+    req: &Requirements,
+    opts: &TuneOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<TuneResult, TuneError> {
+    if !(opts.rate_hz.is_finite() && opts.rate_hz > 0.0) {
+        return Err(TuneError::BadOption(format!(
+            "rate {} Hz must be > 0",
+            opts.rate_hz
+        )));
+    }
+    if opts.starts == 0 && opts.warm_starts.is_empty() {
+        return Err(TuneError::BadOption("give at least one start".into()));
+    }
+    let t0 = Instant::now();
+    let st = opts.structure;
+    let mut warm_starts = opts.warm_starts.clone();
+    if opts.pidf_warm_start && matches!(st, Structure::Order(n) if n >= 2) {
+        let pidf = TuneOptions {
+            structure: Structure::Pidf,
+            starts: opts.starts.clamp(4, 8),
+            warm_starts: Vec::new(),
+            pidf_warm_start: false,
+            ..opts.clone()
+        };
+        if let Ok(r) = tune(plant, req, &pidf, &|_| {})
+            && r.feasible
+            && let crate::controller::Channel::Pid { kp, ki, kd, tf_s } = r.controller.k2
+            && let Some(th) = st.embed_pidf(kp, ki, kd, tf_s)
+        {
+            warm_starts.push(th);
+        }
+    }
+    let opts = &TuneOptions {
+        warm_starts,
+        ..opts.clone()
+    };
+    let rate = (!opts.continuous).then_some(opts.rate_hz);
+    let pr = Problem::new(st, plant, opts.zd_ratio, req, rate);
+    let sign = plant.g1.dc_sign();
+    let total = opts.warm_starts.len() + opts.starts;
+    let threads = match opts.threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    }
+    .min(total);
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel::<StartResult>();
+    let mut results: Vec<StartResult> = Vec::with_capacity(total);
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            let tx = tx.clone();
+            let (pr, next) = (&pr, &next);
+            scope.spawn(move || {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= total {
+                        break;
+                    }
+                    let th0 = if i < opts.warm_starts.len() {
+                        Some(opts.warm_starts[i].clone())
+                            .filter(|t| t.len() == st.dim() && pr.is_stable(t))
+                    } else {
+                        start_point(pr, st, opts.seed, i - opts.warm_starts.len(), sign)
+                    };
+                    let res = th0.and_then(|t| minimize(pr, t, &opts.sqp));
+                    let r = match res {
+                        Some(r) => StartResult {
+                            index: i,
+                            objective: r.eval.objective * pr.objective_scale,
+                            violation: r.eval.violation,
+                            theta: r.theta,
+                        },
+                        None => StartResult {
+                            index: i,
+                            theta: Vec::new(),
+                            objective: f64::INFINITY,
+                            violation: f64::INFINITY,
+                        },
+                    };
+                    if tx.send(r).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        for r in rx {
+            if std::env::var_os("SEA_TUNE_DEBUG").is_some() {
+                eprintln!(
+                    "start {} ({}): objective {:.6} violation {:.3e}",
+                    r.index, st, r.objective, r.violation
+                );
+            }
+            results.push(r);
+            let feasible = results.iter().filter(|r| r.violation <= sqp::VIOLATION_TOL);
+            let best_gamma_e = feasible.map(|r| r.objective).reduce(f64::min);
+            let best_worst_ratio = results
+                .iter()
+                .map(|r| 1.0 + r.violation)
+                .fold(f64::INFINITY, f64::min);
+            progress(Progress {
+                done: results.len(),
+                total,
+                best_gamma_e,
+                best_worst_ratio,
+                elapsed: t0.elapsed(),
+            });
+        }
+    });
+    // Best: feasible with the least objective, else the least violation; ties by index.
+    results.sort_by_key(|r| r.index);
+    let best = results
+        .iter()
+        .filter(|r| !r.theta.is_empty())
+        .min_by(|a, b| {
+            let fa = a.violation <= sqp::VIOLATION_TOL;
+            let fb = b.violation <= sqp::VIOLATION_TOL;
+            fb.cmp(&fa)
+                .then(if fa {
+                    a.objective.total_cmp(&b.objective)
+                } else {
+                    a.violation.total_cmp(&b.violation)
+                })
+                .then(a.index.cmp(&b.index))
+        })
+        .ok_or(TuneError::NoStart(st))?;
+    finish(plant, req, opts, best.theta.clone(), best.index, t0)
+}
+
+/// Builds the controller file of a result and checks it independently of the optimizer.
+fn finish(
+    plant: &SeaPlant,
+    req: &Requirements,
+    opts: &TuneOptions,
+    theta: Vec<f64>,
+    best_start: usize,
+    t0: Instant,
+) -> Result<TuneResult, TuneError> {
+    let st = opts.structure;
+    let name = format!("tuned {st}, Zd = {} Ks", opts.zd_ratio);
+    let mut k = st.controller(&theta, &name, opts.zd_ratio);
+    k.discrete = Some(k.discrete_at(opts.rate_hz));
+    // The error bound the result is checked against: the one asked for, or the one
+    // reached (rounded up in the fourth digit, so the written file re-analyses as met).
+    let mut used = req.clone();
+    let aopts = AnalysisOptions {
+        rate_hz: Some(opts.rate_hz),
+        ..AnalysisOptions::default()
+    };
+    let probe = analyze(plant, &k, opts.zd_ratio, &used, &aopts)?;
+    let reached = probe
+        .specs
+        .iter()
+        .find(|s| s.name == SpecKind::E)
+        .map_or(f64::NAN, |s| s.peak);
+    used.gamma_1 = match opts.gamma_e {
+        Some(g) => g,
+        None => round_up(reached),
+    };
+    let analysis = analyze(plant, &k, opts.zd_ratio, &used, &aopts)?;
+    let mut failures = Vec::new();
+    for s in &analysis.specs {
+        if s.name != SpecKind::E && !s.ok {
+            failures.push(format!(
+                "{} peak {:.6} > bound {}",
+                s.name.name(),
+                s.peak,
+                s.bound.unwrap_or(f64::NAN)
+            ));
+        }
+    }
+    if !analysis.stable {
+        failures.push("closed loop unstable".into());
+    }
+    if let Some(sm) = &analysis.sampled
+        && !opts.continuous
+        && !sm.ok
+    {
+        failures.push(format!(
+            "sampled loop at {} Hz: {}b_def {:.3} N s/m > {} N s/m",
+            sm.rate_hz,
+            if sm.stable { "" } else { "unstable; " },
+            sm.b_def_n_s_per_m,
+            sm.min_env_damping
+        ));
+    }
+    let feasible = failures.is_empty();
+    let mut peaks: BTreeMap<String, f64> = analysis
+        .specs
+        .iter()
+        .filter(|s| s.peak.is_finite())
+        .map(|s| (s.name.name().to_string(), s.peak))
+        .collect();
+    peaks.insert("error_unweighted".into(), analysis.error_peak_unweighted);
+    if let Some(sm) = &analysis.sampled {
+        peaks.insert("b_def_n_s_per_m".into(), sm.b_def_n_s_per_m);
+    }
+    k.design = Some(Design {
+        structure: st.to_string(),
+        seed: opts.seed,
+        starts: opts.starts as u32,
+        feasible,
+        continuous: opts.continuous,
+        rate_hz: opts.rate_hz,
+        requirements: used,
+        peaks,
+    });
+    Ok(TuneResult {
+        controller: k,
+        analysis,
+        feasible,
+        failures,
+        theta,
+        gamma_e: reached,
+        best_start,
+        elapsed: t0.elapsed(),
+    })
+}
+
+/// Rounds up to four significant digits.
+fn round_up(v: f64) -> f64 {
+    if !(v.is_finite() && v > 0.0) {
+        return v;
+    }
+    let e = v.log10().floor() - 3.0;
+    let scale = 10f64.powf(e);
+    (v / scale).ceil() * scale
+}

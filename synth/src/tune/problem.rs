@@ -1,0 +1,648 @@
+//! The synthesis problem as a semi-infinite program over frequency: the requirements of
+//! Section 3 evaluated at frequencies, with their exact gradients in the parameters.
+//!
+//! At a frequency `w` every requirement is a function of the plant's response `P(j w)`
+//! (fixed) and the controller's `K(j w)` (tuned). With the generalized plant of
+//! [`crate::closed_loop`] and `K` a 1x2 row, the loop transfer from input `i` to output
+//! `o` is `T = P_oi + P_ou M (K P_yi)`, `M = (1 - K P_yu)^-1`, and its derivative is
+//! `dT = P_ou M (dK r)`, `r = P_yi + P_yu M (K P_yi)`: the Clarke gradient of `|T(j w0)|`
+//! at an active peak `w0` used by Apkarian & Noll. Peaks are found on a fixed grid
+//! (evaluated from precomputed `P(j w)`), refined to the exact local maxima, and checked
+//! against the Hamiltonian peak of the closed loop so that no peak between grid points
+//! is missed.
+
+use std::f64::consts::PI;
+
+use num_complex::Complex64;
+
+use crate::analysis::{log_grid_rad_s, spec_transfer};
+use crate::closed_loop::{ClosedLoop, Input, Output, generalized_plant};
+use crate::lti::{Discretization, FrequencyResponse};
+use crate::norms::{Band, PeakOptions, band_peak};
+use crate::plant::SeaPlant;
+use crate::requirements::{Requirements, SpecKind};
+use crate::sampled::{SampledLoop, delay};
+use crate::tune::structure::{KEval, Point, Structure};
+
+/// Lowest frequency of the grids, Hz: bands that start at 0 start here. The gains are
+/// flat below the slowest dynamics (0.038 Hz, G1's pole at 0.2394 rad/s), so the
+/// difference from w = 0 is of order (w / 0.2394)^2 ~ 1e-9, and an integrator in `K`
+/// stays finite to evaluate.
+const LOWEST_HZ: f64 = 1e-6;
+
+/// Damping below which a negative rendered damping is taken as zero by the optimizer,
+/// N s/m at the handle. A loop that renders a spring is lossless at its ends (`Re Zbar`
+/// decays like `1/w^2` at high frequency), where a deficit of this size has no gradient
+/// to remove and no physical weight: 1e-4 N s/m is 1e-4 of the default margin, and
+/// changes `|S|` by about 1e-8, within the analysis' `passivity_tol`.
+pub const PASSIVITY_SLACK_N_S_PER_M: f64 = 1e-4;
+
+/// Relative margin by which the optimizer tightens each gain bound, so that a solution
+/// accepted within the merit's tolerance ([`crate::tune::sqp`]) still meets the bound
+/// itself.
+pub const BOUND_MARGIN: f64 = 1e-3;
+
+/// The slowest decay rate the optimizer keeps the loop to, rad/s (a time constant of
+/// 1000 s): a margin from the imaginary axis, not a performance requirement.
+pub const STABILITY_MARGIN_RAD_S: f64 = 0.1;
+
+/// What a group of samples measures.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Target {
+    /// The objective: `|W_e T_{phi e}| / scale` on `[0, w_e]` (to be minimized).
+    Objective,
+    /// A gain bound, normalized: `|T| / bound - 1 <= 0`.
+    Gain(SpecKind, f64),
+    /// Continuous passivity: `-Re Zbar / r^2 <= 0`, N s/m.
+    Passivity,
+    /// Sampled passivity deficit: `-Re Zbar_d / r^2 - limit <= 0`, N s/m.
+    SampledPassivity(f64),
+    /// Stability: the slowest closed-loop decay rate, `max Re p + margin <= 0`, rad/s.
+    Stability,
+}
+
+impl Target {
+    /// Short name, for reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Target::Objective => "e",
+            Target::Gain(k, _) => k.name(),
+            Target::Passivity => "passivity",
+            Target::SampledPassivity(_) => "b_def",
+            Target::Stability => "stability",
+        }
+    }
+}
+
+/// The plant side of the loop at one frequency.
+#[derive(Debug, Clone)]
+struct PlantPoint {
+    w: f64,
+    /// `P(j w)`, outputs `[tau_h, e, u, y, e_m]` x inputs `[phi_h, d, n, u]`.
+    p: [[Complex64; 4]; 5],
+    /// `W_e(j w)` (1 where unused).
+    we: Complex64,
+    at: Point,
+}
+
+/// One evaluated sample: a target at a frequency, its value and gradient.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// Index of the target in [`Problem::targets`].
+    pub target: usize,
+    /// Frequency, rad/s.
+    pub w: f64,
+    /// Value (objective, or constraint `<= 0`).
+    pub value: f64,
+    /// Gradient in the parameters.
+    pub grad: Vec<f64>,
+}
+
+/// The problem evaluated at a parameter vector.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// The objective's peak (scaled).
+    pub objective: f64,
+    /// Largest constraint value (`<= 0` when feasible).
+    pub violation: f64,
+    /// Largest constraint value per target (the objective's entry is its peak).
+    pub per_target: Vec<f64>,
+    /// The active and near-active samples.
+    pub samples: Vec<Sample>,
+}
+
+struct Group {
+    target: Target,
+    grid: Vec<PlantPoint>,
+    sampled: bool,
+}
+
+/// The synthesis problem for one stiffness.
+pub struct Problem {
+    /// The structure being tuned.
+    pub structure: Structure,
+    plant: SeaPlant,
+    zd_ratio: f64,
+    req: Requirements,
+    /// The objective is divided by this (the paper's gamma_1 for the stiffness).
+    pub objective_scale: f64,
+    /// Sampled-loop rate, when the sampled constraints are on.
+    pub rate_hz: Option<f64>,
+    cont: FrequencyResponse,
+    disc: Option<(FrequencyResponse, f64)>,
+    we: FrequencyResponse,
+    groups: Vec<Group>,
+    r2: f64,
+}
+
+impl std::fmt::Debug for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Problem")
+            .field("structure", &self.structure)
+            .field("zd_ratio", &self.zd_ratio)
+            .field("rate_hz", &self.rate_hz)
+            .finish_non_exhaustive()
+    }
+}
+
+fn matrix_point(fr: &FrequencyResponse, w: f64) -> [[Complex64; 4]; 5] {
+    let m = fr.at(w);
+    let mut p = [[Complex64::new(0.0, 0.0); 4]; 5];
+    for (o, row) in p.iter_mut().enumerate() {
+        for (i, v) in row.iter_mut().enumerate() {
+            *v = m[(o, i)];
+        }
+    }
+    p
+}
+
+/// `T` from input `i` to output `o` and its parameter gradient (see the module docs).
+fn loop_transfer(
+    p: &[[Complex64; 4]; 5],
+    k: &KEval,
+    i: usize,
+    o: usize,
+) -> (Complex64, Vec<Complex64>) {
+    const U: usize = 3;
+    let pyu = [p[3][U], p[4][U]];
+    let pyi = [p[3][i], p[4][i]];
+    let m = 1.0 / (1.0 - (k.k[0] * pyu[0] + k.k[1] * pyu[1]));
+    let kyi = k.k[0] * pyi[0] + k.k[1] * pyi[1];
+    let t = p[o][i] + p[o][U] * m * kyi;
+    let r = [pyi[0] + pyu[0] * m * kyi, pyi[1] + pyu[1] * m * kyi];
+    let f = p[o][U] * m;
+    let dt =
+        k.dk.iter()
+            .map(|d| f * (d[0] * r[0] + d[1] * r[1]))
+            .collect();
+    (t, dt)
+}
+
+fn io(kind: SpecKind) -> (usize, usize) {
+    match kind {
+        SpecKind::E | SpecKind::Passivity => (Input::PhiH as usize, Output::E as usize),
+        SpecKind::U => (Input::PhiH as usize, Output::U as usize),
+        SpecKind::D => (Input::D as usize, Output::TauH as usize),
+        SpecKind::Du => (Input::D as usize, Output::U as usize),
+        SpecKind::N => (Input::N as usize, Output::TauH as usize),
+        SpecKind::Nu => (Input::N as usize, Output::U as usize),
+    }
+}
+
+impl Problem {
+    /// Sets up the problem. `rate_hz = None` is the purely continuous design.
+    pub fn new(
+        structure: Structure,
+        plant: &SeaPlant,
+        zd_ratio: f64,
+        req: &Requirements,
+        rate_hz: Option<f64>,
+    ) -> Self {
+        let cont = FrequencyResponse::new(&generalized_plant(plant, zd_ratio));
+        let we = FrequencyResponse::new(&req.weight_e.state_space());
+        let disc = rate_hz.map(|rate| {
+            let dt = 1.0 / rate;
+            let g1 = plant
+                .g1_state_space()
+                .discretize(dt, Discretization::Zoh)
+                .expect("G1 is continuous");
+            let path = delay(1, dt).series(&g1).expect("SISO");
+            let p =
+                crate::closed_loop::generalized_plant_with(&path, plant.ks_nm_per_rad, zd_ratio);
+            (FrequencyResponse::new(&p), dt)
+        });
+        let mut pr = Self {
+            structure,
+            plant: plant.clone(),
+            zd_ratio,
+            req: req.clone(),
+            objective_scale: crate::requirements::paper_gamma_1(zd_ratio),
+            rate_hz,
+            cont,
+            disc,
+            we,
+            groups: Vec::new(),
+            r2: plant.winch_radius_m * plant.winch_radius_m,
+        };
+        let mut groups = Vec::new();
+        let mut add = |target: Target, lo_hz: f64, hi_hz: f64, n: usize, sampled: bool| {
+            let grid = log_grid_rad_s(lo_hz, hi_hz, n)
+                .into_iter()
+                .map(|w| pr.plant_point(w, sampled))
+                .collect();
+            groups.push(Group {
+                target,
+                grid,
+                sampled,
+            });
+        };
+        add(Target::Objective, LOWEST_HZ, req.w_e_hz, 140, false);
+        for spec in req.specs() {
+            let Some(bound) = spec.bound else { continue };
+            let lo = spec.band.lo_rad_s / (2.0 * PI);
+            let hi = if spec.band.hi_rad_s.is_finite() {
+                spec.band.hi_rad_s / (2.0 * PI)
+            } else {
+                1e5
+            };
+            match spec.kind {
+                SpecKind::Passivity => add(Target::Passivity, LOWEST_HZ, 1e5, 440, false),
+                SpecKind::E => {}
+                kind => add(
+                    Target::Gain(kind, bound),
+                    lo.max(LOWEST_HZ),
+                    hi,
+                    if hi <= 10.0 { 120 } else { 300 },
+                    false,
+                ),
+            }
+        }
+        if let Some(rate) = rate_hz {
+            add(
+                Target::SampledPassivity(req.min_env_damping),
+                1e-3,
+                rate / 2.0 * 0.9999,
+                400,
+                true,
+            );
+        }
+        pr.groups = groups;
+        pr
+    }
+
+    /// The targets, in the order of [`Evaluation::per_target`].
+    pub fn targets(&self) -> Vec<Target> {
+        let mut t: Vec<Target> = self.groups.iter().map(|g| g.target).collect();
+        t.push(Target::Stability);
+        t
+    }
+
+    fn plant_point(&self, w: f64, sampled: bool) -> PlantPoint {
+        if sampled {
+            let (fr, dt) = self.disc.as_ref().expect("sampled group only with a rate");
+            PlantPoint {
+                w,
+                p: matrix_point(fr, w),
+                we: Complex64::new(1.0, 0.0),
+                at: Point::Sampled {
+                    z: Complex64::from_polar(1.0, w * dt),
+                    dt_s: *dt,
+                },
+            }
+        } else {
+            PlantPoint {
+                w,
+                p: matrix_point(&self.cont, w),
+                we: self.we.siso(w),
+                at: Point::Continuous(Complex64::new(0.0, w)),
+            }
+        }
+    }
+
+    /// Value (and gradient when `grad`) of `target` at one plant point.
+    fn value(&self, target: Target, pp: &PlantPoint, theta: &[f64], grad: bool) -> (f64, Vec<f64>) {
+        let k = self.structure.eval_with(theta, pp.at, grad);
+        let mag = |t: Complex64, dt: Vec<Complex64>, scale: f64| {
+            let a = t.norm();
+            let g = if grad && a > 0.0 {
+                dt.iter().map(|d| (t.conj() * d).re / a / scale).collect()
+            } else {
+                Vec::new()
+            };
+            (a / scale, g)
+        };
+        match target {
+            Target::Objective => {
+                let (i, o) = io(SpecKind::E);
+                let (t, dt) = loop_transfer(&pp.p, &k, i, o);
+                let dt = dt.into_iter().map(|d| d * pp.we).collect();
+                mag(t * pp.we, dt, self.objective_scale)
+            }
+            Target::Gain(kind, bound) => {
+                let (i, o) = io(kind);
+                let (t, dt) = loop_transfer(&pp.p, &k, i, o);
+                let (v, g) = mag(t, dt, bound * (1.0 - BOUND_MARGIN));
+                (v - 1.0, g)
+            }
+            Target::Stability => unreachable!("stability is not evaluated at a frequency"),
+            Target::Passivity | Target::SampledPassivity(_) => {
+                // Z = -T_{phi tau}, Zbar = Z / (j w); the deficit -Re Zbar / r^2 in N s/m,
+                // less the allowed limit and slack, per unit of the limit (or of 1 mN s/m
+                // for strict passivity), through asinh: the sign (feasibility) is kept,
+                // values near the bound stay linear, and the deficits of 1e4 N s/m that a
+                // random start renders at low frequency do not swamp the model.
+                let limit = match target {
+                    Target::SampledPassivity(l) => l * (1.0 - BOUND_MARGIN),
+                    _ => 0.0,
+                };
+                let unit = limit.max(1e-3);
+                let (t, dt) = loop_transfer(&pp.p, &k, Input::PhiH as usize, Output::TauH as usize);
+                let jw = Complex64::new(0.0, pp.w);
+                let x = ((t / jw).re / self.r2 - limit - PASSIVITY_SLACK_N_S_PER_M) / unit;
+                let v = x.asinh();
+                let g = if grad {
+                    let dv = 1.0 / (1.0 + x * x).sqrt();
+                    dt.iter()
+                        .map(|d| (d / jw).re / self.r2 / unit * dv)
+                        .collect()
+                } else {
+                    Vec::new()
+                };
+                (v, g)
+            }
+        }
+    }
+
+    /// Decay rate of the slowest closed-loop mode, rad/s: the largest real part of the
+    /// continuous loop's poles and, when the sampled constraints are on, `ln |z| / dt`
+    /// of the sampled loop's largest pole; negative when stable. `None` when the
+    /// parameters do not give a loop.
+    pub fn slowest_decay(&self, theta: &[f64]) -> Option<f64> {
+        if theta.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let k = self.structure.controller(theta, "candidate", self.zd_ratio);
+        let cl = ClosedLoop::with_zd(&self.plant, &k, self.zd_ratio).ok()?;
+        let mut a = cl
+            .poles()
+            .iter()
+            .map(|p| p.re)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if let Some(rate) = self.rate_hz {
+            let sl = SampledLoop::new(&self.plant, &k.discrete_at(rate), self.zd_ratio).ok()?;
+            a = a.max(sl.sys.spectral_abscissa().ln() * rate);
+        }
+        a.is_finite().then_some(a)
+    }
+
+    /// Loop stability, continuous and (when on) sampled.
+    pub fn is_stable(&self, theta: &[f64]) -> bool {
+        self.slowest_decay(theta).is_some_and(|a| a < 0.0)
+    }
+
+    /// The stability target's value and its gradient by forward differences (the
+    /// spectral abscissa has no cheap closed-form gradient through a transfer-function
+    /// parameterization; `p + 1` eigenvalue problems of order ~10 cost well under 1 ms).
+    fn stability_sample(&self, theta: &[f64], decay: f64) -> Sample {
+        let value = decay + STABILITY_MARGIN_RAD_S;
+        let grad = (0..theta.len())
+            .map(|j| {
+                let h = 1e-7 * (1.0 + theta[j].abs());
+                let mut t = theta.to_vec();
+                t[j] += h;
+                let a = self.slowest_decay(&t).unwrap_or(decay + 1.0);
+                (a - decay) / h
+            })
+            .collect();
+        Sample {
+            target: self.groups.len(),
+            w: f64::NAN,
+            value,
+            grad,
+        }
+    }
+
+    /// Evaluates all targets: `None` when the loop is unstable. With `exact`, the grid's
+    /// peaks are checked against the Hamiltonian peaks of the closed loop.
+    pub fn evaluate(&self, theta: &[f64], exact: bool) -> Option<Evaluation> {
+        let decay = self.slowest_decay(theta)?;
+        if decay >= 0.0 {
+            return None;
+        }
+        let mut samples = Vec::new();
+        let mut per_target = Vec::new();
+        for (gi, g) in self.groups.iter().enumerate() {
+            let vals: Vec<f64> = g
+                .grid
+                .iter()
+                .map(|pp| self.value(g.target, pp, theta, false).0)
+                .collect();
+            let n = vals.len();
+            // Local maxima of the grid (edges included), refined by golden section.
+            let mut peaks: Vec<(f64, f64)> = Vec::new();
+            for i in 0..n {
+                let left = i == 0 || vals[i] >= vals[i - 1];
+                let right = i == n - 1 || vals[i] >= vals[i + 1];
+                if left && right {
+                    let (a, b) = (g.grid[i.saturating_sub(1)].w, g.grid[(i + 1).min(n - 1)].w);
+                    let f = |w: f64| {
+                        self.value(g.target, &self.plant_point(w, g.sampled), theta, false)
+                            .0
+                    };
+                    let (w, v) = if i == 0 || i == n - 1 {
+                        (g.grid[i].w, vals[i])
+                    } else {
+                        golden_max(&f, a, b, 20)
+                    };
+                    let (w, v) = if v >= vals[i] {
+                        (w, v)
+                    } else {
+                        (g.grid[i].w, vals[i])
+                    };
+                    peaks.push((w, v));
+                }
+            }
+            // The exact peak, from the Hamiltonian, guards against one between grid points.
+            if exact && let Some((w, v)) = self.exact_peak(g.target, theta) {
+                let best = peaks.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+                if v > best + 1e-7 * best.abs().max(1e-12) {
+                    peaks.push((w, v));
+                }
+            }
+            peaks.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let top = peaks.first().map(|p| p.1).unwrap_or(f64::NEG_INFINITY);
+            per_target.push(top);
+            let keep = |v: f64| match g.target {
+                Target::Objective => v >= 0.5 * top,
+                _ => v >= top - 0.5 * top.abs().max(0.05),
+            };
+            for &(w, v) in peaks.iter().filter(|p| keep(p.1)).take(6) {
+                let (value, grad) =
+                    self.value(g.target, &self.plant_point(w, g.sampled), theta, true);
+                debug_assert!(
+                    (value - v).abs() <= 1e-9 * (1.0 + v.abs()),
+                    "{} at {w}: {value} vs {v}",
+                    g.target.name()
+                );
+                samples.push(Sample {
+                    target: gi,
+                    w,
+                    value,
+                    grad,
+                });
+            }
+        }
+        // Stability enters the model once the slowest mode is within 10 rad/s of the
+        // axis, so that steps steer away from the boundary instead of being rejected.
+        per_target.push(decay + STABILITY_MARGIN_RAD_S);
+        if decay + STABILITY_MARGIN_RAD_S > -10.0 {
+            samples.push(self.stability_sample(theta, decay));
+        }
+        let objective = per_target[0];
+        let violation = per_target[1..]
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        Some(Evaluation {
+            objective,
+            violation,
+            per_target,
+            samples,
+        })
+    }
+
+    /// The given samples' targets and frequencies re-evaluated at `theta`.
+    pub fn resample(&self, theta: &[f64], samples: &[Sample]) -> Vec<Sample> {
+        samples
+            .iter()
+            .map(|s| {
+                if s.target == self.groups.len() {
+                    let decay = self.slowest_decay(theta).unwrap_or(1.0);
+                    return self.stability_sample(theta, decay);
+                }
+                let g = &self.groups[s.target];
+                let (value, grad) =
+                    self.value(g.target, &self.plant_point(s.w, g.sampled), theta, true);
+                Sample {
+                    target: s.target,
+                    w: s.w,
+                    value,
+                    grad,
+                }
+            })
+            .collect()
+    }
+
+    /// The Hamiltonian peak of a gain target over its band (value in the target's units),
+    /// for proper loops.
+    fn exact_peak(&self, target: Target, theta: &[f64]) -> Option<(f64, f64)> {
+        let (kind, scale, offset) = match target {
+            Target::Objective => (SpecKind::E, self.objective_scale, 0.0),
+            Target::Gain(kind, bound) => (kind, bound, 1.0),
+            _ => return None,
+        };
+        let band = self.req.specs().into_iter().find(|s| s.kind == kind)?.band;
+        let k = self.structure.controller(theta, "candidate", self.zd_ratio);
+        let cl = ClosedLoop::with_zd(&self.plant, &k, self.zd_ratio).ok()?;
+        let sys = spec_transfer(&cl, &self.req, kind).ok()?;
+        if !sys.is_proper() {
+            return None;
+        }
+        // Keep to the part of the band the grid covers.
+        let band = Band {
+            lo_rad_s: band.lo_rad_s.max(2.0 * PI * LOWEST_HZ),
+            hi_rad_s: band.hi_rad_s,
+        };
+        let opts = PeakOptions {
+            rel_tol: 1e-9,
+            ..PeakOptions::default()
+        };
+        let p = band_peak(&sys.proper, band, &opts).ok()?;
+        if !p.w_rad_s.is_finite() {
+            return None;
+        }
+        Some((p.w_rad_s, p.gain / scale - offset))
+    }
+}
+
+/// Golden-section search for a maximum of `f` on `[a, b]`.
+fn golden_max(f: &dyn Fn(f64) -> f64, mut a: f64, mut b: f64, iters: usize) -> (f64, f64) {
+    const G: f64 = 0.618_033_988_749_894_9;
+    let mut c = b - G * (b - a);
+    let mut d = a + G * (b - a);
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..iters {
+        if fc > fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - G * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + G * (b - a);
+            fd = f(d);
+        }
+    }
+    if fc > fd { (c, fc) } else { (d, fd) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gradients_match_finite_differences_for_every_target() {
+        let st = Structure::Order(2);
+        let plant = SeaPlant::default();
+        let req = Requirements::paper(0.6);
+        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0));
+        let mut r = crate::tune::rng::SplitMix64::new(5);
+        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
+        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
+        let th = st.start(&poles, &draws, 0.01);
+        assert!(pr.is_stable(&th));
+        for g in &pr.groups {
+            for w in [3.0, 60.0, 700.0] {
+                let pp = pr.plant_point(w, g.sampled);
+                let (_, grad) = pr.value(g.target, &pp, &th, true);
+                for j in 0..st.dim() {
+                    let h = 1e-6;
+                    let (mut tp, mut tm) = (th.clone(), th.clone());
+                    tp[j] += h;
+                    tm[j] -= h;
+                    let fd = (pr.value(g.target, &pp, &tp, false).0
+                        - pr.value(g.target, &pp, &tm, false).0)
+                        / (2.0 * h);
+                    assert!(
+                        (fd - grad[j]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                        "{} w={w} j={j}: {fd} vs {}",
+                        g.target.name(),
+                        grad[j]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn frequency_domain_values_agree_with_the_state_space_analysis() {
+        // The paper's controller is not of a tunable structure's exact form, so check a
+        // structure's own controller: grid peaks equal the analysis' Hamiltonian peaks.
+        let st = Structure::Order(3);
+        let plant = SeaPlant::default();
+        let req = Requirements::paper(0.6);
+        let pr = Problem::new(st, &plant, 0.6, &req, None);
+        let th = st.start(
+            &[0.5, 1.0, 2.0, 0.4, 1.5, 3.0],
+            &[-0.3, 0.2, -0.1, 0.4],
+            0.2,
+        );
+        let ev = pr.evaluate(&th, true).unwrap();
+        let k = st.controller(&th, "t", 0.6);
+        let a = crate::analysis::analyze(
+            &plant,
+            &k,
+            0.6,
+            &req,
+            &crate::analysis::AnalysisOptions::default(),
+        )
+        .unwrap();
+        for (t, v) in pr.targets().iter().zip(&ev.per_target) {
+            if let Target::Gain(kind, bound) = t {
+                let s = a.specs.iter().find(|s| s.name == *kind).unwrap();
+                let peak = (v + 1.0) * bound * (1.0 - BOUND_MARGIN);
+                assert!(
+                    (peak - s.peak).abs() <= 1e-7 * s.peak,
+                    "{}: {peak} vs {}",
+                    kind.name(),
+                    s.peak
+                );
+            }
+        }
+        let e = a.specs.iter().find(|s| s.name == SpecKind::E).unwrap();
+        assert!((ev.objective * pr.objective_scale - e.peak).abs() <= 1e-7 * e.peak);
+    }
+}

@@ -1,0 +1,524 @@
+//! Tunable controller structures and their parameterization.
+//!
+//! Parameters are scaled so that the paper's controllers have entries of order one:
+//! rational channels are written in the normalized variable `s~ = s / W_S` with gains in
+//! units of `G_S`, so a controller with poles near 1e3 rad/s and gains near 1e3 (the
+//! paper's) has coefficients near 1 rather than spanning ten decades.
+
+use std::fmt;
+use std::str::FromStr;
+
+use num_complex::Complex64;
+
+use crate::controller::{Channel, Controller};
+use crate::lti::{Domain, TransferFunction};
+
+/// Frequency scale of the normalized variable, rad/s.
+const W_S: f64 = 1000.0;
+/// Gain scale of the rational channels' numerators.
+const G_S: f64 = 1000.0;
+/// Scales of the PID gains `kp`, `ki`, `kd` and of the filter time constant.
+const PID_SCALE: [f64; 3] = [1000.0, 100.0, 10.0];
+const TF_SCALE_S: f64 = 0.01;
+
+/// A fixed controller structure, as named on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Structure {
+    /// `order:N`: `K1` and `K2` proper transfer functions of order `N`, each with its
+    /// own poles (the paper's case is `N = 3`).
+    Order(usize),
+    /// `ss:N`: a 1x2 system of order `N`, `K1` and `K2` sharing their poles.
+    SharedPole(usize),
+    /// `pid`: `K1 = 0`, `K2 = kp + ki/s + kd s` (the paper's eq. 13 form).
+    Pid,
+    /// `pidf`: `K1 = 0`, `K2 = kp + ki/s + kd s/(tf s + 1)` (the paper's H-infinity PID).
+    Pidf,
+}
+
+impl FromStr for Structure {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let order = |n: &str| -> Result<usize, String> {
+            match n.parse::<usize>() {
+                Ok(n) if (1..=6).contains(&n) => Ok(n),
+                _ => Err(format!("order `{n}` must be an integer 1..=6")),
+            }
+        };
+        match s {
+            "pid" => Ok(Structure::Pid),
+            "pidf" => Ok(Structure::Pidf),
+            _ => {
+                if let Some(n) = s.strip_prefix("order:") {
+                    Ok(Structure::Order(order(n)?))
+                } else if let Some(n) = s.strip_prefix("ss:") {
+                    Ok(Structure::SharedPole(order(n)?))
+                } else {
+                    Err(format!(
+                        "unknown structure `{s}`: use order:N, ss:N, pid or pidf"
+                    ))
+                }
+            }
+        }
+    }
+}
+
+impl fmt::Display for Structure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Structure::Order(n) => write!(f, "order:{n}"),
+            Structure::SharedPole(n) => write!(f, "ss:{n}"),
+            Structure::Pid => f.write_str("pid"),
+            Structure::Pidf => f.write_str("pidf"),
+        }
+    }
+}
+
+/// Where a controller is evaluated: in continuous time at `s`, or as the discrete
+/// controller the rig runs, at `z = e^{j w dt}`, whose rational parts (Tustin) equal the
+/// continuous ones at the warped point `s_w = (2/dt)(z - 1)/(z + 1)` and whose ideal
+/// derivative is the backward difference `(1 - 1/z)/dt`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Point {
+    /// `s` in the complex plane.
+    Continuous(Complex64),
+    /// The unit-circle point `z` with period `dt_s`.
+    Sampled {
+        /// `e^{j w dt}`.
+        z: Complex64,
+        /// Period, s.
+        dt_s: f64,
+    },
+}
+
+impl Point {
+    /// The point where the rational (Tustin-mapped) parts are evaluated.
+    fn s(&self) -> Complex64 {
+        match *self {
+            Point::Continuous(s) => s,
+            Point::Sampled { z, dt_s } => (z - 1.0) / (z + 1.0) * (2.0 / dt_s),
+        }
+    }
+
+    /// The value of an ideal derivative `s` here.
+    fn derivative(&self) -> Complex64 {
+        match *self {
+            Point::Continuous(s) => s,
+            Point::Sampled { z, dt_s } => (1.0 - 1.0 / z) / dt_s,
+        }
+    }
+}
+
+/// `K1`, `K2` at a point, and their derivatives with respect to each parameter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KEval {
+    /// `[K1, K2]`.
+    pub k: [Complex64; 2],
+    /// `d[K1, K2]/d theta_j` for each parameter `j`.
+    pub dk: Vec<[Complex64; 2]>,
+}
+
+/// Horner evaluation of a polynomial given lowest power first, and of its basis.
+fn poly_lo(c: &[f64], x: Complex64) -> Complex64 {
+    c.iter()
+        .rev()
+        .fold(Complex64::new(0.0, 0.0), |acc, &v| acc * x + v)
+}
+
+impl Structure {
+    /// Number of tunable parameters.
+    pub fn dim(&self) -> usize {
+        match *self {
+            Structure::Order(n) => 2 * (2 * n + 1),
+            Structure::SharedPole(n) => n + 2 * (n + 1),
+            Structure::Pid => 3,
+            Structure::Pidf => 4,
+        }
+    }
+
+    /// Evaluates the controller and its parameter derivatives.
+    ///
+    /// Layout of `theta` for `order:N`, per channel: `N + 1` numerator coefficients
+    /// (lowest power of `s~` first, times `G_S`) then `N` denominator coefficients of
+    /// the monic denominator (lowest first). For `ss:N`: the shared denominator, then
+    /// the two numerators. For PIDs: `kp, ki, kd` (scaled) and `ln(tf / TF_SCALE_S)`.
+    pub fn eval(&self, theta: &[f64], at: Point) -> KEval {
+        self.eval_with(theta, at, true)
+    }
+
+    /// [`Self::eval`], with the derivatives only when `grad` (else `dk` is empty).
+    pub fn eval_with(&self, theta: &[f64], at: Point, grad: bool) -> KEval {
+        let s = at.s();
+        let x = s / W_S;
+        let p = self.dim();
+        let mut dk = vec![[Complex64::new(0.0, 0.0); 2]; p];
+        let pows: Vec<Complex64> = (0..=6)
+            .scan(Complex64::new(1.0, 0.0), |acc, _| {
+                let v = *acc;
+                *acc *= x;
+                Some(v)
+            })
+            .collect();
+        // num/den with monic den of order n, from lowest-first coefficients.
+        let rational = |num: &[f64], den: &[f64], n: usize| -> (Complex64, Complex64, Complex64) {
+            let nv = poly_lo(num, x) * G_S;
+            let dv = poly_lo(den, x) + pows[n];
+            (nv / dv, nv, dv)
+        };
+        match *self {
+            Structure::Order(n) => {
+                let mut k = [Complex64::new(0.0, 0.0); 2];
+                for ch in 0..2 {
+                    let off = ch * (2 * n + 1);
+                    let num = &theta[off..off + n + 1];
+                    let den = &theta[off + n + 1..off + 2 * n + 1];
+                    let (kv, _, dv) = rational(num, den, n);
+                    k[ch] = kv;
+                    for i in 0..=n {
+                        dk[off + i][ch] = pows[i] * G_S / dv;
+                    }
+                    for i in 0..n {
+                        dk[off + n + 1 + i][ch] = -kv * pows[i] / dv;
+                    }
+                }
+                KEval {
+                    k,
+                    dk: if grad { dk } else { Vec::new() },
+                }
+            }
+            Structure::SharedPole(n) => {
+                let den = &theta[0..n];
+                let dv = poly_lo(den, x) + pows[n];
+                let mut k = [Complex64::new(0.0, 0.0); 2];
+                for ch in 0..2 {
+                    let off = n + ch * (n + 1);
+                    let nv = poly_lo(&theta[off..off + n + 1], x) * G_S;
+                    k[ch] = nv / dv;
+                    for i in 0..=n {
+                        dk[off + i][ch] = pows[i] * G_S / dv;
+                    }
+                }
+                for i in 0..n {
+                    for ch in 0..2 {
+                        dk[i][ch] = -k[ch] * pows[i] / dv;
+                    }
+                }
+                KEval {
+                    k,
+                    dk: if grad { dk } else { Vec::new() },
+                }
+            }
+            Structure::Pid | Structure::Pidf => {
+                let (kp, ki, kd) = (
+                    theta[0] * PID_SCALE[0],
+                    theta[1] * PID_SCALE[1],
+                    theta[2] * PID_SCALE[2],
+                );
+                let deriv = at.derivative();
+                let zero = Complex64::new(0.0, 0.0);
+                dk[0] = [zero, Complex64::new(PID_SCALE[0], 0.0)];
+                dk[1] = [zero, PID_SCALE[1] / s];
+                let mut k2 = kp + ki / s;
+                if *self == Structure::Pid {
+                    k2 += kd * deriv;
+                    dk[2] = [zero, PID_SCALE[2] * deriv];
+                } else {
+                    let tf = TF_SCALE_S * theta[3].exp();
+                    let den = tf * s + 1.0;
+                    k2 += kd * s / den;
+                    dk[2] = [zero, PID_SCALE[2] * s / den];
+                    // d/dtheta3 of kd s/(tf s + 1) with tf = c e^theta3: -kd s^2 tf/(den^2).
+                    dk[3] = [zero, -kd * s * s * tf / (den * den)];
+                }
+                KEval {
+                    k: [zero, k2],
+                    dk: if grad { dk } else { Vec::new() },
+                }
+            }
+        }
+    }
+
+    /// The controller these parameters describe.
+    pub fn controller(&self, theta: &[f64], name: &str, zd_ratio: f64) -> Controller {
+        let c = Domain::Continuous;
+        // Lowest-first normalized coefficients to a transfer function in s.
+        let rational = |num: &[f64], den: &[f64], n: usize| {
+            // sum b_i (s/W)^i / ((s/W)^n + sum a_i (s/W)^i), times W^n over W^n.
+            let mut nn: Vec<f64> = (0..=n)
+                .rev()
+                .map(|i| num[i] * G_S * W_S.powi((n - i) as i32))
+                .collect();
+            let mut dd: Vec<f64> = (0..n)
+                .rev()
+                .map(|i| den[i] * W_S.powi((n - i) as i32))
+                .collect();
+            dd.insert(0, 1.0);
+            if nn.is_empty() {
+                nn.push(0.0);
+            }
+            Channel::Rational(TransferFunction::new(&nn, &dd, c).expect("finite parameters"))
+        };
+        let (k1, k2) = match *self {
+            Structure::Order(n) => {
+                let m = 2 * n + 1;
+                (
+                    rational(&theta[0..=n], &theta[n + 1..m], n),
+                    rational(&theta[m..m + n + 1], &theta[m + n + 1..2 * m], n),
+                )
+            }
+            Structure::SharedPole(n) => (
+                rational(&theta[n..2 * n + 1], &theta[0..n], n),
+                rational(&theta[2 * n + 1..3 * n + 2], &theta[0..n], n),
+            ),
+            Structure::Pid => (
+                Channel::Zero,
+                Channel::Pid {
+                    kp: theta[0] * PID_SCALE[0],
+                    ki: theta[1] * PID_SCALE[1],
+                    kd: theta[2] * PID_SCALE[2],
+                    tf_s: 0.0,
+                },
+            ),
+            Structure::Pidf => (
+                Channel::Zero,
+                Channel::Pid {
+                    kp: theta[0] * PID_SCALE[0],
+                    ki: theta[1] * PID_SCALE[1],
+                    kd: theta[2] * PID_SCALE[2],
+                    tf_s: TF_SCALE_S * theta[3].exp(),
+                },
+            ),
+        };
+        Controller::new(name, zd_ratio, k1, k2)
+    }
+
+    /// A start point: zero numerators (K = 0, stabilizing for a stable plant) with
+    /// denominators from `poles_norm`, real poles in units of `W_S`, scaled by `gain`
+    /// draws in `num_draws`.
+    pub fn start(&self, poles_norm: &[f64], num_draws: &[f64], gain: f64) -> Vec<f64> {
+        let mut theta = vec![0.0; self.dim()];
+        let monic = |poles: &[f64]| {
+            // Lowest-first coefficients of prod (x + p), without the leading 1.
+            let mut c = vec![1.0];
+            for &p in poles {
+                let mut next = vec![0.0; c.len() + 1];
+                for (i, v) in c.iter().enumerate() {
+                    next[i] += v * p;
+                    next[i + 1] += v;
+                }
+                c = next;
+            }
+            c.pop();
+            c
+        };
+        let mut draws = num_draws.iter().cycle();
+        match *self {
+            Structure::Order(n) => {
+                for ch in 0..2 {
+                    let off = ch * (2 * n + 1);
+                    let den = monic(&poles_norm[ch * n..ch * n + n]);
+                    theta[off + n + 1..off + 2 * n + 1].copy_from_slice(&den);
+                    // Numerator ~ gain * den so that K starts near a static gain.
+                    for i in 0..=n {
+                        let d = if i < n { den[i] } else { 1.0 };
+                        theta[off + i] = gain * d * draws.next().copied().unwrap_or(0.0);
+                    }
+                }
+            }
+            Structure::SharedPole(n) => {
+                let den = monic(&poles_norm[0..n]);
+                theta[0..n].copy_from_slice(&den);
+                for ch in 0..2 {
+                    let off = n + ch * (n + 1);
+                    for i in 0..=n {
+                        let d = if i < n { den[i] } else { 1.0 };
+                        theta[off + i] = gain * d * draws.next().copied().unwrap_or(0.0);
+                    }
+                }
+            }
+            Structure::Pid | Structure::Pidf => {
+                for t in theta.iter_mut().take(3) {
+                    *t = gain * draws.next().copied().unwrap_or(0.0);
+                }
+            }
+        }
+        theta
+    }
+
+    /// The parameters of `order:N` that describe a filtered PID `k2` (and `K1 = 0`):
+    /// `kp + ki/s + kd s/(tf s + 1)` over `s (tf s + 1)`, padded to order `N` with
+    /// cancelling pole-zero pairs at `W_S` (which the optimizer is then free to move).
+    /// A warm start that carries a tuned PID's performance into a richer structure.
+    pub fn embed_pidf(&self, kp: f64, ki: f64, kd: f64, tf_s: f64) -> Option<Vec<f64>> {
+        let Structure::Order(n) = *self else {
+            return None;
+        };
+        if n < 2 || tf_s.is_nan() || tf_s <= 0.0 {
+            return None;
+        }
+        // Descending in s: num = (kp tf + kd) s^2 + (kp + ki tf) s + ki, den = tf s^2 + s.
+        let mut num = vec![(kp * tf_s + kd) / tf_s, (kp + ki * tf_s) / tf_s, ki / tf_s];
+        let mut den = vec![1.0, 1.0 / tf_s, 0.0];
+        for _ in 2..n {
+            num = crate::lti::poly_mul(&num, &[1.0, W_S]);
+            den = crate::lti::poly_mul(&den, &[1.0, W_S]);
+        }
+        // To the normalized, lowest-first layout of `eval`: coefficient of s^i times
+        // W^(i - n) ... inverted from `controller`.
+        let mut theta = vec![0.0; self.dim()];
+        // K1 = 0 with denominator (s~ + 1)^n.
+        let mut k1den = vec![1.0];
+        for _ in 0..n {
+            k1den = crate::lti::poly_mul(&k1den, &[1.0, 1.0]);
+        }
+        for i in 0..n {
+            theta[n + 1 + i] = k1den[n - i];
+        }
+        let off = 2 * n + 1;
+        for i in 0..=n {
+            // num is descending with degree n: coefficient of s^i is num[n - i].
+            theta[off + i] = num[n - i] / (G_S * W_S.powi((n - i) as i32));
+        }
+        for i in 0..n {
+            theta[off + n + 1 + i] = den[n - i] / W_S.powi((n - i) as i32);
+        }
+        theta.iter().all(|v| v.is_finite()).then_some(theta)
+    }
+
+    /// Number of poles [`Self::start`] expects.
+    pub fn start_poles(&self) -> usize {
+        match *self {
+            Structure::Order(n) => 2 * n,
+            Structure::SharedPole(n) => n,
+            Structure::Pid | Structure::Pidf => 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lti::FrequencyResponse;
+
+    fn theta_for(st: Structure, seed: u64) -> Vec<f64> {
+        let mut r = crate::tune::rng::SplitMix64::new(seed);
+        let poles: Vec<f64> = (0..st.start_poles())
+            .map(|_| 0.1 + 3.0 * r.next_f64())
+            .collect();
+        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
+        let mut t = st.start(&poles, &draws, 0.5);
+        if st == Structure::Pidf {
+            t[3] = 0.3;
+        }
+        t
+    }
+
+    #[test]
+    fn embedded_pidf_is_the_same_controller() {
+        let th = Structure::Order(3)
+            .embed_pidf(-1333.0, -0.5, -50.0, 0.125)
+            .unwrap();
+        let pidf = Channel::Pid {
+            kp: -1333.0,
+            ki: -0.5,
+            kd: -50.0,
+            tf_s: 0.125,
+        };
+        for w in [0.3, 8.0, 500.0] {
+            let s = Complex64::new(0.0, w);
+            let e = Structure::Order(3).eval(&th, Point::Continuous(s));
+            assert!(e.k[0].norm() == 0.0);
+            let want = pidf.eval(s);
+            assert!(
+                (e.k[1] - want).norm() <= 1e-9 * want.norm(),
+                "w={w}: {} vs {want}",
+                e.k[1]
+            );
+        }
+    }
+
+    #[test]
+    fn parsing_and_display_round_trip() {
+        for s in ["order:3", "ss:2", "pid", "pidf"] {
+            assert_eq!(s.parse::<Structure>().unwrap().to_string(), s);
+        }
+        assert!("order:0".parse::<Structure>().is_err());
+        assert!("order:7".parse::<Structure>().is_err());
+        assert!(
+            "lqg"
+                .parse::<Structure>()
+                .unwrap_err()
+                .contains("unknown structure")
+        );
+    }
+
+    #[test]
+    fn evaluation_matches_the_controller_it_describes() {
+        for st in [
+            Structure::Order(3),
+            Structure::SharedPole(2),
+            Structure::Pid,
+            Structure::Pidf,
+        ] {
+            let th = theta_for(st, 3);
+            let k = st.controller(&th, "t", 0.6);
+            for w in [0.5, 40.0, 3000.0] {
+                let s = Complex64::new(0.0, w);
+                let e = st.eval(&th, Point::Continuous(s));
+                let want = [k.k1.eval(s), k.k2.eval(s)];
+                for (ch, (got, want)) in e.k.iter().zip(want).enumerate() {
+                    assert!(
+                        (got - want).norm() <= 1e-9 * (1.0 + want.norm()),
+                        "{st} w={w} ch={ch}"
+                    );
+                }
+            }
+            // Sampled: the discretized controller's response at z.
+            let dt = 1e-3;
+            let dk = k.discrete_at(1000.0);
+            let w = 300.0;
+            let z = Complex64::from_polar(1.0, w * dt);
+            let e = st.eval(&th, Point::Sampled { z, dt_s: dt });
+            let f1 = FrequencyResponse::new(&dk.k1.to_state_space().unwrap()).siso(w);
+            let f2 = FrequencyResponse::new(&dk.k2.to_state_space().unwrap()).siso(w);
+            assert!(
+                (e.k[0] - f1).norm() <= 1e-7 * (1.0 + f1.norm()),
+                "{st} sampled K1"
+            );
+            assert!(
+                (e.k[1] - f2).norm() <= 1e-7 * (1.0 + f2.norm()),
+                "{st} sampled K2"
+            );
+        }
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        for st in [
+            Structure::Order(3),
+            Structure::SharedPole(3),
+            Structure::Pid,
+            Structure::Pidf,
+        ] {
+            let th = theta_for(st, 11);
+            let at = Point::Continuous(Complex64::new(0.0, 120.0));
+            let e = st.eval(&th, at);
+            for j in 0..st.dim() {
+                let h = 1e-6 * (1.0 + th[j].abs());
+                let mut tp = th.clone();
+                tp[j] += h;
+                let mut tm = th.clone();
+                tm[j] -= h;
+                let (ep, em) = (st.eval(&tp, at), st.eval(&tm, at));
+                for ch in 0..2 {
+                    let fd = (ep.k[ch] - em.k[ch]) / (2.0 * h);
+                    let err = (fd - e.dk[j][ch]).norm();
+                    assert!(
+                        err <= 1e-5 * (1.0 + fd.norm()),
+                        "{st} param {j} ch {ch}: {fd} vs {}",
+                        e.dk[j][ch]
+                    );
+                }
+            }
+        }
+    }
+}
