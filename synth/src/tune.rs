@@ -326,6 +326,13 @@ fn finish(
     };
     let analysis = analyze(plant, &k, opts.zd_ratio, &used, &aopts)?;
     let mut failures = Vec::new();
+    // An error bound asked for is a requirement of the request: not reaching it is a
+    // refusal too (the bound stays soft in the optimization, which minimizes it).
+    if let Some(g) = opts.gamma_e
+        && reached > g
+    {
+        failures.push(format!("e peak {reached:.6} > requested --gamma-e {g}"));
+    }
     for s in &analysis.specs {
         if s.name != SpecKind::E && !s.ok {
             failures.push(format!(

@@ -149,15 +149,12 @@ impl Structure {
     pub fn eval_with(&self, theta: &[f64], at: Point, grad: bool) -> KEval {
         let s = at.s();
         let x = s / W_S;
-        let p = self.dim();
+        let p = if grad { self.dim() } else { 0 };
         let mut dk = vec![[Complex64::new(0.0, 0.0); 2]; p];
-        let pows: Vec<Complex64> = (0..=6)
-            .scan(Complex64::new(1.0, 0.0), |acc, _| {
-                let v = *acc;
-                *acc *= x;
-                Some(v)
-            })
-            .collect();
+        let mut pows = [Complex64::new(1.0, 0.0); 7];
+        for i in 1..7 {
+            pows[i] = pows[i - 1] * x;
+        }
         // num/den with monic den of order n, from lowest-first coefficients.
         let rational = |num: &[f64], den: &[f64], n: usize| -> (Complex64, Complex64, Complex64) {
             let nv = poly_lo(num, x) * G_S;
@@ -173,17 +170,16 @@ impl Structure {
                     let den = &theta[off + n + 1..off + 2 * n + 1];
                     let (kv, _, dv) = rational(num, den, n);
                     k[ch] = kv;
-                    for i in 0..=n {
-                        dk[off + i][ch] = pows[i] * G_S / dv;
-                    }
-                    for i in 0..n {
-                        dk[off + n + 1 + i][ch] = -kv * pows[i] / dv;
+                    if grad {
+                        for i in 0..=n {
+                            dk[off + i][ch] = pows[i] * G_S / dv;
+                        }
+                        for i in 0..n {
+                            dk[off + n + 1 + i][ch] = -kv * pows[i] / dv;
+                        }
                     }
                 }
-                KEval {
-                    k,
-                    dk: if grad { dk } else { Vec::new() },
-                }
+                KEval { k, dk }
             }
             Structure::SharedPole(n) => {
                 let den = &theta[0..n];
@@ -193,19 +189,20 @@ impl Structure {
                     let off = n + ch * (n + 1);
                     let nv = poly_lo(&theta[off..off + n + 1], x) * G_S;
                     k[ch] = nv / dv;
-                    for i in 0..=n {
-                        dk[off + i][ch] = pows[i] * G_S / dv;
+                    if grad {
+                        for i in 0..=n {
+                            dk[off + i][ch] = pows[i] * G_S / dv;
+                        }
                     }
                 }
-                for i in 0..n {
-                    for ch in 0..2 {
-                        dk[i][ch] = -k[ch] * pows[i] / dv;
+                if grad {
+                    for i in 0..n {
+                        for ch in 0..2 {
+                            dk[i][ch] = -k[ch] * pows[i] / dv;
+                        }
                     }
                 }
-                KEval {
-                    k,
-                    dk: if grad { dk } else { Vec::new() },
-                }
+                KEval { k, dk }
             }
             Structure::Pid | Structure::Pidf => {
                 let (kp, ki, kd) = (
@@ -215,24 +212,28 @@ impl Structure {
                 );
                 let deriv = at.derivative();
                 let zero = Complex64::new(0.0, 0.0);
-                dk[0] = [zero, Complex64::new(PID_SCALE[0], 0.0)];
-                dk[1] = [zero, PID_SCALE[1] / s];
                 let mut k2 = kp + ki / s;
+                let mut dkd = PID_SCALE[2] * deriv;
+                let mut dtf = zero;
                 if *self == Structure::Pid {
                     k2 += kd * deriv;
-                    dk[2] = [zero, PID_SCALE[2] * deriv];
                 } else {
                     let tf = TF_SCALE_S * theta[3].exp();
                     let den = tf * s + 1.0;
                     k2 += kd * s / den;
-                    dk[2] = [zero, PID_SCALE[2] * s / den];
+                    dkd = PID_SCALE[2] * s / den;
                     // d/dtheta3 of kd s/(tf s + 1) with tf = c e^theta3: -kd s^2 tf/(den^2).
-                    dk[3] = [zero, -kd * s * s * tf / (den * den)];
+                    dtf = -kd * s * s * tf / (den * den);
                 }
-                KEval {
-                    k: [zero, k2],
-                    dk: if grad { dk } else { Vec::new() },
+                if grad {
+                    dk[0] = [zero, Complex64::new(PID_SCALE[0], 0.0)];
+                    dk[1] = [zero, PID_SCALE[1] / s];
+                    dk[2] = [zero, dkd];
+                    if *self == Structure::Pidf {
+                        dk[3] = [zero, dtf];
+                    }
                 }
+                KEval { k: [zero, k2], dk }
             }
         }
     }

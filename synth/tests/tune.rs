@@ -1,0 +1,184 @@
+//! The synthesis, checked independently of the optimizer's own numbers.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use num_complex::Complex64;
+use sea_synth::closed_loop::{ClosedLoop, Input, Output};
+use sea_synth::controller::Controller;
+use sea_synth::lti::FrequencyResponse;
+use sea_synth::plant::SeaPlant;
+use sea_synth::requirements::Requirements;
+use sea_synth::sampled::analyze_sampled;
+use sea_synth::tune::{TuneOptions, tune};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sea-tune-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Dense logarithmic grid in rad/s, `n` points from `lo` to `hi` Hz.
+fn grid(lo_hz: f64, hi_hz: f64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|k| {
+            2.0 * std::f64::consts::PI * lo_hz * (hi_hz / lo_hz).powf(k as f64 / (n - 1) as f64)
+        })
+        .collect()
+}
+
+#[test]
+fn tuned_controller_at_0_6_meets_every_requirement_on_a_dense_grid() {
+    let plant = SeaPlant::default();
+    let req = Requirements::paper(0.6);
+    let r = tune(&plant, &req, &TuneOptions::default(), &|_| {}).unwrap();
+    assert!(r.feasible, "{:?}", r.failures);
+    // Through the file, as the driver will read it.
+    let dir = scratch("dense");
+    let f = dir.join("k.toml");
+    std::fs::write(&f, r.controller.to_toml()).unwrap();
+    let k = Controller::from_file(&f).unwrap();
+    let cl = ClosedLoop::new(&plant, &k).unwrap();
+    // Stability: every closed-loop pole in the open left half-plane.
+    assert!(cl.poles().iter().all(|p| p.re < 0.0));
+    // Each bound on 20,000 frequencies, by evaluating the loop's own realization.
+    let scan = |i: Input, o: Output, lo: f64, hi: f64| {
+        let fr = FrequencyResponse::improper(&cl.transfer(i, o));
+        grid(lo, hi, 20_000)
+            .iter()
+            .map(|&w| fr.siso(w).norm())
+            .fold(0.0, f64::max)
+    };
+    assert!(scan(Input::PhiH, Output::U, 1e-4, 6.0) <= 44.0);
+    assert!(scan(Input::D, Output::TauH, 1e-4, 1e5) <= 0.03);
+    assert!(scan(Input::N, Output::TauH, 20.0, 1e5) <= 0.3);
+    // Passivity: the scattering |(Zbar - 1)/(Zbar + 1)| <= 1 + passivity_tol (eq. 6),
+    // i.e. Re Zbar >= 0 up to the documented 1e-4 N s/m of numerical slack at the handle.
+    let z = FrequencyResponse::improper(&cl.impedance());
+    let r2 = plant.winch_radius_m * plant.winch_radius_m;
+    for w in grid(1e-4, 1e5, 20_000) {
+        let zbar = z.siso(w) / Complex64::new(0.0, w);
+        assert!(
+            ((zbar - 1.0) / (zbar + 1.0)).norm() <= 1.0 + 1e-6,
+            "|S| at {} Hz",
+            w / std::f64::consts::TAU
+        );
+        assert!(
+            zbar.re / r2 >= -1e-4,
+            "Re Zbar = {} N s/m at {} Hz",
+            zbar.re / r2,
+            w / std::f64::consts::TAU
+        );
+    }
+    // The sampled loop at 1 kHz is stable and within the default damping margin.
+    let s = analyze_sampled(&plant, k.discrete.as_ref().unwrap(), 0.6, 1.0, 20_000).unwrap();
+    assert!(s.stable && s.b_def_n_s_per_m <= 1.0 + 1e-3, "{s:?}");
+    // Better than the paper's printed controller (0.00721 Nm/rad, tests/paper.rs).
+    let e = scan(Input::PhiH, Output::E, 1e-4, 6.0);
+    assert!(e < 0.0072, "unweighted error peak {e}");
+}
+
+#[test]
+fn same_seed_same_file() {
+    let plant = SeaPlant::default();
+    let req = Requirements::paper(0.3);
+    let opts = TuneOptions {
+        zd_ratio: 0.3,
+        starts: 3,
+        seed: 42,
+        ..TuneOptions::default()
+    };
+    let a = tune(&plant, &req, &opts, &|_| {})
+        .unwrap()
+        .controller
+        .to_toml();
+    let b = tune(&plant, &req, &TuneOptions { threads: 1, ..opts }, &|_| {})
+        .unwrap()
+        .controller
+        .to_toml();
+    assert_eq!(a, b);
+}
+
+fn sea_synth(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_sea-synth"))
+        .current_dir(repo())
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn unreachable_error_bound_is_refused_without_output() {
+    let dir = scratch("refuse");
+    let out = dir.join("k.toml");
+    let o = sea_synth(&[
+        "tune",
+        "--zd",
+        "0",
+        "--gamma-e",
+        "1e-6",
+        "--starts",
+        "2",
+        "--quiet",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8(o.stderr).unwrap();
+    assert!(
+        err.contains("gamma-e") && err.contains("not writing"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn bad_requirements_and_options_are_one_line_and_exit_2() {
+    let dir = scratch("bad");
+    let bad = dir.join("req.toml");
+    std::fs::write(&bad, "gamma_2 = 44.0\ngama_3 = 0.03\n").unwrap();
+    let out = dir.join("k.toml");
+    let o = sea_synth(&[
+        "tune",
+        "--zd",
+        "0.6",
+        "--requirements",
+        bad.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8(o.stderr).unwrap();
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("req.toml:2") && err.contains("gama_3"),
+        "{err}"
+    );
+    for args in [
+        &["tune", "--zd", "-0.5", "-o", "x.toml"][..],
+        &["tune", "--zd", "0.6", "--rate", "0", "-o", "x.toml"][..],
+        &[
+            "tune",
+            "--zd",
+            "0.6",
+            "--structure",
+            "order:9",
+            "-o",
+            "x.toml",
+        ][..],
+        &["sweep", "--zd", "1:0:0.1"][..],
+    ] {
+        let o = sea_synth(args);
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    assert!(!out.exists());
+}
