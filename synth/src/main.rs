@@ -286,12 +286,13 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             }
             write_file(&output, &r.controller.to_toml())?;
             eprintln!(
-                "wrote {} (gamma_e {:.6}, unweighted error peak {:.6} Nm/rad, start {} of {}, {:.2} s)",
+                "wrote {} (gamma_e {:.6}, unweighted error peak {:.6} Nm/rad, from run {} of {} \
+                 random starts, warm starts and hops, {:.2} s)",
                 output.display(),
                 r.gamma_e,
                 r.analysis.error_peak_unweighted,
                 r.best_start,
-                opts.starts,
+                r.runs,
                 r.elapsed.as_secs_f64()
             );
             Ok(r.feasible)

@@ -54,6 +54,8 @@ pub struct TuneOptions {
     /// For `order:N`, first tune a filtered PID and start from it too (continuation in
     /// the structure: the richer structure then starts from a good basin).
     pub pidf_warm_start: bool,
+    /// Restarts from perturbations of the best start (basin hopping).
+    pub hops: usize,
     /// Local optimizer options.
     pub sqp: SqpOptions,
 }
@@ -71,6 +73,7 @@ impl Default for TuneOptions {
             threads: 0,
             warm_starts: Vec::new(),
             pidf_warm_start: true,
+            hops: 4,
             sqp: SqpOptions::default(),
         }
     }
@@ -120,8 +123,10 @@ pub struct TuneResult {
     pub theta: Vec<f64>,
     /// The weighted error peak reached, `max |W_e T_{phi_h e}|` on `[0, w_e]`.
     pub gamma_e: f64,
-    /// Which start gave it.
+    /// Which run gave it (warm starts first, then random starts, then hops).
     pub best_start: usize,
+    /// Local optimizations run.
+    pub runs: usize,
     /// Wall time.
     pub elapsed: Duration,
 }
@@ -187,6 +192,7 @@ pub fn tune(
             starts: opts.starts.clamp(4, 8),
             warm_starts: Vec::new(),
             pidf_warm_start: false,
+            hops: 2,
             ..opts.clone()
         };
         if let Ok(r) = tune(plant, req, &pidf, &|_| {})
@@ -204,33 +210,133 @@ pub fn tune(
     let rate = (!opts.continuous).then_some(opts.rate_hz);
     let pr = Problem::new(st, plant, opts.zd_ratio, req, rate);
     let sign = plant.g1.dc_sign();
-    let total = opts.warm_starts.len() + opts.starts;
+    let n_first = opts.warm_starts.len() + opts.starts;
+    let total = n_first + opts.hops;
     let threads = match opts.threads {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
         n => n,
-    }
-    .min(total);
-    let next = AtomicUsize::new(0);
-    let (tx, rx) = mpsc::channel::<StartResult>();
+    };
     let mut results: Vec<StartResult> = Vec::with_capacity(total);
+    let report = |results: &[StartResult]| {
+        let feasible = results.iter().filter(|r| r.violation <= sqp::VIOLATION_TOL);
+        let best_gamma_e = feasible.map(|r| r.objective).reduce(f64::min);
+        let best_worst_ratio = results
+            .iter()
+            .map(|r| 1.0 + r.violation)
+            .fold(f64::INFINITY, f64::min);
+        progress(Progress {
+            done: results.len(),
+            total,
+            best_gamma_e,
+            best_worst_ratio,
+            elapsed: t0.elapsed(),
+        });
+    };
+    // Round 1: the warm starts and the seeded random starts.
+    let first = |i: usize| {
+        if i < opts.warm_starts.len() {
+            Some(opts.warm_starts[i].clone()).filter(|t| t.len() == st.dim() && pr.is_stable(t))
+        } else {
+            start_point(&pr, st, opts.seed, i - opts.warm_starts.len(), sign)
+        }
+    };
+    run_parallel(
+        &pr,
+        0..n_first,
+        threads,
+        &first,
+        &opts.sqp,
+        &mut results,
+        &report,
+    );
+    // Round 2: basin hopping, restarts from random perturbations of the best so far
+    // (multiplicative, 30%), which finds better local minima near a good one.
+    if opts.hops > 0
+        && let Some(best) = best_of(&results).map(|b| b.theta.clone())
+    {
+        let hop = |i: usize| perturb(&pr, &best, opts.seed, i);
+        run_parallel(
+            &pr,
+            n_first..total,
+            threads,
+            &hop,
+            &opts.sqp,
+            &mut results,
+            &report,
+        );
+    }
+    let best = best_of(&results).ok_or(TuneError::NoStart(st))?;
+    let mut r = finish(plant, req, opts, best.theta.clone(), best.index, t0)?;
+    r.runs = results.len();
+    Ok(r)
+}
+
+/// The best result: feasible with the least objective, else the least violation; ties
+/// go to the lower index, so the choice does not depend on which thread finished first.
+fn best_of(results: &[StartResult]) -> Option<&StartResult> {
+    results
+        .iter()
+        .filter(|r| !r.theta.is_empty())
+        .min_by(|a, b| {
+            let fa = a.violation <= sqp::VIOLATION_TOL;
+            let fb = b.violation <= sqp::VIOLATION_TOL;
+            fb.cmp(&fa)
+                .then(if fa {
+                    a.objective.total_cmp(&b.objective)
+                } else {
+                    a.violation.total_cmp(&b.violation)
+                })
+                .then(a.index.cmp(&b.index))
+        })
+}
+
+/// A stable random perturbation of `theta` (hop `i`): each parameter scaled by
+/// `1 + 0.3 u`, `u` uniform in [-1, 1], halving the spread until the loop is stable.
+fn perturb(pr: &Problem, theta: &[f64], seed: u64, i: usize) -> Option<Vec<f64>> {
+    let mut r = SplitMix64::new(
+        seed.wrapping_add(0xA076_1D64_78BD_642F) ^ (i as u64).wrapping_mul(0xE703_7ED1_A0B4_28DB),
+    );
+    let u: Vec<f64> = theta.iter().map(|_| 2.0 * r.next_f64() - 1.0).collect();
+    let mut spread = 0.3;
+    for _ in 0..8 {
+        let t: Vec<f64> = theta
+            .iter()
+            .zip(&u)
+            .map(|(t, u)| t * (1.0 + spread * u))
+            .collect();
+        if pr.is_stable(&t) {
+            return Some(t);
+        }
+        spread *= 0.5;
+    }
+    None
+}
+
+/// Optimizes the starts `jobs` (made by `make`) on `threads` workers, appending the
+/// results in completion order and calling `report` after each.
+fn run_parallel(
+    pr: &Problem,
+    jobs: std::ops::Range<usize>,
+    threads: usize,
+    make: &(dyn Fn(usize) -> Option<Vec<f64>> + Sync),
+    sqp: &SqpOptions,
+    results: &mut Vec<StartResult>,
+    report: &dyn Fn(&[StartResult]),
+) {
+    let next = AtomicUsize::new(jobs.start);
+    let (tx, rx) = mpsc::channel::<StartResult>();
     std::thread::scope(|scope| {
-        for _ in 0..threads {
+        for _ in 0..threads.min(jobs.len()).max(1) {
             let tx = tx.clone();
-            let (pr, next) = (&pr, &next);
+            let next = &next;
+            let end = jobs.end;
             scope.spawn(move || {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= total {
+                    if i >= end {
                         break;
                     }
-                    let th0 = if i < opts.warm_starts.len() {
-                        Some(opts.warm_starts[i].clone())
-                            .filter(|t| t.len() == st.dim() && pr.is_stable(t))
-                    } else {
-                        start_point(pr, st, opts.seed, i - opts.warm_starts.len(), sign)
-                    };
-                    let res = th0.and_then(|t| minimize(pr, t, &opts.sqp));
-                    let r = match res {
+                    let r = match make(i).and_then(|t| minimize(pr, t, sqp)) {
                         Some(r) => StartResult {
                             index: i,
                             objective: r.eval.objective * pr.objective_scale,
@@ -254,44 +360,14 @@ pub fn tune(
         for r in rx {
             if std::env::var_os("SEA_TUNE_DEBUG").is_some() {
                 eprintln!(
-                    "start {} ({}): objective {:.6} violation {:.3e}",
-                    r.index, st, r.objective, r.violation
+                    "start {}: objective {:.6} violation {:.3e}",
+                    r.index, r.objective, r.violation
                 );
             }
             results.push(r);
-            let feasible = results.iter().filter(|r| r.violation <= sqp::VIOLATION_TOL);
-            let best_gamma_e = feasible.map(|r| r.objective).reduce(f64::min);
-            let best_worst_ratio = results
-                .iter()
-                .map(|r| 1.0 + r.violation)
-                .fold(f64::INFINITY, f64::min);
-            progress(Progress {
-                done: results.len(),
-                total,
-                best_gamma_e,
-                best_worst_ratio,
-                elapsed: t0.elapsed(),
-            });
+            report(results);
         }
     });
-    // Best: feasible with the least objective, else the least violation; ties by index.
-    results.sort_by_key(|r| r.index);
-    let best = results
-        .iter()
-        .filter(|r| !r.theta.is_empty())
-        .min_by(|a, b| {
-            let fa = a.violation <= sqp::VIOLATION_TOL;
-            let fb = b.violation <= sqp::VIOLATION_TOL;
-            fb.cmp(&fa)
-                .then(if fa {
-                    a.objective.total_cmp(&b.objective)
-                } else {
-                    a.violation.total_cmp(&b.violation)
-                })
-                .then(a.index.cmp(&b.index))
-        })
-        .ok_or(TuneError::NoStart(st))?;
-    finish(plant, req, opts, best.theta.clone(), best.index, t0)
 }
 
 /// Builds the controller file of a result and checks it independently of the optimizer.
@@ -387,6 +463,7 @@ fn finish(
         theta,
         gamma_e: reached,
         best_start,
+        runs: 0,
         elapsed: t0.elapsed(),
     })
 }

@@ -451,7 +451,10 @@ impl Problem {
                 }
             }
             // The exact peak, from the Hamiltonian, guards against one between grid points.
-            if exact && let Some((w, v)) = self.exact_peak(g.target, theta) {
+            if exact && let Some(w) = self.exact_peak_frequency(g.target, theta) {
+                let v = self
+                    .value(g.target, &self.plant_point(w, g.sampled), theta, false)
+                    .0;
                 let best = peaks.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
                 if v > best + 1e-7 * best.abs().max(1e-12) {
                     peaks.push((w, v));
@@ -519,12 +522,14 @@ impl Problem {
             .collect()
     }
 
-    /// The Hamiltonian peak of a gain target over its band (value in the target's units),
-    /// for proper loops.
-    fn exact_peak(&self, target: Target, theta: &[f64]) -> Option<(f64, f64)> {
-        let (kind, scale, offset) = match target {
-            Target::Objective => (SpecKind::E, self.objective_scale, 0.0),
-            Target::Gain(kind, bound) => (kind, bound, 1.0),
+    /// Where the Hamiltonian puts the peak of a target over its band, for proper loops:
+    /// the gain targets' transfers, and for passivity the scattering `S`, whose peak above
+    /// 1 is where `Re Zbar` is most negative relative to `|Zbar|`.
+    fn exact_peak_frequency(&self, target: Target, theta: &[f64]) -> Option<f64> {
+        let kind = match target {
+            Target::Objective => SpecKind::E,
+            Target::Gain(kind, _) => kind,
+            Target::Passivity => SpecKind::Passivity,
             _ => return None,
         };
         let band = self.req.specs().into_iter().find(|s| s.kind == kind)?.band;
@@ -544,10 +549,7 @@ impl Problem {
             ..PeakOptions::default()
         };
         let p = band_peak(&sys.proper, band, &opts).ok()?;
-        if !p.w_rad_s.is_finite() {
-            return None;
-        }
-        Some((p.w_rad_s, p.gain / scale - offset))
+        (p.w_rad_s.is_finite() && p.gain.is_finite()).then_some(p.w_rad_s)
     }
 }
 
