@@ -9,7 +9,7 @@ use sea_synth::controller::Controller;
 use sea_synth::lti::FrequencyResponse;
 use sea_synth::plant::SeaPlant;
 use sea_synth::requirements::Requirements;
-use sea_synth::sampled::analyze_sampled;
+use sea_synth::sampled::{DAMPING_TOL_N_S_PER_M, analyze_sampled};
 use sea_synth::tune::{TuneOptions, tune};
 
 fn repo() -> PathBuf {
@@ -57,7 +57,7 @@ fn tuned_controller_at_0_6_meets_every_requirement_on_a_dense_grid() {
     assert!(scan(Input::D, Output::TauH, 1e-4, 1e5) <= 0.03);
     assert!(scan(Input::N, Output::TauH, 20.0, 1e5) <= 0.3);
     // Passivity: the scattering |(Zbar - 1)/(Zbar + 1)| <= 1 + passivity_tol (eq. 6),
-    // i.e. Re Zbar >= 0 up to the documented 1e-4 N s/m of numerical slack at the handle.
+    // i.e. Re Zbar >= 0 up to the documented numerical tolerance at the handle.
     let z = FrequencyResponse::improper(&cl.impedance());
     let r2 = plant.winch_radius_m * plant.winch_radius_m;
     for w in grid(1e-4, 1e5, 20_000) {
@@ -68,7 +68,7 @@ fn tuned_controller_at_0_6_meets_every_requirement_on_a_dense_grid() {
             w / std::f64::consts::TAU
         );
         assert!(
-            zbar.re / r2 >= -1e-4,
+            zbar.re / r2 >= -DAMPING_TOL_N_S_PER_M,
             "Re Zbar = {} N s/m at {} Hz",
             zbar.re / r2,
             w / std::f64::consts::TAU
