@@ -92,6 +92,58 @@ for rate in (1000, 2000, 5000):
         cells.append(f"{p['e']:.5f}, {p['error_unweighted']:.5f}, {p['b_def_n_s_per_m']:.3f}")
     print(f"| {rate} Hz | {cells[0]} | {cells[1]} |")
 
+def tradeoff_svg(points):
+    """A small line chart of gamma_1 reached against rate, one line per margin."""
+    w, h, m = 640, 400, 60
+    ys = [v for _, pts in points for _, v in pts]
+    if not ys:
+        return None
+    ymax = max(ys) * 1.15
+    rates = [1000, 2000, 5000]
+    xpos = lambda r: m + (w - 2 * m) * rates.index(r) / (len(rates) - 1)
+    ypos = lambda v: h - m - (h - 2 * m) * v / ymax
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="13">',
+           f'<rect width="{w}" height="{h}" fill="white"/>',
+           f'<text x="{w/2}" y="24" text-anchor="middle" font-size="16">gamma_1 reached at 0.6 Ks vs loop rate</text>',
+           f'<line x1="{m}" y1="{h-m}" x2="{w-m}" y2="{h-m}" stroke="black"/>',
+           f'<line x1="{m}" y1="{m}" x2="{m}" y2="{h-m}" stroke="black"/>',
+           f'<text x="{w/2}" y="{h-15}" text-anchor="middle">loop rate (Hz)</text>',
+           f'<text x="18" y="{h/2}" transform="rotate(-90 18 {h/2})" text-anchor="middle">gamma_1 = max |W_e T_phi-&gt;e|, 0-6 Hz</text>']
+    for r in rates:
+        out.append(f'<text x="{xpos(r)}" y="{h-m+18}" text-anchor="middle">{r}</text>')
+    for k in range(5):
+        v = ymax * k / 4
+        out.append(f'<text x="{m-6}" y="{ypos(v)+4}" text-anchor="end">{v:.3f}</text>')
+        out.append(f'<line x1="{m}" y1="{ypos(v)}" x2="{w-m}" y2="{ypos(v)}" stroke="#ddd"/>')
+    for (label, pts), colour, ly in zip(points, ["#1f77b4", "#d62728"], [50, 70]):
+        path = " ".join(f"{xpos(r)},{ypos(v)}" for r, v in pts)
+        out.append(f'<polyline points="{path}" fill="none" stroke="{colour}" stroke-width="2"/>')
+        out += [f'<circle cx="{xpos(r)}" cy="{ypos(v)}" r="4" fill="{colour}"/>' for r, v in pts]
+        out.append(f'<line x1="{w-m-190}" y1="{ly}" x2="{w-m-170}" y2="{ly}" stroke="{colour}" stroke-width="2"/>')
+        out.append(f'<text x="{w-m-165}" y="{ly+4}">{label}</text>')
+    out.append("</svg>")
+    return "\n".join(out)
+
+
+pts = []
+for kind, label in (("margin", "b_def <= 1.0 N s/m (default)"), ("strict", "strict: b_def <= 0")):
+    series = []
+    for rate in (1000, 2000, 5000):
+        d = load(f"tradeoff-{kind}-{rate}")
+        if d is not None:
+            series.append((rate, d["design"]["peaks"]["e"]))
+    pts.append((label, series))
+svg = tradeoff_svg(pts)
+if svg:
+    Path("docs/tradeoff.svg").write_text(svg)
+    print("\n![trade-off](tradeoff.svg)")
+
+figs = sorted(Path("docs/fig5").glob("*.svg")) if Path("docs/fig5").exists() else []
+if figs:
+    print("\n## Fig. 5 of each tuned controller\n")
+    for fpath in figs:
+        print(f"- [{fpath.stem}](fig5/{fpath.name})")
+
 sweep = Path("docs/sweep/sweep.md")
 if sweep.exists():
     print("\n## Sweep over 0..1 Ks (`sea-synth sweep --zd 0:1:0.05`)\n")

@@ -87,13 +87,18 @@ enum Command {
         /// Desired stiffness Zd/Ks.
         #[arg(long)]
         zd: f64,
-        /// Bound on the weighted error (soft); without it, tune minimizes it.
+        /// Bound on the weighted error: the optimizer minimizes the error and the result
+        /// is refused if it does not reach this; without it, tune reports what it reached.
         #[arg(long)]
         gamma_e: Option<f64>,
         #[command(flatten)]
         model: Model,
         #[command(flatten)]
         synthesis: Synthesis,
+        /// Also start from this controller (repeatable): a previous result, or one of a
+        /// simpler structure that fits in the tuned one.
+        #[arg(long)]
+        start: Vec<PathBuf>,
         /// Write the result even if it fails a hard requirement (marked infeasible).
         #[arg(long)]
         allow_infeasible: bool,
@@ -259,12 +264,24 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             gamma_e,
             model,
             synthesis,
+            start,
             allow_infeasible,
             output,
         } => {
             let zd = check_zd(zd)?;
             let (plant, req) = load_model(&model, zd)?;
             let mut opts = tune_options(&synthesis, zd)?;
+            for f in &start {
+                let k = Controller::from_file(f)?;
+                let theta = opts.structure.theta_of(&k).ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "--start {}: this controller does not fit the structure {}",
+                        f.display(),
+                        opts.structure
+                    )
+                })?;
+                opts.warm_starts.push(theta);
+            }
             opts.gamma_e = gamma_e
                 .map(|g| check_positive("--gamma-e", g))
                 .transpose()?;

@@ -1,7 +1,8 @@
 //! `sea-synth sweep`: the smallest achievable error across desired stiffnesses.
 //!
-//! Each stiffness is tuned with the usual seeded starts plus a warm start from the
-//! previous stiffness' result, so the sweep follows a family of controllers.
+//! The first stiffness is tuned with the usual seeded starts; each next one with a warm
+//! start from the previous result and [`WARM_RANDOM_STARTS`] random starts, so the sweep
+//! follows a family of controllers.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -11,6 +12,9 @@ use plotters::prelude::*;
 use crate::plant::SeaPlant;
 use crate::requirements::{PAPER_GAMMA_1, Requirements};
 use crate::tune::{TuneError, TuneOptions, tune};
+
+/// Random starts per stiffness once the previous stiffness gives a warm start.
+pub const WARM_RANDOM_STARTS: usize = 3;
 
 /// One stiffness of a sweep.
 #[derive(Debug, Clone, PartialEq)]
@@ -84,9 +88,15 @@ pub fn sweep(
     let mut rows = Vec::new();
     let mut warm: Option<Vec<f64>> = None;
     for (zd, req) in cases {
+        // With a neighbour to start from, a few random starts besides it suffice.
         let opts = TuneOptions {
             zd_ratio: *zd,
             warm_starts: warm.iter().cloned().collect(),
+            starts: if warm.is_some() {
+                base.starts.min(WARM_RANDOM_STARTS)
+            } else {
+                base.starts
+            },
             ..base.clone()
         };
         let r = tune(plant, req, &opts, &|_| {}).map_err(|e| SweepError::Tune(*zd, e))?;

@@ -8,6 +8,8 @@
 //! starts is optimized by the SQP of [`sqp`] on the frequency samples of [`problem`];
 //! the starts run in parallel, and the best is kept by a rule that does not depend on
 //! which finished first, so a seed always gives the same controller.
+//!
+//! `SEA_TUNE_DEBUG=1` in the environment prints each start's result on stderr.
 
 pub mod problem;
 pub mod rng;
@@ -197,8 +199,7 @@ pub fn tune(
         };
         if let Ok(r) = tune(plant, req, &pidf, &|_| {})
             && r.feasible
-            && let crate::controller::Channel::Pid { kp, ki, kd, tf_s } = r.controller.k2
-            && let Some(th) = st.embed_pidf(kp, ki, kd, tf_s)
+            && let Some(th) = st.theta_of(&r.controller)
         {
             warm_starts.push(th);
         }

@@ -31,21 +31,14 @@ fn grid(lo_hz: f64, hi_hz: f64, n: usize) -> Vec<f64> {
         .collect()
 }
 
-#[test]
-fn tuned_controller_at_0_6_meets_every_requirement_on_a_dense_grid() {
+/// Checks a controller on its own, from its file: stability from the closed-loop poles,
+/// each bound on 20,000 frequencies of the loop's realization, passivity by the
+/// scattering transform, and the sampled loop at its `[discrete]` rate. Returns the
+/// unweighted error peak over [0, 6 Hz].
+fn verify_independently(k: &Controller, zd: f64) -> f64 {
     let plant = SeaPlant::default();
-    let req = Requirements::paper(0.6);
-    let r = tune(&plant, &req, &TuneOptions::default(), &|_| {}).unwrap();
-    assert!(r.feasible, "{:?}", r.failures);
-    // Through the file, as the driver will read it.
-    let dir = scratch("dense");
-    let f = dir.join("k.toml");
-    std::fs::write(&f, r.controller.to_toml()).unwrap();
-    let k = Controller::from_file(&f).unwrap();
-    let cl = ClosedLoop::new(&plant, &k).unwrap();
-    // Stability: every closed-loop pole in the open left half-plane.
+    let cl = ClosedLoop::with_zd(&plant, k, zd).unwrap();
     assert!(cl.poles().iter().all(|p| p.re < 0.0));
-    // Each bound on 20,000 frequencies, by evaluating the loop's own realization.
     let scan = |i: Input, o: Output, lo: f64, hi: f64| {
         let fr = FrequencyResponse::improper(&cl.transfer(i, o));
         grid(lo, hi, 20_000)
@@ -62,24 +55,66 @@ fn tuned_controller_at_0_6_meets_every_requirement_on_a_dense_grid() {
     let r2 = plant.winch_radius_m * plant.winch_radius_m;
     for w in grid(1e-4, 1e5, 20_000) {
         let zbar = z.siso(w) / Complex64::new(0.0, w);
+        let hz = w / std::f64::consts::TAU;
         assert!(
             ((zbar - 1.0) / (zbar + 1.0)).norm() <= 1.0 + 1e-6,
-            "|S| at {} Hz",
-            w / std::f64::consts::TAU
+            "|S| at {hz} Hz"
         );
         assert!(
             zbar.re / r2 >= -DAMPING_TOL_N_S_PER_M,
-            "Re Zbar = {} N s/m at {} Hz",
-            zbar.re / r2,
-            w / std::f64::consts::TAU
+            "Re Zbar {} N s/m at {hz} Hz",
+            zbar.re / r2
         );
     }
-    // The sampled loop at 1 kHz is stable and within the default damping margin.
-    let s = analyze_sampled(&plant, k.discrete.as_ref().unwrap(), 0.6, 1.0, 20_000).unwrap();
-    assert!(s.stable && s.b_def_n_s_per_m <= 1.0 + 1e-3, "{s:?}");
-    // Better than the paper's printed controller (0.00721 Nm/rad, tests/paper.rs).
-    let e = scan(Input::PhiH, Output::E, 1e-4, 6.0);
-    assert!(e < 0.0072, "unweighted error peak {e}");
+    let d = k
+        .discrete
+        .as_ref()
+        .expect("a tuned controller has a [discrete] table");
+    let s = analyze_sampled(&plant, d, zd, 1.0, 20_000).unwrap();
+    assert!(
+        s.stable && s.b_def_n_s_per_m <= 1.0 + DAMPING_TOL_N_S_PER_M,
+        "{s:?}"
+    );
+    scan(Input::PhiH, Output::E, 1e-4, 6.0)
+}
+
+#[test]
+fn tuned_controller_at_0_6_meets_every_requirement_on_a_dense_grid() {
+    let r = tune(
+        &SeaPlant::default(),
+        &Requirements::paper(0.6),
+        &TuneOptions::default(),
+        &|_| {},
+    )
+    .unwrap();
+    assert!(r.feasible, "{:?}", r.failures);
+    // Through the file, as the driver will read it.
+    let f = scratch("dense").join("k.toml");
+    std::fs::write(&f, r.controller.to_toml()).unwrap();
+    let e = verify_independently(&Controller::from_file(&f).unwrap(), 0.6);
+    assert!((e - r.analysis.error_peak_unweighted).abs() <= 1e-6 * e);
+}
+
+#[test]
+fn committed_controllers_meet_the_requirements_and_beat_the_printed_ones() {
+    // controllers/tuned-order3-*.toml are written by docs/generate. Unweighted error
+    // peaks of the paper's controllers (tests/paper.rs, analyze): 3rd-order H-infinity
+    // 0.00721 at 0.6 Ks; passivity-based PID of eq. (13) 0.02361, 0.01652, 0.00944,
+    // 0.00236 at 0, 0.3, 0.6, 0.9 Ks.
+    for (zd, pid) in [
+        (0.0, 0.02361),
+        (0.3, 0.01652),
+        (0.6, 0.00944),
+        (0.9, 0.00236),
+    ] {
+        let f = repo().join(format!("controllers/tuned-order3-{zd}.toml"));
+        let k = Controller::from_file(&f).unwrap();
+        let e = verify_independently(&k, zd);
+        assert!(e < pid, "Zd = {zd}: {e} >= PID {pid}");
+        if zd == 0.6 {
+            assert!(e < 0.00721, "{e}");
+        }
+    }
 }
 
 #[test]

@@ -10,6 +10,9 @@
 //! Steps are accepted on the exact merit `F + rho max(0, C)` (the true peaks, not the
 //! model's), by backtracking; steps that destabilize the loop are rejected, so every
 //! iterate has a stable loop. The small dense QP is solved by Clarabel.
+//!
+//! `SEA_SQP_DEBUG=1` in the environment traces every iteration and line-search trial
+//! on stderr.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -232,6 +235,7 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
     let mut rho = opts.penalty;
     let mut memory: Vec<Sample> = Vec::new();
     let mut elastic = 0;
+    let mut rechecks = 0;
     // Far from feasible, restore feasibility first; near it, the merit handles it.
     let mut phase = if eval.violation > FEASIBILITY_PHASE_ABOVE {
         Phase::Feasibility
@@ -290,6 +294,16 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
                 history.clear();
                 b = DMatrix::identity(p, p);
                 delta = opts.trust_init;
+                continue;
+            }
+            // Before stopping, check the grid against the exact peaks: a peak the grid
+            // missed becomes a sample and the iteration goes on from it.
+            if let Some(exact) = problem.evaluate(&theta, true)
+                && exact.violation > eval.violation.max(0.0) + 1e-9
+                && rechecks < 3
+            {
+                rechecks += 1;
+                eval = exact;
                 continue;
             }
             break;

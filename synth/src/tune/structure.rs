@@ -345,43 +345,43 @@ impl Structure {
         theta
     }
 
-    /// The parameters of `order:N` that describe a filtered PID `k2` (and `K1 = 0`):
-    /// `kp + ki/s + kd s/(tf s + 1)` over `s (tf s + 1)`, padded to order `N` with
-    /// cancelling pole-zero pairs at `W_S` (which the optimizer is then free to move).
-    /// A warm start that carries a tuned PID's performance into a richer structure.
-    pub fn embed_pidf(&self, kp: f64, ki: f64, kd: f64, tf_s: f64) -> Option<Vec<f64>> {
-        let Structure::Order(n) = *self else {
-            return None;
+    /// The parameters of this structure that describe `k` (the inverse of
+    /// [`Self::controller`]), for warm starts: rational channels of order up to `N`
+    /// (padded with cancelling pole-zero pairs at `W_S`, which the optimizer is then free
+    /// to move), a filtered PID inside `order:N` (N >= 2) or a PID of the PID
+    /// structures. `None` when `k` does not fit.
+    pub fn theta_of(&self, k: &Controller) -> Option<Vec<f64>> {
+        let theta = match *self {
+            Structure::Order(n) => {
+                let mut theta = Vec::with_capacity(self.dim());
+                for ch in [&k.k1, &k.k2] {
+                    let (num, den) = rational_of(ch)?;
+                    let (b, a) = normalized(&num, &den, n)?;
+                    theta.extend(b);
+                    theta.extend(a);
+                }
+                theta
+            }
+            Structure::SharedPole(_) => return None,
+            Structure::Pid | Structure::Pidf => {
+                if k.k1 != Channel::Zero {
+                    return None;
+                }
+                let Channel::Pid { kp, ki, kd, tf_s } = k.k2 else {
+                    return None;
+                };
+                let mut t = vec![kp / PID_SCALE[0], ki / PID_SCALE[1], kd / PID_SCALE[2]];
+                if *self == Structure::Pidf {
+                    if !(tf_s.is_finite() && tf_s > 0.0) {
+                        return None;
+                    }
+                    t.push((tf_s / TF_SCALE_S).ln());
+                } else if tf_s != 0.0 {
+                    return None;
+                }
+                t
+            }
         };
-        if n < 2 || tf_s.is_nan() || tf_s <= 0.0 {
-            return None;
-        }
-        // Descending in s: num = (kp tf + kd) s^2 + (kp + ki tf) s + ki, den = tf s^2 + s.
-        let mut num = vec![(kp * tf_s + kd) / tf_s, (kp + ki * tf_s) / tf_s, ki / tf_s];
-        let mut den = vec![1.0, 1.0 / tf_s, 0.0];
-        for _ in 2..n {
-            num = crate::lti::poly_mul(&num, &[1.0, W_S]);
-            den = crate::lti::poly_mul(&den, &[1.0, W_S]);
-        }
-        // To the normalized, lowest-first layout of `eval`: coefficient of s^i times
-        // W^(i - n) ... inverted from `controller`.
-        let mut theta = vec![0.0; self.dim()];
-        // K1 = 0 with denominator (s~ + 1)^n.
-        let mut k1den = vec![1.0];
-        for _ in 0..n {
-            k1den = crate::lti::poly_mul(&k1den, &[1.0, 1.0]);
-        }
-        for i in 0..n {
-            theta[n + 1 + i] = k1den[n - i];
-        }
-        let off = 2 * n + 1;
-        for i in 0..=n {
-            // num is descending with degree n: coefficient of s^i is num[n - i].
-            theta[off + i] = num[n - i] / (G_S * W_S.powi((n - i) as i32));
-        }
-        for i in 0..n {
-            theta[off + n + 1 + i] = den[n - i] / W_S.powi((n - i) as i32);
-        }
         theta.iter().all(|v| v.is_finite()).then_some(theta)
     }
 
@@ -393,6 +393,46 @@ impl Structure {
             Structure::Pid | Structure::Pidf => 0,
         }
     }
+}
+
+/// A channel as `num/den` (descending powers of `s`): a zero channel is `0/1`, a
+/// filtered PID is `[kp s (tf s + 1) + ki (tf s + 1) + kd s^2] / [s (tf s + 1)]`.
+fn rational_of(ch: &Channel) -> Option<(Vec<f64>, Vec<f64>)> {
+    match ch {
+        Channel::Zero => Some((vec![0.0], vec![1.0])),
+        Channel::Rational(t) => Some((t.num.clone(), t.den.clone())),
+        Channel::Pid { kp, ki, kd, tf_s } if *tf_s > 0.0 => Some((
+            vec![kp * tf_s + kd, kp + ki * tf_s, *ki],
+            vec![*tf_s, 1.0, 0.0],
+        )),
+        Channel::Pid { .. } => None,
+    }
+}
+
+/// `num/den` padded to order `n` with factors `(s + W_S)` and mapped to the normalized,
+/// lowest-first parameters of [`Structure::eval`]: `(numerator, monic denominator)`.
+fn normalized(num: &[f64], den: &[f64], n: usize) -> Option<(Vec<f64>, Vec<f64>)> {
+    let lead = *den.first()?;
+    if lead == 0.0 || den.len() > n + 1 || num.len() > den.len() {
+        return None;
+    }
+    let mut num: Vec<f64> = num.iter().map(|v| v / lead).collect();
+    let mut den: Vec<f64> = den.iter().map(|v| v / lead).collect();
+    while den.len() < n + 1 {
+        num = crate::lti::poly_mul(&num, &[1.0, W_S]);
+        den = crate::lti::poly_mul(&den, &[1.0, W_S]);
+    }
+    while num.len() < n + 1 {
+        num.insert(0, 0.0);
+    }
+    // Descending index n - i holds the coefficient of s^i.
+    let b = (0..=n)
+        .map(|i| num[n - i] / (G_S * W_S.powi((n - i) as i32)))
+        .collect();
+    let a = (0..n)
+        .map(|i| den[n - i] / W_S.powi((n - i) as i32))
+        .collect();
+    Some((b, a))
 }
 
 #[cfg(test)]
@@ -415,15 +455,14 @@ mod tests {
 
     #[test]
     fn embedded_pidf_is_the_same_controller() {
-        let th = Structure::Order(3)
-            .embed_pidf(-1333.0, -0.5, -50.0, 0.125)
-            .unwrap();
         let pidf = Channel::Pid {
             kp: -1333.0,
             ki: -0.5,
             kd: -50.0,
             tf_s: 0.125,
         };
+        let k = Controller::new("p", 0.6, Channel::Zero, pidf.clone());
+        let th = Structure::Order(3).theta_of(&k).unwrap();
         for w in [0.3, 8.0, 500.0] {
             let s = Complex64::new(0.0, w);
             let e = Structure::Order(3).eval(&th, Point::Continuous(s));
@@ -434,6 +473,22 @@ mod tests {
                 "w={w}: {} vs {want}",
                 e.k[1]
             );
+        }
+    }
+
+    #[test]
+    fn parameters_of_a_controller_invert_controller() {
+        for st in [
+            Structure::Order(3),
+            Structure::Order(2),
+            Structure::Pid,
+            Structure::Pidf,
+        ] {
+            let th = theta_for(st, 7);
+            let back = st.theta_of(&st.controller(&th, "t", 0.3)).unwrap();
+            for (a, b) in th.iter().zip(&back) {
+                assert!((a - b).abs() <= 1e-9 * (1.0 + a.abs()), "{st}: {a} vs {b}");
+            }
         }
     }
 
