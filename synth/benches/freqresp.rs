@@ -7,7 +7,11 @@
 //! Benchmarks (criterion IDs):
 //! - `freqresp_10k_siso`, `freqresp_10k_mimo`: build a [`FrequencyResponse`] of
 //!   `phi_h -> tau_h` (SISO) or of the 3x3 loop `[phi_h, d, n] -> [tau_h, e, u]` and
-//!   evaluate it at 10,000 log-spaced frequencies from 0.01 Hz to 1 kHz.
+//!   evaluate it at 10,000 log-spaced frequencies from 0.01 Hz to 1 kHz with the batch
+//!   calls `siso_many` / `at_many` into one output buffer (as python-control returns
+//!   one array).
+//! - `freqresp_10k_siso_per_point`, `freqresp_10k_mimo_per_point`: the same with one
+//!   `siso(w)` / `at(w)` call per frequency (`at` returns a `DMatrix` each time).
 //! - `peak_<spec>`: [`band_peak_improper`] (default [`PeakOptions`]) of each
 //!   requirement's transfer ([`spec_transfer`], formed outside the timed loop) over its
 //!   band.
@@ -156,11 +160,32 @@ fn bench_freqresp(c: &mut Criterion, s: &Setup) {
     c.bench_function("freqresp_10k_siso", |b| {
         b.iter(|| {
             let fr = FrequencyResponse::improper(black_box(&siso));
-            let out: Vec<Complex64> = black_box(&s.grid).iter().map(|&w| fr.siso(w)).collect();
+            let grid = black_box(&s.grid);
+            let mut out = vec![Complex64::new(0.0, 0.0); grid.len()];
+            fr.siso_many(grid, &mut out);
             black_box(out)
         })
     });
     c.bench_function("freqresp_10k_mimo", |b| {
+        b.iter(|| {
+            let fr = FrequencyResponse::improper(black_box(&s.cl.sys));
+            let grid = black_box(&s.grid);
+            let pm = fr.outputs() * fr.inputs();
+            let mut out = vec![Complex64::new(0.0, 0.0); grid.len() * pm];
+            fr.at_many(grid, &mut out);
+            black_box(out)
+        })
+    });
+    // The per-point API (one `siso(w)` / `at(w)` call per frequency, `at` returning a
+    // `DMatrix` each time), for comparison with the batch calls above.
+    c.bench_function("freqresp_10k_siso_per_point", |b| {
+        b.iter(|| {
+            let fr = FrequencyResponse::improper(black_box(&siso));
+            let out: Vec<Complex64> = black_box(&s.grid).iter().map(|&w| fr.siso(w)).collect();
+            black_box(out)
+        })
+    });
+    c.bench_function("freqresp_10k_mimo_per_point", |b| {
         b.iter(|| {
             let fr = FrequencyResponse::improper(black_box(&s.cl.sys));
             let out: Vec<_> = black_box(&s.grid).iter().map(|&w| fr.at(w)).collect();
