@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::closed_loop::{ClosedLoop, Input, Output};
 use crate::controller::Controller;
 use crate::lti::{DiscretizeError, FrequencyResponse, ImproperStateSpace, InterconnectError};
-use crate::norms::{Band, PeakOptions, band_peak_improper};
+use crate::norms::{Band, PeakOptions, band_peak_improper, golden_min};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
 use crate::sampled::{SampledReport, analyze_sampled};
@@ -232,15 +232,10 @@ fn passivity_scan(
     }
     // Refine the minimum between its grid neighbours by golden section.
     let i = grid.iter().position(|&w| w == w_rmin).unwrap_or(0);
-    let (mut a, mut b) = (grid[i.saturating_sub(1)], grid[(i + 1).min(grid.len() - 1)]);
-    const G: f64 = 0.618_033_988_749_894_9;
-    for _ in 0..80 {
-        let (c, d) = (b - G * (b - a), a + G * (b - a));
-        if ratio(c) < ratio(d) { b = d } else { a = c }
-    }
-    let w_ref = 0.5 * (a + b);
-    if ratio(w_ref) < rmin {
-        rmin = ratio(w_ref);
+    let (a, b) = (grid[i.saturating_sub(1)], grid[(i + 1).min(grid.len() - 1)]);
+    let (w_ref, r_ref) = golden_min(&ratio, a, b, 80);
+    if r_ref < rmin {
+        rmin = r_ref;
         w_rmin = w_ref;
     }
     Ok((rmin, w_rmin, pmin, pmax, re_min.min(0.0)))

@@ -181,7 +181,7 @@ pub fn band_peak_improper(
     let i = grid.iter().position(|&w| w == w_best).unwrap_or(0);
     let lo = grid[i.saturating_sub(1)];
     let hi = grid[(i + 1).min(grid.len() - 1)];
-    let (w_ref, g_ref) = golden_max(&sigma, lo, hi);
+    let (w_ref, g_ref) = golden_max(&sigma, lo, hi, 100);
     Ok(if g_ref > best {
         Peak {
             gain: g_ref,
@@ -264,8 +264,14 @@ fn log_grid(band: Band, poles: &[Complex64], points: usize) -> Vec<f64> {
     grid
 }
 
-/// Golden-section search for a maximum of `f` on `[a, b]` (interior local maximum).
-fn golden_max(f: &dyn Fn(f64) -> f64, mut a: f64, mut b: f64) -> (f64, f64) {
+/// Golden-section search for a maximum of `f` on `[a, b]` (interior local maximum), at
+/// most `max_iter` steps: returns `(w, f(w))`.
+pub(crate) fn golden_max(
+    f: &dyn Fn(f64) -> f64,
+    mut a: f64,
+    mut b: f64,
+    max_iter: usize,
+) -> (f64, f64) {
     const INV_PHI: f64 = 0.618_033_988_749_894_9;
     if b.partial_cmp(&a) != Some(std::cmp::Ordering::Greater) {
         return (a, f(a));
@@ -273,7 +279,7 @@ fn golden_max(f: &dyn Fn(f64) -> f64, mut a: f64, mut b: f64) -> (f64, f64) {
     let mut c = b - INV_PHI * (b - a);
     let mut d = a + INV_PHI * (b - a);
     let (mut fc, mut fd) = (f(c), f(d));
-    for _ in 0..100 {
+    for _ in 0..max_iter {
         if (b - a) <= 1e-13 * b.abs().max(1e-300) {
             break;
         }
@@ -292,6 +298,12 @@ fn golden_max(f: &dyn Fn(f64) -> f64, mut a: f64, mut b: f64) -> (f64, f64) {
         }
     }
     if fc > fd { (c, fc) } else { (d, fd) }
+}
+
+/// Golden-section search for a minimum of `f` on `[a, b]`: returns `(w, f(w))`.
+pub(crate) fn golden_min(f: &dyn Fn(f64) -> f64, a: f64, b: f64, max_iter: usize) -> (f64, f64) {
+    let (w, v) = golden_max(&|x| -f(x), a, b, max_iter);
+    (w, -v)
 }
 
 /// The Bruinsma-Steinbuch Hamiltonian at level `gamma` (`gamma` not a singular value of
@@ -390,7 +402,7 @@ fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Peak {
         (grid[i.saturating_sub(1)], grid[(i + 1).min(grid.len() - 1)])
     });
     if a.is_finite() && b.is_finite() && b > a {
-        let (w, g) = golden_max(&sigma, a, b);
+        let (w, g) = golden_max(&sigma, a, b, 100);
         if g > best.gain {
             best = Peak {
                 gain: g,

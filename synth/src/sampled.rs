@@ -20,6 +20,7 @@ use serde::Serialize;
 use crate::closed_loop::{Input, Output, generalized_plant_with};
 use crate::controller::DiscreteController;
 use crate::lti::{Discretization, Domain, FrequencyResponse, InterconnectError, StateSpace};
+use crate::norms::golden_min;
 use crate::plant::SeaPlant;
 
 /// A passivity deficit below this counts as none, N s/m: 1 mN s/m, a thousandth of the
@@ -155,19 +156,10 @@ pub fn analyze_sampled(
     }
     // Refine the least damping between its grid neighbours.
     let i = grid.iter().position(|&w| w == w_min).unwrap_or(0);
-    let (mut a, mut b) = (grid[i.saturating_sub(1)], grid[(i + 1).min(grid.len() - 1)]);
-    const G: f64 = 0.618_033_988_749_894_9;
-    for _ in 0..80 {
-        let (c, d) = (b - G * (b - a), a + G * (b - a));
-        if zbar(&z, c).re < zbar(&z, d).re {
-            b = d
-        } else {
-            a = c
-        }
-    }
-    let w_ref = 0.5 * (a + b);
-    if zbar(&z, w_ref).re < re_min {
-        re_min = zbar(&z, w_ref).re;
+    let (a, b) = (grid[i.saturating_sub(1)], grid[(i + 1).min(grid.len() - 1)]);
+    let (w_ref, re_ref) = golden_min(&|w| zbar(&z, w).re, a, b, 80);
+    if re_ref < re_min {
+        re_min = re_ref;
         w_min = w_ref;
     }
     let b_def = plant.damping_at_handle((-re_min).max(0.0));

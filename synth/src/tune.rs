@@ -145,13 +145,7 @@ struct StartResult {
 /// drawn with the sign of `G1(0)` so that the error feedback starts out negative, the
 /// whole shrunk toward `K = 0` (stabilizing for the open-loop stable plant) until the
 /// loop is stable.
-pub fn start_point(
-    pr: &Problem,
-    st: Structure,
-    seed: u64,
-    i: usize,
-    sign: f64,
-) -> Option<Vec<f64>> {
+fn start_point(pr: &Problem, st: Structure, seed: u64, i: usize, sign: f64) -> Option<Vec<f64>> {
     let mut r = SplitMix64::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let poles: Vec<f64> = (0..st.start_poles())
         .map(|_| (r.next_f64() * 4.0 - 2.0).exp())

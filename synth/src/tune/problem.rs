@@ -440,7 +440,7 @@ impl Problem {
                     let (w, v) = if i == 0 || i == n - 1 {
                         (g.grid[i].w, vals[i])
                     } else {
-                        golden_max(&f, a, b, 20)
+                        crate::norms::golden_max(&f, a, b, 20)
                     };
                     let (w, v) = if v >= vals[i] {
                         (w, v)
@@ -551,30 +551,6 @@ impl Problem {
         let p = band_peak(&sys.proper, band, &opts).ok()?;
         (p.w_rad_s.is_finite() && p.gain.is_finite()).then_some(p.w_rad_s)
     }
-}
-
-/// Golden-section search for a maximum of `f` on `[a, b]`.
-fn golden_max(f: &dyn Fn(f64) -> f64, mut a: f64, mut b: f64, iters: usize) -> (f64, f64) {
-    const G: f64 = 0.618_033_988_749_894_9;
-    let mut c = b - G * (b - a);
-    let mut d = a + G * (b - a);
-    let (mut fc, mut fd) = (f(c), f(d));
-    for _ in 0..iters {
-        if fc > fd {
-            b = d;
-            d = c;
-            fd = fc;
-            c = b - G * (b - a);
-            fc = f(c);
-        } else {
-            a = c;
-            c = d;
-            fc = fd;
-            d = a + G * (b - a);
-            fd = f(d);
-        }
-    }
-    if fc > fd { (c, fc) } else { (d, fd) }
 }
 
 #[cfg(test)]
