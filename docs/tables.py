@@ -120,7 +120,8 @@ def tradeoff_svg(points):
         out.append(f'<polyline points="{path}" fill="none" stroke="{colour}" stroke-width="2"/>')
         out += [f'<circle cx="{xpos(r)}" cy="{ypos(v)}" r="4" fill="{colour}"/>' for r, v in pts]
         out.append(f'<line x1="{w-m-190}" y1="{ly}" x2="{w-m-170}" y2="{ly}" stroke="{colour}" stroke-width="2"/>')
-        out.append(f'<text x="{w-m-165}" y="{ly+4}">{label}</text>')
+        text = label.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+        out.append(f'<text x="{w-m-165}" y="{ly+4}">{text}</text>')
     out.append("</svg>")
     return "\n".join(out)
 
