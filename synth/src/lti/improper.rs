@@ -132,15 +132,7 @@ impl StateSpace {
         if self.domain != Domain::Continuous {
             return Err(InterconnectError::Domain(self.domain, Domain::Continuous));
         }
-        if ny > self.outputs() || nu > self.inputs() || k.inputs() != ny || k.outputs() != nu {
-            return Err(InterconnectError::Size(format!(
-                "LFT: plant {}x{} with ny={ny}, nu={nu}; controller {}x{}",
-                self.outputs(),
-                self.inputs(),
-                k.outputs(),
-                k.inputs()
-            )));
-        }
+        self.check_lft_sizes(k.outputs(), k.inputs(), ny, nu)?;
         let (n, nz, nw) = (self.order(), self.outputs() - ny, self.inputs() - nu);
         let c_y = self.c.rows(nz, ny);
         let d_yw = self.d.view((nz, 0), (ny, nw));

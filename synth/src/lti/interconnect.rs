@@ -167,6 +167,25 @@ impl StateSpace {
         plant.lft_lower(h, p, m)
     }
 
+    /// Checks that a controller with `k_outputs` x `k_inputs` closes this generalized
+    /// plant's last `ny` outputs onto its last `nu` inputs.
+    pub(super) fn check_lft_sizes(
+        &self,
+        k_outputs: usize,
+        k_inputs: usize,
+        ny: usize,
+        nu: usize,
+    ) -> Result<(), InterconnectError> {
+        if ny > self.outputs() || nu > self.inputs() || k_inputs != ny || k_outputs != nu {
+            return Err(InterconnectError::Size(format!(
+                "LFT: plant {}x{} with ny={ny}, nu={nu}; controller {k_outputs}x{k_inputs}",
+                self.outputs(),
+                self.inputs(),
+            )));
+        }
+        Ok(())
+    }
+
     /// Lower LFT `F_l(P, K)`: `self` is the generalized plant with inputs `[w; u]` and
     /// outputs `[z; y]`, where `y` are its last `ny` outputs and `u` its last `nu` inputs;
     /// the controller `k` maps `y` to `u`. The result maps `w` to `z`; its states are the
@@ -178,15 +197,7 @@ impl StateSpace {
         nu: usize,
     ) -> Result<StateSpace, InterconnectError> {
         let domain = same_domain(self, k)?;
-        if ny > self.outputs() || nu > self.inputs() || k.inputs() != ny || k.outputs() != nu {
-            return Err(InterconnectError::Size(format!(
-                "LFT: plant {}x{} with ny={ny}, nu={nu}; controller {}x{}",
-                self.outputs(),
-                self.inputs(),
-                k.outputs(),
-                k.inputs()
-            )));
-        }
+        self.check_lft_sizes(k.outputs(), k.inputs(), ny, nu)?;
         let (n, nk) = (self.order(), k.order());
         let nz = self.outputs() - ny;
         let nw = self.inputs() - nu;
