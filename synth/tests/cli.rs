@@ -1,10 +1,16 @@
-//! The `sea-synth analyze` command as a user runs it.
+//! The `sea-synth` commands as a user runs them: analyze and the refusals of tune.
 
 use std::path::PathBuf;
 use std::process::Command;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sea-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
 }
 
 fn sea_synth(args: &[&str]) -> std::process::Output {
@@ -59,8 +65,7 @@ fn table_says_where_and_by_how_much_a_requirement_fails() {
 
 #[test]
 fn bad_input_is_one_line_and_exit_2() {
-    let dir = std::env::temp_dir().join(format!("sea-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("typo");
     let f = dir.join("typo.toml");
     std::fs::write(
         &f,
@@ -87,4 +92,76 @@ fn bad_input_is_one_line_and_exit_2() {
         assert!(!out.stderr.is_empty());
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn unreachable_error_bound_is_refused_without_output() {
+    let dir = scratch("refuse");
+    let out = dir.join("k.toml");
+    let o = sea_synth(&[
+        "tune",
+        "--zd",
+        "0",
+        "--gamma-e",
+        "1e-6",
+        "--starts",
+        "2",
+        "--quiet",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8(o.stderr).unwrap();
+    assert!(
+        err.contains("gamma-e") && err.contains("not writing"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn bad_requirements_and_options_are_one_line_and_exit_2() {
+    let dir = scratch("bad");
+    let bad = dir.join("req.toml");
+    std::fs::write(&bad, "gamma_2 = 44.0\ngama_3 = 0.03\n").unwrap();
+    let out = dir.join("k.toml");
+    let o = sea_synth(&[
+        "tune",
+        "--zd",
+        "0.6",
+        "--requirements",
+        bad.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8(o.stderr).unwrap();
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("req.toml:2") && err.contains("gama_3"),
+        "{err}"
+    );
+    for args in [
+        &["tune", "--zd", "-0.5", "-o", "x.toml"][..],
+        &["tune", "--zd", "0.6", "--rate", "0", "-o", "x.toml"][..],
+        &[
+            "tune",
+            "--zd",
+            "0.6",
+            "--structure",
+            "order:9",
+            "-o",
+            "x.toml",
+        ][..],
+        &["sweep", "--zd", "1:0:0.1"][..],
+    ] {
+        let o = sea_synth(args);
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    assert!(!out.exists());
 }

@@ -1,7 +1,6 @@
 //! The synthesis, checked independently of the optimizer's own numbers.
 
 use std::path::PathBuf;
-use std::process::Command;
 
 use num_complex::Complex64;
 use sea_synth::closed_loop::{ClosedLoop, Input, Output};
@@ -136,84 +135,4 @@ fn same_seed_same_file() {
         .controller
         .to_toml();
     assert_eq!(a, b);
-}
-
-fn sea_synth(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_sea-synth"))
-        .current_dir(repo())
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-#[test]
-fn unreachable_error_bound_is_refused_without_output() {
-    let dir = scratch("refuse");
-    let out = dir.join("k.toml");
-    let o = sea_synth(&[
-        "tune",
-        "--zd",
-        "0",
-        "--gamma-e",
-        "1e-6",
-        "--starts",
-        "2",
-        "--quiet",
-        "-o",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8(o.stderr).unwrap();
-    assert!(
-        err.contains("gamma-e") && err.contains("not writing"),
-        "{err}"
-    );
-    assert!(!out.exists());
-}
-
-#[test]
-fn bad_requirements_and_options_are_one_line_and_exit_2() {
-    let dir = scratch("bad");
-    let bad = dir.join("req.toml");
-    std::fs::write(&bad, "gamma_2 = 44.0\ngama_3 = 0.03\n").unwrap();
-    let out = dir.join("k.toml");
-    let o = sea_synth(&[
-        "tune",
-        "--zd",
-        "0.6",
-        "--requirements",
-        bad.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8(o.stderr).unwrap();
-    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    assert!(
-        err.contains("req.toml:2") && err.contains("gama_3"),
-        "{err}"
-    );
-    for args in [
-        &["tune", "--zd", "-0.5", "-o", "x.toml"][..],
-        &["tune", "--zd", "0.6", "--rate", "0", "-o", "x.toml"][..],
-        &[
-            "tune",
-            "--zd",
-            "0.6",
-            "--structure",
-            "order:9",
-            "-o",
-            "x.toml",
-        ][..],
-        &["sweep", "--zd", "1:0:0.1"][..],
-    ] {
-        let o = sea_synth(args);
-        assert_eq!(
-            o.status.code(),
-            Some(2),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-    }
-    assert!(!out.exists());
 }
