@@ -1,0 +1,70 @@
+//! The transport: a CAN bus endpoint the driver and the simulator send and receive on.
+//!
+//! Two implementations with the same semantics as the kernel's vcan: every frame sent
+//! on one endpoint reaches every other endpoint, in order, and not the sender itself.
+//! [`SocketCanBus`] is a raw SocketCAN socket (`vcan0`, `can0`); [`MemoryBus`] connects
+//! endpoints in one process (the embedded demo and the fast tests).
+
+mod memory;
+mod socketcan;
+
+use std::time::Duration;
+
+pub use memory::{MemoryBus, MemoryEndpoint};
+pub use socketcan::SocketCanBus;
+
+use crate::frame::Frame;
+
+/// What a receive returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Incoming {
+    /// A data frame.
+    Frame(Frame),
+    /// A controller error frame (SocketCAN `CAN_ERR_FLAG`): its error class bits
+    /// (`CAN_ERR_*` of `linux/can/error.h`, for example 0x40 bus-off).
+    Error(u32),
+}
+
+/// A transport failure.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// The interface could not be opened.
+    #[error(
+        "cannot open CAN interface `{iface}`: {source} (is it up? `ip link set {iface} up`; for a virtual bus: `modprobe vcan && ip link add {iface} type vcan`)"
+    )]
+    Open {
+        /// Interface name.
+        iface: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A send or receive failed.
+    #[error("CAN {op} failed: {source}")]
+    Io {
+        /// `send` or `receive`.
+        op: &'static str,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Every other endpoint of an in-memory bus is gone.
+    #[error("the in-memory bus has no other endpoint left")]
+    Closed,
+}
+
+/// One endpoint on a CAN bus.
+pub trait Bus: Send {
+    /// Sends a frame. Never blocks for long: a full transmit queue is an error.
+    fn send(&mut self, frame: &Frame) -> Result<(), BusError>;
+
+    /// Waits up to `timeout` for the next frame; `Ok(None)` when none came.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, BusError>;
+
+    /// A short name for logs (`vcan0`, `mem`).
+    fn name(&self) -> &str;
+}
+
+/// Opens `iface`: `mem` is not valid here (an in-memory bus has to be created by the
+/// process that owns both ends); anything else is a SocketCAN interface.
+pub fn open_socketcan(iface: &str) -> Result<SocketCanBus, BusError> {
+    SocketCanBus::open(iface)
+}
