@@ -241,16 +241,29 @@ impl Rig {
             .round() as i32
     }
 
-    /// Target velocity in motor rpm for a winch velocity command `omega_d` (rad/s):
-    /// times the gear ratio, in rev/min, with the motor's direction; rounded.
+    /// Target velocity 0x60FF in motor rpm for a winch velocity command `omega_d`
+    /// (rad/s): `omega_d` times the gear ratio, in rev/min, rounded. The drive tracks it
+    /// positively; `phi_m` then moves by `direction` per motor turn, which with the
+    /// paper's negative `G1` (`direction = -1`) is `d phi_m/dt ~ -omega_d`.
     pub fn target_rpm(&self, omega_d_rad_s: f64) -> i32 {
-        (self.direction * omega_d_rad_s * self.plant.gear_ratio * 60.0 / std::f64::consts::TAU)
+        (-self.direction * omega_d_rad_s * self.plant.gear_ratio * 60.0 / std::f64::consts::TAU)
             .round() as i32
     }
 
-    /// The winch velocity (rad/s, in `omega_d`'s sense) of a motor velocity in rpm.
-    pub fn omega_rad_s(&self, rpm: f64) -> f64 {
-        self.direction * rpm * std::f64::consts::TAU / (60.0 * self.plant.gear_ratio)
+    /// The `omega_d` (rad/s at the winch) a target velocity in motor rpm stands for.
+    pub fn omega_d_rad_s(&self, target_rpm: f64) -> f64 {
+        -self.direction * target_rpm * std::f64::consts::TAU / (60.0 * self.plant.gear_ratio)
+    }
+
+    /// Motor velocity (rpm, rounded, as 0x606C reports it) of a winch rate `d phi_m/dt`.
+    pub fn motor_rpm(&self, phi_m_rate_rad_s: f64) -> i32 {
+        (self.direction * phi_m_rate_rad_s * self.plant.gear_ratio * 60.0 / std::f64::consts::TAU)
+            .round() as i32
+    }
+
+    /// Winch rate `d phi_m/dt` (rad/s) of a motor velocity in rpm.
+    pub fn phi_m_rate_rad_s(&self, motor_rpm: f64) -> f64 {
+        self.direction * motor_rpm * std::f64::consts::TAU / (60.0 * self.plant.gear_ratio)
     }
 
     /// Handle angle `phi_h = x / r` (rad) of an encoder reading in micrometres.
@@ -296,9 +309,12 @@ mod tests {
         // 2000 inc per motor turn, 14:1: one winch turn is 28,000 increments.
         assert_eq!(rig.position_inc(-std::f64::consts::TAU), 28_000);
         assert!((rig.phi_m_rad(28_000) + std::f64::consts::TAU).abs() < 1e-12);
-        // omega_d = 1 rad/s at the winch is 14 rad/s at the motor = 133.7 rpm.
-        assert_eq!(rig.target_rpm(1.0), -134);
-        assert!((rig.omega_rad_s(-133.690) - 1.0).abs() < 1e-4);
+        // omega_d = 1 rad/s at the winch is 14 rad/s at the motor = 133.7 rpm; the
+        // motor turning at it moves phi_m at -1 rad/s (the paper's negative G1).
+        assert_eq!(rig.target_rpm(1.0), 134);
+        assert!((rig.omega_d_rad_s(133.690) - 1.0).abs() < 1e-4);
+        assert_eq!(rig.motor_rpm(-1.0), 134);
+        assert!((rig.phi_m_rate_rad_s(133.690) + 1.0).abs() < 1e-4);
         // phi_h = x / 7.25 mm.
         assert_eq!(rig.position_um(1.0), 7250);
         assert!((rig.phi_h_rad(7250) - 1.0).abs() < 1e-12);
