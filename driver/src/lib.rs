@@ -3,7 +3,14 @@
 //! `vcan-sim`.
 #![deny(missing_docs)]
 
+pub mod bringup;
 pub mod bus;
 pub mod canopen;
+pub mod control_law;
+pub mod control_loop;
+pub mod controller_check;
 pub mod frame;
+pub mod metrics;
+pub mod realtime;
 pub mod rig;
+pub mod telemetry;

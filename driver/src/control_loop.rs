@@ -1,0 +1,606 @@
+//! The control thread: one cycle per period, SYNC out, TPDOs in, the stiffness law,
+//! RPDO1 out. Allocation-free and lock-free once running: frames are `Copy`, the laws
+//! are preallocated, telemetry and commands cross on `rtrb` rings.
+//!
+//! Each cycle (paper Section 2, the loop): `tau_h = Ks (phi_m - phi_h)`,
+//! `tau_d = -Zd phi_h`, `e = tau_d - tau_h`, `omega_d = K1 tau_h + K2 e` saturated at
+//! the plant's limit, sent as the target velocity that the drive applies at the next
+//! SYNC (the one-sample delay the sampled-data check assumed).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use rtrb::{Consumer, Producer};
+
+use crate::bringup::sync_frame;
+use crate::bus::{Bus, Incoming};
+use crate::canopen::cia402::{Controlword, State as DriveState};
+use crate::canopen::cob;
+use crate::canopen::emcy::Emcy;
+use crate::canopen::nmt::NmtState;
+use crate::canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
+use crate::control_law::ControlLaw;
+use crate::realtime::{Schedule, monotonic_ns};
+use crate::rig::Rig;
+use crate::telemetry::{
+    Event, FLAG_LATE, FLAG_MISSING_DRIVE, FLAG_MISSING_ENCODER, FLAG_MISSING_VELOCITY,
+    FLAG_SATURATED, FaultCause, LoopCommand, LoopState, Sample,
+};
+
+/// How the loop is timed and supervised.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopOptions {
+    /// Lockstep: wait for each cycle's TPDOs without the wall-clock deadline (up to
+    /// `lockstep_wait`), so a SYNC-locked simulation is reproducible on a noisy host.
+    pub lockstep: bool,
+    /// The bound on a lockstep wait.
+    pub lockstep_wait: Duration,
+    /// In real time, the TPDOs must be in by this fraction of the period.
+    pub tpdo_deadline_fraction: f64,
+    /// A node whose TPDO is missing this many cycles in a row is a fault.
+    pub missing_tpdo_limit: u32,
+    /// Duration of the ramp to zero after a stop, s.
+    pub ramp_s: f64,
+    /// Cycles the drive may take to reach a commanded state.
+    pub state_change_cycles: u32,
+}
+
+impl Default for LoopOptions {
+    fn default() -> Self {
+        Self {
+            lockstep: false,
+            lockstep_wait: Duration::from_secs(2),
+            tpdo_deadline_fraction: 0.7,
+            missing_tpdo_limit: 3,
+            ramp_s: 0.2,
+            state_change_cycles: 500,
+        }
+    }
+}
+
+/// One loaded controller: its law and its stiffness.
+#[derive(Debug, Clone)]
+pub struct LoopLaw {
+    /// The law.
+    pub law: ControlLaw,
+    /// `Zd / Ks`.
+    pub zd_ratio: f64,
+}
+
+/// Counters the non-real-time side reads while the loop runs.
+#[derive(Debug, Default)]
+pub struct LoopCounters {
+    /// Samples dropped because the telemetry ring was full.
+    pub samples_lost: AtomicU64,
+    /// Events dropped because the event ring was full.
+    pub events_lost: AtomicU64,
+    /// Cycles run.
+    pub cycles: AtomicU64,
+}
+
+/// The loop's ends of the rings.
+#[derive(Debug)]
+pub struct LoopChannels {
+    /// Per-cycle samples out.
+    pub samples: Producer<Sample>,
+    /// Events out.
+    pub events: Producer<Event>,
+    /// Commands in.
+    pub commands: Consumer<LoopCommand>,
+    /// Shared counters.
+    pub counters: Arc<LoopCounters>,
+}
+
+/// The latest process data received.
+#[derive(Debug, Clone, Copy, Default)]
+struct Inputs {
+    statusword: u16,
+    position_inc: i32,
+    velocity_rpm: i32,
+    position_um: i32,
+}
+
+/// The control loop, ready to run on its own thread.
+#[derive(Debug)]
+pub struct ControlLoop<B: Bus> {
+    bus: B,
+    rig: Rig,
+    opts: LoopOptions,
+    laws: Vec<LoopLaw>,
+    active: usize,
+    ch: LoopChannels,
+    // State of the run.
+    cycle: u64,
+    state: LoopState,
+    drive: Option<DriveState>,
+    inputs: Inputs,
+    omega_d: f64,
+    ramp_from: f64,
+    ramp_cycles: u64,
+    ramp_done: u64,
+    shutting_down: bool,
+    in_state: u32,
+    prev_controlword: u16,
+    missing: [u32; 3],
+    last_heartbeat_ns: [u64; 2],
+    nmt: [Option<NmtState>; 2],
+}
+
+impl<B: Bus> ControlLoop<B> {
+    /// A loop over `bus` (already brought up) with the loaded `laws`, starting with the
+    /// first.
+    pub fn new(bus: B, rig: Rig, opts: LoopOptions, laws: Vec<LoopLaw>, ch: LoopChannels) -> Self {
+        assert!(!laws.is_empty(), "at least one controller");
+        let now = monotonic_ns();
+        Self {
+            bus,
+            rig,
+            opts,
+            laws,
+            active: 0,
+            ch,
+            cycle: 0,
+            state: LoopState::Idle,
+            drive: None,
+            inputs: Inputs::default(),
+            omega_d: 0.0,
+            ramp_from: 0.0,
+            ramp_cycles: 1,
+            ramp_done: 0,
+            shutting_down: false,
+            in_state: 0,
+            prev_controlword: Controlword::DISABLE_VOLTAGE,
+            missing: [0; 3],
+            last_heartbeat_ns: [now; 2],
+            nmt: [None; 2],
+        }
+    }
+
+    /// Runs until a [`LoopCommand::Shutdown`] has brought the drive to Switch on
+    /// disabled (or the drive could not be reached). Returns the bus for reuse.
+    pub fn run(mut self) -> B {
+        let period_ns = (1e9 / self.rig.rate_hz).round() as u64;
+        let mut schedule = Schedule::start(period_ns);
+        let sync = sync_frame(&self.rig);
+        let rpdo_cob = cob::rpdo1(self.rig.drive_id);
+        loop {
+            let wake = schedule.wait();
+            let mut flags = if wake.late_ns > period_ns / 2 {
+                FLAG_LATE
+            } else {
+                0
+            };
+            self.cycle += 1;
+            self.ch.counters.cycles.store(self.cycle, Ordering::Relaxed);
+            if self.bus.send(&sync).is_err() {
+                self.fault(FaultCause::Bus);
+            }
+            flags |= self.collect(wake.now_ns, period_ns);
+            self.supervise(flags);
+            while let Ok(cmd) = self.ch.commands.pop() {
+                self.command(cmd);
+            }
+            let (controlword, saturated) = self.step();
+            if saturated {
+                flags |= FLAG_SATURATED;
+            }
+            let rpdo = DriveRpdo1 {
+                controlword,
+                target_rpm: self.rig.target_rpm(self.omega_d),
+            };
+            if self.bus.send(&rpdo.frame(rpdo_cob)).is_err() {
+                self.fault(FaultCause::Bus);
+            }
+            self.prev_controlword = controlword;
+            let done_ns = monotonic_ns();
+            self.publish(flags, wake.late_ns, done_ns.saturating_sub(wake.now_ns));
+            if self.state == LoopState::Disabling
+                && (self.drive == Some(DriveState::SwitchOnDisabled)
+                    || self.in_state > self.opts.state_change_cycles)
+            {
+                let _ = self.ch.events.push(Event::Ended {
+                    cycle: self.cycle,
+                    drive: self.drive,
+                });
+                return self.bus;
+            }
+        }
+    }
+
+    /// Receives until this cycle's three TPDOs are in (or the deadline); returns the
+    /// missing-flags.
+    fn collect(&mut self, woke_ns: u64, period_ns: u64) -> u8 {
+        let mut got = 0u8;
+        const ALL: u8 = FLAG_MISSING_DRIVE | FLAG_MISSING_VELOCITY | FLAG_MISSING_ENCODER;
+        let deadline_ns = if self.opts.lockstep {
+            woke_ns + self.opts.lockstep_wait.as_nanos() as u64
+        } else {
+            woke_ns + (period_ns as f64 * self.opts.tpdo_deadline_fraction) as u64
+        };
+        let (d, e) = (self.rig.drive_id, self.rig.encoder_id);
+        while got != ALL {
+            let left = deadline_ns.saturating_sub(monotonic_ns());
+            let incoming = match self.bus.recv(Duration::from_nanos(left)) {
+                Ok(Some(i)) => i,
+                Ok(None) => break,
+                Err(_) => {
+                    self.fault(FaultCause::Bus);
+                    break;
+                }
+            };
+            let f = match incoming {
+                Incoming::Frame(f) => f,
+                Incoming::Error(class) => {
+                    self.fault(FaultCause::ErrorFrame { class });
+                    continue;
+                }
+            };
+            let id = f.id();
+            if id == cob::tpdo1(d) {
+                if let Some(p) = DriveTpdo1::decode(f.data()) {
+                    self.inputs.statusword = p.statusword;
+                    self.inputs.position_inc = p.position_inc;
+                    got |= FLAG_MISSING_DRIVE;
+                }
+            } else if id == cob::tpdo2(d) {
+                if let Some(p) = DriveTpdo2::decode(f.data()) {
+                    self.inputs.velocity_rpm = p.velocity_rpm;
+                    got |= FLAG_MISSING_VELOCITY;
+                }
+            } else if id == cob::tpdo1(e) {
+                if let Some(p) = EncoderTpdo1::decode(f.data()) {
+                    self.inputs.position_um = p.position_um;
+                    got |= FLAG_MISSING_ENCODER;
+                }
+            } else if let Some((node, st)) = NmtState::decode(&f) {
+                self.heartbeat(node, st);
+            } else if id == cob::emcy(d) || id == cob::emcy(e) {
+                let node = (id - cob::emcy(0)) as u8;
+                if let Some(m) = Emcy::decode(f.data()) {
+                    let _ = self.ch.events.push(Event::emcy(self.cycle, node, &m));
+                    // 0x0000 is "error reset": informational.
+                    if m.code != 0 {
+                        self.fault(FaultCause::Emcy { node, code: m.code });
+                    }
+                }
+            }
+        }
+        ALL & !got
+    }
+
+    fn heartbeat(&mut self, node: u8, st: NmtState) {
+        let i = if node == self.rig.drive_id {
+            0
+        } else if node == self.rig.encoder_id {
+            1
+        } else {
+            return;
+        };
+        self.last_heartbeat_ns[i] = monotonic_ns();
+        if self.nmt[i] != Some(st) {
+            self.nmt[i] = Some(st);
+            self.event(Event::Nmt {
+                cycle: self.cycle,
+                node,
+                state: st,
+            });
+        }
+    }
+
+    /// Missing TPDOs, heartbeats and the drive's state.
+    fn supervise(&mut self, missing: u8) {
+        let nodes = [self.rig.drive_id, self.rig.drive_id, self.rig.encoder_id];
+        for (i, bit) in [
+            FLAG_MISSING_DRIVE,
+            FLAG_MISSING_VELOCITY,
+            FLAG_MISSING_ENCODER,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            self.missing[i] = if missing & bit != 0 {
+                self.missing[i] + 1
+            } else {
+                0
+            };
+            if self.missing[i] >= self.opts.missing_tpdo_limit {
+                self.fault(FaultCause::MissingTpdo { node: nodes[i] });
+            }
+        }
+        let now = monotonic_ns();
+        for (i, (node, ms)) in [
+            (self.rig.drive_id, self.rig.drive_heartbeat_ms),
+            (self.rig.encoder_id, self.rig.encoder_heartbeat_ms),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let timeout_ns =
+                u64::from(ms) * 1_000_000 * u64::from(self.rig.heartbeat_timeout_periods);
+            if now.saturating_sub(self.last_heartbeat_ns[i]) > timeout_ns {
+                self.fault(FaultCause::HeartbeatTimeout { node });
+                // One report per loss: the age restarts.
+                self.last_heartbeat_ns[i] = now;
+            }
+        }
+        if missing & FLAG_MISSING_DRIVE == 0 {
+            let drive = DriveState::from_statusword(self.inputs.statusword);
+            if drive != self.drive {
+                self.drive = drive;
+                self.event(Event::Drive {
+                    cycle: self.cycle,
+                    state: drive,
+                    statusword: self.inputs.statusword,
+                });
+            }
+        }
+        let tracking = matches!(
+            self.state,
+            LoopState::Running | LoopState::Ramping | LoopState::Holding
+        );
+        if tracking && self.drive != Some(DriveState::OperationEnabled) {
+            self.fault(FaultCause::DriveLeftOperation {
+                statusword: self.inputs.statusword,
+            });
+        }
+    }
+
+    fn command(&mut self, cmd: LoopCommand) {
+        use LoopState::*;
+        match (cmd, self.state) {
+            (LoopCommand::Enable, Idle) => self.go(Enabling, "enable command"),
+            (LoopCommand::Enable, Holding) => {
+                self.laws[self.active].law.reset();
+                self.go(Running, "enable command");
+            }
+            (LoopCommand::Enable, Fault | QuickStop) => {
+                self.refuse("reset the fault or emergency stop first")
+            }
+            (LoopCommand::Enable, _) => self.refuse("already enabled or busy"),
+            (LoopCommand::Stop, Running) => self.start_ramp(),
+            (LoopCommand::Stop, Enabling) => self.go(Idle, "stop command"),
+            (LoopCommand::Stop, _) => {}
+            (LoopCommand::EmergencyStop, Fault | Disabling) => {}
+            (LoopCommand::EmergencyStop, _) => {
+                self.omega_d = 0.0;
+                self.go(QuickStop, "emergency stop");
+            }
+            (LoopCommand::SetController(i), Idle | Holding | Fault | QuickStop) => {
+                if usize::from(i) < self.laws.len() {
+                    self.active = usize::from(i);
+                    self.laws[self.active].law.reset();
+                    self.event(Event::ControllerSwitched {
+                        cycle: self.cycle,
+                        index: i,
+                    });
+                } else {
+                    self.refuse("no loaded controller with that index");
+                }
+            }
+            (LoopCommand::SetController(_), _) => {
+                self.refuse("controllers switch only at rest: stop first")
+            }
+            (LoopCommand::Reset, Fault | QuickStop) => self.go(Idle, "operator reset"),
+            (LoopCommand::Reset, _) => {}
+            (LoopCommand::Shutdown, _) => {
+                self.shutting_down = true;
+                match self.state {
+                    Running => self.start_ramp(),
+                    Ramping | QuickStop | Disabling => {}
+                    Holding => self.go(QuickStop, "shutdown"),
+                    Idle | Enabling | Fault => self.go(Disabling, "shutdown"),
+                }
+            }
+        }
+    }
+
+    /// The state machine's output for this cycle: the controlword, and `omega_d` set.
+    /// Returns (controlword, saturated).
+    fn step(&mut self) -> (u16, bool) {
+        use LoopState::*;
+        self.in_state += 1;
+        let mut saturated = false;
+        let cw = match self.state {
+            Idle => {
+                self.omega_d = 0.0;
+                Controlword::DISABLE_VOLTAGE
+            }
+            Enabling => {
+                self.omega_d = 0.0;
+                match self.drive {
+                    Some(DriveState::OperationEnabled) => {
+                        self.laws[self.active].law.reset();
+                        self.go(Running, "drive in operation enabled");
+                        Controlword::ENABLE_OPERATION
+                    }
+                    Some(DriveState::Fault | DriveState::FaultReactionActive) => {
+                        self.go(Idle, "drive in fault");
+                        self.refuse("the drive is in fault: reset it first");
+                        Controlword::DISABLE_VOLTAGE
+                    }
+                    _ if self.in_state > self.opts.state_change_cycles => {
+                        self.refuse("the drive did not reach operation enabled");
+                        self.go(Idle, "enable timed out");
+                        Controlword::DISABLE_VOLTAGE
+                    }
+                    Some(s) => s
+                        .next_towards_enabled()
+                        .unwrap_or(Controlword::DISABLE_VOLTAGE),
+                    None => Controlword::DISABLE_VOLTAGE,
+                }
+            }
+            Running => {
+                let s = self.signals();
+                let law = &mut self.laws[self.active].law;
+                let u = law.step(s.tau_h, s.e);
+                if !(u.is_finite() && law.is_finite()) {
+                    self.fault(FaultCause::NonFinite);
+                    self.omega_d = 0.0;
+                    Controlword::QUICK_STOP
+                } else {
+                    let max = self.rig.plant.omega_max_rad_s;
+                    saturated = u.abs() > max;
+                    self.omega_d = u.clamp(-max, max);
+                    Controlword::ENABLE_OPERATION
+                }
+            }
+            Ramping => {
+                self.ramp_done += 1;
+                let left = 1.0 - self.ramp_done as f64 / self.ramp_cycles as f64;
+                self.omega_d = self.ramp_from * left.max(0.0);
+                if self.ramp_done >= self.ramp_cycles {
+                    if self.shutting_down {
+                        self.go(QuickStop, "ramp done, shutting down");
+                    } else {
+                        self.go(Holding, "ramp done");
+                    }
+                }
+                Controlword::ENABLE_OPERATION
+            }
+            Holding => {
+                self.omega_d = 0.0;
+                Controlword::ENABLE_OPERATION
+            }
+            QuickStop => {
+                self.omega_d = 0.0;
+                let stopped = matches!(
+                    self.drive,
+                    Some(DriveState::QuickStopActive | DriveState::SwitchOnDisabled)
+                );
+                if self.shutting_down && (stopped || self.in_state > self.opts.state_change_cycles)
+                {
+                    self.go(Disabling, "quick stop done");
+                }
+                Controlword::QUICK_STOP
+            }
+            Disabling => {
+                self.omega_d = 0.0;
+                Controlword::DISABLE_VOLTAGE
+            }
+            Fault => {
+                // omega_d = 0 at once, quick stop, then disable voltage.
+                self.omega_d = 0.0;
+                if self.shutting_down {
+                    self.go(Disabling, "shutdown");
+                }
+                let stopped = matches!(
+                    self.drive,
+                    Some(
+                        DriveState::QuickStopActive
+                            | DriveState::SwitchOnDisabled
+                            | DriveState::Fault
+                            | DriveState::NotReadyToSwitchOn
+                    )
+                );
+                if stopped || self.in_state > 20 {
+                    Controlword::DISABLE_VOLTAGE
+                } else {
+                    Controlword::QUICK_STOP
+                }
+            }
+        };
+        (cw, saturated)
+    }
+
+    /// Spring torque, desired torque and error from the latest inputs.
+    fn signals(&self) -> Signals {
+        let phi_h = self.rig.phi_h_rad(self.inputs.position_um);
+        let phi_m = self.rig.phi_m_rad(self.inputs.position_inc);
+        let ks = self.rig.plant.ks_nm_per_rad;
+        let tau_h = ks * (phi_m - phi_h);
+        let tau_d = -self.laws[self.active].zd_ratio * ks * phi_h;
+        Signals {
+            phi_h,
+            phi_m,
+            tau_h,
+            tau_d,
+            e: tau_d - tau_h,
+        }
+    }
+
+    fn publish(&mut self, flags: u8, late_ns: u64, cycle_ns: u64) {
+        let s = self.signals();
+        let sample = Sample {
+            cycle: self.cycle,
+            t_s: self.cycle as f64 / self.rig.rate_hz,
+            phi_h: s.phi_h,
+            phi_m: s.phi_m,
+            tau_h: s.tau_h,
+            tau_d: s.tau_d,
+            e: s.e,
+            omega_d: self.omega_d,
+            phi_m_rate: self
+                .rig
+                .phi_m_rate_rad_s(f64::from(self.inputs.velocity_rpm)),
+            statusword: self.inputs.statusword,
+            state: self.state,
+            controller: self.active as u8,
+            flags,
+            late_us: late_ns as f32 / 1e3,
+            cycle_us: cycle_ns as f32 / 1e3,
+        };
+        if self.ch.samples.push(sample).is_err() {
+            self.ch
+                .counters
+                .samples_lost
+                .fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    fn start_ramp(&mut self) {
+        self.ramp_from = self.omega_d;
+        self.ramp_cycles = ((self.opts.ramp_s * self.rig.rate_hz).round() as u64).max(1);
+        self.ramp_done = 0;
+        self.go(LoopState::Ramping, "stop: ramping to zero");
+    }
+
+    fn fault(&mut self, cause: FaultCause) {
+        if matches!(self.state, LoopState::Fault | LoopState::Disabling) {
+            return;
+        }
+        self.omega_d = 0.0;
+        self.event(Event::Fault {
+            cycle: self.cycle,
+            cause,
+        });
+        self.go(LoopState::Fault, "fault");
+    }
+
+    fn refuse(&mut self, reason: &'static str) {
+        self.event(Event::Refused {
+            cycle: self.cycle,
+            reason,
+        });
+    }
+
+    fn go(&mut self, to: LoopState, cause: &'static str) {
+        if to == self.state {
+            return;
+        }
+        let from = self.state;
+        self.state = to;
+        self.in_state = 0;
+        self.event(Event::State {
+            cycle: self.cycle,
+            from,
+            to,
+            cause,
+        });
+    }
+
+    fn event(&mut self, e: Event) {
+        if self.ch.events.push(e).is_err() {
+            self.ch.counters.events_lost.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Signals {
+    phi_h: f64,
+    phi_m: f64,
+    tau_h: f64,
+    tau_d: f64,
+    e: f64,
+}
