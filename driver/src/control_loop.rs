@@ -77,6 +77,9 @@ pub struct LoopCounters {
     pub events_lost: AtomicU64,
     /// Cycles run.
     pub cycles: AtomicU64,
+    /// `CLOCK_MONOTONIC` of the last heartbeat of the drive and the encoder, ns (0:
+    /// none yet).
+    pub heartbeat_ns: [AtomicU64; 2],
 }
 
 /// The loop's ends of the rings.
@@ -278,6 +281,7 @@ impl<B: Bus> ControlLoop<B> {
             return;
         };
         self.last_heartbeat_ns[i] = monotonic_ns();
+        self.ch.counters.heartbeat_ns[i].store(self.last_heartbeat_ns[i], Ordering::Relaxed);
         if self.nmt[i] != Some(st) {
             self.nmt[i] = Some(st);
             self.event(Event::Nmt {
@@ -347,6 +351,16 @@ impl<B: Bus> ControlLoop<B> {
     }
 
     fn command(&mut self, cmd: LoopCommand) {
+        let refused = self.apply(cmd).err();
+        self.event(Event::Command {
+            cycle: self.cycle,
+            command: cmd,
+            refused,
+        });
+    }
+
+    /// Applies a command in the current state, or says why not.
+    fn apply(&mut self, cmd: LoopCommand) -> Result<(), &'static str> {
         use LoopState::*;
         match (cmd, self.state) {
             (LoopCommand::Enable, Idle) => self.go(Enabling, "enable command"),
@@ -355,31 +369,31 @@ impl<B: Bus> ControlLoop<B> {
                 self.go(Running, "enable command");
             }
             (LoopCommand::Enable, Fault | QuickStop) => {
-                self.refuse("reset the fault or emergency stop first")
+                return Err("stopped by a fault or emergency stop: reset first");
             }
-            (LoopCommand::Enable, _) => self.refuse("already enabled or busy"),
+            (LoopCommand::Enable, Enabling | Running) => {}
+            (LoopCommand::Enable, Ramping | Disabling) => return Err("busy stopping"),
             (LoopCommand::Stop, Running) => self.start_ramp(),
             (LoopCommand::Stop, Enabling) => self.go(Idle, "stop command"),
             (LoopCommand::Stop, _) => {}
-            (LoopCommand::EmergencyStop, Fault | Disabling) => {}
+            (LoopCommand::EmergencyStop, Fault | Disabling | QuickStop) => {}
             (LoopCommand::EmergencyStop, _) => {
                 self.omega_d = 0.0;
                 self.go(QuickStop, "emergency stop");
             }
             (LoopCommand::SetController(i), Idle | Holding | Fault | QuickStop) => {
-                if usize::from(i) < self.laws.len() {
-                    self.active = usize::from(i);
-                    self.laws[self.active].law.reset();
-                    self.event(Event::ControllerSwitched {
-                        cycle: self.cycle,
-                        index: i,
-                    });
-                } else {
-                    self.refuse("no loaded controller with that index");
+                if usize::from(i) >= self.laws.len() {
+                    return Err("no loaded controller with that index");
                 }
+                self.active = usize::from(i);
+                self.laws[self.active].law.reset();
+                self.event(Event::ControllerSwitched {
+                    cycle: self.cycle,
+                    index: i,
+                });
             }
             (LoopCommand::SetController(_), _) => {
-                self.refuse("controllers switch only at rest: stop first")
+                return Err("controllers switch only at rest: stop first");
             }
             (LoopCommand::Reset, Fault | QuickStop) => self.go(Idle, "operator reset"),
             (LoopCommand::Reset, _) => {}
@@ -393,6 +407,7 @@ impl<B: Bus> ControlLoop<B> {
                 }
             }
         }
+        Ok(())
     }
 
     /// The state machine's output for this cycle: the controlword, and `omega_d` set.
@@ -416,11 +431,11 @@ impl<B: Bus> ControlLoop<B> {
                     }
                     Some(DriveState::Fault | DriveState::FaultReactionActive) => {
                         self.go(Idle, "drive in fault");
-                        self.refuse("the drive is in fault: reset it first");
+                        self.warn("the drive is in fault: reset it first");
                         Controlword::DISABLE_VOLTAGE
                     }
                     _ if self.in_state > self.opts.state_change_cycles => {
-                        self.refuse("the drive did not reach operation enabled");
+                        self.warn("the drive did not reach operation enabled");
                         self.go(Idle, "enable timed out");
                         Controlword::DISABLE_VOLTAGE
                     }
@@ -567,10 +582,10 @@ impl<B: Bus> ControlLoop<B> {
         self.go(LoopState::Fault, "fault");
     }
 
-    fn refuse(&mut self, reason: &'static str) {
-        self.event(Event::Refused {
+    fn warn(&mut self, what: &'static str) {
+        self.event(Event::Warning {
             cycle: self.cycle,
-            reason,
+            what,
         });
     }
 

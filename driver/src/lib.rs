@@ -11,6 +11,8 @@ pub mod control_loop;
 pub mod controller_check;
 pub mod frame;
 pub mod metrics;
+pub mod protocol;
 pub mod realtime;
 pub mod rig;
+pub mod service;
 pub mod telemetry;

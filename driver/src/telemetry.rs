@@ -113,7 +113,8 @@ pub enum FaultCause {
 }
 
 /// A command to the control thread.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum LoopCommand {
     /// Enable the drive and start rendering.
     Enable,
@@ -189,12 +190,22 @@ pub enum Event {
         /// Index among the loaded controllers.
         index: u8,
     },
-    /// A command was refused.
-    Refused {
+    /// The loop's answer to a command, in the order the commands came.
+    Command {
         /// Cycle.
         cycle: u64,
-        /// The reason.
-        reason: &'static str,
+        /// The command.
+        command: LoopCommand,
+        /// Why it was refused (`None`: accepted).
+        refused: Option<&'static str>,
+    },
+    /// Something the loop could not do on its own initiative (the drive did not
+    /// enable, went to fault while enabling).
+    Warning {
+        /// Cycle.
+        cycle: u64,
+        /// What.
+        what: &'static str,
     },
     /// The loop ended (after shutdown): the drive is disabled.
     Ended {

@@ -1,0 +1,185 @@
+//! `sea-driver`: the CANopen master and stiffness control loop of the SEA rig.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+
+use sea_driver::bringup::BringUpOptions;
+use sea_driver::bus::SocketCanBus;
+use sea_driver::control_loop::LoopOptions;
+use sea_driver::controller_check::load_checked;
+use sea_driver::rig::{Rig, check_rate};
+use sea_driver::service::{self, RealtimeOptions, ServiceConfig};
+
+/// Runs the stiffness controller on the rig: brings the CANopen bus up (NMT, SDO),
+/// checks the controller at the loop rate, cycles SYNC / TPDO / RPDO, and serves the
+/// dashboard on a Unix socket.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// SocketCAN interface (vcan0, can0).
+    #[arg(long)]
+    can: String,
+    /// Controller file; repeat to load several (the first is used at start).
+    #[arg(long = "controller", required = true)]
+    controllers: Vec<PathBuf>,
+    /// Rig file (node ids, scalings, margins); default: the paper's rig.
+    #[arg(long)]
+    rig: Option<PathBuf>,
+    /// Loop rate, Hz (overrides the rig file).
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Stop after this much loop time of rendering, s.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Record every cycle to this CSV file.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Dashboard socket (default $XDG_RUNTIME_DIR/sea-driver.sock or /tmp/sea-driver-UID.sock).
+    #[arg(long)]
+    socket: Option<PathBuf>,
+    /// Serve no socket.
+    #[arg(long, conflicts_with = "socket")]
+    no_socket: bool,
+    /// Enable the drive as soon as the bus is up (scripted runs); otherwise wait for
+    /// the dashboard's enable.
+    #[arg(long)]
+    enable: bool,
+    /// Lockstep with a SYNC-locked simulator: wait for each cycle's TPDOs without the
+    /// wall-clock deadline (reproducible runs on a noisy host).
+    #[arg(long)]
+    lockstep: bool,
+    /// Run a controller whose sampled passivity deficit exceeds the rig's
+    /// min_env_damping (simulation studies only).
+    #[arg(long)]
+    allow_nonpassive: bool,
+    /// SCHED_FIFO priority of the control thread (1..=99).
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+    fifo: Option<i32>,
+    /// Pin the control thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Lock the process's memory (mlockall).
+    #[arg(long)]
+    mlock: bool,
+    /// How long to wait for the nodes' boot-up, ms.
+    #[arg(long, default_value_t = 3000)]
+    boot_timeout_ms: u64,
+    /// Write the run report as JSON to this file.
+    #[arg(long)]
+    summary: Option<PathBuf>,
+    /// No log lines on stderr.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 1)]
+async fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(args).await {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("sea-driver: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+async fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if args.can == "mem" {
+        anyhow::bail!(
+            "--can mem: the in-memory bus exists only inside one process; run the driver and the simulator together with `sea-scenario --bus mem` or `sea-tui --demo`, or use a vcan interface"
+        );
+    }
+    let mut rig = match &args.rig {
+        Some(p) => Rig::from_file(p)?,
+        None => Rig::default(),
+    };
+    if let Some(r) = args.rate {
+        rig.rate_hz = check_rate(r).map_err(|m| anyhow::anyhow!("--rate: {m}"))?;
+    }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        anyhow::bail!("--duration must be a positive number of seconds, got {d}");
+    }
+    let mut controllers = Vec::new();
+    for p in &args.controllers {
+        let c = load_checked(p, &rig, args.allow_nonpassive)?;
+        if !args.quiet {
+            let s = &c.sampled;
+            eprintln!(
+                "sea-driver: {} ({}, Zd = {} Ks): at {} Hz stable (radius {:.4}), needs {:.3} N s/m of hand damping (margin {} N s/m){}",
+                c.controller.name,
+                p.display(),
+                c.controller.zd_ratio,
+                rig.rate_hz,
+                s.spectral_radius,
+                s.b_def_n_s_per_m,
+                rig.min_env_damping,
+                if c.nonpassive_allowed {
+                    ": NOT PASSIVE at this rate, running under --allow-nonpassive"
+                } else {
+                    ""
+                }
+            );
+        }
+        controllers.push(c);
+    }
+    let bus = SocketCanBus::open(&args.can)?;
+    let socket = if args.no_socket {
+        None
+    } else {
+        Some(
+            args.socket
+                .clone()
+                .unwrap_or_else(service::default_socket_path),
+        )
+    };
+    let cfg = ServiceConfig {
+        rig,
+        controllers,
+        record: args.record.clone(),
+        socket,
+        duration_s: args.duration,
+        enable_at_start: args.enable,
+        loop_opts: LoopOptions {
+            lockstep: args.lockstep,
+            ..LoopOptions::default()
+        },
+        realtime: RealtimeOptions {
+            fifo_priority: args.fifo,
+            cpu: args.cpu,
+            lock_memory: args.mlock,
+        },
+        bring_up: BringUpOptions {
+            boot_timeout: Duration::from_millis(args.boot_timeout_ms),
+            ..BringUpOptions::default()
+        },
+        log: !args.quiet,
+    };
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .expect("SIGTERM handler");
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+        let _ = stop_tx.send(true);
+    });
+    let report = service::run(bus, cfg, stop_rx).await?;
+    println!("{report}");
+    if let Some(p) = &args.summary {
+        std::fs::write(p, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("cannot write the summary {}", p.display()))?;
+    }
+    Ok(if report.faults.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    })
+}

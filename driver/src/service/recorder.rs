@@ -1,0 +1,196 @@
+//! The recording: every cycle's sample as a CSV line, written off the loop by its own
+//! thread. Nothing is dropped silently: a full queue is counted, flushes are periodic
+//! (and fsync'd) so a killed driver leaves a file readable up to the last flush, and a
+//! clean close writes a footer with the record count.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::time::{Duration, Instant};
+
+use crate::telemetry::Sample;
+
+/// The CSV header: names with units.
+pub const HEADER: &str = "cycle,t_s,phi_h_rad,phi_m_rad,tau_h_nm,tau_d_nm,e_nm,omega_d_rad_s,phi_m_rate_rad_s,statusword,state,controller,flags,late_us,cycle_us";
+
+/// Batches the writer may fall behind by before batches count as lost.
+const QUEUE_BATCHES: usize = 4096;
+
+/// One CSV line of a sample.
+pub fn csv_line(s: &Sample, out: &mut impl Write) -> std::io::Result<()> {
+    let state = serde_json::to_value(s.state)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default();
+    writeln!(
+        out,
+        "{},{:.6},{:.9},{:.9},{:.9},{:.9},{:.9},{:.6},{:.6},{:#06x},{},{},{},{:.1},{:.1}",
+        s.cycle,
+        s.t_s,
+        s.phi_h,
+        s.phi_m,
+        s.tau_h,
+        s.tau_d,
+        s.e,
+        s.omega_d,
+        s.phi_m_rate,
+        s.statusword,
+        state,
+        s.controller,
+        s.flags,
+        s.late_us,
+        s.cycle_us
+    )
+}
+
+/// Counters of a recording.
+#[derive(Debug, Default)]
+pub struct RecordCounters {
+    /// Records written.
+    pub written: AtomicU64,
+    /// Records lost (queue full or a write error).
+    pub lost: AtomicU64,
+}
+
+/// The handle the service keeps: send batches, close at the end.
+#[derive(Debug)]
+pub struct Recorder {
+    tx: Option<SyncSender<Vec<Sample>>>,
+    thread: Option<std::thread::JoinHandle<std::io::Result<()>>>,
+    /// The file.
+    pub path: PathBuf,
+    /// Shared counters.
+    pub counters: Arc<RecordCounters>,
+}
+
+impl Recorder {
+    /// Creates `path` (truncating it), writes the header and starts the writer thread.
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        let mut file = BufWriter::with_capacity(1 << 16, File::create(path)?);
+        writeln!(file, "{HEADER}")?;
+        let (tx, rx) = sync_channel(QUEUE_BATCHES);
+        let counters = Arc::new(RecordCounters::default());
+        let c = counters.clone();
+        let thread = std::thread::Builder::new()
+            .name("sea-recorder".into())
+            .spawn(move || write_loop(file, rx, &c))?;
+        Ok(Self {
+            tx: Some(tx),
+            thread: Some(thread),
+            path: path.to_path_buf(),
+            counters,
+        })
+    }
+
+    /// Queues a batch; counted as lost if the writer is this far behind.
+    pub fn push(&self, batch: Vec<Sample>) {
+        let n = batch.len() as u64;
+        if let Some(tx) = &self.tx {
+            match tx.try_send(batch) {
+                Ok(()) => {}
+                Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                    self.counters.lost.fetch_add(n, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    /// Flushes, writes the footer, fsyncs and closes. Returns (written, lost).
+    pub fn close(mut self) -> std::io::Result<(u64, u64)> {
+        drop(self.tx.take());
+        if let Some(t) = self.thread.take() {
+            t.join()
+                .map_err(|_| std::io::Error::other("recorder thread panicked"))??;
+        }
+        Ok((
+            self.counters.written.load(Ordering::Relaxed),
+            self.counters.lost.load(Ordering::Relaxed),
+        ))
+    }
+}
+
+fn write_loop(
+    mut file: BufWriter<File>,
+    rx: Receiver<Vec<Sample>>,
+    c: &RecordCounters,
+) -> std::io::Result<()> {
+    let mut last_flush = Instant::now();
+    let mut last_sync = Instant::now();
+    loop {
+        match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(batch) => {
+                for s in &batch {
+                    match csv_line(s, &mut file) {
+                        Ok(()) => c.written.fetch_add(1, Ordering::Relaxed),
+                        Err(_) => c.lost.fetch_add(1, Ordering::Relaxed),
+                    };
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if last_flush.elapsed() >= Duration::from_millis(100) {
+            file.flush()?;
+            last_flush = Instant::now();
+        }
+        if last_sync.elapsed() >= Duration::from_secs(1) {
+            file.get_ref().sync_data()?;
+            last_sync = Instant::now();
+        }
+    }
+    let written = c.written.load(Ordering::Relaxed);
+    let lost = c.lost.load(Ordering::Relaxed);
+    writeln!(file, "# end: {written} records, {lost} lost")?;
+    file.flush()?;
+    file.get_ref().sync_all()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::telemetry::LoopState;
+
+    fn sample(cycle: u64) -> Sample {
+        Sample {
+            cycle,
+            t_s: cycle as f64 * 1e-3,
+            phi_h: 0.5,
+            phi_m: 0.25,
+            tau_h: -0.0121,
+            tau_d: -0.01452,
+            e: -0.00242,
+            omega_d: 3.0,
+            phi_m_rate: -2.9,
+            statusword: 0x0237,
+            state: LoopState::Running,
+            controller: 0,
+            flags: 0,
+            late_us: 12.5,
+            cycle_us: 40.0,
+        }
+    }
+
+    #[test]
+    fn writes_every_record_a_header_and_a_footer() {
+        let path = std::env::temp_dir().join(format!("sea-rec-{}.csv", std::process::id()));
+        let rec = Recorder::create(&path).unwrap();
+        rec.push((1..=3).map(sample).collect());
+        rec.push(vec![sample(4)]);
+        assert_eq!(rec.close().unwrap(), (4, 0));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], HEADER);
+        assert_eq!(lines.len(), 6);
+        assert!(lines[1].starts_with("1,0.001000,0.500000000,0.250000000,-0.012100000"));
+        assert!(
+            lines[1].contains(",0x0237,running,0,0,12.5,40.0"),
+            "{}",
+            lines[1]
+        );
+        assert_eq!(lines[5], "# end: 4 records, 0 lost");
+        assert_eq!(lines[1].split(',').count(), HEADER.split(',').count());
+    }
+}
