@@ -32,14 +32,17 @@ struct Inbox {
     dropped: AtomicU64,
 }
 
+/// A frame in flight with its bus-wide sequence number.
+type Slot = (u64, Frame);
+
 /// One endpoint of a [`MemoryBus`].
 #[derive(Debug)]
 pub struct MemoryEndpoint {
     seq: Arc<AtomicU64>,
     /// To every other endpoint: its ring and its inbox.
-    tx: Vec<(Producer<(u64, Frame)>, Arc<Inbox>)>,
+    tx: Vec<(Producer<Slot>, Arc<Inbox>)>,
     /// From every other endpoint.
-    rx: Vec<Consumer<(u64, Frame)>>,
+    rx: Vec<Consumer<Slot>>,
     inbox: Arc<Inbox>,
     name: String,
 }
