@@ -1,1 +1,159 @@
-fn main() {}
+//! `vcan-sim`: the simulated drive, handle encoder and physics of the SEA rig on a
+//! SocketCAN interface. See the `vcan_sim` library for the behaviour on the bus.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use sea_driver::bus::SocketCanBus;
+use sea_driver::rig::Rig;
+use vcan_sim::dictionary::Dictionary;
+use vcan_sim::{Disturbance, Motion, SimConfig, Simulator, eds};
+
+/// Simulated drive (CiA 402), handle encoder (CiA 406) and physics of the cable-driven
+/// SEA on a CAN bus, for running `sea-driver` without hardware.
+#[derive(Debug, Parser)]
+#[command(name = "vcan-sim", version)]
+struct Args {
+    /// SocketCAN interface (e.g. vcan0).
+    #[arg(long, value_name = "IFACE", required_unless_present = "write_eds")]
+    can: Option<String>,
+    /// Hand motion: chirp:F0:F1:AMP[:DURATION_S], sine:HZ:RAD or file:PATH.csv
+    /// (CSV `t_s,phi_h_rad` with a header).
+    #[arg(long, default_value = "chirp:0:6:1.0")]
+    motion: Motion,
+    /// Gaussian noise on the handle encoder, standard deviation in um.
+    #[arg(long, value_name = "UM", default_value_t = 0.0)]
+    noise: f64,
+    /// Resolution of the handle encoder, um (coarser than its 1 um).
+    #[arg(long, value_name = "UM", default_value_t = 0.0)]
+    quantization: f64,
+    /// Dead band between motor shaft and winch, rad.
+    #[arg(long, value_name = "RAD", default_value_t = 0.0)]
+    backlash: f64,
+    /// Input disturbance added to the velocity command: sine:HZ:RAD_S or step:T_S:RAD_S.
+    #[arg(long)]
+    disturbance: Option<Disturbance>,
+    /// Seed of the encoder noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Rig file (node ids, COB-IDs, scalings, rate, plant); default: the paper's rig.
+    #[arg(long, value_name = "RIG.toml")]
+    rig: Option<PathBuf>,
+    /// Step the physics on the simulator's own clock instead of once per SYNC.
+    #[arg(long, conflicts_with = "lockstep")]
+    free_run: bool,
+    /// Step once per SYNC: the default, accepted so the driver's flag can be passed to
+    /// both.
+    #[arg(long)]
+    lockstep: bool,
+    /// Stop after this many seconds of wall-clock time.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Write drive.eds and encoder.eds for the rig into DIR and exit.
+    #[arg(long, value_name = "DIR")]
+    write_eds: Option<PathBuf>,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let rig = match &args.rig {
+        Some(p) => Rig::from_file(p)?,
+        None => Rig::default(),
+    };
+    if let Some(dir) = &args.write_eds {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (od, info) in [
+            (Dictionary::drive(&rig), eds::DRIVE),
+            (Dictionary::encoder(&rig), eds::ENCODER),
+        ] {
+            let p = dir.join(info.file_name);
+            std::fs::write(&p, eds::render(&od, &info))
+                .with_context(|| format!("writing {}", p.display()))?;
+            println!("wrote {}", p.display());
+        }
+        return Ok(());
+    }
+    let iface = args.can.clone().expect("clap requires --can");
+    if iface == "mem" {
+        bail!(
+            "`--can mem`: the in-memory bus only exists inside one process; run the simulator in-process instead (`sea-tui --demo`, or the driver's tests), or give a SocketCAN interface such as vcan0"
+        );
+    }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration must be a positive number of seconds, got {d}");
+    }
+    let config = SimConfig {
+        rig,
+        motion: args.motion.clone(),
+        noise_um: args.noise,
+        quantization_um: args.quantization,
+        backlash_rad: args.backlash,
+        disturbance: args.disturbance,
+        seed: args.seed,
+        free_run: args.free_run,
+    };
+    let bus = SocketCanBus::open(&iface)?;
+    let startup = format!(
+        "vcan-sim on {iface}: drive node {} (CiA 402), encoder node {} (CiA 406), SYNC {:#05x}, {} Hz {}, motion {}{}",
+        config.rig.drive_id,
+        config.rig.encoder_id,
+        config.rig.sync_cob_id,
+        config.rig.rate_hz,
+        if config.free_run {
+            "free-running"
+        } else {
+            "SYNC-locked"
+        },
+        config.motion,
+        config
+            .disturbance
+            .map(|d| format!(", disturbance {d}"))
+            .unwrap_or_default(),
+    );
+    let sim = Simulator::new(Box::new(bus), config)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    spawn_signal_watcher(stop.clone())?;
+    if let Some(d) = args.duration {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_secs_f64(d));
+            stop.store(true, Ordering::Relaxed);
+        });
+    }
+    println!("{startup}");
+    let summary = sim.run(stop)?;
+    println!("vcan-sim: {summary}");
+    Ok(())
+}
+
+/// Sets `stop` on SIGINT or SIGTERM, from a one-thread tokio runtime.
+fn spawn_signal_watcher(stop: Arc<AtomicBool>) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the signal watcher")?;
+    std::thread::spawn(move || {
+        rt.block_on(async move {
+            use tokio::signal::unix::{SignalKind, signal};
+            let (Ok(mut int), Ok(mut term)) = (
+                signal(SignalKind::interrupt()),
+                signal(SignalKind::terminate()),
+            ) else {
+                eprintln!("vcan-sim: cannot watch SIGINT/SIGTERM; stop with --duration");
+                return;
+            };
+            tokio::select! {
+                _ = int.recv() => {}
+                _ = term.recv() => {}
+            }
+            stop.store(true, Ordering::Relaxed);
+        });
+    });
+    Ok(())
+}

@@ -387,7 +387,10 @@ mod tests {
         let bad = dir.join("bad.csv");
         std::fs::write(&bad, "t_s,phi_h_rad\n0,0\n0,1\n").unwrap();
         let e = Motion::from_csv(&bad).unwrap_err().to_string();
-        assert!(e.contains("bad.csv:3") && e.contains("does not follow"), "{e}");
+        assert!(
+            e.contains("bad.csv:3") && e.contains("does not follow"),
+            "{e}"
+        );
         std::fs::write(&bad, "t_s,phi_h_rad\n0;0\n").unwrap();
         let e = Motion::from_csv(&bad).unwrap_err().to_string();
         assert!(e.contains("two columns"), "{e}");

@@ -1,0 +1,611 @@
+//! The object dictionaries (CiA 301) of the simulated drive (CiA 402) and handle encoder
+//! (CiA 406): every entry the SDO servers answer, with its data type, access and default
+//! value. `vcan-sim/eds/drive.eds` and `encoder.eds` describe exactly these (a test
+//! parses them and compares), so third-party CANopen tools can talk to the simulator.
+//!
+//! Identity (0x1018): the vendor id 0x00005EA0 is made up for the simulator (it is not
+//! a CiA-assigned id); product codes 0x00000402 (drive) and 0x00000406 (encoder) name
+//! the device profiles; revision 0x00010000; serial numbers 1 and 2.
+
+use std::collections::BTreeMap;
+
+use sea_driver::canopen::cob;
+use sea_driver::canopen::od::{self, Address};
+use sea_driver::canopen::sdo::{AbortCode, Value};
+use sea_driver::rig::Rig;
+
+/// Vendor id 0x1018:01 of both simulated nodes (made up; not a CiA-assigned id).
+pub const VENDOR_ID: u32 = 0x0000_5EA0;
+/// Product code 0x1018:02 of the drive.
+pub const DRIVE_PRODUCT: u32 = 0x0000_0402;
+/// Product code 0x1018:02 of the encoder.
+pub const ENCODER_PRODUCT: u32 = 0x0000_0406;
+/// Revision 0x1018:03.
+pub const REVISION: u32 = 0x0001_0000;
+/// Device type 0x1000 of the drive: CiA 402, additional information 2 (servo drive).
+pub const DRIVE_DEVICE_TYPE: u32 = 0x0002_0192;
+/// Device type 0x1000 of the encoder: CiA 406, additional information 8 (absolute linear
+/// encoder).
+pub const ENCODER_DEVICE_TYPE: u32 = 0x0008_0196;
+/// PDO transmission type 1: synchronous, every SYNC (0x1400:02, 0x180x:02).
+pub const TRANSMISSION_SYNC: i64 = 1;
+
+/// A CiA 301 basic data type (the codes of the EDS `DataType` key).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DataType {
+    /// INTEGER8 (0x0002).
+    I8,
+    /// INTEGER16 (0x0003).
+    I16,
+    /// INTEGER32 (0x0004).
+    I32,
+    /// UNSIGNED8 (0x0005).
+    U8,
+    /// UNSIGNED16 (0x0006).
+    U16,
+    /// UNSIGNED32 (0x0007).
+    U32,
+}
+
+impl DataType {
+    /// The CiA 301 data type index.
+    pub fn code(self) -> u16 {
+        match self {
+            Self::I8 => 0x0002,
+            Self::I16 => 0x0003,
+            Self::I32 => 0x0004,
+            Self::U8 => 0x0005,
+            Self::U16 => 0x0006,
+            Self::U32 => 0x0007,
+        }
+    }
+
+    /// The type with data type index `code`.
+    pub fn from_code(code: u16) -> Option<Self> {
+        [
+            Self::I8,
+            Self::I16,
+            Self::I32,
+            Self::U8,
+            Self::U16,
+            Self::U32,
+        ]
+        .into_iter()
+        .find(|t| t.code() == code)
+    }
+
+    /// Size in bytes.
+    pub fn size(self) -> usize {
+        match self {
+            Self::I8 | Self::U8 => 1,
+            Self::I16 | Self::U16 => 2,
+            Self::I32 | Self::U32 => 4,
+        }
+    }
+
+    /// Whether the type is signed.
+    pub fn signed(self) -> bool {
+        matches!(self, Self::I8 | Self::I16 | Self::I32)
+    }
+
+    /// Decodes `size()` little-endian bytes (sign-extended for the signed types).
+    fn decode(self, b: &[u8]) -> i64 {
+        let mut raw = [0u8; 8];
+        raw[..self.size()].copy_from_slice(&b[..self.size()]);
+        let u = u64::from_le_bytes(raw);
+        if self.signed() {
+            let shift = 64 - 8 * self.size() as u32;
+            ((u << shift) as i64) >> shift
+        } else {
+            u as i64
+        }
+    }
+
+    /// Encodes a value (truncated to the type's width).
+    fn encode(self, v: i64) -> Value {
+        Value::from_bytes(&v.to_le_bytes()[..self.size()]).expect("1..=4 bytes")
+    }
+}
+
+/// Access of an entry (the EDS `AccessType`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    /// Read-only, the device may change it (live values, PDO parameters).
+    Ro,
+    /// Read and write.
+    Rw,
+    /// Read-only and constant.
+    Const,
+}
+
+impl Access {
+    /// The EDS spelling.
+    pub fn eds(self) -> &'static str {
+        match self {
+            Self::Ro => "ro",
+            Self::Rw => "rw",
+            Self::Const => "const",
+        }
+    }
+
+    /// From the EDS spelling.
+    pub fn from_eds(s: &str) -> Option<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "ro" => Some(Self::Ro),
+            "rw" => Some(Self::Rw),
+            "const" => Some(Self::Const),
+            _ => None,
+        }
+    }
+}
+
+/// Whether an object is a single variable or has sub-indices (CiA 301 object codes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObjectKind {
+    /// VAR (0x7): one entry at sub-index 0.
+    Var,
+    /// ARRAY (0x8): sub-index 0 is the highest sub-index, then entries of one type.
+    Array,
+    /// RECORD (0x9): sub-index 0 is the highest sub-index, then entries.
+    Record,
+}
+
+impl ObjectKind {
+    /// The EDS `ObjectType` code.
+    pub fn code(self) -> u8 {
+        match self {
+            Self::Var => 0x7,
+            Self::Array => 0x8,
+            Self::Record => 0x9,
+        }
+    }
+}
+
+/// One entry (index, sub-index) of the dictionary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Entry {
+    /// Index and sub-index.
+    pub addr: Address,
+    /// The EDS `ParameterName`.
+    pub name: &'static str,
+    /// Data type.
+    pub data_type: DataType,
+    /// Access.
+    pub access: Access,
+    /// Whether it can be mapped to a PDO.
+    pub pdo_mappable: bool,
+    /// Default value (after boot).
+    pub default: i64,
+    /// Whether the EDS writes the default as `$NODEID+...` (COB-IDs of the PDOs).
+    pub node_relative: bool,
+}
+
+/// An object: a variable, or an array or record of entries.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Object {
+    /// Index.
+    pub index: u16,
+    /// The EDS `ParameterName`.
+    pub name: &'static str,
+    /// Variable, array or record.
+    pub kind: ObjectKind,
+    /// Its entries, by sub-index (sub-index 0 first).
+    pub entries: Vec<Entry>,
+}
+
+/// An object dictionary with its current values.
+#[derive(Debug, Clone)]
+pub struct Dictionary {
+    node_id: u8,
+    objects: Vec<Object>,
+    values: BTreeMap<Address, i64>,
+}
+
+/// Builds the objects of a dictionary.
+struct Builder {
+    node_id: u8,
+    objects: Vec<Object>,
+}
+
+fn at(index: u16, sub: u8) -> Address {
+    Address { index, sub }
+}
+
+impl Builder {
+    fn var(
+        &mut self,
+        a: Address,
+        name: &'static str,
+        t: DataType,
+        access: Access,
+        pdo: bool,
+        default: i64,
+    ) {
+        self.objects.push(Object {
+            index: a.index,
+            name,
+            kind: ObjectKind::Var,
+            entries: vec![Entry {
+                addr: a,
+                name,
+                data_type: t,
+                access,
+                pdo_mappable: pdo,
+                default,
+                node_relative: false,
+            }],
+        });
+    }
+
+    /// A record or array: sub-index 0 (highest sub-index, u8) is added.
+    fn compound(
+        &mut self,
+        index: u16,
+        name: &'static str,
+        kind: ObjectKind,
+        sub0: Access,
+        subs: Vec<(&'static str, DataType, Access, i64, bool)>,
+    ) {
+        let mut entries = vec![Entry {
+            addr: at(index, 0),
+            name: "Highest sub-index supported",
+            data_type: DataType::U8,
+            access: sub0,
+            pdo_mappable: false,
+            default: subs.len() as i64,
+            node_relative: false,
+        }];
+        for (i, (sub_name, t, access, default, node_relative)) in subs.into_iter().enumerate() {
+            entries.push(Entry {
+                addr: at(index, i as u8 + 1),
+                name: sub_name,
+                data_type: t,
+                access,
+                pdo_mappable: false,
+                default: if node_relative {
+                    default + i64::from(self.node_id)
+                } else {
+                    default
+                },
+                node_relative,
+            });
+        }
+        self.objects.push(Object {
+            index,
+            name,
+            kind,
+            entries,
+        });
+    }
+
+    fn communication(&mut self, device_type: u32, product: u32) {
+        use Access::*;
+        use DataType::*;
+        self.var(
+            od::DEVICE_TYPE,
+            "Device type",
+            U32,
+            Const,
+            false,
+            device_type.into(),
+        );
+        self.var(od::ERROR_REGISTER, "Error register", U8, Ro, false, 0);
+        self.var(
+            od::PRODUCER_HEARTBEAT_MS,
+            "Producer heartbeat time",
+            U16,
+            Rw,
+            false,
+            0,
+        );
+        let serial = i64::from(self.node_id);
+        self.compound(
+            0x1018,
+            "Identity object",
+            ObjectKind::Record,
+            Const,
+            vec![
+                ("Vendor-ID", U32, Const, VENDOR_ID.into(), false),
+                ("Product code", U32, Const, product.into(), false),
+                ("Revision number", U32, Const, REVISION.into(), false),
+                ("Serial number", U32, Const, serial, false),
+            ],
+        );
+    }
+
+    fn tpdo(&mut self, n: u16, cob_base: u16, mapping: &[(Address, DataType)]) {
+        use Access::Ro;
+        use DataType::*;
+        let (comm_name, map_name) = match n {
+            0 => ("TPDO1 communication parameter", "TPDO1 mapping parameter"),
+            _ => ("TPDO2 communication parameter", "TPDO2 mapping parameter"),
+        };
+        self.compound(
+            0x1800 + n,
+            comm_name,
+            ObjectKind::Record,
+            Ro,
+            vec![
+                ("COB-ID used by TPDO", U32, Ro, cob_base.into(), true),
+                ("Transmission type", U8, Ro, TRANSMISSION_SYNC, false),
+            ],
+        );
+        let names = ["Mapped object 1", "Mapped object 2"];
+        let subs = mapping
+            .iter()
+            .zip(names)
+            .map(|((a, t), name)| (name, U32, Ro, mapping_value(*a, *t), false))
+            .collect();
+        self.compound(0x1A00 + n, map_name, ObjectKind::Record, Ro, subs);
+    }
+}
+
+/// A PDO mapping entry: index << 16 | sub-index << 8 | length in bits.
+pub fn mapping_value(a: Address, t: DataType) -> i64 {
+    (i64::from(a.index) << 16) | (i64::from(a.sub) << 8) | (8 * t.size() as i64)
+}
+
+impl Dictionary {
+    fn from_builder(mut b: Builder) -> Self {
+        b.objects.sort_by_key(|o| o.index);
+        let values = b
+            .objects
+            .iter()
+            .flat_map(|o| o.entries.iter().map(|e| (e.addr, e.default)))
+            .collect();
+        Self {
+            node_id: b.node_id,
+            objects: b.objects,
+            values,
+        }
+    }
+
+    /// The drive's dictionary (CiA 301 communication objects, CiA 402 objects of
+    /// cyclic synchronous velocity, the PDO mapping of `sea_driver::canopen::pdo`).
+    pub fn drive(rig: &Rig) -> Self {
+        use Access::*;
+        use DataType::*;
+        let mut b = Builder {
+            node_id: rig.drive_id,
+            objects: Vec::new(),
+        };
+        b.communication(DRIVE_DEVICE_TYPE, DRIVE_PRODUCT);
+        b.compound(
+            0x1016,
+            "Consumer heartbeat time",
+            ObjectKind::Array,
+            Const,
+            vec![("Consumer heartbeat time 1", U32, Rw, 0, false)],
+        );
+        b.compound(
+            0x1400,
+            "RPDO1 communication parameter",
+            ObjectKind::Record,
+            Ro,
+            vec![
+                ("COB-ID used by RPDO", U32, Ro, cob::rpdo1(0).into(), true),
+                ("Transmission type", U8, Ro, TRANSMISSION_SYNC, false),
+            ],
+        );
+        b.compound(
+            0x1600,
+            "RPDO1 mapping parameter",
+            ObjectKind::Record,
+            Ro,
+            vec![
+                (
+                    "Mapped object 1",
+                    U32,
+                    Ro,
+                    mapping_value(od::CONTROLWORD, U16),
+                    false,
+                ),
+                (
+                    "Mapped object 2",
+                    U32,
+                    Ro,
+                    mapping_value(od::TARGET_VELOCITY, I32),
+                    false,
+                ),
+            ],
+        );
+        b.tpdo(
+            0,
+            cob::tpdo1(0),
+            &[(od::STATUSWORD, U16), (od::POSITION_ACTUAL, I32)],
+        );
+        b.tpdo(1, cob::tpdo2(0), &[(od::VELOCITY_ACTUAL, I32)]);
+        b.var(od::CONTROLWORD, "Controlword", U16, Rw, true, 0);
+        b.var(od::STATUSWORD, "Statusword", U16, Ro, true, 0);
+        b.var(
+            od::MODES_OF_OPERATION,
+            "Modes of operation",
+            I8,
+            Rw,
+            false,
+            0,
+        );
+        b.var(
+            od::MODES_OF_OPERATION_DISPLAY,
+            "Modes of operation display",
+            I8,
+            Ro,
+            false,
+            0,
+        );
+        b.var(
+            od::POSITION_ACTUAL,
+            "Position actual value",
+            I32,
+            Ro,
+            true,
+            0,
+        );
+        b.var(
+            od::VELOCITY_ACTUAL,
+            "Velocity actual value",
+            I32,
+            Ro,
+            true,
+            0,
+        );
+        b.var(od::TARGET_VELOCITY, "Target velocity", I32, Rw, true, 0);
+        Self::from_builder(b)
+    }
+
+    /// The handle encoder's dictionary (CiA 301 communication objects, CiA 406 position
+    /// value, its TPDO1).
+    pub fn encoder(rig: &Rig) -> Self {
+        let mut b = Builder {
+            node_id: rig.encoder_id,
+            objects: Vec::new(),
+        };
+        b.communication(ENCODER_DEVICE_TYPE, ENCODER_PRODUCT);
+        b.tpdo(0, cob::tpdo1(0), &[(od::ENCODER_POSITION, DataType::I32)]);
+        b.var(
+            od::ENCODER_POSITION,
+            "Position value",
+            DataType::I32,
+            Access::Ro,
+            true,
+            0,
+        );
+        Self::from_builder(b)
+    }
+
+    /// The node id the node-relative defaults were computed for.
+    pub fn node_id(&self) -> u8 {
+        self.node_id
+    }
+
+    /// The objects, in index order.
+    pub fn objects(&self) -> &[Object] {
+        &self.objects
+    }
+
+    /// Every entry.
+    pub fn entries(&self) -> impl Iterator<Item = &Entry> {
+        self.objects.iter().flat_map(|o| o.entries.iter())
+    }
+
+    fn entry(&self, a: Address) -> Result<&Entry, AbortCode> {
+        let obj = self
+            .objects
+            .iter()
+            .find(|o| o.index == a.index)
+            .ok_or(AbortCode::NO_OBJECT)?;
+        obj.entries
+            .iter()
+            .find(|e| e.addr.sub == a.sub)
+            .ok_or(AbortCode::NO_SUBINDEX)
+    }
+
+    /// The current value (the device's own view: no access check).
+    pub fn get(&self, a: Address) -> Option<i64> {
+        self.values.get(&a).copied()
+    }
+
+    /// Sets a value from the device side (live values; no access check). Unknown
+    /// addresses are ignored: the device only updates its own entries.
+    pub fn set(&mut self, a: Address, v: i64) {
+        if let Some(slot) = self.values.get_mut(&a) {
+            *slot = v;
+        }
+    }
+
+    /// An SDO upload: the value, encoded with its type's width.
+    pub fn read(&self, a: Address) -> Result<Value, AbortCode> {
+        let e = self.entry(a)?;
+        Ok(e.data_type.encode(self.values[&a]))
+    }
+
+    /// Checks an SDO download and decodes its value: the entry exists, is writable and
+    /// the data has its type's size (`size_indicated = false`: the client left the size
+    /// open, and the low bytes are taken). Nothing is stored: see [`Dictionary::store`].
+    pub fn check_write(
+        &self,
+        a: Address,
+        v: &Value,
+        size_indicated: bool,
+    ) -> Result<i64, AbortCode> {
+        let e = self.entry(a)?;
+        if e.access != Access::Rw {
+            return Err(AbortCode::READ_ONLY);
+        }
+        let n = e.data_type.size();
+        if v.bytes().len() < n || (size_indicated && v.bytes().len() != n) {
+            return Err(AbortCode::LENGTH_MISMATCH);
+        }
+        Ok(e.data_type.decode(v.bytes()))
+    }
+
+    /// Stores a value checked by [`Dictionary::check_write`].
+    pub fn store(&mut self, a: Address, v: i64) {
+        self.set(a, v);
+    }
+
+    /// Restores the defaults of the entries with index in `range` (0x1000..=0x1FFF for
+    /// a communication reset, everything for a node reset).
+    pub fn reset(&mut self, range: std::ops::RangeInclusive<u16>) {
+        for o in &self.objects {
+            if range.contains(&o.index) {
+                for e in &o.entries {
+                    self.values.insert(e.addr, e.default);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_writes_and_refuses_like_an_sdo_server() {
+        let rig = Rig::default();
+        let mut d = Dictionary::drive(&rig);
+        assert_eq!(d.read(od::VENDOR_ID), Ok(Value::u32(VENDOR_ID)));
+        assert_eq!(
+            d.read(at(0x1800, 1)),
+            Ok(Value::u32(0x181)),
+            "TPDO1 COB-ID of node 1"
+        );
+        assert_eq!(
+            d.read(at(0x1A00, 2)),
+            Ok(Value::u32(0x6064_0020)),
+            "position actual, 32 bits"
+        );
+        assert_eq!(d.read(at(0x2000, 0)), Err(AbortCode::NO_OBJECT));
+        assert_eq!(d.read(at(0x1018, 9)), Err(AbortCode::NO_SUBINDEX));
+        assert_eq!(
+            d.check_write(od::STATUSWORD, &Value::u16(1), true),
+            Err(AbortCode::READ_ONLY)
+        );
+        assert_eq!(
+            d.check_write(od::PRODUCER_HEARTBEAT_MS, &Value::u32(100), true),
+            Err(AbortCode::LENGTH_MISMATCH)
+        );
+        // A client that leaves the size open sends 4 bytes; the low ones count.
+        let v = d
+            .check_write(od::PRODUCER_HEARTBEAT_MS, &Value::u32(100), false)
+            .unwrap();
+        d.store(od::PRODUCER_HEARTBEAT_MS, v);
+        assert_eq!(d.read(od::PRODUCER_HEARTBEAT_MS), Ok(Value::u16(100)));
+        let v = d
+            .check_write(od::MODES_OF_OPERATION, &Value::i8(-3), true)
+            .unwrap();
+        assert_eq!(v, -3);
+        d.reset(0x1000..=0x1FFF);
+        assert_eq!(d.get(od::PRODUCER_HEARTBEAT_MS), Some(0));
+    }
+
+    #[test]
+    fn the_encoder_maps_its_position_on_its_own_cob_id() {
+        let d = Dictionary::encoder(&Rig::default());
+        assert_eq!(d.read(at(0x1800, 1)), Ok(Value::u32(0x182)));
+        assert_eq!(d.read(at(0x1A00, 0)), Ok(Value::u8(1)));
+        assert_eq!(d.read(at(0x1A00, 1)), Ok(Value::u32(0x6004_0020)));
+        assert_eq!(d.read(od::CONTROLWORD), Err(AbortCode::NO_OBJECT));
+    }
+}

@@ -1,0 +1,254 @@
+//! What both simulated nodes share as CANopen slaves (CiA 301): the NMT state machine,
+//! boot-up and heartbeat (0x700 + id), and the expedited SDO server (0x600 + id in,
+//! 0x580 + id out) over a [`Dictionary`].
+
+use std::time::{Duration, Instant};
+
+use sea_driver::canopen::cob;
+use sea_driver::canopen::nmt::{NmtCommand, NmtState};
+use sea_driver::canopen::od::{self, Address};
+use sea_driver::canopen::sdo::{AbortCode, Request, Response};
+use sea_driver::frame::Frame;
+
+use crate::dictionary::Dictionary;
+
+/// What an NMT command asks of the application beyond the NMT state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reset {
+    /// Nothing.
+    None,
+    /// Reset communication: the communication objects (0x1000..0x1FFF) were restored
+    /// and the boot-up sent.
+    Communication,
+    /// Reset node: the whole dictionary was restored and the boot-up sent; the
+    /// application restarts too.
+    Node,
+}
+
+/// A CANopen slave: node id, NMT state, dictionary, heartbeat schedule.
+#[derive(Debug, Clone)]
+pub struct Node {
+    /// Node id.
+    pub id: u8,
+    /// NMT state.
+    pub nmt: NmtState,
+    /// The object dictionary.
+    pub od: Dictionary,
+    /// When the next heartbeat is due (wall clock), `None` when 0x1017 is 0.
+    heartbeat_due: Option<Instant>,
+}
+
+impl Node {
+    /// A node that has not booted yet (call [`Node::boot`]).
+    pub fn new(id: u8, od: Dictionary) -> Self {
+        Self {
+            id,
+            nmt: NmtState::BootUp,
+            od,
+            heartbeat_due: None,
+        }
+    }
+
+    /// Boots: pre-operational, heartbeat rescheduled, returns the boot-up frame.
+    pub fn boot(&mut self, now: Instant) -> Frame {
+        self.nmt = NmtState::PreOperational;
+        self.schedule_heartbeat(now);
+        NmtState::BootUp.heartbeat(self.id)
+    }
+
+    /// Applies an NMT command addressed to `target`; returns the reset it asked for and
+    /// the boot-up frame to send after a reset.
+    pub fn nmt(&mut self, cmd: NmtCommand, target: u8, now: Instant) -> (Reset, Option<Frame>) {
+        if !NmtCommand::addresses(target, self.id) {
+            return (Reset::None, None);
+        }
+        match cmd {
+            NmtCommand::Start => self.nmt = NmtState::Operational,
+            NmtCommand::Stop => self.nmt = NmtState::Stopped,
+            NmtCommand::EnterPreOperational => self.nmt = NmtState::PreOperational,
+            NmtCommand::ResetCommunication => {
+                self.od.reset(0x1000..=0x1FFF);
+                return (Reset::Communication, Some(self.boot(now)));
+            }
+            NmtCommand::ResetNode => {
+                self.od.reset(0x0000..=0xFFFF);
+                return (Reset::Node, Some(self.boot(now)));
+            }
+        }
+        (Reset::None, None)
+    }
+
+    /// Producer heartbeat time 0x1017, ms.
+    pub fn heartbeat_ms(&self) -> u16 {
+        self.od.get(od::PRODUCER_HEARTBEAT_MS).unwrap_or(0) as u16
+    }
+
+    /// Restarts the heartbeat period from `now` (after boot or a write of 0x1017).
+    pub fn schedule_heartbeat(&mut self, now: Instant) {
+        let ms = self.heartbeat_ms();
+        self.heartbeat_due = (ms > 0).then(|| now + Duration::from_millis(ms.into()));
+    }
+
+    /// The heartbeat frame if one is due at `now` (and schedules the next, at an absolute
+    /// period from the last so that heartbeats do not drift).
+    pub fn heartbeat(&mut self, now: Instant) -> Option<Frame> {
+        let due = self.heartbeat_due?;
+        if now < due {
+            return None;
+        }
+        let period = Duration::from_millis(self.heartbeat_ms().into());
+        let mut next = due + period;
+        if next <= now {
+            // Far behind (a stalled host): restart the period rather than bursting.
+            next = now + period;
+        }
+        self.heartbeat_due = Some(next);
+        Some(self.nmt.heartbeat(self.id))
+    }
+
+    /// When the next heartbeat is due.
+    pub fn heartbeat_due(&self) -> Option<Instant> {
+        self.heartbeat_due
+    }
+
+    /// Whether PDOs run (NMT operational).
+    pub fn operational(&self) -> bool {
+        self.nmt == NmtState::Operational
+    }
+
+    /// Serves an SDO request payload. Reads are answered from the dictionary; a write
+    /// that passes the dictionary's checks is handed to `apply` (the device's own
+    /// checks and side effects), then stored. Returns the response frame, or `None` when
+    /// no response is due: the node is stopped (CiA 301: no SDO in Stopped) or the
+    /// client aborted.
+    pub fn sdo(
+        &mut self,
+        data: &[u8],
+        mut apply: impl FnMut(&mut Dictionary, Address, i64) -> Result<(), AbortCode>,
+    ) -> Option<(Frame, Option<AbortCode>)> {
+        if self.nmt == NmtState::Stopped {
+            return None;
+        }
+        let Some(req) = Request::decode(data) else {
+            // Not 8 bytes: answer an abort at whatever address the bytes hold.
+            let mut b = [0u8; 8];
+            b[..data.len().min(4)].copy_from_slice(&data[..data.len().min(4)]);
+            let addr = Address {
+                index: u16::from_le_bytes([b[1], b[2]]),
+                sub: b[3],
+            };
+            return Some(self.respond(Response::Abort(addr, AbortCode::COMMAND_SPECIFIER)));
+        };
+        let resp = match req {
+            Request::Upload(a) => match self.od.read(a) {
+                Ok(v) => Response::Uploaded(a, v),
+                Err(code) => Response::Abort(a, code),
+            },
+            Request::Download(a, v) => {
+                // Expedited with the size indicated (bit 0), as every client this rig
+                // meets sends it; without it, 4 bytes arrive and the low ones count.
+                let size_indicated = data[0] & 0x01 != 0;
+                match self
+                    .od
+                    .check_write(a, &v, size_indicated)
+                    .and_then(|value| apply(&mut self.od, a, value).map(|()| value))
+                {
+                    Ok(value) => {
+                        self.od.store(a, value);
+                        Response::Downloaded(a)
+                    }
+                    Err(code) => Response::Abort(a, code),
+                }
+            }
+            Request::Unsupported(a) => Response::Abort(a, AbortCode::COMMAND_SPECIFIER),
+            Request::Abort(..) => return None,
+        };
+        Some(self.respond(resp))
+    }
+
+    fn respond(&self, resp: Response) -> (Frame, Option<AbortCode>) {
+        let code = match resp {
+            Response::Abort(_, code) => Some(code),
+            _ => None,
+        };
+        (resp.frame(self.id), code)
+    }
+
+    /// The EMCY COB-ID of this node.
+    pub fn emcy_cob(&self) -> u16 {
+        cob::emcy(self.id)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sea_driver::canopen::sdo::Value;
+    use sea_driver::rig::Rig;
+
+    fn node() -> Node {
+        let mut n = Node::new(2, Dictionary::encoder(&Rig::default()));
+        n.boot(Instant::now());
+        n
+    }
+
+    fn ok(_: &mut Dictionary, _: Address, _: i64) -> Result<(), AbortCode> {
+        Ok(())
+    }
+
+    #[test]
+    fn nmt_follows_commands_addressed_to_it_or_to_all() {
+        let mut n = node();
+        let now = Instant::now();
+        assert_eq!(n.nmt, NmtState::PreOperational);
+        n.nmt(NmtCommand::Start, 3, now);
+        assert_eq!(n.nmt, NmtState::PreOperational, "addressed to node 3");
+        n.nmt(NmtCommand::Start, 0, now);
+        assert!(n.operational());
+        n.nmt(NmtCommand::Stop, 2, now);
+        assert_eq!(n.nmt, NmtState::Stopped);
+        let (reset, boot) = n.nmt(NmtCommand::ResetCommunication, 2, now);
+        assert_eq!(reset, Reset::Communication);
+        assert_eq!(boot.unwrap().to_string(), "702#00");
+        assert_eq!(n.nmt, NmtState::PreOperational);
+    }
+
+    #[test]
+    fn heartbeats_follow_0x1017_and_stop_at_zero() {
+        let mut n = node();
+        let t0 = Instant::now();
+        assert_eq!(
+            n.heartbeat(t0 + Duration::from_secs(10)),
+            None,
+            "off by default"
+        );
+        let req = Request::Download(od::PRODUCER_HEARTBEAT_MS, Value::u16(100)).frame(2);
+        let (resp, abort) = n.sdo(req.data(), ok).unwrap();
+        assert_eq!((resp.id(), abort), (0x582, None));
+        n.schedule_heartbeat(t0);
+        assert_eq!(n.heartbeat(t0 + Duration::from_millis(99)), None);
+        let hb = n.heartbeat(t0 + Duration::from_millis(100)).unwrap();
+        assert_eq!(hb.to_string(), "702#7F");
+        assert_eq!(n.heartbeat_due(), Some(t0 + Duration::from_millis(200)));
+    }
+
+    #[test]
+    fn sdo_misuse_is_answered_with_aborts_not_panics() {
+        let mut n = node();
+        let abort = |n: &mut Node, data: &[u8]| n.sdo(data, ok).unwrap().1;
+        let seg = [0x21, 0x04, 0x60, 0x00, 4, 0, 0, 0];
+        assert_eq!(abort(&mut n, &seg), Some(AbortCode::COMMAND_SPECIFIER));
+        assert_eq!(abort(&mut n, &[0x40]), Some(AbortCode::COMMAND_SPECIFIER));
+        let write_ro = Request::Download(od::ENCODER_POSITION, Value::i32(1)).frame(2);
+        assert_eq!(abort(&mut n, write_ro.data()), Some(AbortCode::READ_ONLY));
+        let refuse = |_: &mut Dictionary, _: Address, _: i64| Err(AbortCode::INVALID_VALUE);
+        let hb = Request::Download(od::PRODUCER_HEARTBEAT_MS, Value::u16(5)).frame(2);
+        assert_eq!(
+            n.sdo(hb.data(), refuse).unwrap().1,
+            Some(AbortCode::INVALID_VALUE)
+        );
+        assert_eq!(n.heartbeat_ms(), 0, "a refused write stores nothing");
+        n.nmt = NmtState::Stopped;
+        assert_eq!(n.sdo(hb.data(), ok), None, "no SDO in Stopped");
+    }
+}

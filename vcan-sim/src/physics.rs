@@ -1,0 +1,389 @@
+//! The rig's mechanics: the drive's velocity loop, an optional gear backlash and the
+//! springs, in the paper's conventions (README, Conventions).
+//!
+//! The paper identifies `G1(s) = tau_h / omega_d` with the hand held still (eq. 15):
+//! `tau_h = Ks phi_m` then, so the winch angle is `phi_m = G1/Ks omega_d`. Its
+//! denominator has one slow real pole `-p` (p = 0.2394 for the paper's rig), which is
+//! the identified drive's integrator smeared by the fit; the simulator models the drive
+//! as a true position integrator, `phi_m(s) = V(s)/s (omega_d + d)` with
+//! `V(s) = G1(s) (s + p) / Ks` (`V(0) = -0.995`), so a constant command turns the winch
+//! at a constant rate, as a velocity-controlled motor does. `p` is found from `G1`'s
+//! denominator and deflated from it exactly, leaving `V` with the remaining poles.
+//!
+//! The command is piecewise constant between SYNCs, so `V(s)/s` is stepped by its exact
+//! zero-order-hold discretization: with the hand still, the sampled torque is the ZOH
+//! discretization of `G1(s) (s + p)/s`, the model `sea_synth::sampled` analyses with
+//! `(s + p)/s` in place of 1 (within `p/w` above a few rad/s).
+
+use nalgebra::{DMatrix, DVector};
+use sea_synth::lti::{Discretization, Domain, StateSpace, TransferFunction, poly_mul};
+use sea_synth::plant::SeaPlant;
+
+/// Why the plant cannot be simulated.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PhysicsError {
+    /// `G1` has no real pole to read as the drive's integrator.
+    #[error(
+        "G1's denominator {den:?} has no real root, so the drive cannot be split into V(s)/s; give a plant file whose G1 has a slow real pole (the paper's: -0.2394)"
+    )]
+    NoRealPole {
+        /// Denominator coefficients.
+        den: Vec<f64>,
+    },
+    /// `G1` is not strictly proper, or `Ks` or the period is unusable.
+    #[error("cannot discretize the drive model: {0}")]
+    Model(String),
+}
+
+/// Pieces of the drive model derived from `G1`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveModel {
+    /// `p`: minus the real pole of `G1` nearest zero, 1/s.
+    pub p: f64,
+    /// `V(s) = G1(s) (s + p) / Ks`, the velocity loop from command to winch rate.
+    pub v: TransferFunction,
+}
+
+impl DriveModel {
+    /// Splits `G1` of `plant` into `V(s)/s`.
+    pub fn new(plant: &SeaPlant) -> Result<Self, PhysicsError> {
+        let den = &plant.g1.den;
+        let lead = den[0];
+        let den: Vec<f64> = den.iter().map(|c| c / lead).collect();
+        let num: Vec<f64> = plant.g1.num.iter().map(|c| c / lead).collect();
+        let root = real_roots(&den)
+            .into_iter()
+            .min_by(|a, b| a.abs().total_cmp(&b.abs()))
+            .ok_or_else(|| PhysicsError::NoRealPole { den: den.clone() })?;
+        // Synthetic division by (s - root); the remainder is the root's residual, ~0.
+        let mut q = Vec::with_capacity(den.len() - 1);
+        let mut acc = 0.0;
+        for &c in &den[..den.len() - 1] {
+            acc = acc * root + c;
+            q.push(acc);
+        }
+        let ks = plant.ks_nm_per_rad;
+        let num_v: Vec<f64> = num.iter().map(|c| c / ks).collect();
+        let v = TransferFunction::new(&num_v, &q, Domain::Continuous)
+            .map_err(|e| PhysicsError::Model(e.to_string()))?;
+        Ok(Self { p: -root, v })
+    }
+
+    /// `V(0)`, winch rad/s per rad/s of command at steady state.
+    pub fn dc_gain(&self) -> f64 {
+        self.v.num.last().copied().unwrap_or(0.0) / self.v.den.last().copied().unwrap_or(1.0)
+    }
+
+    /// `V(s)/s` as a continuous state space with outputs `[phi_m, d phi_m/dt]`.
+    pub fn state_space(&self) -> Result<StateSpace, PhysicsError> {
+        let model = |e: String| PhysicsError::Model(e);
+        let integ = TransferFunction::new(
+            &self.v.num,
+            &poly_mul(&self.v.den, &[1.0, 0.0]),
+            Domain::Continuous,
+        )
+        .map_err(|e| model(e.to_string()))?;
+        let ss = integ.to_state_space().map_err(|e| model(e.to_string()))?;
+        // phi_m = C x (V/s is strictly proper), so its rate is C A x + C B u.
+        let mut c = DMatrix::zeros(2, ss.order());
+        c.row_mut(0).copy_from(&ss.c.row(0));
+        c.row_mut(1).copy_from(&(&ss.c * &ss.a).row(0));
+        let mut d = DMatrix::zeros(2, 1);
+        d[(1, 0)] = (&ss.c * &ss.b)[(0, 0)];
+        StateSpace::new(ss.a, ss.b, c, d, Domain::Continuous).map_err(|e| model(e.to_string()))
+    }
+}
+
+/// The real roots of a monic polynomial (highest power first), from the eigenvalues of
+/// its companion matrix, each polished by Newton's method on the polynomial.
+fn real_roots(monic: &[f64]) -> Vec<f64> {
+    let n = monic.len() - 1;
+    if n == 0 {
+        return Vec::new();
+    }
+    let mut a = DMatrix::zeros(n, n);
+    for j in 0..n {
+        a[(0, j)] = -monic[j + 1];
+    }
+    for i in 1..n {
+        a[(i, i - 1)] = 1.0;
+    }
+    let scale = monic.iter().map(|c| c.abs()).fold(1.0, f64::max);
+    a.complex_eigenvalues()
+        .iter()
+        .filter(|z| z.im.abs() <= 1e-9 * z.norm().max(1.0))
+        .map(|z| {
+            let mut x = z.re;
+            for _ in 0..8 {
+                let (mut p, mut dp) = (0.0, 0.0);
+                for &c in monic {
+                    dp = dp * x + p;
+                    p = p * x + c;
+                }
+                if dp == 0.0 || p.abs() <= f64::EPSILON * scale {
+                    break;
+                }
+                x -= p / dp;
+            }
+            x
+        })
+        .collect()
+}
+
+/// The mechanics stepped once per period: velocity loop, backlash, springs.
+#[derive(Debug, Clone)]
+pub struct Mechanics {
+    phi: DMatrix<f64>,
+    gamma: DVector<f64>,
+    c: DMatrix<f64>,
+    d: DVector<f64>,
+    x: DVector<f64>,
+    /// The command held over the last step, rad/s.
+    u_last: f64,
+    /// Width of the dead band between the motor shaft and the winch, rad.
+    backlash_rad: f64,
+    /// Winch angle (the load side of the dead band), rad.
+    winch_rad: f64,
+    /// Winch rate over the last step, rad/s.
+    winch_rate: f64,
+    dt_s: f64,
+}
+
+/// The mechanics at one sample instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Winch angle `phi_m`, rad (the load side of the backlash).
+    pub phi_m_rad: f64,
+    /// Winch rate `d phi_m/dt`, rad/s.
+    pub phi_m_rate_rad_s: f64,
+    /// Motor-side angle (before the backlash), rad.
+    pub motor_rad: f64,
+}
+
+impl Mechanics {
+    /// At rest at zero, stepping at `dt_s`, with a dead band of `backlash_rad`.
+    pub fn new(model: &DriveModel, dt_s: f64, backlash_rad: f64) -> Result<Self, PhysicsError> {
+        let sys = model
+            .state_space()?
+            .discretize(dt_s, Discretization::Zoh)
+            .map_err(|e| PhysicsError::Model(e.to_string()))?;
+        let n = sys.order();
+        Ok(Self {
+            gamma: sys.b.column(0).into_owned(),
+            d: sys.d.column(0).into_owned(),
+            phi: sys.a,
+            c: sys.c,
+            x: DVector::zeros(n),
+            u_last: 0.0,
+            backlash_rad,
+            winch_rad: 0.0,
+            winch_rate: 0.0,
+            dt_s,
+        })
+    }
+
+    /// Advances one period with the command `u` (rad/s, `omega_d + d`) held over it.
+    pub fn step(&mut self, u: f64) {
+        self.x = &self.phi * &self.x + &self.gamma * u;
+        self.u_last = u;
+        let motor = self.motor_angle();
+        let before = self.winch_rad;
+        let half = self.backlash_rad / 2.0;
+        if motor - self.winch_rad > half {
+            self.winch_rad = motor - half;
+        } else if self.winch_rad - motor > half {
+            self.winch_rad = motor + half;
+        }
+        self.winch_rate = if self.backlash_rad == 0.0 {
+            self.motor_rate()
+        } else if self.winch_rad != before {
+            // Engaged: the winch follows the motor (its rate at the sample instant).
+            self.motor_rate()
+        } else {
+            0.0
+        };
+    }
+
+    fn motor_angle(&self) -> f64 {
+        (self.c.row(0) * &self.x)[(0, 0)]
+    }
+
+    fn motor_rate(&self) -> f64 {
+        (self.c.row(1) * &self.x)[(0, 0)] + self.d[1] * self.u_last
+    }
+
+    /// The state at the current sample instant.
+    pub fn sample(&self) -> Sample {
+        Sample {
+            phi_m_rad: if self.backlash_rad == 0.0 {
+                self.motor_angle()
+            } else {
+                self.winch_rad
+            },
+            phi_m_rate_rad_s: self.winch_rate,
+            motor_rad: self.motor_angle(),
+        }
+    }
+
+    /// The period, s.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sea_synth::lti::StateSpace;
+
+    /// Steps a single-output discrete system `y[k] = C x[k]` (before the k-th input).
+    fn run(sys: &StateSpace, u: &[f64]) -> Vec<f64> {
+        let mut x = DVector::zeros(sys.order());
+        u.iter()
+            .map(|&uk| {
+                x = &sys.a * &x + &sys.b * uk;
+                (&sys.c * &x)[(0, 0)] + sys.d[(0, 0)] * uk
+            })
+            .collect()
+    }
+
+    fn commands(n: usize, dt: f64) -> Vec<f64> {
+        // A 3 Hz sine and a step: rich enough to excite the whole loop.
+        (0..n)
+            .map(|k| {
+                let t = k as f64 * dt;
+                10.0 * (std::f64::consts::TAU * 3.0 * t).sin() + if t > 0.3 { 5.0 } else { 0.0 }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_slow_pole_is_deflated_exactly() {
+        let plant = SeaPlant::default();
+        let m = DriveModel::new(&plant).unwrap();
+        assert!((m.p - 0.2394).abs() < 5e-5, "p = {}", m.p);
+        assert!((m.dc_gain() + 0.995).abs() < 5e-4, "V(0) = {}", m.dc_gain());
+        // (s + p) times the deflated denominator is G1's denominator again.
+        let back = poly_mul(&m.v.den, &[1.0, m.p]);
+        for (a, b) in back.iter().zip(&plant.g1.den) {
+            assert!(
+                (a - b).abs() <= 1e-9 * b.abs(),
+                "{back:?} vs {:?}",
+                plant.g1.den
+            );
+        }
+    }
+
+    /// With the hand still (`phi_h = 0`), the simulated `tau_h = Ks phi_m` sampled at
+    /// each SYNC is exactly the ZOH discretization of `G1(s) (s + p)/s` fed the same
+    /// command sequence.
+    #[test]
+    fn sampled_torque_is_the_zoh_of_g1_times_s_plus_p_over_s() {
+        let plant = SeaPlant::default();
+        let dt = 1e-3;
+        let model = DriveModel::new(&plant).unwrap();
+        let mut mech = Mechanics::new(&model, dt, 0.0).unwrap();
+        let g1_int = TransferFunction::new(
+            &poly_mul(&plant.g1.num, &[1.0, model.p]),
+            &poly_mul(&plant.g1.den, &[1.0, 0.0]),
+            Domain::Continuous,
+        )
+        .unwrap()
+        .to_state_space()
+        .unwrap()
+        .discretize(dt, Discretization::Zoh)
+        .unwrap();
+        let u = commands(2000, dt);
+        let want = run(&g1_int, &u);
+        let mut peak = 0.0f64;
+        for (k, &uk) in u.iter().enumerate() {
+            mech.step(uk);
+            let tau = plant.ks_nm_per_rad * mech.sample().phi_m_rad;
+            peak = peak.max(want[k].abs());
+            assert!(
+                (tau - want[k]).abs() <= 1e-9 * peak.max(1e-3),
+                "k={k}: {tau} vs {}",
+                want[k]
+            );
+        }
+    }
+
+    /// Against the plain ZOH `G1` that `sea_synth::sampled` analyses, the difference is
+    /// the integrator in place of the slow pole: `G1 (s+p)/s - G1 = G1 p / s`, the
+    /// integral of `p G1 u`. For a zero-mean 5 Hz command it stays within a few `p/w`
+    /// (0.8 %) of the torque amplitude over one second.
+    #[test]
+    fn differs_from_sea_synths_zoh_g1_only_by_the_slow_pole() {
+        let plant = SeaPlant::default();
+        let dt = 1e-3;
+        let model = DriveModel::new(&plant).unwrap();
+        let g1 = plant
+            .g1_state_space()
+            .discretize(dt, Discretization::Zoh)
+            .unwrap();
+        let u: Vec<f64> = (0..1000)
+            .map(|k| 10.0 * (std::f64::consts::TAU * 5.0 * k as f64 * dt).cos())
+            .collect();
+        let want = run(&g1, &u);
+        let mut mech = Mechanics::new(&model, dt, 0.0).unwrap();
+        let got: Vec<f64> = u
+            .iter()
+            .map(|&uk| {
+                mech.step(uk);
+                plant.ks_nm_per_rad * mech.sample().phi_m_rad
+            })
+            .collect();
+        let amp = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let diff = got
+            .iter()
+            .zip(&want)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let p_over_w = model.p / (std::f64::consts::TAU * 5.0);
+        assert!(diff > 0.0, "the two models are not the same");
+        assert!(
+            diff <= 3.0 * p_over_w * amp,
+            "max diff {diff} vs amplitude {amp} (p/w = {p_over_w})"
+        );
+    }
+
+    #[test]
+    fn a_constant_command_turns_the_winch_at_v0_times_it() {
+        let model = DriveModel::new(&SeaPlant::default()).unwrap();
+        let mut mech = Mechanics::new(&model, 1e-3, 0.0).unwrap();
+        for _ in 0..1000 {
+            mech.step(2.0);
+        }
+        let s = mech.sample();
+        assert!(
+            (s.phi_m_rate_rad_s - 2.0 * model.dc_gain()).abs() < 1e-6,
+            "{s:?}"
+        );
+    }
+
+    #[test]
+    fn backlash_holds_the_winch_until_the_gap_is_crossed() {
+        let model = DriveModel::new(&SeaPlant::default()).unwrap();
+        let gap = 0.01;
+        let mut mech = Mechanics::new(&model, 1e-3, gap).unwrap();
+        // Drive one way until engaged, then reverse: the winch stays put while the motor
+        // crosses the gap, then follows it offset by the gap.
+        for _ in 0..200 {
+            mech.step(-1.0);
+        }
+        let engaged = mech.sample();
+        assert!((engaged.motor_rad - engaged.phi_m_rad - gap / 2.0).abs() < 1e-12);
+        let mut held = 0;
+        for _ in 0..400 {
+            mech.step(1.0);
+            if mech.sample().phi_m_rate_rad_s == 0.0 {
+                held += 1;
+            }
+        }
+        let s = mech.sample();
+        assert!(held > 5, "the winch never waited for the gap");
+        assert!(
+            (s.phi_m_rad - s.motor_rad - gap / 2.0).abs() < 1e-12,
+            "{s:?}"
+        );
+    }
+}
