@@ -588,3 +588,423 @@ impl Simulator {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sea_driver::bus::{MemoryBus, MemoryEndpoint};
+    use sea_driver::canopen::cia402::Controlword;
+    use sea_driver::canopen::od::Address;
+    use sea_driver::canopen::sdo::{AbortCode, SdoClient, SdoError, Value};
+    use std::thread::JoinHandle;
+
+    const WAIT: Duration = Duration::from_secs(2);
+
+    /// A tiny NMT master and SYNC producer on the other end of an in-memory bus.
+    struct Master {
+        bus: MemoryEndpoint,
+        rig: Rig,
+        stop: Arc<AtomicBool>,
+        sim: Option<JoinHandle<Result<SimSummary, SimError>>>,
+        handle: SimHandle,
+        /// Frames that were not what a helper waited for.
+        seen: Vec<Frame>,
+    }
+
+    /// One SYNC's samples.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    struct Samples {
+        drive1: DriveTpdo1,
+        drive2: DriveTpdo2,
+        encoder: EncoderTpdo1,
+    }
+
+    impl Master {
+        fn start(config: SimConfig) -> Self {
+            let (bus, sim_end) = MemoryBus::pair();
+            let stop = Arc::new(AtomicBool::new(false));
+            let rig = config.rig.clone();
+            let sim = Simulator::new(Box::new(sim_end), config).unwrap();
+            let handle = sim.handle();
+            let s = stop.clone();
+            let sim = std::thread::spawn(move || sim.run(s));
+            Self {
+                bus,
+                rig,
+                stop,
+                sim: Some(sim),
+                handle,
+                seen: Vec::new(),
+            }
+        }
+
+        fn send(&mut self, f: Frame) {
+            self.bus.send(&f).unwrap();
+        }
+
+        /// The next frame with COB-ID `id` (others are kept in `seen`).
+        fn expect(&mut self, id: u16) -> Frame {
+            let deadline = Instant::now() + WAIT;
+            loop {
+                let left = deadline.saturating_duration_since(Instant::now());
+                match self.bus.recv(left).unwrap() {
+                    Some(Incoming::Frame(f)) if f.id() == id => return f,
+                    Some(Incoming::Frame(f)) => self.seen.push(f),
+                    Some(Incoming::Error(_)) => {}
+                    None => panic!("no frame {id:#05x} within {WAIT:?}; seen {:?}", self.seen),
+                }
+            }
+        }
+
+        fn write(&mut self, node: u8, a: Address, v: Value) -> Result<(), AbortCode> {
+            let seen = &mut self.seen;
+            let r = SdoClient::default().write(&mut self.bus, node, a, v, &mut |i| {
+                if let Incoming::Frame(f) = i {
+                    seen.push(f)
+                }
+            });
+            r.map_err(|e| match e {
+                SdoError::Abort { code, .. } => code,
+                e => panic!("{e}"),
+            })
+        }
+
+        fn read(&mut self, node: u8, a: Address) -> Result<Value, AbortCode> {
+            let seen = &mut self.seen;
+            let r = SdoClient::default().read(&mut self.bus, node, a, &mut |i| {
+                if let Incoming::Frame(f) = i {
+                    seen.push(f)
+                }
+            });
+            r.map_err(|e| match e {
+                SdoError::Abort { code, .. } => code,
+                e => panic!("{e}"),
+            })
+        }
+
+        fn sync(&mut self) -> Samples {
+            self.send(Frame::new(self.rig.sync_cob_id, &[]).unwrap());
+            let d1 = self.expect(cob::tpdo1(self.rig.drive_id));
+            let d2 = self.expect(cob::tpdo2(self.rig.drive_id));
+            let e = self.expect(cob::tpdo1(self.rig.encoder_id));
+            assert_eq!(
+                (d1.data().len(), d2.data().len(), e.data().len()),
+                (6, 4, 4)
+            );
+            Samples {
+                drive1: DriveTpdo1::decode(d1.data()).unwrap(),
+                drive2: DriveTpdo2::decode(d2.data()).unwrap(),
+                encoder: EncoderTpdo1::decode(e.data()).unwrap(),
+            }
+        }
+
+        fn rpdo(&mut self, controlword: u16, target_rpm: i32) {
+            let f = DriveRpdo1 {
+                controlword,
+                target_rpm,
+            }
+            .frame(cob::rpdo1(self.rig.drive_id));
+            self.send(f);
+        }
+
+        /// Reset communication, mode 9, start, enable over RPDO1 and SYNCs; returns the
+        /// samples of the first SYNC in Operation enabled.
+        fn bring_up(&mut self) -> Samples {
+            let (drive, encoder) = (self.rig.drive_id, self.rig.encoder_id);
+            self.send(NmtCommand::ResetCommunication.frame(0));
+            self.expect(cob::heartbeat(drive));
+            self.expect(cob::heartbeat(encoder));
+            self.write(drive, od::MODES_OF_OPERATION, Value::i8(9))
+                .unwrap();
+            self.send(NmtCommand::Start.frame(0));
+            let mut s = self.sync();
+            let mut steps = 0;
+            while State::from_statusword(s.drive1.statusword) != Some(State::OperationEnabled) {
+                let state = State::from_statusword(s.drive1.statusword).unwrap();
+                self.rpdo(state.next_towards_enabled().unwrap(), 0);
+                s = self.sync();
+                steps += 1;
+                assert!(steps <= 3, "stuck in {state}");
+            }
+            s
+        }
+
+        fn finish(mut self) -> SimSummary {
+            self.stop.store(true, Ordering::Relaxed);
+            self.sim.take().unwrap().join().unwrap().unwrap()
+        }
+    }
+
+    #[test]
+    fn handshake_sdo_and_enable_over_pdos() {
+        let mut m = Master::start(SimConfig::default());
+        m.expect(0x701);
+        m.expect(0x702);
+        m.send(NmtCommand::ResetCommunication.frame(0));
+        assert_eq!(m.expect(0x701).data(), &[0x00]);
+        assert_eq!(m.expect(0x702).data(), &[0x00]);
+
+        assert_eq!(m.read(1, od::MODES_OF_OPERATION_DISPLAY), Ok(Value::i8(0)));
+        m.write(1, od::MODES_OF_OPERATION, Value::i8(9)).unwrap();
+        assert_eq!(m.read(1, od::MODES_OF_OPERATION_DISPLAY), Ok(Value::i8(9)));
+        m.write(1, od::PRODUCER_HEARTBEAT_MS, Value::u16(100))
+            .unwrap();
+        m.write(2, od::PRODUCER_HEARTBEAT_MS, Value::u16(100))
+            .unwrap();
+        assert_eq!(
+            m.read(1, od::VENDOR_ID),
+            Ok(Value::u32(crate::dictionary::VENDOR_ID))
+        );
+        assert_eq!(
+            m.read(2, od::PRODUCT_CODE),
+            Ok(Value::u32(crate::dictionary::ENCODER_PRODUCT))
+        );
+        let sw = m.read(1, od::STATUSWORD).unwrap().as_u32() as u16;
+        assert_eq!(State::from_statusword(sw), Some(State::SwitchOnDisabled));
+        m.write(1, od::CONSUMER_HEARTBEAT_1, Value::u32(0x7F_0064))
+            .unwrap();
+        assert_eq!(
+            m.read(1, od::CONSUMER_HEARTBEAT_1),
+            Ok(Value::u32(0x7F_0064))
+        );
+
+        let unknown = Address {
+            index: 0x2000,
+            sub: 0,
+        };
+        assert_eq!(m.read(1, unknown), Err(AbortCode::NO_OBJECT));
+        let bad_sub = Address {
+            index: 0x1018,
+            sub: 7,
+        };
+        assert_eq!(m.read(1, bad_sub), Err(AbortCode::NO_SUBINDEX));
+        assert_eq!(
+            m.write(1, od::STATUSWORD, Value::u16(0)),
+            Err(AbortCode::READ_ONLY)
+        );
+        assert_eq!(
+            m.write(1, od::MODES_OF_OPERATION, Value::i8(3)),
+            Err(AbortCode::INVALID_VALUE)
+        );
+        assert_eq!(
+            m.write(1, od::TARGET_VELOCITY, Value::u16(1)),
+            Err(AbortCode::LENGTH_MISMATCH)
+        );
+        assert_eq!(m.read(2, od::CONTROLWORD), Err(AbortCode::NO_OBJECT));
+        // A segmented download is refused, not answered as expedited.
+        m.send(Request::Unsupported(od::TARGET_VELOCITY).frame(1));
+        let f = m.expect(0x581);
+        assert_eq!(
+            sea_driver::canopen::sdo::Response::decode(f.data()),
+            Some(sea_driver::canopen::sdo::Response::Abort(
+                od::TARGET_VELOCITY,
+                AbortCode::COMMAND_SPECIFIER
+            ))
+        );
+
+        // Heartbeats every 100 ms, in pre-operational.
+        let hb = m.expect(0x701);
+        assert_eq!(hb.data(), &[0x7F]);
+
+        // No PDOs before NMT start: a SYNC then a start; the first TPDO is after it.
+        m.send(Frame::new(0x080, &[]).unwrap());
+        m.send(NmtCommand::Start.frame(0));
+        let s = m.sync();
+        assert_eq!(
+            State::from_statusword(s.drive1.statusword),
+            Some(State::SwitchOnDisabled)
+        );
+        assert_ne!(s.drive1.statusword & 0x0200, 0, "remote bit");
+        for (cw, want) in [
+            (Controlword::SHUTDOWN, State::ReadyToSwitchOn),
+            (Controlword::SWITCH_ON, State::SwitchedOn),
+            (Controlword::ENABLE_OPERATION, State::OperationEnabled),
+        ] {
+            m.rpdo(cw, 0);
+            let s = m.sync();
+            assert_eq!(State::from_statusword(s.drive1.statusword), Some(want));
+        }
+        let summary = m.finish();
+        assert_eq!(summary.drive_state, State::OperationEnabled);
+        assert_eq!(summary.drive_nmt, NmtState::Operational);
+        assert_eq!((summary.syncs, summary.steps, summary.rpdos), (5, 5, 3));
+        assert_eq!(summary.sdo_aborts, 7);
+    }
+
+    /// A target sent after the samples of SYNC k is latched at SYNC k+1 and first seen
+    /// in the samples of SYNC k+2, and the samples are exactly the mechanics fed the
+    /// command from k+1 on.
+    #[test]
+    fn a_target_acts_one_sample_late() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        let rig = m.rig.clone();
+        let target = rig.target_rpm(20.0);
+        let quiet = m.sync(); // SYNC k
+        assert_eq!(quiet.drive2.velocity_rpm, 0);
+        m.rpdo(Controlword::ENABLE_OPERATION, target);
+        let k1 = m.sync();
+        assert_eq!(
+            (k1.drive1.position_inc, k1.drive2.velocity_rpm),
+            (0, 0),
+            "latched at k+1, not yet moved"
+        );
+        let mut got = vec![k1];
+        for _ in 0..20 {
+            got.push(m.sync());
+        }
+        assert_ne!(got[1].drive2.velocity_rpm, 0, "moving at k+2");
+
+        let model = DriveModel::new(&rig.plant).unwrap();
+        let mut mech = Mechanics::new(&model, rig.dt_s(), 0.0).unwrap();
+        let u = rig.omega_d_rad_s(target.into());
+        for (n, s) in got.iter().enumerate() {
+            // Sample k+1+n follows n periods of the command set at k+1.
+            if n > 0 {
+                mech.step(u);
+            }
+            let want = mech.sample();
+            assert_eq!(
+                s.drive1.position_inc,
+                rig.position_inc(want.phi_m_rad),
+                "n={n}"
+            );
+            assert_eq!(
+                s.drive2.velocity_rpm,
+                rig.motor_rpm(want.phi_m_rate_rad_s),
+                "n={n}"
+            );
+        }
+        assert!(got.last().unwrap().drive1.position_inc != 0);
+        m.finish();
+    }
+
+    /// The hand starts at the first SYNC in Operation enabled.
+    #[test]
+    fn motion_time_starts_at_enable() {
+        let motion = Motion::Sine {
+            hz: 2.0,
+            amplitude_rad: 0.5,
+        };
+        let mut m = Master::start(SimConfig {
+            motion: motion.clone(),
+            ..SimConfig::default()
+        });
+        let first = m.bring_up();
+        assert_eq!(
+            first.encoder.position_um,
+            m.rig.position_um(motion.phi_h(0.0))
+        );
+        for n in 1..=50 {
+            let s = m.sync();
+            let t = n as f64 * m.rig.dt_s();
+            assert_eq!(s.encoder.position_um, m.rig.position_um(motion.phi_h(t)));
+        }
+        let summary = m.finish();
+        assert!((summary.motion_time_s - 0.05).abs() < 1e-12, "{summary}");
+    }
+
+    fn scripted_run(config: SimConfig) -> Vec<Samples> {
+        let mut m = Master::start(config);
+        let mut out = vec![m.bring_up()];
+        for k in 0..300 {
+            // A crude stiffness-like law on the samples, so the loop is closed.
+            let s = *out.last().unwrap();
+            let phi_m = m.rig.phi_m_rad(s.drive1.position_inc);
+            let phi_h = m.rig.phi_h_rad(s.encoder.position_um);
+            let omega = -2.0 * (phi_m - 0.4 * phi_h) + if k > 150 { 1.0 } else { 0.0 };
+            m.rpdo(Controlword::ENABLE_OPERATION, m.rig.target_rpm(omega));
+            out.push(m.sync());
+        }
+        m.finish();
+        out
+    }
+
+    #[test]
+    fn runs_are_deterministic() {
+        let config = SimConfig {
+            noise_um: 3.0,
+            backlash_rad: 0.002,
+            disturbance: Some(Disturbance::Sine {
+                hz: 3.0,
+                amplitude_rad_s: 0.5,
+            }),
+            seed: 7,
+            ..SimConfig::default()
+        };
+        let a = scripted_run(config.clone());
+        let b = scripted_run(config.clone());
+        assert_eq!(a, b);
+        assert!(a.iter().any(|s| s.drive1.position_inc != 0));
+        let c = scripted_run(SimConfig { seed: 8, ..config });
+        assert_ne!(a, c, "the seed drives the noise");
+    }
+
+    #[test]
+    fn faults_quick_stops_and_pdo_errors_send_emcys() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        m.rpdo(Controlword::ENABLE_OPERATION, m.rig.target_rpm(10.0));
+        m.sync();
+        // A 2-byte RPDO1 is not processed: EMCY 0x8210.
+        m.send(Frame::new(0x201, &[0x0F, 0x00]).unwrap());
+        let e = Emcy::decode(m.expect(0x081).data()).unwrap();
+        assert_eq!(e.code, EMCY_PDO_LENGTH);
+        m.rpdo(Controlword::QUICK_STOP, 0);
+        let s = m.sync();
+        assert_eq!(
+            State::from_statusword(s.drive1.statusword),
+            Some(State::QuickStopActive)
+        );
+        // The command is zero within 10 ms; the velocity loop (V's poles, about 76 rad/s
+        // at 0.53 damping) settles within 0.3 s, and the winch then stays put.
+        let mut s = s;
+        for _ in 0..(0.3 * m.rig.rate_hz) as usize {
+            s = m.sync();
+        }
+        assert_ne!(s.drive1.position_inc, 0, "it had moved");
+        assert_eq!(s.drive1.position_inc, m.sync().drive1.position_inc);
+        assert_eq!(m.sync().drive2.velocity_rpm, 0);
+        assert!(m.handle.inject(Injection::DriveFault {
+            code: Emcy::OVERCURRENT
+        }));
+        let e = Emcy::decode(m.expect(0x081).data()).unwrap();
+        assert_eq!((e.code, e.register), (Emcy::OVERCURRENT, 0x03));
+        assert_eq!(
+            State::from_statusword(m.sync().drive1.statusword),
+            Some(State::Fault)
+        );
+        assert_eq!(m.read(1, od::ERROR_REGISTER), Ok(Value::u8(0x03)));
+        m.rpdo(Controlword::FAULT_RESET, 0);
+        m.seen.clear();
+        m.sync();
+        // The error reset EMCY goes out at the SYNC that latches the reset, before the
+        // TPDOs.
+        let reset = m.seen.iter().find(|f| f.id() == 0x081).expect("EMCY");
+        assert_eq!(Emcy::decode(reset.data()).unwrap().code, 0);
+        let summary = m.finish();
+        assert_eq!(summary.drive_state, State::SwitchOnDisabled);
+        assert_eq!(summary.emcys, 3);
+    }
+
+    #[test]
+    fn refuses_bad_options_and_ends_when_the_bus_closes() {
+        let (_, sim_end) = MemoryBus::pair();
+        let e = Simulator::new(
+            Box::new(sim_end),
+            SimConfig {
+                noise_um: -1.0,
+                ..SimConfig::default()
+            },
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("--noise"), "{e}");
+        let (master, sim_end) = MemoryBus::pair();
+        drop(master);
+        let summary = Simulator::new(Box::new(sim_end), SimConfig::default())
+            .unwrap()
+            .run(Arc::new(AtomicBool::new(false)))
+            .unwrap();
+        assert_eq!(summary.syncs, 0);
+    }
+}
