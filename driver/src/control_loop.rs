@@ -21,7 +21,7 @@ use crate::canopen::emcy::Emcy;
 use crate::canopen::nmt::NmtState;
 use crate::canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
 use crate::control_law::ControlLaw;
-use crate::realtime::{Schedule, monotonic_ns};
+use crate::realtime::{Schedule, Wake, monotonic_ns};
 use crate::rig::Rig;
 use crate::telemetry::{
     Event, FLAG_LATE, FLAG_MISSING_DRIVE, FLAG_MISSING_ENCODER, FLAG_MISSING_VELOCITY,
@@ -34,6 +34,9 @@ pub struct LoopOptions {
     /// Lockstep: wait for each cycle's TPDOs without the wall-clock deadline (up to
     /// `lockstep_wait`), so a SYNC-locked simulation is reproducible on a noisy host.
     pub lockstep: bool,
+    /// With `lockstep`, do not sleep between cycles: run as fast as the simulator
+    /// answers (scripted tests; physics time is SYNC-counted either way).
+    pub unpaced: bool,
     /// The bound on a lockstep wait.
     pub lockstep_wait: Duration,
     /// In real time, the TPDOs must be in by this fraction of the period.
@@ -44,17 +47,22 @@ pub struct LoopOptions {
     pub ramp_s: f64,
     /// Cycles the drive may take to reach a commanded state.
     pub state_change_cycles: u32,
+    /// Shut down after this many cycles of rendering (`--duration` in cycles: counted
+    /// by the loop itself, so a lockstep run is the same every time).
+    pub render_cycles: Option<u64>,
 }
 
 impl Default for LoopOptions {
     fn default() -> Self {
         Self {
             lockstep: false,
+            unpaced: false,
             lockstep_wait: Duration::from_secs(2),
             tpdo_deadline_fraction: 0.7,
             missing_tpdo_limit: 3,
             ramp_s: 0.2,
             state_change_cycles: 500,
+            render_cycles: None,
         }
     }
 }
@@ -126,6 +134,7 @@ pub struct ControlLoop<B: Bus> {
     in_state: u32,
     prev_controlword: u16,
     missing: [u32; 3],
+    rendered: u64,
     last_heartbeat_ns: [u64; 2],
     nmt: [Option<NmtState>; 2],
 }
@@ -155,6 +164,7 @@ impl<B: Bus> ControlLoop<B> {
             in_state: 0,
             prev_controlword: Controlword::DISABLE_VOLTAGE,
             missing: [0; 3],
+            rendered: 0,
             last_heartbeat_ns: [now; 2],
             nmt: [None; 2],
         }
@@ -168,7 +178,15 @@ impl<B: Bus> ControlLoop<B> {
         let sync = sync_frame(&self.rig);
         let rpdo_cob = cob::rpdo1(self.rig.drive_id);
         loop {
-            let wake = schedule.wait();
+            let wake = if self.opts.lockstep && self.opts.unpaced {
+                Wake {
+                    now_ns: monotonic_ns(),
+                    late_ns: 0,
+                    missed: 0,
+                }
+            } else {
+                schedule.wait()
+            };
             let mut flags = if wake.late_ns > period_ns / 2 {
                 FLAG_LATE
             } else {
@@ -183,6 +201,12 @@ impl<B: Bus> ControlLoop<B> {
             self.supervise(flags);
             while let Ok(cmd) = self.ch.commands.pop() {
                 self.command(cmd);
+            }
+            if self.state == LoopState::Running {
+                self.rendered += 1;
+                if self.opts.render_cycles.is_some_and(|n| self.rendered > n) {
+                    self.command(LoopCommand::Shutdown);
+                }
             }
             let (controlword, saturated) = self.step();
             if saturated {

@@ -82,7 +82,16 @@ pub fn load_checked(
     rig: &Rig,
     allow_nonpassive: bool,
 ) -> Result<CheckedController, ControllerRefused> {
-    let controller = Controller::from_file(path)?;
+    check(Controller::from_file(path)?, path, rig, allow_nonpassive)
+}
+
+/// Checks an already loaded `controller` (from `path`) as [`load_checked`] does.
+pub fn check(
+    controller: Controller,
+    path: &Path,
+    rig: &Rig,
+    allow_nonpassive: bool,
+) -> Result<CheckedController, ControllerRefused> {
     let realize = |e: &dyn std::fmt::Display| ControllerRefused::Realize {
         path: path.to_path_buf(),
         message: e.to_string(),

@@ -61,7 +61,7 @@ pub struct ServiceConfig {
     pub record: Option<PathBuf>,
     /// Serve the dashboard on this Unix socket.
     pub socket: Option<PathBuf>,
-    /// Stop after this much loop time of rendering, s.
+    /// Stop after this much loop time of rendering, s (counted in cycles by the loop).
     pub duration_s: Option<f64>,
     /// Enable as soon as the bus is up (scripted runs) instead of waiting for a client.
     pub enable_at_start: bool,
@@ -241,7 +241,6 @@ struct Monitor {
     drive: Option<cia402::State>,
     nmt: [Option<String>; 2],
     faults: Vec<String>,
-    render_start_t: Option<f64>,
 }
 
 impl Monitor {
@@ -253,7 +252,6 @@ impl Monitor {
         self.missing_cycles += u64::from(s.flags & missing != 0);
         if s.state == LoopState::Running {
             self.table2.push(s.e, s.omega_d);
-            self.render_start_t.get_or_insert(s.t_s);
         }
         self.last = Some(*s);
     }
@@ -313,7 +311,11 @@ pub async fn run<B: Bus + 'static>(
 
     // The control thread: bring-up (blocking, may allocate), then the loop.
     let (up_tx, up_rx) = oneshot::channel::<Result<Operational, BringUpError>>();
-    let (rig_t, opts, rt, bu) = (rig.clone(), cfg.loop_opts, cfg.realtime, cfg.bring_up);
+    let mut opts = cfg.loop_opts;
+    if let Some(d) = cfg.duration_s {
+        opts.render_cycles = Some((d * rig.rate_hz).round() as u64);
+    }
+    let (rig_t, rt, bu) = (rig.clone(), cfg.realtime, cfg.bring_up);
     let thread = std::thread::Builder::new()
         .name("sea-control".into())
         .spawn(move || {
@@ -413,7 +415,6 @@ pub async fn run<B: Bus + 'static>(
         drive: None,
         nmt: [None, None],
         faults: Vec::new(),
-        render_start_t: None,
     };
     let mut pending: std::collections::VecDeque<oneshot::Sender<Result<(), String>>> =
         Default::default();
@@ -494,19 +495,7 @@ pub async fn run<B: Bus + 'static>(
             let m = ServerMessage::Status(Box::new(st));
             let _ = out_tx.send(Arc::new(serde_json::to_string(&m).expect("serializable")));
         }
-        // Stop on the signal, or after --duration of rendering (loop time).
-        let duration_reached = match (cfg.duration_s, mon.last) {
-            (Some(d), Some(last)) => {
-                let start = if cfg.enable_at_start {
-                    mon.render_start_t
-                } else {
-                    Some(0.0)
-                };
-                start.is_some_and(|t0| last.t_s - t0 >= d)
-            }
-            _ => false,
-        };
-        if !shutdown_sent && (*shutdown.borrow() || duration_reached) {
+        if !shutdown_sent && *shutdown.borrow() {
             let _ = command_tx.push(LoopCommand::Shutdown);
             shutdown_sent = true;
         }

@@ -1,0 +1,97 @@
+//! `sea-scenario`: runs acceptance scenarios and prints metric, bound, measured,
+//! pass/fail.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+
+use sea_acceptance::runner::{self, RunOptions, Target};
+use sea_acceptance::scenario::Scenario;
+
+/// Runs scenarios (tests/scenarios/*.toml by default) with the driver and the
+/// simulator in lockstep, and checks each against its bounds.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Scenario files; default: every scenario in tests/scenarios.
+    scenarios: Vec<PathBuf>,
+    /// `mem` (in-memory bus), a SocketCAN interface with the simulator (`vcan0`), or
+    /// `rig:can0` (the driver alone against the real rig).
+    #[arg(long, default_value = "mem")]
+    bus: Target,
+    /// Workspace root the scenarios' controller paths are relative to.
+    #[arg(long, default_value = ".")]
+    root: PathBuf,
+    /// Pace the loop in real time (default: lockstep as fast as the bus answers).
+    #[arg(long)]
+    realtime: bool,
+    /// Write the checks as a Markdown table here.
+    #[arg(long)]
+    table: Option<PathBuf>,
+    /// Write the Table 2 metrics of all runs as a Markdown table here.
+    #[arg(long)]
+    table2: Option<PathBuf>,
+    /// Record each run to DIR/<scenario>.csv.
+    #[arg(long)]
+    record_dir: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("sea-scenario: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<bool> {
+    let scenarios = if args.scenarios.is_empty() {
+        Scenario::all_in(&args.root.join("tests/scenarios"))?
+    } else {
+        args.scenarios
+            .iter()
+            .map(|p| Scenario::from_file(p))
+            .collect::<Result<_, _>>()?
+    };
+    let mut outcomes = Vec::new();
+    for s in &scenarios {
+        eprintln!(
+            "sea-scenario: {} ({}) on {:?}",
+            s.name, s.description, args.bus
+        );
+        let opts = RunOptions {
+            realtime: args.realtime,
+            record: args
+                .record_dir
+                .as_ref()
+                .map(|d| d.join(format!("{}.csv", s.name))),
+        };
+        outcomes.push(runner::run(s, &args.root, &args.bus, &opts)?);
+    }
+    runner::cross_check(&scenarios, &mut outcomes);
+    let table = runner::table(&outcomes);
+    print!("{table}");
+    if let Some(p) = &args.table {
+        std::fs::write(p, &table)?;
+    }
+    if let Some(p) = &args.table2 {
+        std::fs::write(p, runner::table2(&outcomes))?;
+    }
+    let failed: Vec<&str> = outcomes
+        .iter()
+        .filter(|o| !o.passed())
+        .map(|o| o.scenario.as_str())
+        .collect();
+    if failed.is_empty() {
+        eprintln!("sea-scenario: all {} scenarios passed", outcomes.len());
+        Ok(true)
+    } else {
+        eprintln!("sea-scenario: FAILED: {}", failed.join(", "));
+        Ok(false)
+    }
+}

@@ -1,0 +1,403 @@
+//! Runs a scenario: the driver service and (except on the rig) the simulator in this
+//! process, on the in-memory bus or a SocketCAN interface, in lockstep; then checks the
+//! run's metrics and end state against the scenario's bounds.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, bail};
+
+use nalgebra::DVector;
+use sea_driver::bus::{Bus, MemoryBus, SocketCanBus};
+use sea_driver::control_loop::LoopOptions;
+use sea_driver::controller_check::check;
+use sea_driver::rig::Rig;
+use sea_driver::service::{self, RunReport, ServiceConfig};
+use sea_synth::closed_loop::{ClosedLoop, Input, Output};
+use sea_synth::controller::Controller;
+use sea_synth::sampled::SampledLoop;
+use sea_synth::simulate::{Chirp, simulate_chirp};
+use vcan_sim::{Motion, SimConfig, Simulator};
+
+use crate::scenario::Scenario;
+
+/// Where a scenario runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Target {
+    /// Driver and simulator on the in-memory bus.
+    Memory,
+    /// Driver and simulator on a SocketCAN interface (vcan0).
+    Simulated(String),
+    /// The driver alone on the rig's interface (can0): the motion comes from the
+    /// person at the handle, so bounds that compare with the analysis are skipped.
+    Rig(String),
+}
+
+impl std::str::FromStr for Target {
+    type Err = String;
+    /// `mem`, `vcan0` (any SocketCAN interface, simulated), `rig:can0`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Ok(match s {
+            "mem" => Self::Memory,
+            _ => match s.strip_prefix("rig:") {
+                Some(i) if !i.is_empty() => Self::Rig(i.to_string()),
+                Some(_) => return Err("rig:IFACE needs an interface, e.g. rig:can0".into()),
+                None => Self::Simulated(s.to_string()),
+            },
+        })
+    }
+}
+
+/// Options of a run.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Pace the loop at its rate (otherwise lockstep runs as fast as the bus answers).
+    pub realtime: bool,
+    /// Record the run to this CSV file.
+    pub record: Option<PathBuf>,
+}
+
+/// One checked bound.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Check {
+    /// What is checked.
+    pub metric: String,
+    /// The bound, as text.
+    pub bound: String,
+    /// The measured value, as text.
+    pub measured: String,
+    /// Met.
+    pub pass: bool,
+}
+
+/// A scenario's run and its checks.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Outcome {
+    /// Scenario name.
+    pub scenario: String,
+    /// The driver's report.
+    pub report: RunReport,
+    /// `max |e|` of sea-synth's continuous-time simulation of the same loop and motion.
+    pub analysis_max_abs_e_nm: Option<f64>,
+    /// `max |e|` of sea-synth's sampled-loop model (ZOH, discrete K, one-sample delay).
+    pub sampled_max_abs_e_nm: Option<f64>,
+    /// The checks.
+    pub checks: Vec<Check>,
+}
+
+impl Outcome {
+    /// All checks met.
+    pub fn passed(&self) -> bool {
+        self.checks.iter().all(|c| c.pass)
+    }
+}
+
+/// Runs `s` with controllers resolved against `root`.
+pub fn run(
+    s: &Scenario,
+    root: &Path,
+    target: &Target,
+    opts: &RunOptions,
+) -> anyhow::Result<Outcome> {
+    let mut rig = Rig::default();
+    if let Some(r) = s.rate_hz {
+        rig.rate_hz = r;
+    }
+    let path = root.join(&s.controller);
+    let mut controller = Controller::from_file(&path)?;
+    if let Some(z) = s.zd_ratio {
+        controller.zd_ratio = z;
+    }
+    let motion: Motion = s
+        .motion
+        .parse()
+        .with_context(|| format!("scenario {}: motion `{}`", s.name, s.motion))?;
+    let analysis = reference_max_abs_e(&rig, &controller, &s.motion)?;
+    let checked = check(controller, &path, &rig, s.allow_nonpassive)?;
+    let cfg = ServiceConfig {
+        rig: rig.clone(),
+        controllers: vec![checked],
+        record: opts.record.clone(),
+        socket: None,
+        duration_s: Some(s.duration_s),
+        enable_at_start: true,
+        loop_opts: LoopOptions {
+            lockstep: !matches!(target, Target::Rig(_)),
+            unpaced: !opts.realtime,
+            ..LoopOptions::default()
+        },
+        realtime: Default::default(),
+        bring_up: Default::default(),
+        log: false,
+    };
+    let sim_cfg = SimConfig {
+        rig,
+        motion,
+        noise_um: s.sim.noise_um,
+        quantization_um: s.sim.quantization_um,
+        backlash_rad: s.sim.backlash_rad,
+        disturbance: match &s.sim.disturbance {
+            Some(d) => Some(
+                d.parse()
+                    .with_context(|| format!("scenario {}: disturbance", s.name))?,
+            ),
+            None => None,
+        },
+        seed: s.sim.seed.unwrap_or(1),
+        free_run: false,
+    };
+    let report = match target {
+        Target::Memory => {
+            let (driver, sim) = MemoryBus::pair();
+            with_sim(driver, Box::new(sim), sim_cfg, cfg)?
+        }
+        Target::Simulated(iface) => {
+            let driver = SocketCanBus::open(iface)?;
+            let sim = SocketCanBus::open(iface)?;
+            with_sim(driver, Box::new(sim), sim_cfg, cfg)?
+        }
+        Target::Rig(iface) => drive(SocketCanBus::open(iface)?, cfg)?,
+    };
+    let analysis = (!matches!(target, Target::Rig(_)))
+        .then_some(analysis)
+        .flatten();
+    let checks = checks(s, &report, analysis);
+    Ok(Outcome {
+        scenario: s.name.clone(),
+        report,
+        analysis_max_abs_e_nm: analysis.map(|a| a.0),
+        sampled_max_abs_e_nm: analysis.map(|a| a.1),
+        checks,
+    })
+}
+
+/// sea-synth's references for a chirp motion (`None` for others): `max |e|` of the
+/// continuous-time loop (the foundation's analysis) and of the sampled loop as it runs
+/// (ZOH plant, the discrete controller, the one-sample delay; sea_synth::sampled).
+fn reference_max_abs_e(
+    rig: &Rig,
+    k: &Controller,
+    motion: &str,
+) -> anyhow::Result<Option<(f64, f64)>> {
+    let Some(rest) = motion.strip_prefix("chirp:") else {
+        return Ok(None);
+    };
+    let v: Vec<f64> = rest
+        .split(':')
+        .map(str::parse)
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("chirp `{motion}`"))?;
+    let chirp = Chirp {
+        f0_hz: v[0],
+        f1_hz: v[1],
+        amplitude_rad: v[2],
+        duration_s: v.get(3).copied().unwrap_or(10.0),
+    };
+    let cl = ClosedLoop::with_zd(&rig.plant, k, k.zd_ratio)?;
+    let continuous = simulate_chirp(&cl, &chirp, rig.dt_s())?.max_abs_e();
+    let sl = SampledLoop::new(&rig.plant, &k.discrete_at(rig.rate_hz), k.zd_ratio)?;
+    let sys = sl
+        .sys
+        .subsystem(&[Output::E as usize], &[Input::PhiH as usize]);
+    let n = sys.order();
+    let mut x = DVector::<f64>::zeros(n);
+    let mut max_e: f64 = 0.0;
+    let steps = (chirp.duration_s * rig.rate_hz).round() as usize;
+    for i in 0..=steps {
+        let phi_h = chirp.value(i as f64 * rig.dt_s());
+        let e = (&sys.c * &x)[0] + sys.d[(0, 0)] * phi_h;
+        max_e = max_e.max(e.abs());
+        x = &sys.a * &x + &sys.b * phi_h;
+    }
+    Ok(Some((continuous, max_e)))
+}
+
+fn drive<B: Bus + 'static>(bus: B, cfg: ServiceConfig) -> anyhow::Result<RunReport> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let (_stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    Ok(rt.block_on(service::run(bus, cfg, stop_rx))?)
+}
+
+fn with_sim<B: Bus + 'static>(
+    driver: B,
+    sim_bus: Box<dyn Bus>,
+    sim_cfg: SimConfig,
+    cfg: ServiceConfig,
+) -> anyhow::Result<RunReport> {
+    let sim = Simulator::new(sim_bus, sim_cfg)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_sim = stop.clone();
+    let sim = std::thread::Builder::new()
+        .name("vcan-sim".into())
+        .spawn(move || sim.run(stop_sim))?;
+    let report = drive(driver, cfg);
+    stop.store(true, Ordering::Relaxed);
+    match sim.join() {
+        Ok(Ok(_)) => {}
+        Ok(Err(e)) => bail!("the simulator failed: {e}"),
+        Err(_) => bail!("the simulator panicked"),
+    }
+    report
+}
+
+fn checks(s: &Scenario, r: &RunReport, analysis: Option<(f64, f64)>) -> Vec<Check> {
+    let t = &r.table2;
+    let mut out = Vec::new();
+    let mut upper = |metric: &str, bound: Option<f64>, v: f64| {
+        if let Some(b) = bound {
+            out.push(Check {
+                metric: metric.into(),
+                bound: format!("<= {b}"),
+                measured: format!("{v:.6}"),
+                pass: v <= b,
+            });
+        }
+    };
+    let e = &s.expect;
+    upper("max |e| (Nm)", e.max_abs_e_nm, t.max_abs_e_nm);
+    upper("SSE ((Nm)^2)", e.sse_nm2, t.sse_nm2);
+    upper(
+        "max |omega_d| (rad/s)",
+        e.max_abs_omega_d_rad_s,
+        t.max_abs_omega_d_rad_s,
+    );
+    if let Some(b) = e.snr_omega_d_db_min {
+        out.push(Check {
+            metric: "SNR of omega_d (dB)".into(),
+            bound: format!(">= {b}"),
+            measured: format!("{:.2}", t.snr_omega_d_db),
+            pass: t.snr_omega_d_db >= b,
+        });
+    }
+    for (tol, a, what) in [
+        (
+            e.max_abs_e_vs_analysis,
+            analysis.map(|a| a.0),
+            "continuous-time analysis",
+        ),
+        (
+            e.max_abs_e_vs_sampled,
+            analysis.map(|a| a.1),
+            "sampled-loop model",
+        ),
+    ] {
+        if let (Some(tol), Some(a)) = (tol, a) {
+            let rel = t.max_abs_e_nm / a - 1.0;
+            out.push(Check {
+                metric: format!("max |e| vs {what} ({a:.6} Nm)"),
+                bound: format!("within {:.1} %", tol * 100.0),
+                measured: format!("{:+.2} %", rel * 100.0),
+                pass: rel.abs() <= tol,
+            });
+        }
+    }
+    if let Some(want) = &e.end_drive_state {
+        let got = r
+            .final_drive_state
+            .map_or("unknown".to_string(), |s| s.to_string());
+        out.push(Check {
+            metric: "drive state at the end".into(),
+            bound: want.clone(),
+            measured: got.clone(),
+            pass: &got == want,
+        });
+    }
+    if let Some(n) = e.faults {
+        out.push(Check {
+            metric: "faults".into(),
+            bound: format!("= {n}"),
+            measured: r.faults.len().to_string(),
+            pass: r.faults.len() == n,
+        });
+    }
+    out.push(Check {
+        metric: "samples lost".into(),
+        bound: "= 0".into(),
+        measured: r.samples_lost.to_string(),
+        pass: r.samples_lost == 0,
+    });
+    out
+}
+
+/// Adds the cross-scenario checks (`better_than`) once all have run.
+pub fn cross_check(scenarios: &[Scenario], outcomes: &mut [Outcome]) {
+    let metrics: Vec<(String, f64, f64)> = outcomes
+        .iter()
+        .map(|o| {
+            (
+                o.scenario.clone(),
+                o.report.table2.max_abs_e_nm,
+                o.report.table2.sse_nm2,
+            )
+        })
+        .collect();
+    for o in outcomes.iter_mut() {
+        let Some(s) = scenarios.iter().find(|s| s.name == o.scenario) else {
+            continue;
+        };
+        let Some(other) = &s.expect.better_than else {
+            continue;
+        };
+        let (me_e, me_sse) = (o.report.table2.max_abs_e_nm, o.report.table2.sse_nm2);
+        match metrics.iter().find(|(n, ..)| n == other) {
+            Some((_, e, sse)) => {
+                o.checks.push(Check {
+                    metric: format!("max |e| below {other}'s"),
+                    bound: format!("< {e:.6}"),
+                    measured: format!("{me_e:.6}"),
+                    pass: me_e < *e,
+                });
+                o.checks.push(Check {
+                    metric: format!("SSE below {other}'s"),
+                    bound: format!("< {sse:.6}"),
+                    measured: format!("{me_sse:.6}"),
+                    pass: me_sse < *sse,
+                });
+            }
+            None => o.checks.push(Check {
+                metric: format!("better than {other}"),
+                bound: "that scenario in the same run".into(),
+                measured: "not run".into(),
+                pass: false,
+            }),
+        }
+    }
+}
+
+/// The checks of all outcomes as a Markdown table.
+pub fn table(outcomes: &[Outcome]) -> String {
+    let mut s =
+        String::from("| scenario | metric | bound | measured | result |\n|---|---|---|---|---|\n");
+    for o in outcomes {
+        for c in &o.checks {
+            s += &format!(
+                "| {} | {} | {} | {} | {} |\n",
+                o.scenario,
+                c.metric,
+                c.bound,
+                c.measured,
+                if c.pass { "pass" } else { "FAIL" }
+            );
+        }
+    }
+    s
+}
+
+/// The paper's Table 2 layout for the outcomes: one row per scenario.
+pub fn table2(outcomes: &[Outcome]) -> String {
+    let mut s = String::from(
+        "| scenario | max abs e (Nm) | SSE ((Nm)^2) | max abs omega_d (rad/s) | SNR of omega_d (dB) |\n|---|---|---|---|---|\n",
+    );
+    for o in outcomes {
+        let t = &o.report.table2;
+        s += &format!(
+            "| {} | {:.5} | {:.5} | {:.2} | {:.1} |\n",
+            o.scenario, t.max_abs_e_nm, t.sse_nm2, t.max_abs_omega_d_rad_s, t.snr_omega_d_db
+        );
+    }
+    s
+}

@@ -1,0 +1,180 @@
+//! The scenario file.
+//!
+//! ```toml
+//! description = "the paper's 0.6 Ks controller on the chirp"
+//! controller = "controllers/paper-hinf-0.6.toml"  # relative to the workspace root
+//! zd_ratio = 0.6              # optional: override the file's (the PID's gains do not depend on Zd)
+//! motion = "chirp:0:6:1.0"    # vcan-sim's --motion syntax
+//! duration_s = 10.0           # rendering time
+//! rate_hz = 1000.0            # optional, default the rig's
+//! allow_nonpassive = false
+//! [sim]                       # optional simulator options
+//! noise_um = 0.0
+//! quantization_um = 0.0
+//! backlash_rad = 0.0
+//! disturbance = "sine:3:0.5"
+//! seed = 1
+//! [expect]                    # every key optional
+//! max_abs_e_nm = 0.0076       # upper bounds on the Table 2 metrics
+//! sse_nm2 = 0.5
+//! max_abs_omega_d_rad_s = 17.5
+//! snr_omega_d_db_min = 10.0   # a lower bound
+//! max_abs_e_vs_analysis = 0.05  # |max|e| / sea-synth's continuous-time chirp simulation - 1|
+//! max_abs_e_vs_sampled = 0.05   # the same against sea-synth's sampled-loop model
+//! better_than = "pid-0.6"     # another scenario (file stem): its max |e| and SSE must be larger
+//! end_drive_state = "switch on disabled"
+//! faults = 0
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use sea_synth::toml_file::{self, FileError};
+
+/// One acceptance scenario.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// What it shows.
+    pub description: String,
+    /// Controller file, relative to the workspace root.
+    pub controller: PathBuf,
+    /// Override of the controller's `Zd / Ks`.
+    pub zd_ratio: Option<f64>,
+    /// The hand's motion (`vcan-sim --motion` syntax).
+    pub motion: String,
+    /// Rendering time, s.
+    pub duration_s: f64,
+    /// Loop rate, Hz.
+    pub rate_hz: Option<f64>,
+    /// Run although not passive within the rig's margin.
+    #[serde(default)]
+    pub allow_nonpassive: bool,
+    /// Simulator options.
+    #[serde(default)]
+    pub sim: SimOptions,
+    /// Expected bounds.
+    #[serde(default)]
+    pub expect: Expect,
+    /// The file's stem (set when read).
+    #[serde(skip)]
+    pub name: String,
+}
+
+/// Simulator options of a scenario (`vcan-sim`'s flags).
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimOptions {
+    /// Handle-encoder noise, um.
+    #[serde(default)]
+    pub noise_um: f64,
+    /// Handle-encoder resolution, um.
+    #[serde(default)]
+    pub quantization_um: f64,
+    /// Backlash, rad.
+    #[serde(default)]
+    pub backlash_rad: f64,
+    /// Input disturbance (`sine:HZ:RAD_S`, `step:T_S:RAD_S`).
+    pub disturbance: Option<String>,
+    /// Noise seed.
+    pub seed: Option<u64>,
+}
+
+/// What the run must show.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Expect {
+    /// Upper bound on `max |e|`, Nm.
+    pub max_abs_e_nm: Option<f64>,
+    /// Upper bound on the SSE, (Nm)^2.
+    pub sse_nm2: Option<f64>,
+    /// Upper bound on `max |omega_d|`, rad/s.
+    pub max_abs_omega_d_rad_s: Option<f64>,
+    /// Lower bound on the SNR of `omega_d`, dB.
+    pub snr_omega_d_db_min: Option<f64>,
+    /// Relative tolerance of `max |e|` against sea-synth's simulation of the same loop.
+    pub max_abs_e_vs_analysis: Option<f64>,
+    /// Relative tolerance of `max |e|` against sea-synth's sampled-loop model (ZOH
+    /// plant, discrete controller, one-sample delay) of the same run.
+    pub max_abs_e_vs_sampled: Option<f64>,
+    /// A scenario whose max |e| and SSE must both be larger than this one's.
+    pub better_than: Option<String>,
+    /// The drive's CiA 402 state at the end (as `sea-driver` prints it).
+    pub end_drive_state: Option<String>,
+    /// Number of faults.
+    pub faults: Option<usize>,
+}
+
+impl Scenario {
+    /// Reads a scenario file.
+    pub fn from_file(path: &Path) -> Result<Self, FileError> {
+        let (mut s, text): (Self, _) = toml_file::read(path)?;
+        s.name = path
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
+            return Err(FileError::at_key(
+                path,
+                &text,
+                "duration_s",
+                format!(
+                    "`duration_s` must be a positive number of seconds, got {}",
+                    s.duration_s
+                ),
+            ));
+        }
+        Ok(s)
+    }
+
+    /// All `*.toml` scenarios in `dir`, sorted by name.
+    pub fn all_in(dir: &Path) -> Result<Vec<Self>, FileError> {
+        let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(|e| FileError::new(dir, format!("cannot list scenarios: {e}")))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        paths.sort();
+        paths.iter().map(|p| Self::from_file(p)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_scenarios_parse_and_refer_to_each_other_consistently() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+        let all = Scenario::all_in(&dir).unwrap();
+        assert!(all.len() >= 2);
+        for s in &all {
+            let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+            assert!(
+                root.join(&s.controller).exists(),
+                "{}: {:?}",
+                s.name,
+                s.controller
+            );
+            if let Some(b) = &s.expect.better_than {
+                assert!(all.iter().any(|o| &o.name == b), "{}: unknown {b}", s.name);
+            }
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_with_the_line() {
+        let p = std::env::temp_dir().join(format!("sea-scn-{}.toml", std::process::id()));
+        std::fs::write(
+            &p,
+            "description = \"x\"\ncontroller = \"k.toml\"\nmotion = \"sine:1:1\"\nduration_s = 1.0\n[expect]\nmax_e = 1.0\n",
+        )
+        .unwrap();
+        let e = Scenario::from_file(&p).unwrap_err().to_string();
+        assert!(
+            e.contains(":6") && e.contains("unknown field `max_e`"),
+            "{e}"
+        );
+    }
+}
