@@ -609,6 +609,8 @@ mod tests {
         handle: SimHandle,
         /// Frames that were not what a helper waited for.
         seen: Vec<Frame>,
+        /// Wall time to wait between an RPDO and the next SYNC in `bring_up`.
+        settle: Duration,
     }
 
     /// One SYNC's samples.
@@ -624,6 +626,11 @@ mod tests {
             let (bus, sim_end) = MemoryBus::pair();
             let stop = Arc::new(AtomicBool::new(false));
             let rig = config.rig.clone();
+            let settle = if config.free_run {
+                Duration::from_millis(20)
+            } else {
+                Duration::ZERO
+            };
             let sim = Simulator::new(Box::new(sim_end), config).unwrap();
             let handle = sim.handle();
             let s = stop.clone();
@@ -635,6 +642,7 @@ mod tests {
                 sim: Some(sim),
                 handle,
                 seen: Vec::new(),
+                settle,
             }
         }
 
@@ -722,6 +730,8 @@ mod tests {
             while State::from_statusword(s.drive1.statusword) != Some(State::OperationEnabled) {
                 let state = State::from_statusword(s.drive1.statusword).unwrap();
                 self.rpdo(state.next_towards_enabled().unwrap(), 0);
+                // Free run latches at its own ticks: give it a few.
+                std::thread::sleep(self.settle);
                 s = self.sync();
                 steps += 1;
                 assert!(steps <= 3, "stuck in {state}");
@@ -985,6 +995,22 @@ mod tests {
         let summary = m.finish();
         assert_eq!(summary.drive_state, State::SwitchOnDisabled);
         assert_eq!(summary.emcys, 3);
+    }
+
+    /// Free run steps on the simulator's own clock; a SYNC only samples.
+    #[test]
+    fn free_run_steps_on_its_own_clock() {
+        let mut m = Master::start(SimConfig {
+            free_run: true,
+            ..SimConfig::default()
+        });
+        m.bring_up();
+        m.rpdo(Controlword::ENABLE_OPERATION, m.rig.target_rpm(5.0));
+        std::thread::sleep(Duration::from_millis(100));
+        let a = m.sync();
+        assert_ne!(a.drive1.position_inc, 0, "moved without SYNCs");
+        let summary = m.finish();
+        assert!(summary.steps > summary.syncs, "{summary}");
     }
 
     #[test]
