@@ -14,6 +14,14 @@
 //! zero-order-hold discretization: with the hand still, the sampled torque is the ZOH
 //! discretization of `G1(s) (s + p)/s`, the model `sea_synth::sampled` analyses with
 //! `(s + p)/s` in place of 1 (within `p/w` above a few rad/s).
+//!
+//! Backlash (`--backlash`, the gap between the motor output shaft and the winch of the
+//! paper's Section 5) is a dead band on the integrated angle: the winch follows the
+//! motor only once the gap is taken up. The drive reports the winch side (position
+//! 0x6064 and velocity 0x606C are of `phi_m` after the gap), so the driver's
+//! `Ks (phi_m - phi_h)` is the spring torque and its controller sees the gap as the
+//! paper's rig does ("it can be detected by the position encoder"): short oscillations
+//! of the command at each reversal.
 
 use nalgebra::{DMatrix, DVector};
 use sea_synth::lti::{Discretization, Domain, StateSpace, TransferFunction, poly_mul};
