@@ -171,8 +171,9 @@ impl<B: Bus> ControlLoop<B> {
     }
 
     /// Runs until a [`LoopCommand::Shutdown`] has brought the drive to Switch on
-    /// disabled (or the drive could not be reached). Returns the bus for reuse.
-    pub fn run(mut self) -> B {
+    /// disabled (or the drive could not be reached). The loop is dropped by the caller,
+    /// after it has left the cycle (its buffers are freed there, not in the loop).
+    pub fn run(&mut self) {
         let period_ns = (1e9 / self.rig.rate_hz).round() as u64;
         let mut schedule = Schedule::start(period_ns);
         let sync = sync_frame(&self.rig);
@@ -230,9 +231,14 @@ impl<B: Bus> ControlLoop<B> {
                     cycle: self.cycle,
                     drive: self.drive,
                 });
-                return self.bus;
+                return;
             }
         }
+    }
+
+    /// The bus back, once the loop has run.
+    pub fn into_bus(self) -> B {
+        self.bus
     }
 
     /// Receives until this cycle's three TPDOs are in (or the deadline); returns the

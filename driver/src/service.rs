@@ -344,7 +344,8 @@ pub async fn run<B: Bus + 'static>(
             match bring_up(&mut bus, &rig_t, &bu, &mut say, &mut other) {
                 Ok(op) => {
                     let _ = up_tx.send(Ok(op));
-                    ControlLoop::new(bus, rig_t, opts, laws, channels).run();
+                    let mut lp = ControlLoop::new(bus, rig_t, opts, laws, channels);
+                    lp.run();
                 }
                 Err(e) => {
                     let _ = up_tx.send(Err(e));

@@ -1,0 +1,137 @@
+//! The control loop allocates nothing once it cycles: a counting global allocator
+//! counts the allocations made on the control thread while it runs a full closed-loop
+//! session (enable, rendering, ramp, quick stop, disable) against the simulator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use sea_driver::bringup::{BringUpOptions, bring_up};
+use sea_driver::bus::MemoryBus;
+use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use sea_driver::controller_check::load_checked;
+use sea_driver::rig::Rig;
+use sea_driver::telemetry::{Event, LoopCommand, Sample};
+use vcan_sim::{SimConfig, Simulator};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn counting() -> bool {
+    COUNTING.try_with(Cell::get).unwrap_or(false)
+}
+
+#[allow(unsafe_code)]
+// SAFETY: forwards to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if counting() {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        if counting() {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if counting() {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn the_control_thread_does_not_allocate_while_cycling() {
+    let rig = Rig::default();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
+    let k = load_checked(&path, &rig, false).unwrap();
+    let (mut driver_bus, sim_bus) = MemoryBus::pair();
+    let sim = Simulator::new(Box::new(sim_bus), SimConfig::default()).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_sim = stop.clone();
+    let sim = std::thread::spawn(move || sim.run(stop_sim));
+
+    let (samples, mut sample_rx) = rtrb::RingBuffer::<Sample>::new(1 << 14);
+    let (events, mut event_rx) = rtrb::RingBuffer::<Event>::new(1024);
+    let (mut commands, command_rx) = rtrb::RingBuffer::<LoopCommand>::new(16);
+    commands.push(LoopCommand::Enable).unwrap();
+    let counters = Arc::new(LoopCounters::default());
+    let ch = LoopChannels {
+        samples,
+        events,
+        commands: command_rx,
+        counters: counters.clone(),
+    };
+    let opts = LoopOptions {
+        lockstep: true,
+        unpaced: true,
+        render_cycles: Some(3000),
+        ..LoopOptions::default()
+    };
+    let control = std::thread::spawn(move || {
+        bring_up(
+            &mut driver_bus,
+            &rig,
+            &BringUpOptions::default(),
+            &mut |_| {},
+            &mut |_| {},
+        )
+        .unwrap();
+        let laws = vec![LoopLaw {
+            law: k.law,
+            zd_ratio: k.controller.zd_ratio,
+        }];
+        let mut lp = ControlLoop::new(driver_bus, rig, opts, laws, ch);
+        COUNTING.with(|c| c.set(true));
+        lp.run();
+        COUNTING.with(|c| c.set(false));
+        lp.into_bus()
+    });
+    // Drain the rings as the service would, so they never fill.
+    let mut n = 0u64;
+    let mut ended = false;
+    while !control.is_finished() {
+        while sample_rx.pop().is_ok() {
+            n += 1;
+        }
+        while let Ok(e) = event_rx.pop() {
+            ended |= matches!(e, Event::Ended { .. });
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let bus = control.join().unwrap();
+    while sample_rx.pop().is_ok() {
+        n += 1;
+    }
+    while let Ok(e) = event_rx.pop() {
+        ended |= matches!(e, Event::Ended { .. });
+    }
+    drop(bus);
+    stop.store(true, Ordering::Relaxed);
+    sim.join().unwrap().unwrap();
+    assert!(ended, "the loop ran to its end");
+    assert!(n > 3000, "{n} samples");
+    assert_eq!(counters.samples_lost.load(Ordering::Relaxed), 0);
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        0,
+        "allocations on the control thread"
+    );
+}
