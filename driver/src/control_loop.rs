@@ -48,7 +48,8 @@ pub struct LoopOptions {
     /// Cycles the drive may take to reach a commanded state.
     pub state_change_cycles: u32,
     /// Shut down after this many cycles of rendering (`--duration` in cycles: counted
-    /// by the loop itself, so a lockstep run is the same every time).
+    /// by the loop itself, so a lockstep run is the same every time). A fault ends such
+    /// a run too.
     pub render_cycles: Option<u64>,
 }
 
@@ -610,6 +611,10 @@ impl<B: Bus> ControlLoop<B> {
             cause,
         });
         self.go(LoopState::Fault, "fault");
+        // A scripted run (a duration) cannot go on after a fault: end it, disabled.
+        if self.opts.render_cycles.is_some() {
+            self.shutting_down = true;
+        }
     }
 
     fn warn(&mut self, what: &'static str) {
