@@ -1,0 +1,296 @@
+#!/usr/bin/env bash
+# Acceptance checks of the whole stack on a real-kernel vcan0 (run by tests/vcan/run
+# inside the qemu guest, after smoke.sh; the binaries are built on the host first):
+#   1. the acceptance scenarios through sea-scenario on vcan0 (Table 2 into target/vcan-results/)
+#   2. sea-driver and vcan-sim as two processes, the bus traffic recorded by candump and
+#      re-decoded by an independent decoder (tests/vcan/decode_candump.py)
+#   3. determinism: a second identical run records the same cycles
+#   4. refusals: no nodes on the bus, a rig demanding more hand damping, an unknown key
+#   5. a third-party CANopen stack (python canopen) against the simulator
+# Every check prints one PASS/FAIL line; the script exits 1 if any failed. Behaviour is
+# judged, never timing: the guest is 5-20x slower than the host.
+#
+# Environment:
+#   SEA_PYTHON          python3 with canopen/python-can (tests/vcan/run passes the host's;
+#                       the pyenv shim is too slow in the guest)
+#   SEA_VCAN_SCENARIOS  scenario files for check 1 (default: tests/scenarios/*.toml)
+#   SEA_VCAN_ONLY       run only these checks, e.g. "2 3"
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+
+BIN=target/release
+OUT=target/vcan-results
+WORK=$OUT/acceptance
+PY=${SEA_PYTHON:-$(command -v python3)}
+CONTROLLER=controllers/paper-hinf-0.6.toml
+# Check 1 runs every scenario (all pass on the in-memory bus); SEA_VCAN_SCENARIOS narrows it.
+# Extended (29-bit) ids that no CANopen node reacts to, sent around each candump so
+# that the decoder sees exactly one run: the start marker proves candump is bound, the
+# end marker that it has drained its socket.
+MARK_START=1FFFFFF0
+MARK_END=1FFFFFF1
+
+rm -rf "$WORK"
+mkdir -p "$WORK"
+# candump writes every frame; over the guest's 9p root that is slow enough to drop
+# frames, so it logs to tmpfs and the log is copied to $WORK afterwards.
+SHM=$(mktemp -d /dev/shm/sea-acceptance.XXXXXX)
+# Heartbeat supervision is the one wall-clock rule left in a lockstep run: with the
+# default 3 x 100 ms a scheduling hiccup of the slow guest (gaps of 240 ms are common)
+# faults the run. The rig keeps the 100 ms heartbeats (the decoder checks 0x1017 = 100)
+# and only allows 30 periods without one.
+GUEST_RIG=$WORK/rig-guest.toml
+printf '# slow qemu guest: tolerate long heartbeat gaps\n[bus]\nheartbeat_timeout_periods = 30\n' >"$GUEST_RIG"
+
+BG=() # background processes still running (killed on exit)
+cleanup() {
+	set +e
+	for p in "${BG[@]}"; do kill -INT "$p" 2>/dev/null; done
+	for p in "${BG[@]}"; do wait "$p" 2>/dev/null; done
+	rm -rf "$SHM"
+}
+trap cleanup EXIT
+
+FAILED=()
+pass() { echo "acceptance: PASS: $*"; }
+fail() {
+	echo "acceptance: FAIL: $*"
+	FAILED+=("$*")
+}
+forget() { # drop pid $1 from BG once it has been waited for
+	local keep=() p
+	for p in "${BG[@]}"; do [[ $p == "$1" ]] || keep+=("$p"); done
+	BG=("${keep[@]}")
+}
+# Wait (behaviour, not time: up to a generous limit) until file $1 contains $2.
+wait_for() {
+	for _ in $(seq 1 600); do
+		grep -q -- "$2" "$1" 2>/dev/null && return 0
+		sleep 0.1
+	done
+	return 1
+}
+
+# --- background helpers -------------------------------------------------------------
+
+# start_sim LOG [ARGS...]: vcan-sim on vcan0; returns once it is listening (its startup
+# line is printed after the socket is open). Sets SIM.
+start_sim() {
+	local log=$1
+	shift
+	"$BIN/vcan-sim" --can vcan0 --lockstep "$@" >"$log" 2>&1 &
+	SIM=$!
+	BG+=("$SIM")
+	wait_for "$log" "SYNC-locked" || {
+		echo "vcan-sim did not start: $(cat "$log")" >&2
+		return 1
+	}
+}
+# stop LOG PID: SIGINT (both vcan-sim and candump stop cleanly on it), wait, report.
+stop() {
+	local rc=0
+	kill -INT "$1" 2>/dev/null || true
+	wait "$1" || rc=$?
+	forget "$1"
+	return $rc
+}
+
+# start_candump LOG: candump of vcan0 into LOG; returns once it has seen the start
+# marker. -d reports kernel drops in the log, -r enlarges the socket buffer (root).
+start_candump() {
+	local log=$1
+	candump -L -d -r 16777216 vcan0 >"$log" &
+	DUMP=$!
+	BG+=("$DUMP")
+	for _ in $(seq 1 300); do
+		cansend vcan0 "$MARK_START#00"
+		grep -q "$MARK_START#" "$log" && return 0
+		sleep 0.1
+	done
+	echo "candump never saw the start marker" >&2
+	return 1
+}
+# stop_candump LOG: send the end marker, let candump drain its backlog to it, stop it.
+stop_candump() {
+	local log=$1
+	cansend vcan0 "$MARK_END#00"
+	wait_for "$log" "$MARK_END#" || echo "candump never saw the end marker" >&2
+	stop "$DUMP"
+}
+
+# run_driver NAME [ARGS...]: sea-driver with the standard scripted-run options, output
+# in $WORK/NAME.{out,err}; returns the driver's exit status.
+run_driver() {
+	local name=$1
+	shift
+	local rc=0
+	"$BIN/sea-driver" --can vcan0 --no-socket "$@" >"$WORK/$name.out" 2>"$WORK/$name.err" || rc=$?
+	return $rc
+}
+
+# --- 1. scenarios -------------------------------------------------------------------
+check_scenarios() {
+	local files=(tests/scenarios/*.toml) rc=0
+	[[ -z ${SEA_VCAN_SCENARIOS:-} ]] || read -ra files <<<"$SEA_VCAN_SCENARIOS"
+	mkdir -p "$WORK/scenarios"
+	"$BIN/sea-scenario" --bus vcan0 --root . \
+		--table "$OUT/scenarios-vcan0.md" --table2 "$OUT/table2-vcan0.md" \
+		--record-dir "$WORK/scenarios" "${files[@]}" >"$WORK/scenarios.out" 2>&1 || rc=$?
+	cat "$WORK/scenarios.out"
+	if [[ $rc == 0 ]]; then
+		pass "scenarios on vcan0 (${#files[@]}): all bounds met; Table 2 in $OUT/table2-vcan0.md"
+	else
+		fail "scenarios on vcan0: sea-scenario exited $rc (see $WORK/scenarios.out)"
+	fi
+}
+
+# --- 2./3. two processes, decoded, twice ----------------------------------------------
+# binary_run N [CANDUMP]: fresh vcan-sim + sea-driver; run$N.{csv,json}.
+binary_run() {
+	local n=$1 dump=${2:-} rc=0
+	[[ -z $dump ]] || start_candump "$SHM/bus.log" || return 1
+	start_sim "$WORK/sim$n.out" --rig "$GUEST_RIG" --motion chirp:0:6:1.0 || return 1
+	run_driver "run$n" --rig "$GUEST_RIG" --controller "$CONTROLLER" --enable --lockstep --duration 2 \
+		--record "$WORK/run$n.csv" --summary "$WORK/run$n.json" || rc=$?
+	stop "$SIM" || echo "vcan-sim exited $?" >&2
+	if [[ -n $dump ]]; then
+		stop_candump "$SHM/bus.log" || true
+		cp "$SHM/bus.log" "$WORK/bus.log"
+	fi
+	return $rc
+}
+
+check_decoded_run() {
+	local rc=0
+	binary_run 1 candump || rc=$?
+	if [[ $rc != 0 ]]; then
+		fail "sea-driver + vcan-sim as processes: driver exited $rc: $(tail -n 3 "$WORK/run1.err")"
+		return
+	fi
+	pass "sea-driver + vcan-sim as processes: driver exited 0 ($(grep -c ' 080#' "$WORK/bus.log") SYNCs on the bus)"
+	rc=0
+	"$PY" tests/vcan/decode_candump.py "$WORK/bus.log" --summary "$WORK/run1.json" \
+		--record "$WORK/run1.csv" --zd 0.6 --after-marker "$MARK_START" --end-marker "$MARK_END" \
+		| tee "$WORK/decode.out" || rc=$?
+	if [[ $rc == 0 ]]; then
+		pass "independent decode of the candump log: $(sed -n 's/^decode: max_abs_e_nm /max |e| (Nm) /p' "$WORK/decode.out")"
+	else
+		fail "independent decode of the candump log ($(grep -c FAIL "$WORK/decode.out") checks failed)"
+	fi
+}
+
+# behaviour CSV: columns 1-13 of a recording with FLAG_LATE (bit 0 of flags) cleared.
+behaviour() {
+	awk -F, -v OFS=, 'NR == 1 || /^#/ { print; next } { $13 = $13 - $13 % 2; NF = 13; print }' "$1"
+}
+
+check_determinism() {
+	local rc=0 f footer
+	binary_run 2 || rc=$?
+	if [[ $rc != 0 ]]; then
+		fail "determinism: second run's driver exited $rc: $(tail -n 3 "$WORK/run2.err")"
+		return
+	fi
+	# Columns 14-15 (late_us, cycle_us) are wall-clock timing, and so is bit 0 of the
+	# flags (FLAG_LATE: the cycle woke after its wall-clock deadline, set even in
+	# lockstep); everything else, including the missing-TPDO and saturation flags, must
+	# be identical.
+	if cmp -s <(behaviour "$WORK/run1.csv") <(behaviour "$WORK/run2.csv"); then
+		pass "determinism: run2.csv = run1.csv in columns 1-12 and flags & ~FLAG_LATE ($(($(wc -l <"$WORK/run1.csv") - 2)) records)"
+	else
+		fail "determinism: run1.csv and run2.csv differ: $(diff <(behaviour "$WORK/run1.csv") <(behaviour "$WORK/run2.csv") | head -n 4 | tr '\n' ' ')"
+	fi
+	# For the record: how many rows differ only in the timing bit.
+	echo "acceptance: note: $(diff <(cut -d, -f1-13 "$WORK/run1.csv") <(cut -d, -f1-13 "$WORK/run2.csv") | grep -c '^<' || true) rows differ in columns 1-13 (FLAG_LATE only)"
+	for f in run1 run2; do
+		footer=$(tail -n 1 "$WORK/$f.csv")
+		if [[ $footer =~ ^#\ end:\ [0-9]+\ records,\ 0\ lost$ ]]; then
+			pass "$f.csv footer: $footer"
+		else
+			fail "$f.csv footer says '$footer' (want '# end: N records, 0 lost')"
+		fi
+	done
+}
+
+# --- 4. refusals --------------------------------------------------------------------
+# expect_refusal WHAT NAME WANT_RC PATTERN... -- DRIVER_ARGS: the driver must exit
+# WANT_RC and its stderr contain every PATTERN (fixed strings).
+expect_refusal() {
+	local what=$1 name=$2 want=$3 rc=0 pats=() p missing=''
+	shift 3
+	while [[ $1 != -- ]]; do
+		pats+=("$1")
+		shift
+	done
+	shift
+	run_driver "$name" "$@" || rc=$?
+	for p in "${pats[@]}"; do grep -qF -- "$p" "$WORK/$name.err" || missing+=" '$p'"; done
+	if [[ $rc == "$want" && -z $missing ]]; then
+		pass "$what: exit $rc, $(grep -m1 'error' "$WORK/$name.err" | cut -c1-160)"
+	else
+		fail "$what: exit $rc (want $want), stderr lacks$missing: $(tail -n 2 "$WORK/$name.err")"
+	fi
+}
+
+check_refusals() {
+	local rc=0
+	# Nobody on the bus: the bring-up must give up and say which boot-up is missing.
+	expect_refusal "no simulator on the bus" noboot 1 "no boot-up" "node 1" -- \
+		--controller "$CONTROLLER" --enable --boot-timeout-ms 1500
+
+	# A rig that relies on only 0.1 N s/m of hand damping: the paper's controller needs
+	# 0.574 at 1 kHz, so it must be refused before the bus is touched...
+	{
+		echo 'min_env_damping = 0.1   # N s/m: less than the 0.574 the controller needs'
+		tail -n +2 "$GUEST_RIG"
+	} >"$WORK/rig-strict.toml"
+	expect_refusal "controller needing more damping than the rig's min_env_damping" strict 1 \
+		"min_env_damping" "$CONTROLLER" -- \
+		--controller "$CONTROLLER" --rig "$WORK/rig-strict.toml" --enable --duration 0.2
+	# ...and run when the operator says it is a simulation study.
+	start_sim "$WORK/sim-nonpassive.out" --rig "$GUEST_RIG" || return 1
+	run_driver nonpassive --controller "$CONTROLLER" --rig "$WORK/rig-strict.toml" \
+		--allow-nonpassive --enable --lockstep --duration 0.2 || rc=$?
+	stop "$SIM" || true
+	if [[ $rc == 0 ]]; then
+		pass "--allow-nonpassive runs it: exit 0, drive at the end: $(sed -n 's/^Drive at the end: //p' "$WORK/nonpassive.out")"
+	else
+		fail "--allow-nonpassive: driver exited $rc: $(tail -n 2 "$WORK/nonpassive.err")"
+	fi
+
+	# A controller file with a key the driver does not know must be refused by name.
+	{
+		echo 'gain_fudge = 2.0   # not a controller key'
+		cat "$CONTROLLER"
+	} >"$WORK/unknown-key.toml"
+	expect_refusal "controller file with an unknown key" unknownkey 1 \
+		"$WORK/unknown-key.toml" "gain_fudge" -- \
+		--controller "$WORK/unknown-key.toml" --enable --duration 0.2
+}
+
+# --- 5. third-party CANopen stack ---------------------------------------------------
+check_canopen_peer() {
+	local rc=0
+	start_sim "$WORK/sim-peer.out" || return 1
+	"$PY" tests/vcan/canopen_peer.py --channel vcan0 --eds-dir vcan-sim/eds |
+		tee "$WORK/canopen-peer.out" || rc=$?
+	stop "$SIM" || true
+	if [[ $rc == 0 ]]; then
+		pass "python canopen against vcan-sim: NMT, SDO upload/download, abort 0x06010002"
+	else
+		fail "python canopen against vcan-sim ($(grep -c FAIL "$WORK/canopen-peer.out") checks failed; $PY)"
+	fi
+}
+
+for t in "1 check_scenarios" "2 check_decoded_run" "3 check_determinism" \
+	"4 check_refusals" "5 check_canopen_peer"; do
+	read -r n fn <<<"$t"
+	[[ -z ${SEA_VCAN_ONLY:-} || " $SEA_VCAN_ONLY " == *" $n "* ]] || continue
+	echo "== acceptance $n: $fn"
+	# A helper that cannot even start (sim, candump) fails the check, not the script.
+	"$fn" || fail "$fn could not run (status $?)"
+done
+
+echo "== acceptance: $((${#FAILED[@]})) failure(s)"
+for f in "${FAILED[@]}"; do echo "acceptance: failed: $f"; done
+((${#FAILED[@]} == 0))
