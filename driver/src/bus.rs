@@ -30,7 +30,7 @@ pub enum Incoming {
 pub enum BusError {
     /// The interface could not be opened.
     #[error(
-        "cannot open CAN interface `{iface}`: {source} (is it up? `ip link set {iface} up`; for a virtual bus: `modprobe vcan && ip link add {iface} type vcan`)"
+        "cannot open CAN interface `{iface}` (is it up? `ip link set {iface} up`; for a virtual bus: `modprobe vcan && ip link add {iface} type vcan`)"
     )]
     Open {
         /// Interface name.
@@ -39,7 +39,7 @@ pub enum BusError {
         source: std::io::Error,
     },
     /// A send or receive failed.
-    #[error("CAN {op} failed: {source}")]
+    #[error("CAN {op} failed")]
     Io {
         /// `send` or `receive`.
         op: &'static str,

@@ -200,6 +200,7 @@ impl<B: Bus> ControlLoop<B> {
                 self.fault(FaultCause::Bus);
             }
             flags |= self.collect(wake.now_ns, period_ns);
+            let inputs_ns = monotonic_ns();
             self.supervise(flags);
             while let Ok(cmd) = self.ch.commands.pop() {
                 self.command(cmd);
@@ -223,7 +224,12 @@ impl<B: Bus> ControlLoop<B> {
             }
             self.prev_controlword = controlword;
             let done_ns = monotonic_ns();
-            self.publish(flags, wake.late_ns, done_ns.saturating_sub(wake.now_ns));
+            self.publish(
+                flags,
+                wake.late_ns,
+                done_ns.saturating_sub(wake.now_ns),
+                done_ns.saturating_sub(inputs_ns),
+            );
             if self.state == LoopState::Disabling
                 && (self.drive == Some(DriveState::SwitchOnDisabled)
                     || self.in_state > self.opts.state_change_cycles)
@@ -565,7 +571,7 @@ impl<B: Bus> ControlLoop<B> {
         }
     }
 
-    fn publish(&mut self, flags: u8, late_ns: u64, cycle_ns: u64) {
+    fn publish(&mut self, flags: u8, late_ns: u64, cycle_ns: u64, compute_ns: u64) {
         let s = self.signals();
         let sample = Sample {
             cycle: self.cycle,
@@ -585,6 +591,7 @@ impl<B: Bus> ControlLoop<B> {
             flags,
             late_us: late_ns as f32 / 1e3,
             cycle_us: cycle_ns as f32 / 1e3,
+            compute_us: compute_ns as f32 / 1e3,
         };
         if self.ch.samples.push(sample).is_err() {
             self.ch

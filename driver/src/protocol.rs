@@ -96,6 +96,10 @@ pub struct ControllerInfo {
     pub zd_ratio: f64,
     /// Design peaks from the file's `[design]` table, if any.
     pub design_peaks: Option<std::collections::BTreeMap<String, f64>>,
+    /// The requirement bounds it is held to: its `[design]` table's, else the paper's
+    /// for its stiffness.
+    #[serde(default)]
+    pub design_bounds: Option<sea_synth::requirements::Requirements>,
     /// Passivity deficit at the loop rate, N s/m.
     pub b_def_n_s_per_m: f64,
     /// Passive within the rig's margin at this loop rate.

@@ -79,10 +79,10 @@ pub struct ServiceConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ServiceError {
     /// Start-up of the bus failed: the drive was never enabled.
-    #[error("start-up failed, the drive was not enabled: {0}")]
+    #[error("start-up failed, the drive was not enabled")]
     BringUp(#[from] BringUpError),
     /// A file or socket could not be created.
-    #[error("{what} {path}: {source}", path = path.display())]
+    #[error("{what} {path}", path = path.display())]
     Io {
         /// What was being created.
         what: &'static str,
@@ -107,6 +107,8 @@ pub struct RunReport {
     pub late_us: Percentiles,
     /// Wake to RPDO sent, us.
     pub cycle_us: Percentiles,
+    /// Last TPDO in to RPDO sent (the loop's own work), us.
+    pub compute_us: Percentiles,
     /// Cycles run.
     pub cycles: u64,
     /// Cycles that woke more than half a period late.
@@ -235,6 +237,7 @@ struct Monitor {
     table2: Table2Accumulator,
     late_us: Vec<f64>,
     cycle_us: Vec<f64>,
+    compute_us: Vec<f64>,
     late_cycles: u64,
     missing_cycles: u64,
     last: Option<Sample>,
@@ -247,6 +250,7 @@ impl Monitor {
     fn sample(&mut self, s: &Sample) {
         self.late_us.push(f64::from(s.late_us));
         self.cycle_us.push(f64::from(s.cycle_us));
+        self.compute_us.push(f64::from(s.compute_us));
         self.late_cycles += u64::from(s.flags & FLAG_LATE != 0);
         let missing = FLAG_MISSING_DRIVE | FLAG_MISSING_VELOCITY | FLAG_MISSING_ENCODER;
         self.missing_cycles += u64::from(s.flags & missing != 0);
@@ -304,6 +308,10 @@ pub async fn run<B: Bus + 'static>(
             path: c.path.display().to_string(),
             zd_ratio: c.controller.zd_ratio,
             design_peaks: c.controller.design.as_ref().map(|d| d.peaks.clone()),
+            design_bounds: Some(c.controller.design.as_ref().map_or_else(
+                || sea_synth::requirements::Requirements::paper(c.controller.zd_ratio),
+                |d| d.requirements.clone(),
+            )),
             b_def_n_s_per_m: c.sampled.b_def_n_s_per_m,
             passive_at_rate: c.sampled.ok,
         })
@@ -410,6 +418,7 @@ pub async fn run<B: Bus + 'static>(
         table2: Table2Accumulator::default(),
         late_us: Vec::new(),
         cycle_us: Vec::new(),
+        compute_us: Vec::new(),
         late_cycles: 0,
         missing_cycles: 0,
         last: None,
@@ -529,6 +538,7 @@ pub async fn run<B: Bus + 'static>(
         table2: mon.table2.finish(rig.rate_hz),
         late_us: Percentiles::of(&mut mon.late_us),
         cycle_us: Percentiles::of(&mut mon.cycle_us),
+        compute_us: Percentiles::of(&mut mon.compute_us),
         cycles: counters.cycles.load(Ordering::Relaxed),
         late_cycles: mon.late_cycles,
         missing_cycles: mon.missing_cycles,
@@ -665,6 +675,7 @@ impl std::fmt::Display for RunReport {
         };
         writeln!(f, "  wake-up lateness {}", p(&self.late_us))?;
         writeln!(f, "  wake to RPDO     {}", p(&self.cycle_us))?;
+        writeln!(f, "  TPDOs in to RPDO {}", p(&self.compute_us))?;
         writeln!(
             f,
             "  late cycles {}, cycles with a missing TPDO {}, samples lost {}",

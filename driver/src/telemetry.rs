@@ -51,6 +51,8 @@ pub struct Sample {
     pub late_us: f32,
     /// Time from wake-up to RPDO sent, us (waiting for the TPDOs included).
     pub cycle_us: f32,
+    /// Time from the last TPDO in to RPDO sent, us: the loop's own work per cycle.
+    pub compute_us: f32,
 }
 
 /// The control loop's own state (the operator's view of the actuator).

@@ -58,6 +58,9 @@ fn run(args: &Args) -> anyhow::Result<bool> {
             .map(|p| Scenario::from_file(p))
             .collect::<Result<_, _>>()?
     };
+    if let Some(d) = &args.record_dir {
+        std::fs::create_dir_all(d)?;
+    }
     let mut outcomes = Vec::new();
     for s in &scenarios {
         eprintln!(

@@ -28,7 +28,7 @@ pub enum MotionError {
         expected: &'static str,
     },
     /// The motion file could not be read.
-    #[error("cannot read the motion file `{path}`: {source}")]
+    #[error("cannot read the motion file `{path}`")]
     Read {
         /// The file.
         path: PathBuf,

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use crate::telemetry::Sample;
 
 /// The CSV header: names with units.
-pub const HEADER: &str = "cycle,t_s,phi_h_rad,phi_m_rad,tau_h_nm,tau_d_nm,e_nm,omega_d_rad_s,phi_m_rate_rad_s,statusword,state,controller,flags,late_us,cycle_us";
+pub const HEADER: &str = "cycle,t_s,phi_h_rad,phi_m_rad,tau_h_nm,tau_d_nm,e_nm,omega_d_rad_s,phi_m_rate_rad_s,statusword,state,controller,flags,late_us,cycle_us,compute_us";
 
 /// Batches the writer may fall behind by before batches count as lost.
 const QUEUE_BATCHES: usize = 4096;
@@ -27,7 +27,7 @@ pub fn csv_line(s: &Sample, out: &mut impl Write) -> std::io::Result<()> {
         .unwrap_or_default();
     writeln!(
         out,
-        "{},{:.6},{:.9},{:.9},{:.9},{:.9},{:.9},{:.6},{:.6},{:#06x},{},{},{},{:.1},{:.1}",
+        "{},{:.6},{:.9},{:.9},{:.9},{:.9},{:.9},{:.6},{:.6},{:#06x},{},{},{},{:.1},{:.1},{:.2}",
         s.cycle,
         s.t_s,
         s.phi_h,
@@ -42,7 +42,8 @@ pub fn csv_line(s: &Sample, out: &mut impl Write) -> std::io::Result<()> {
         s.controller,
         s.flags,
         s.late_us,
-        s.cycle_us
+        s.cycle_us,
+        s.compute_us
     )
 }
 
@@ -170,6 +171,7 @@ mod tests {
             flags: 0,
             late_us: 12.5,
             cycle_us: 40.0,
+            compute_us: 1.5,
         }
     }
 
@@ -186,7 +188,7 @@ mod tests {
         assert_eq!(lines.len(), 6);
         assert!(lines[1].starts_with("1,0.001000,0.500000000,0.250000000,-0.012100000"));
         assert!(
-            lines[1].contains(",0x0237,running,0,0,12.5,40.0"),
+            lines[1].contains(",0x0237,running,0,0,12.5,40.0,1.50"),
             "{}",
             lines[1]
         );
