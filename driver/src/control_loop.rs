@@ -132,6 +132,8 @@ pub struct ControlLoop<B: Bus> {
     ramp_cycles: u64,
     ramp_done: u64,
     shutting_down: bool,
+    /// Cycles left of sending fault reset (bit 7) to a drive in CiA 402 Fault.
+    fault_reset_cycles: u8,
     in_state: u32,
     prev_controlword: u16,
     missing: [u32; 3],
@@ -162,6 +164,7 @@ impl<B: Bus> ControlLoop<B> {
             ramp_cycles: 1,
             ramp_done: 0,
             shutting_down: false,
+            fault_reset_cycles: 0,
             in_state: 0,
             prev_controlword: Controlword::DISABLE_VOLTAGE,
             missing: [0; 3],
@@ -432,7 +435,16 @@ impl<B: Bus> ControlLoop<B> {
             (LoopCommand::SetController(_), _) => {
                 return Err("controllers switch only at rest: stop first");
             }
-            (LoopCommand::Reset, Fault | QuickStop) => self.go(Idle, "operator reset"),
+            (LoopCommand::Reset, Fault | QuickStop | Idle) => {
+                // A drive in its own Fault state is reset by a rising edge of bit 7.
+                if matches!(
+                    self.drive,
+                    Some(DriveState::Fault | DriveState::FaultReactionActive)
+                ) {
+                    self.fault_reset_cycles = 3;
+                }
+                self.go(Idle, "operator reset");
+            }
             (LoopCommand::Reset, _) => {}
             (LoopCommand::Shutdown, _) => {
                 self.shutting_down = true;
@@ -456,7 +468,19 @@ impl<B: Bus> ControlLoop<B> {
         let cw = match self.state {
             Idle => {
                 self.omega_d = 0.0;
-                Controlword::DISABLE_VOLTAGE
+                if self.fault_reset_cycles > 0 {
+                    self.fault_reset_cycles -= 1;
+                    // 0 first, then bit 7: the drive acts on the rising edge.
+                    if self.prev_controlword & Controlword::FAULT_RESET == 0
+                        && self.fault_reset_cycles < 2
+                    {
+                        Controlword::FAULT_RESET
+                    } else {
+                        Controlword::DISABLE_VOLTAGE
+                    }
+                } else {
+                    Controlword::DISABLE_VOLTAGE
+                }
             }
             Enabling => {
                 self.omega_d = 0.0;

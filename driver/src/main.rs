@@ -52,6 +52,11 @@ struct Args {
     /// wall-clock deadline (reproducible runs on a noisy host).
     #[arg(long)]
     lockstep: bool,
+    /// With --lockstep: no wall-clock pacing at all, the next SYNC goes out as soon as
+    /// the RPDO is sent, so the loop runs as fast as the simulator answers (benchmarks
+    /// and scripted runs; physics time is SYNC-counted either way).
+    #[arg(long, requires = "lockstep")]
+    unpaced: bool,
     /// Run a controller whose sampled passivity deficit exceeds the rig's
     /// min_env_damping (simulation studies only).
     #[arg(long)]
@@ -148,6 +153,7 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
         enable_at_start: args.enable,
         loop_opts: LoopOptions {
             lockstep: args.lockstep,
+            unpaced: args.unpaced,
             ..LoopOptions::default()
         },
         realtime: RealtimeOptions {
