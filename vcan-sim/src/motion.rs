@@ -49,8 +49,7 @@ pub enum MotionError {
     },
 }
 
-const MOTION_FORMS: &str =
-    "chirp:F0_HZ:F1_HZ:AMP_RAD[:DURATION_S], sine:HZ:AMP_RAD or file:PATH.csv";
+const MOTION_FORMS: &str = "chirp:F0_HZ:F1_HZ:AMP_RAD[:DURATION_S], chirp-repeat:F0_HZ:F1_HZ:AMP_RAD[:DURATION_S], sine:HZ:AMP_RAD or file:PATH.csv";
 const DISTURBANCE_FORMS: &str = "sine:HZ:AMP_RAD_S or step:T_S:RAD_S";
 
 /// A recorded handle motion: samples `(t_s, phi_h_rad)`, linearly interpolated, held at
@@ -72,6 +71,9 @@ pub enum Motion {
     /// its duration it holds its final value, so a run longer than the chirp ends at
     /// rest (use `sine` for an endless motion).
     Chirp(Chirp),
+    /// The same chirp started again at the end of each duration, endlessly (the paper's
+    /// chirp ends at rest at 0, where it starts: the motion stays continuous).
+    ChirpRepeat(Chirp),
     /// `phi_h = A sin(2 pi f t)`.
     Sine {
         /// Frequency, Hz.
@@ -95,6 +97,7 @@ impl Motion {
     pub fn phi_h(&self, t_s: f64) -> f64 {
         match self {
             Self::Chirp(c) => c.value(t_s.min(c.duration_s)),
+            Self::ChirpRepeat(c) => c.value(t_s.rem_euclid(c.duration_s)),
             Self::Sine { hz, amplitude_rad } => {
                 amplitude_rad * (std::f64::consts::TAU * hz * t_s).sin()
             }
@@ -191,7 +194,8 @@ fn numbers<'a>(
 impl FromStr for Motion {
     type Err = MotionError;
 
-    /// `chirp:F0:F1:AMP[:DURATION_S]` (default duration 10 s), `sine:HZ:RAD` or
+    /// `chirp:F0:F1:AMP[:DURATION_S]` (default duration 10 s), `chirp-repeat:...` (the
+    /// same, started again at each end), `sine:HZ:RAD` or
     /// `file:PATH` (CSV `t_s,phi_h_rad` with a header).
     fn from_str(s: &str) -> Result<Self, MotionError> {
         if let Some(path) = s.strip_prefix("file:") {
@@ -205,7 +209,7 @@ impl FromStr for Motion {
         };
         let (kind, v) = numbers("motion", MOTION_FORMS, s)?;
         match (kind, v.as_slice()) {
-            ("chirp", [f0, f1, a] | [f0, f1, a, _]) => {
+            (kind @ ("chirp" | "chirp-repeat"), [f0, f1, a] | [f0, f1, a, _]) => {
                 let duration_s = v.get(3).copied().unwrap_or(Chirp::default().duration_s);
                 if *f0 < 0.0 || *f1 < 0.0 {
                     return Err(syntax("frequencies must be >= 0 Hz"));
@@ -213,14 +217,19 @@ impl FromStr for Motion {
                 if duration_s <= 0.0 {
                     return Err(syntax("the duration must be > 0 s"));
                 }
-                Ok(Self::Chirp(Chirp {
+                let c = Chirp {
                     f0_hz: *f0,
                     f1_hz: *f1,
                     amplitude_rad: *a,
                     duration_s,
-                }))
+                };
+                Ok(if kind == "chirp" {
+                    Self::Chirp(c)
+                } else {
+                    Self::ChirpRepeat(c)
+                })
             }
-            ("chirp", _) => Err(syntax("a chirp takes 3 or 4 numbers")),
+            ("chirp" | "chirp-repeat", _) => Err(syntax("a chirp takes 3 or 4 numbers")),
             ("sine", [hz, a]) if *hz >= 0.0 => Ok(Self::Sine {
                 hz: *hz,
                 amplitude_rad: *a,
@@ -239,6 +248,11 @@ impl fmt::Display for Motion {
             Self::Chirp(c) => write!(
                 f,
                 "chirp:{}:{}:{}:{}",
+                c.f0_hz, c.f1_hz, c.amplitude_rad, c.duration_s
+            ),
+            Self::ChirpRepeat(c) => write!(
+                f,
+                "chirp-repeat:{}:{}:{}:{}",
                 c.f0_hz, c.f1_hz, c.amplitude_rad, c.duration_s
             ),
             Self::Sine { hz, amplitude_rad } => write!(f, "sine:{hz}:{amplitude_rad}"),
@@ -354,6 +368,18 @@ mod tests {
         assert_eq!(m.phi_h(5.0), end);
         // The paper's chirp ends at a whole number of turns of its phase: at rest at 0.
         assert!(Motion::default().phi_h(11.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_repeated_chirp_starts_again() {
+        let m: Motion = "chirp-repeat:0:6:1.0".parse().unwrap();
+        assert_eq!(m.to_string(), "chirp-repeat:0:6:1:10");
+        assert_eq!(m.to_string().parse::<Motion>().unwrap(), m);
+        let once = Motion::default();
+        for t in [0.3, 2.5, 7.77] {
+            assert!((m.phi_h(t + 10.0) - once.phi_h(t)).abs() < 1e-9, "t = {t}");
+            assert!((m.phi_h(t + 30.0) - once.phi_h(t)).abs() < 1e-9, "t = {t}");
+        }
     }
 
     #[test]
