@@ -2,6 +2,11 @@
 //! timer loop measured in the same run (the host's own limit), on the in-memory bus
 //! with the simulator, at 1 and 2 kHz. Prints a Markdown table; not a test.
 //!
+//! Supervision of missing TPDOs is off (`missing_tpdo_limit = u32::MAX`) and the
+//! heartbeat timeout is 1000 periods (100 s), so that a host stall of several
+//! milliseconds does not fault the loop and end the measurement; missing cycles are
+//! still counted and printed.
+//!
 //! `cargo run --release -p sea-acceptance --example loop_timing -- [SECONDS]`
 
 use std::path::Path;
@@ -27,6 +32,7 @@ fn bare(rate_hz: f64, seconds: f64) -> Percentiles {
 fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
     let rig = Rig {
         rate_hz,
+        heartbeat_timeout_periods: 1000,
         ..Rig::default()
     };
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
@@ -50,7 +56,10 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
         socket: None,
         duration_s: Some(seconds),
         enable_at_start: true,
-        loop_opts: LoopOptions::default(),
+        loop_opts: LoopOptions {
+            missing_tpdo_limit: u32::MAX,
+            ..LoopOptions::default()
+        },
         realtime: Default::default(),
         bring_up: Default::default(),
         log: false,
@@ -68,7 +77,13 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
 
 fn main() -> anyhow::Result<()> {
     let seconds: f64 = std::env::args().nth(1).map_or(Ok(60.0), |s| s.parse())?;
-    println!("| rate | loop | lateness p50 (us) | p99 | p99.9 | max | late cycles | missing-TPDO cycles |");
+    println!(
+        "{seconds} s per case; supervision of missing TPDOs off so a host stall does not end the measurement; missing cycles still counted; heartbeat timeout 1000 periods"
+    );
+    println!();
+    println!(
+        "| rate | loop | lateness p50 (us) | p99 | p99.9 | max | late cycles | missing-TPDO cycles |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for rate in [1000.0, 2000.0] {
         let b = bare(rate, seconds);
@@ -97,6 +112,15 @@ fn main() -> anyhow::Result<()> {
             r.cycle_us.max,
             r.bus_load_percent,
             r.faults.len()
+        );
+        println!(
+            "| {rate} Hz | driver: compute, last TPDO in to RPDO sent (us) | {:.2} | {:.2} | {:.2} | {:.1} | cycles {} | samples lost {} |",
+            r.compute_us.p50,
+            r.compute_us.p99,
+            r.compute_us.p999,
+            r.compute_us.max,
+            r.cycles,
+            r.samples_lost
         );
     }
     Ok(())

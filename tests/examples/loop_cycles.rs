@@ -1,0 +1,121 @@
+//! Benchmark: the bare control loop (`sea_driver::control_loop::ControlLoop`) against
+//! the simulator on the in-memory bus, lockstep and unpaced, for a given number of
+//! rendering cycles: as fast as the two threads can exchange SYNC / TPDOs / RPDO.
+//! Prints one JSON line (cycles run, wall time of the loop, cycles/s, us per cycle);
+//! not a test. `bench/run-loop` runs it natively and under callgrind.
+//!
+//! `cargo run --release -p sea-acceptance --example loop_cycles -- [RENDER_CYCLES] [CONTROLLER.toml]`
+//!
+//! Threads, in creation order (callgrind `--separate-threads=yes` numbers them so):
+//! 1 main (loads the controller, drains the telemetry rings), 2 the simulator, 3 the
+//! control thread (bring-up, then the loop). The controller is loaded without the
+//! sampled-data check (the loop's law is the same), to keep the valgrind run short.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use sea_driver::bringup::{BringUpOptions, bring_up};
+use sea_driver::bus::MemoryBus;
+use sea_driver::control_law::ControlLaw;
+use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use sea_driver::rig::Rig;
+use sea_driver::telemetry::{Event, LoopCommand, Sample};
+use sea_synth::controller::Controller;
+use vcan_sim::{Motion, SimConfig, Simulator};
+
+fn main() -> anyhow::Result<()> {
+    let mut args = std::env::args().skip(1);
+    let render: u64 = args.next().map_or(Ok(10_000), |s| s.parse())?;
+    let path = args.next().map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml"),
+        PathBuf::from,
+    );
+    let rig = Rig::default();
+    let controller = Controller::from_file(&path)?;
+    let law = ControlLaw::of(&controller, rig.rate_hz)?;
+    let (mut driver_bus, sim_bus) = MemoryBus::pair();
+    let sim = Simulator::new(
+        Box::new(sim_bus),
+        SimConfig {
+            rig: rig.clone(),
+            motion: "sine:1:0.5".parse::<Motion>()?,
+            ..SimConfig::default()
+        },
+    )?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_sim = stop.clone();
+    let sim = std::thread::Builder::new()
+        .name("simulator".into())
+        .spawn(move || sim.run(stop_sim))?;
+
+    let (samples, mut sample_rx) = rtrb::RingBuffer::<Sample>::new(1 << 14);
+    let (events, mut event_rx) = rtrb::RingBuffer::<Event>::new(1024);
+    let (mut commands, command_rx) = rtrb::RingBuffer::<LoopCommand>::new(16);
+    commands
+        .push(LoopCommand::Enable)
+        .map_err(|_| anyhow::anyhow!("command ring full"))?;
+    let counters = Arc::new(LoopCounters::default());
+    let ch = LoopChannels {
+        samples,
+        events,
+        commands: command_rx,
+        counters: counters.clone(),
+    };
+    let opts = LoopOptions {
+        lockstep: true,
+        unpaced: true,
+        render_cycles: Some(render),
+        ..LoopOptions::default()
+    };
+    let zd_ratio = controller.zd_ratio;
+    let control = std::thread::Builder::new()
+        .name("control".into())
+        .spawn(move || {
+            bring_up(
+                &mut driver_bus,
+                &rig,
+                &BringUpOptions::default(),
+                &mut |_| {},
+                &mut |_| {},
+            )?;
+            let mut lp =
+                ControlLoop::new(driver_bus, rig, opts, vec![LoopLaw { law, zd_ratio }], ch);
+            let t0 = Instant::now();
+            lp.run();
+            let wall = t0.elapsed();
+            Ok::<_, anyhow::Error>((wall, lp.into_bus()))
+        })?;
+    let (mut samples_seen, mut faults) = (0u64, 0u64);
+    let mut drain = |samples_seen: &mut u64, faults: &mut u64| {
+        while sample_rx.pop().is_ok() {
+            *samples_seen += 1;
+        }
+        while let Ok(e) = event_rx.pop() {
+            *faults += u64::from(matches!(e, Event::Fault { .. }));
+        }
+    };
+    while !control.is_finished() {
+        drain(&mut samples_seen, &mut faults);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let (wall, bus) = control
+        .join()
+        .map_err(|_| anyhow::anyhow!("control thread panicked"))??;
+    drain(&mut samples_seen, &mut faults);
+    drop(bus);
+    stop.store(true, Ordering::Relaxed);
+    sim.join()
+        .map_err(|_| anyhow::anyhow!("simulator thread panicked"))??;
+    let cycles = counters.cycles.load(Ordering::Relaxed);
+    let s = wall.as_secs_f64();
+    println!(
+        "{{\"render_cycles\": {render}, \"cycles\": {cycles}, \"samples\": {samples_seen}, \"samples_lost\": {}, \"faults\": {faults}, \"wall_s\": {s:.6}, \"cycles_per_s\": {:.1}, \"us_per_cycle\": {:.3}}}",
+        counters.samples_lost.load(Ordering::Relaxed),
+        cycles as f64 / s,
+        1e6 * s / cycles as f64
+    );
+    anyhow::ensure!(faults == 0, "the loop faulted");
+    Ok(())
+}
