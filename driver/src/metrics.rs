@@ -30,43 +30,93 @@ pub struct Table2 {
     pub snr_omega_d_db: f64,
 }
 
-/// Accumulates the run's error and command.
-#[derive(Debug, Clone, Default)]
+/// Seconds of `omega_d` filtered at a time for the SNR; memory stays bounded however
+/// long the run.
+const SNR_BLOCK_S: f64 = 10.0;
+/// Context kept on each side of a block, s: hundreds of time constants of the 20 Hz
+/// filter, so the blocks add up to the whole-run result.
+const SNR_OVERLAP_S: f64 = 1.0;
+
+/// Accumulates the run's error and command in bounded memory.
+#[derive(Debug, Clone)]
 pub struct Table2Accumulator {
+    rate_hz: f64,
+    samples: usize,
     max_abs_e: f64,
     sse: f64,
     max_abs_omega: f64,
-    omega_d: Vec<f64>,
+    /// Samples not yet accounted in the SNR sums, after `lead` samples of context.
+    pending: Vec<f64>,
+    lead: usize,
+    signal_power: f64,
+    noise_power: f64,
 }
 
 impl Table2Accumulator {
-    /// Adds one sample.
-    pub fn push(&mut self, e: f64, omega_d: f64) {
-        self.max_abs_e = self.max_abs_e.max(e.abs());
-        self.sse += e * e;
-        self.max_abs_omega = self.max_abs_omega.max(omega_d.abs());
-        self.omega_d.push(omega_d);
-    }
-
-    /// The metrics so far, at sample rate `rate_hz`.
-    pub fn finish(&self, rate_hz: f64) -> Table2 {
-        Table2 {
-            samples: self.omega_d.len(),
-            max_abs_e_nm: self.max_abs_e,
-            sse_nm2: self.sse,
-            max_abs_omega_d_rad_s: self.max_abs_omega,
-            snr_omega_d_db: snr_db(&self.omega_d, rate_hz, SNR_CUTOFF_HZ),
+    /// An empty accumulator for samples at `rate_hz`.
+    pub fn new(rate_hz: f64) -> Self {
+        Self {
+            rate_hz,
+            samples: 0,
+            max_abs_e: 0.0,
+            sse: 0.0,
+            max_abs_omega: 0.0,
+            pending: Vec::new(),
+            lead: 0,
+            signal_power: 0.0,
+            noise_power: 0.0,
         }
     }
 
-    /// The metrics without the SNR (cheap: for the live display).
+    /// Adds one sample.
+    pub fn push(&mut self, e: f64, omega_d: f64) {
+        self.samples += 1;
+        self.max_abs_e = self.max_abs_e.max(e.abs());
+        self.sse += e * e;
+        self.max_abs_omega = self.max_abs_omega.max(omega_d.abs());
+        self.pending.push(omega_d);
+        let block = (SNR_BLOCK_S * self.rate_hz) as usize;
+        let overlap = (SNR_OVERLAP_S * self.rate_hz) as usize;
+        if self.pending.len() >= self.lead + block + overlap {
+            self.account(self.lead, self.lead + block);
+            // Keep `overlap` samples of context before the next unaccounted one.
+            self.pending.drain(..block + self.lead - overlap);
+            self.lead = overlap;
+        }
+    }
+
+    /// Adds the signal and noise power of `pending[from..to]`, filtered with its context.
+    fn account(&mut self, from: usize, to: usize) {
+        if to <= from || SNR_CUTOFF_HZ >= self.rate_hz / 2.0 {
+            return;
+        }
+        let s = lowpass_zero_phase(&self.pending, self.rate_hz, SNR_CUTOFF_HZ);
+        for (x, y) in self.pending[from..to].iter().zip(&s[from..to]) {
+            self.signal_power += y * y;
+            self.noise_power += (x - y) * (x - y);
+        }
+    }
+
+    /// The metrics of the whole run, at sample rate `rate_hz`.
+    pub fn finish(&self) -> Table2 {
+        let mut last = self.clone();
+        let end = last.pending.len();
+        last.account(last.lead, end);
+        Table2 {
+            snr_omega_d_db: 10.0 * (last.signal_power / last.noise_power).log10(),
+            ..self.running()
+        }
+    }
+
+    /// The metrics so far; the SNR covers the blocks filtered so far (NaN before the
+    /// first `SNR_BLOCK_S` seconds).
     pub fn running(&self) -> Table2 {
         Table2 {
-            samples: self.omega_d.len(),
+            samples: self.samples,
             max_abs_e_nm: self.max_abs_e,
             sse_nm2: self.sse,
             max_abs_omega_d_rad_s: self.max_abs_omega,
-            snr_omega_d_db: f64::NAN,
+            snr_omega_d_db: 10.0 * (self.signal_power / self.noise_power).log10(),
         }
     }
 }
@@ -105,16 +155,12 @@ impl Biquad {
     }
 }
 
-/// SNR of `x` in dB: low band (zero-phase low-pass at `cutoff_hz`) against the rest.
-/// Infinite for a signal with nothing above the cut-off; NaN for an empty or zero one.
-pub fn snr_db(x: &[f64], rate_hz: f64, cutoff_hz: f64) -> f64 {
-    if x.is_empty() || cutoff_hz >= rate_hz / 2.0 {
-        return f64::NAN;
-    }
+/// `x` low-passed without phase shift: 2nd-order Butterworth at `cutoff_hz`, forward
+/// and backward, with odd reflection at both ends (as scipy's filtfilt), several time
+/// constants long, so the edges add no transient that would count as noise.
+fn lowpass_zero_phase(x: &[f64], rate_hz: f64, cutoff_hz: f64) -> Vec<f64> {
     let f = Biquad::butterworth_lowpass(cutoff_hz, rate_hz);
-    // Odd reflection at both ends (as scipy's filtfilt), several time constants long,
-    // so the edges add no transient that would count as noise.
-    let pad = ((6.0 * rate_hz / cutoff_hz) as usize).min(x.len() - 1);
+    let pad = ((6.0 * rate_hz / cutoff_hz) as usize).min(x.len().saturating_sub(1));
     let (first, last) = (x[0], x[x.len() - 1]);
     let mut s: Vec<f64> = (1..=pad).rev().map(|i| 2.0 * first - x[i]).collect();
     s.extend_from_slice(x);
@@ -123,10 +169,87 @@ pub fn snr_db(x: &[f64], rate_hz: f64, cutoff_hz: f64) -> f64 {
     s.reverse();
     f.run(&mut s);
     s.reverse();
-    let s = &s[pad..pad + x.len()];
+    s.drain(..pad);
+    s.truncate(x.len());
+    s
+}
+
+/// SNR of `x` in dB: low band (zero-phase low-pass at `cutoff_hz`) against the rest.
+/// Infinite for a signal with nothing above the cut-off; NaN for an empty or zero one.
+pub fn snr_db(x: &[f64], rate_hz: f64, cutoff_hz: f64) -> f64 {
+    if x.is_empty() || cutoff_hz >= rate_hz / 2.0 {
+        return f64::NAN;
+    }
+    let s = lowpass_zero_phase(x, rate_hz, cutoff_hz);
     let ps: f64 = s.iter().map(|v| v * v).sum();
-    let pn: f64 = x.iter().zip(s).map(|(a, b)| (a - b) * (a - b)).sum();
+    let pn: f64 = x.iter().zip(&s).map(|(a, b)| (a - b) * (a - b)).sum();
     10.0 * (ps / pn).log10()
+}
+
+/// A log-bucketed histogram of non-negative values (1 % wide buckets from 0.01 to 1e8):
+/// percentiles of an arbitrarily long run in fixed memory, to 1 % resolution.
+#[derive(Debug, Clone)]
+pub struct Histogram {
+    counts: Vec<u64>,
+    count: u64,
+    max: f64,
+}
+
+const HIST_MIN: f64 = 0.01;
+const HIST_RATIO: f64 = 1.01;
+const HIST_BUCKETS: usize = 2316; // ln(1e10) / ln(1.01), rounded up
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self {
+            counts: vec![0; HIST_BUCKETS + 1],
+            count: 0,
+            max: f64::NAN,
+        }
+    }
+}
+
+impl Histogram {
+    /// Adds a value.
+    pub fn push(&mut self, v: f64) {
+        let i = if v <= HIST_MIN {
+            0
+        } else {
+            (((v / HIST_MIN).ln() / HIST_RATIO.ln()).ceil() as usize).min(HIST_BUCKETS)
+        };
+        self.counts[i] += 1;
+        self.count += 1;
+        self.max = if self.max.is_nan() {
+            v
+        } else {
+            self.max.max(v)
+        };
+    }
+
+    /// Nearest-rank percentiles, each the upper edge of its bucket (the maximum exact).
+    pub fn percentiles(&self) -> Percentiles {
+        let at = |p: f64| {
+            if self.count == 0 {
+                return f64::NAN;
+            }
+            let rank = ((p * self.count as f64).ceil() as u64).clamp(1, self.count);
+            let mut seen = 0;
+            for (i, c) in self.counts.iter().enumerate() {
+                seen += c;
+                if seen >= rank {
+                    return (HIST_MIN * HIST_RATIO.powi(i as i32)).min(self.max);
+                }
+            }
+            self.max
+        };
+        Percentiles {
+            count: self.count as usize,
+            p50: at(0.50),
+            p99: at(0.99),
+            p999: at(0.999),
+            max: self.max,
+        }
+    }
 }
 
 /// Percentiles of a timing series.
@@ -172,7 +295,7 @@ mod tests {
 
     #[test]
     fn table2_sums_and_maxima() {
-        let mut acc = Table2Accumulator::default();
+        let mut acc = Table2Accumulator::new(1000.0);
         for (e, w) in [(0.01, 1.0), (-0.02, -3.0), (0.005, 2.0)] {
             acc.push(e, w);
         }
@@ -202,6 +325,49 @@ mod tests {
             .map(|k| (TAU * 1.0 * k as f64 / fs).sin())
             .collect();
         assert!(snr_db(&clean, fs, 20.0) > 60.0);
+    }
+
+    /// The block-wise SNR in bounded memory matches the whole-run computation.
+    #[test]
+    fn streaming_snr_matches_the_whole_run() {
+        let fs = 1000.0;
+        let mut rng = 12345u64;
+        let x: Vec<f64> = (0..37_345)
+            .map(|k| {
+                rng = rng
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let noise = (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                let t = k as f64 / fs;
+                (TAU * 0.7 * t).sin() * 3.0 + (TAU * 4.0 * t).cos() + 0.3 * noise
+            })
+            .collect();
+        let mut acc = Table2Accumulator::new(fs);
+        for &v in &x {
+            acc.push(0.0, v);
+        }
+        let whole = snr_db(&x, fs, SNR_CUTOFF_HZ);
+        let streamed = acc.finish().snr_omega_d_db;
+        assert!((whole - streamed).abs() < 1e-3, "{whole} vs {streamed}");
+        assert!(acc.pending.len() < 13_000, "memory stays bounded");
+        assert!(acc.running().snr_omega_d_db.is_finite());
+    }
+
+    #[test]
+    fn histogram_percentiles_within_one_percent() {
+        let mut h = Histogram::default();
+        let mut v: Vec<f64> = (1..=10_000).map(|i| f64::from(i) * 0.37).collect();
+        for x in &v {
+            h.push(*x);
+        }
+        let exact = Percentiles::of(&mut v);
+        let p = h.percentiles();
+        for (a, b) in [(p.p50, exact.p50), (p.p99, exact.p99), (p.p999, exact.p999)] {
+            assert!(a >= b && a <= b * 1.0101, "{a} vs {b}");
+        }
+        assert_eq!(p.max, exact.max);
+        assert_eq!(p.count, 10_000);
+        assert!(Histogram::default().percentiles().p50.is_nan());
     }
 
     #[test]

@@ -23,7 +23,7 @@ use crate::canopen::emcy::Emcy;
 use crate::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
 use crate::controller_check::CheckedController;
 use crate::frame::Frame;
-use crate::metrics::{Percentiles, Table2, Table2Accumulator};
+use crate::metrics::{Histogram, Percentiles, Table2, Table2Accumulator};
 use crate::protocol::{
     ClientCommand, ControllerInfo, NodeStatus, ServerMessage, Status, TimingStatus,
 };
@@ -235,9 +235,9 @@ pub fn fault_text(c: &FaultCause) -> String {
 struct Monitor {
     rate_hz: f64,
     table2: Table2Accumulator,
-    late_us: Vec<f64>,
-    cycle_us: Vec<f64>,
-    compute_us: Vec<f64>,
+    late_us: Histogram,
+    cycle_us: Histogram,
+    compute_us: Histogram,
     late_cycles: u64,
     missing_cycles: u64,
     last: Option<Sample>,
@@ -415,10 +415,10 @@ pub async fn run<B: Bus + 'static>(
 
     let mut mon = Monitor {
         rate_hz: rig.rate_hz,
-        table2: Table2Accumulator::default(),
-        late_us: Vec::new(),
-        cycle_us: Vec::new(),
-        compute_us: Vec::new(),
+        table2: Table2Accumulator::new(rig.rate_hz),
+        late_us: Histogram::default(),
+        cycle_us: Histogram::default(),
+        compute_us: Histogram::default(),
         late_cycles: 0,
         missing_cycles: 0,
         last: None,
@@ -535,10 +535,10 @@ pub async fn run<B: Bus + 'static>(
     }
     Ok(RunReport {
         nodes,
-        table2: mon.table2.finish(rig.rate_hz),
-        late_us: Percentiles::of(&mut mon.late_us),
-        cycle_us: Percentiles::of(&mut mon.cycle_us),
-        compute_us: Percentiles::of(&mut mon.compute_us),
+        table2: mon.table2.finish(),
+        late_us: mon.late_us.percentiles(),
+        cycle_us: mon.cycle_us.percentiles(),
+        compute_us: mon.compute_us.percentiles(),
         cycles: counters.cycles.load(Ordering::Relaxed),
         late_cycles: mon.late_cycles,
         missing_cycles: mon.missing_cycles,
@@ -586,8 +586,6 @@ fn status(
     bus_load: f64,
     recorder: &Option<Recorder>,
 ) -> Status {
-    let mut late = mon.late_us.clone();
-    let mut cyc = mon.cycle_us.clone();
     let now = realtime::monotonic_ns();
     let age = |i: usize| {
         let t = counters.heartbeat_ns[i].load(Ordering::Relaxed);
@@ -612,8 +610,8 @@ fn status(
             },
         ],
         timing: TimingStatus {
-            late_us: Percentiles::of(&mut late).into(),
-            cycle_us: Percentiles::of(&mut cyc).into(),
+            late_us: mon.late_us.percentiles().into(),
+            cycle_us: mon.cycle_us.percentiles().into(),
             late_cycles: mon.late_cycles,
             missing_cycles: mon.missing_cycles,
         },
