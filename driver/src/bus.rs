@@ -25,6 +25,35 @@ pub enum Incoming {
     Error(u32),
 }
 
+/// Error-frame classes (`linux/can/error.h`) that stop the actuator: everything except
+/// lost arbitration (normal on a shared bus) and "restarted" (a report).
+pub const FATAL_ERROR_CLASSES: u32 = 0x001 | 0x004 | 0x008 | 0x010 | 0x020 | 0x040 | 0x080;
+
+/// The names of the classes set in an error frame's class bits.
+pub fn error_class_names(class: u32) -> String {
+    const NAMES: [(u32, &str); 9] = [
+        (0x001, "TX timeout"),
+        (0x002, "lost arbitration"),
+        (0x004, "controller problem (error warning/passive)"),
+        (0x008, "protocol violation"),
+        (0x010, "transceiver"),
+        (0x020, "no ACK"),
+        (0x040, "bus-off"),
+        (0x080, "bus error"),
+        (0x100, "controller restarted"),
+    ];
+    let v: Vec<&str> = NAMES
+        .iter()
+        .filter(|(b, _)| class & b != 0)
+        .map(|(_, n)| *n)
+        .collect();
+    if v.is_empty() {
+        format!("class {class:#x}")
+    } else {
+        v.join(", ")
+    }
+}
+
 /// A transport failure.
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {

@@ -43,6 +43,9 @@ pub struct LoopOptions {
     pub tpdo_deadline_fraction: f64,
     /// A node whose TPDO is missing this many cycles in a row is a fault.
     pub missing_tpdo_limit: u32,
+    /// This many late cycles in a row (woken more than half a period late) are a fault,
+    /// in real time (lockstep does not judge the host's timing).
+    pub late_streak_limit: u32,
     /// Duration of the ramp to zero after a stop, s.
     pub ramp_s: f64,
     /// Cycles the drive may take to reach a commanded state.
@@ -61,6 +64,7 @@ impl Default for LoopOptions {
             lockstep_wait: Duration::from_secs(2),
             tpdo_deadline_fraction: 0.7,
             missing_tpdo_limit: 3,
+            late_streak_limit: 10,
             ramp_s: 0.2,
             state_change_cycles: 500,
             render_cycles: None,
@@ -137,6 +141,9 @@ pub struct ControlLoop<B: Bus> {
     in_state: u32,
     prev_controlword: u16,
     missing: [u32; 3],
+    late_streak: u32,
+    /// Positions of the previous cycle (motor increments, encoder um), when fresh.
+    prev_positions: [Option<i32>; 2],
     rendered: u64,
     last_heartbeat_ns: [u64; 2],
     nmt: [Option<NmtState>; 2],
@@ -168,6 +175,8 @@ impl<B: Bus> ControlLoop<B> {
             in_state: 0,
             prev_controlword: Controlword::DISABLE_VOLTAGE,
             missing: [0; 3],
+            late_streak: 0,
+            prev_positions: [None; 2],
             rendered: 0,
             last_heartbeat_ns: [now; 2],
             nmt: [None; 2],
@@ -275,7 +284,9 @@ impl<B: Bus> ControlLoop<B> {
             let f = match incoming {
                 Incoming::Frame(f) => f,
                 Incoming::Error(class) => {
-                    self.fault(FaultCause::ErrorFrame { class });
+                    if class & crate::bus::FATAL_ERROR_CLASSES != 0 {
+                        self.fault(FaultCause::ErrorFrame { class });
+                    }
                     continue;
                 }
             };
@@ -312,6 +323,45 @@ impl<B: Bus> ControlLoop<B> {
         ALL & !got
     }
 
+    /// Encoder steps faster than physics, travel and torque limits.
+    fn supervise_mechanics(&mut self, missing: u8) {
+        let dt = self.rig.dt_s();
+        let lim = self.rig.limits;
+        let r = self.rig.plant.winch_radius_m;
+        let fresh = [
+            missing & FLAG_MISSING_DRIVE == 0,
+            missing & FLAG_MISSING_ENCODER == 0,
+        ];
+        let now = [self.inputs.position_inc, self.inputs.position_um];
+        // The most a position may move in one period, in its own units, plus a count of
+        // quantization: the motor at twice its velocity limit, the hand at its speed.
+        let one_rad_inc = self.rig.position_inc(1.0).unsigned_abs() as f64;
+        let max_step = [
+            2.0 * self.rig.plant.omega_max_rad_s * dt * one_rad_inc + 1.0,
+            lim.max_handle_speed_m_s * dt * 1e6 + 1.0,
+        ];
+        let nodes = [self.rig.drive_id, self.rig.encoder_id];
+        for i in 0..2 {
+            if !fresh[i] {
+                self.prev_positions[i] = None;
+                continue;
+            }
+            if let Some(p) = self.prev_positions[i]
+                && (f64::from(now[i]) - f64::from(p)).abs() > max_step[i]
+            {
+                self.fault(FaultCause::EncoderStep { node: nodes[i] });
+            }
+            self.prev_positions[i] = Some(now[i]);
+        }
+        let s = self.signals();
+        if fresh[1] && (s.phi_h * r).abs() > lim.handle_travel_m {
+            self.fault(FaultCause::TravelLimit);
+        }
+        if fresh[0] && fresh[1] && s.tau_h.abs() > lim.max_abs_tau_h_nm {
+            self.fault(FaultCause::TorqueLimit);
+        }
+    }
+
     fn heartbeat(&mut self, node: u8, st: NmtState) {
         let i = if node == self.rig.drive_id {
             0
@@ -332,8 +382,18 @@ impl<B: Bus> ControlLoop<B> {
         }
     }
 
-    /// Missing TPDOs, heartbeats and the drive's state.
+    /// Missing TPDOs, late cycles, heartbeats, plausibility and limits, and the drive's
+    /// state.
     fn supervise(&mut self, missing: u8) {
+        self.supervise_mechanics(missing);
+        self.late_streak = if missing & FLAG_LATE != 0 {
+            self.late_streak + 1
+        } else {
+            0
+        };
+        if !self.opts.lockstep && self.late_streak >= self.opts.late_streak_limit {
+            self.fault(FaultCause::LateCycles);
+        }
         let nodes = [self.rig.drive_id, self.rig.drive_id, self.rig.encoder_id];
         for (i, bit) in [
             FLAG_MISSING_DRIVE,

@@ -17,6 +17,10 @@
 //! sync_cob_id = 0x080
 //! bitrate = 1000000
 //! heartbeat_timeout_periods = 3
+//! [limits]
+//! max_abs_tau_h_nm = 0.15        # |tau_h| beyond: a cable may go slack
+//! handle_travel_m = 0.025        # either side of zero
+//! max_handle_speed_m_s = 1.0     # a faster encoder step is a glitch
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -56,6 +60,32 @@ pub struct Rig {
     pub sync_cob_id: u16,
     /// Bus bit rate, bit/s (for bus-load figures).
     pub bitrate: u32,
+    /// Safety limits of the mechanics.
+    pub limits: Limits,
+}
+
+/// What the mechanics allow; beyond, the supervisor stops the actuator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Largest spring torque `|tau_h|`, Nm: beyond, a cable could go slack.
+    pub max_abs_tau_h_nm: f64,
+    /// Handle travel either side of zero, m.
+    pub handle_travel_m: f64,
+    /// Fastest a hand can move the handle, m/s: a larger encoder step between two
+    /// cycles is a glitch, not motion.
+    pub max_handle_speed_m_s: f64,
+}
+
+impl Default for Limits {
+    /// 0.15 Nm (3 rad of spring deflection, 22 mm of cable stretch), +-25 mm of travel,
+    /// 1 m/s (a fast reach; the paper's 6 Hz chirp of 1 rad peaks at 0.27 m/s).
+    fn default() -> Self {
+        Self {
+            max_abs_tau_h_nm: 0.15,
+            handle_travel_m: 0.025,
+            max_handle_speed_m_s: 1.0,
+        }
+    }
 }
 
 impl Default for Rig {
@@ -73,6 +103,7 @@ impl Default for Rig {
             heartbeat_timeout_periods: 3,
             sync_cob_id: crate::canopen::cob::SYNC,
             bitrate: 1_000_000,
+            limits: Limits::default(),
         }
     }
 }
@@ -86,6 +117,15 @@ struct RigFile {
     drive: Option<DriveTable>,
     encoder: Option<EncoderTable>,
     bus: Option<BusTable>,
+    limits: Option<LimitsTable>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LimitsTable {
+    max_abs_tau_h_nm: Option<f64>,
+    handle_travel_m: Option<f64>,
+    max_handle_speed_m_s: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -223,6 +263,35 @@ impl Rig {
                     ));
                 }
                 rig.heartbeat_timeout_periods = n;
+            }
+        }
+        if let Some(l) = f.limits {
+            for (key, v, slot) in [
+                (
+                    "max_abs_tau_h_nm",
+                    l.max_abs_tau_h_nm,
+                    &mut rig.limits.max_abs_tau_h_nm,
+                ),
+                (
+                    "handle_travel_m",
+                    l.handle_travel_m,
+                    &mut rig.limits.handle_travel_m,
+                ),
+                (
+                    "max_handle_speed_m_s",
+                    l.max_handle_speed_m_s,
+                    &mut rig.limits.max_handle_speed_m_s,
+                ),
+            ] {
+                if let Some(v) = v {
+                    if !(v.is_finite() && v > 0.0) {
+                        return Err(err(
+                            key,
+                            format!("`{key}` must be a positive number, got {v}"),
+                        ));
+                    }
+                    *slot = v;
+                }
             }
         }
         Ok(rig)

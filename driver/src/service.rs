@@ -226,8 +226,19 @@ pub fn fault_text(c: &FaultCause) -> String {
             format!("the drive left operation enabled (statusword {statusword:#06x})")
         }
         FaultCause::NonFinite => "non-finite value in the controller".into(),
+        FaultCause::EncoderStep { node } => {
+            format!("implausible position step from node {node} (faster than the mechanics allow)")
+        }
+        FaultCause::TravelLimit => "handle beyond its travel limit".into(),
+        FaultCause::TorqueLimit => "spring torque beyond its range (cable tension)".into(),
+        FaultCause::LateCycles => "too many late cycles in a row".into(),
         FaultCause::Bus => "CAN send or receive failed".into(),
-        FaultCause::ErrorFrame { class } => format!("CAN error frame, class {class:#x}"),
+        FaultCause::ErrorFrame { class } => {
+            format!(
+                "CAN error frame ({})",
+                crate::bus::error_class_names(*class)
+            )
+        }
     }
 }
 

@@ -105,6 +105,17 @@ pub enum FaultCause {
     },
     /// A non-finite value in the controller.
     NonFinite,
+    /// An encoder moved farther in one cycle than the mechanics allow.
+    EncoderStep {
+        /// Node id.
+        node: u8,
+    },
+    /// The handle is beyond its travel.
+    TravelLimit,
+    /// The spring torque is beyond its range (a cable may go slack).
+    TorqueLimit,
+    /// Too many late cycles in a row.
+    LateCycles,
     /// The bus failed (send or receive error).
     Bus,
     /// A CAN error frame (bus-off, error passive...): its class bits.
