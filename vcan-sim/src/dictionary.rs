@@ -361,7 +361,8 @@ impl Dictionary {
     }
 
     /// The drive's dictionary (CiA 301 communication objects, CiA 402 objects of
-    /// cyclic synchronous velocity, the PDO mapping of `sea_driver::canopen::pdo`).
+    /// cyclic synchronous velocity, the PDO mapping of `sea_driver::canopen::pdo`, and
+    /// the manufacturer object 0x2000:00 "RPDO timeout" of [`crate::watchdog`]).
     pub fn drive(rig: &Rig) -> Self {
         use Access::*;
         use DataType::*;
@@ -450,6 +451,14 @@ impl Dictionary {
             0,
         );
         b.var(od::TARGET_VELOCITY, "Target velocity", I32, Rw, true, 0);
+        b.var(
+            crate::watchdog::RPDO_TIMEOUT_MS,
+            "RPDO timeout",
+            U16,
+            Rw,
+            false,
+            crate::watchdog::DEFAULT_RPDO_TIMEOUT_MS.into(),
+        );
         Self::from_builder(b)
     }
 
@@ -576,7 +585,7 @@ mod tests {
             Ok(Value::u32(0x6064_0020)),
             "position actual, 32 bits"
         );
-        assert_eq!(d.read(at(0x2000, 0)), Err(AbortCode::NO_OBJECT));
+        assert_eq!(d.read(at(0x2100, 0)), Err(AbortCode::NO_OBJECT));
         assert_eq!(d.read(at(0x1018, 9)), Err(AbortCode::NO_SUBINDEX));
         assert_eq!(
             d.check_write(od::STATUSWORD, &Value::u16(1), true),

@@ -137,7 +137,8 @@ impl DriveApp {
 
     /// Sets the command for the period starting now: in Operation enabled with mode 9,
     /// the target 0x60FF as `omega_d` saturated at `omega_max`, plus the disturbance
-    /// `d`; in Quick stop active, a ramp to zero; otherwise zero.
+    /// `d`; in Quick stop active and Fault reaction active, a ramp to zero (the fault
+    /// reaction ends in Fault once the command is zero); otherwise zero.
     pub fn next_command(&mut self, od: &Dictionary, rig: &Rig, d: f64) -> f64 {
         let csv = od.get(od::MODES_OF_OPERATION_DISPLAY) == Some(od::MODE_CSV.into());
         self.command = match self.state {
@@ -146,13 +147,78 @@ impl DriveApp {
                 let w = rig.plant.omega_max_rad_s;
                 rig.omega_d_rad_s(target).clamp(-w, w) + d
             }
-            State::QuickStopActive => {
+            State::QuickStopActive | State::FaultReactionActive => {
                 let step = self.quick_stop_step;
                 self.command - self.command.clamp(-step, step)
             }
             _ => 0.0,
         };
+        if self.state == State::FaultReactionActive && self.command == 0.0 {
+            self.state = State::Fault;
+        }
         self.command
+    }
+
+    /// A communication fault (a watchdog of [`crate::watchdog`]) with EMCY code `code`:
+    /// in Operation enabled or Quick stop active the fault reaction starts (the quick
+    /// stop ramp of [`QUICK_STOP_S`], then Fault), in Switched on the drive enters Fault
+    /// at once; either way the error register 0x1001 is set. With the power stage off
+    /// (Switch on disabled, Ready to switch on) or already in Fault only the EMCY is
+    /// due. Returns the EMCY.
+    pub fn fault_reaction(&mut self, od: &mut Dictionary, code: u16) -> Emcy {
+        let bits = error_register_bits(code);
+        match self.state {
+            State::OperationEnabled | State::QuickStopActive => {
+                self.state = State::FaultReactionActive;
+                self.pending = None;
+            }
+            State::SwitchedOn => {
+                self.state = State::Fault;
+                self.command = 0.0;
+                self.pending = None;
+            }
+            _ => {}
+        }
+        let register = if matches!(self.state, State::Fault | State::FaultReactionActive) {
+            let r = od.get(od::ERROR_REGISTER).unwrap_or(0) as u8 | bits;
+            od.set(od::ERROR_REGISTER, r.into());
+            r
+        } else {
+            bits
+        };
+        self.publish(od);
+        Emcy {
+            code,
+            register,
+            vendor: [0; 5],
+        }
+    }
+
+    /// Ends a fault reaction at once (command zero, Fault): when no period is stepped
+    /// to ramp it down (SYNC-locked without SYNCs), after [`QUICK_STOP_S`] of wall clock.
+    pub fn end_fault_reaction(&mut self, od: &mut Dictionary) {
+        if self.state == State::FaultReactionActive {
+            self.state = State::Fault;
+            self.command = 0.0;
+            self.publish(od);
+        }
+    }
+
+    /// An injected fall out of Operation enabled without a command: to Switch on
+    /// disabled (power stage off: the command is zero at once) or to Quick stop active
+    /// (the ramp). `false`, and nothing changes, when the drive is not in Operation
+    /// enabled.
+    pub fn leave_operation(&mut self, od: &mut Dictionary, to: State) -> bool {
+        if self.state != State::OperationEnabled {
+            return false;
+        }
+        self.state = to;
+        if to != State::QuickStopActive {
+            self.command = 0.0;
+        }
+        self.pending = None;
+        self.publish(od);
+        true
     }
 
     /// A fault: the drive stops at once (fault reaction) and enters Fault; returns the
@@ -257,5 +323,65 @@ mod tests {
             .unwrap();
         assert_eq!((reset.code, app.state), (0, State::SwitchOnDisabled));
         assert_eq!(od.get(od::ERROR_REGISTER), Some(0));
+    }
+
+    #[test]
+    fn a_communication_fault_ramps_down_then_faults() {
+        let rig = Rig::default();
+        let (mut app, mut od) = enabled(&rig);
+        od.set(od::TARGET_VELOCITY, rig.target_rpm(44.0).into());
+        app.next_command(&od, &rig, 0.0);
+        let e = app.fault_reaction(&mut od, Emcy::RPDO_TIMEOUT);
+        assert_eq!((e.code, e.register), (0x8250, 0x11));
+        assert_eq!(app.state, State::FaultReactionActive);
+        assert_eq!(
+            app.apply_controlword(&mut od, Controlword::ENABLE_OPERATION),
+            None
+        );
+        assert_eq!(app.state, State::FaultReactionActive, "ignores commands");
+        // The ramp takes 10 periods from full speed (11 with rounding).
+        let periods = (QUICK_STOP_S * rig.rate_hz).round() as usize;
+        let mut n = 0;
+        while app.state == State::FaultReactionActive {
+            let u = app.next_command(&od, &rig, 0.0);
+            n += 1;
+            assert_eq!(u == 0.0, app.state == State::Fault);
+            assert!(n <= periods + 1, "still ramping: {u}");
+        }
+        assert!(n >= periods, "{n} periods");
+        assert_eq!(od.get(od::ERROR_REGISTER), Some(0x11));
+        // With the power stage off, only the EMCY.
+        let mut off = DriveApp::new(&rig);
+        let mut od2 = Dictionary::drive(&rig);
+        off.booted(&mut od2);
+        let e = off.fault_reaction(&mut od2, Emcy::HEARTBEAT);
+        assert_eq!((e.code, off.state), (0x8130, State::SwitchOnDisabled));
+        assert_eq!(od2.get(od::ERROR_REGISTER), Some(0));
+        // Without steps, the reaction is ended on the wall clock.
+        let (mut app, mut od) = enabled(&rig);
+        app.fault_reaction(&mut od, Emcy::HEARTBEAT);
+        app.end_fault_reaction(&mut od);
+        assert_eq!((app.state, app.command()), (State::Fault, 0.0));
+    }
+
+    #[test]
+    fn leaving_operation_without_a_command() {
+        let rig = Rig::default();
+        let (mut app, mut od) = enabled(&rig);
+        od.set(od::TARGET_VELOCITY, rig.target_rpm(10.0).into());
+        app.next_command(&od, &rig, 0.0);
+        assert!(app.leave_operation(&mut od, State::SwitchOnDisabled));
+        assert_eq!(app.command(), 0.0);
+        assert_eq!(
+            State::from_statusword(app.statusword()),
+            Some(State::SwitchOnDisabled)
+        );
+        assert!(!app.leave_operation(&mut od, State::QuickStopActive));
+        let (mut app, mut od) = enabled(&rig);
+        od.set(od::TARGET_VELOCITY, rig.target_rpm(10.0).into());
+        let u = app.next_command(&od, &rig, 0.0);
+        assert!(app.leave_operation(&mut od, State::QuickStopActive));
+        let v = app.next_command(&od, &rig, 0.0);
+        assert!(v.abs() < u.abs() && v != 0.0, "ramping: {u} -> {v}");
     }
 }

@@ -8,17 +8,25 @@
 //! the drive's velocity loop `phi_m = V(s)/s (omega_d + d)` with
 //! `V(s) = G1(s) (s + p) / Ks`, stepped by an exact zero-order hold once per SYNC, and the
 //! spring torque `tau_h = Ks (phi_m - phi_h)` against a hand that is a motion source.
+//!
+//! Like real drives, the simulated drive watches its master ([`watchdog`]: RPDO timeout
+//! 0x2000:00, consumer heartbeat 0x1016:01), and faults can be injected on the bus and in
+//! the nodes ([`fault`]: `--fault`, [`SimHandle::inject`], the [`control`] socket).
 #![deny(missing_docs)]
 
+pub mod control;
 pub mod dictionary;
 pub mod drive;
 pub mod eds;
 pub mod encoder;
+pub mod fault;
 pub mod motion;
 pub mod node;
 pub mod physics;
 pub mod rng;
 pub mod simulator;
+pub mod watchdog;
 
+pub use fault::{Corruption, LeaveTo, ParseFaultError, ScheduledFault, Trigger};
 pub use motion::{Disturbance, Motion, MotionError};
 pub use simulator::{Injection, NodeRole, SimConfig, SimError, SimHandle, SimSummary, Simulator};

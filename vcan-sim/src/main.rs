@@ -11,8 +11,9 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use sea_driver::bus::SocketCanBus;
 use sea_driver::rig::Rig;
+use vcan_sim::control::ControlServer;
 use vcan_sim::dictionary::Dictionary;
-use vcan_sim::{Disturbance, Motion, SimConfig, Simulator, eds};
+use vcan_sim::{Disturbance, Motion, ScheduledFault, SimConfig, Simulator, eds};
 
 /// Simulated drive (CiA 402), handle encoder (CiA 406) and physics of the cable-driven
 /// SEA on a CAN bus, for running `sea-driver` without hardware.
@@ -57,6 +58,18 @@ struct Args {
     /// Write drive.eds and encoder.eds for the rig into DIR and exit.
     #[arg(long, value_name = "DIR")]
     write_eds: Option<PathBuf>,
+    /// Inject a fault, one per flag: FAULT[@sync:N|@t:S] with FAULT one of drop:RATE,
+    /// burst:N, delay:NODE:N, duplicate:N, corrupt:dlc|payload[:N], flood:FRAMES[:N],
+    /// heartbeat:NODE:on|off, emcy:NODE:CODE, fault:CODE,
+    /// leave[:switch-on-disabled|quick-stop], glitch:UM[:N], slow:MS, clear (NODE:
+    /// drive or encoder; N: SYNCs). E.g. --fault burst:5@sync:2000 --fault drop:0.01.
+    #[arg(long, value_name = "SPEC")]
+    fault: Vec<ScheduledFault>,
+    /// Serve the runtime control on this Unix socket: one fault per line in the
+    /// --fault syntax with spaces (`burst 5`, `heartbeat drive off`, `help`), answered
+    /// `ok` or `error: ...`.
+    #[arg(long, value_name = "PATH")]
+    control: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -127,6 +140,14 @@ fn run(args: Args) -> Result<()> {
             .unwrap_or_default(),
     );
     let sim = Simulator::new(Box::new(bus), config)?;
+    let handle = sim.handle();
+    for f in &args.fault {
+        handle.schedule(*f);
+    }
+    let control = match &args.control {
+        Some(p) => Some(ControlServer::start(p, handle)?),
+        None => None,
+    };
     let stop = Arc::new(AtomicBool::new(false));
     spawn_signal_watcher(stop.clone())?;
     if let Some(d) = args.duration {
@@ -137,7 +158,14 @@ fn run(args: Args) -> Result<()> {
         });
     }
     println!("{startup}");
+    for f in &args.fault {
+        println!("vcan-sim: fault {f}");
+    }
+    if let Some(c) = &control {
+        println!("vcan-sim: control socket {}", c.path().display());
+    }
     let summary = sim.run(stop)?;
+    drop(control);
     println!("vcan-sim: {summary}");
     Ok(())
 }

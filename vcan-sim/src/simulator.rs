@@ -18,6 +18,10 @@
 //! Heartbeats are sent on the wall clock every 0x1017 ms of each node (0, the default
 //! until the driver configures it, is off). The bus is polled at least every 10 ms for
 //! the stop flag.
+//!
+//! The drive watches its master ([`crate::watchdog`]: RPDO timeout 0x2000:00, consumer
+//! heartbeat 0x1016:01) and quick-stops into Fault on its own when the master goes
+//! silent. Faults are injected through a [`SimHandle`] ([`crate::fault`]).
 
 use std::fmt;
 use std::sync::Arc;
@@ -38,11 +42,13 @@ use sea_driver::rig::{self, Rig};
 use serde::Serialize;
 
 use crate::dictionary::Dictionary;
-use crate::drive::DriveApp;
+use crate::drive::{DriveApp, QUICK_STOP_S};
 use crate::encoder::Measurement;
+use crate::fault::{FaultCounts, Faults, ScheduledFault, Trigger};
 use crate::motion::{Disturbance, Motion};
 use crate::node::{Node, Reset};
 use crate::physics::{DriveModel, Mechanics, PhysicsError, Sample};
+use crate::watchdog::{Trip, Watchdog};
 
 /// The longest the loop waits on the bus before looking at the stop flag again.
 pub const POLL: Duration = Duration::from_millis(10);
@@ -111,35 +117,33 @@ pub enum NodeRole {
     Encoder,
 }
 
-/// Something injected into a running simulator through a [`SimHandle`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Injection {
-    /// Send an EMCY from a node, changing nothing else.
-    Emcy {
-        /// The sender.
-        node: NodeRole,
-        /// The message.
-        emcy: Emcy,
-    },
-    /// The drive faults with this EMCY error code: it stops, enters Fault, sets its
-    /// error register 0x1001 and sends the EMCY.
-    DriveFault {
-        /// The EMCY error code (e.g. [`Emcy::OVERCURRENT`]).
-        code: u16,
-    },
-}
+pub use crate::fault::Injection;
 
-/// Injects events into a running [`Simulator`] from another thread.
+/// Injects faults into a [`Simulator`] from another thread, before or while it runs.
 #[derive(Debug, Clone)]
 pub struct SimHandle {
-    tx: mpsc::Sender<Injection>,
+    tx: mpsc::Sender<ScheduledFault>,
 }
 
 impl SimHandle {
     /// Queues `i` for the simulator (acted on within one poll, 10 ms); `false` when the
     /// simulator has ended.
     pub fn inject(&self, i: Injection) -> bool {
-        self.tx.send(i).is_ok()
+        self.schedule(ScheduledFault {
+            injection: i,
+            at: Trigger::Now,
+        })
+    }
+
+    /// Queues `i` to act at `at` (a SYNC number or a motion time; see [`Trigger`]);
+    /// `false` when the simulator has ended.
+    pub fn inject_at(&self, i: Injection, at: Trigger) -> bool {
+        self.schedule(ScheduledFault { injection: i, at })
+    }
+
+    /// Queues a parsed `--fault`; `false` when the simulator has ended.
+    pub fn schedule(&self, f: ScheduledFault) -> bool {
+        self.tx.send(f).is_ok()
     }
 }
 
@@ -178,6 +182,12 @@ pub struct SimSummary {
     pub motion_time_s: f64,
     /// Largest spring torque `|tau_h| = Ks |phi_m - phi_h|` seen, Nm.
     pub max_abs_tau_h_nm: f64,
+    /// Trips of the drive's RPDO watchdog (0x2000:00; EMCY 0x8250).
+    pub rpdo_timeouts: u64,
+    /// Trips of the drive's consumer heartbeat (0x1016:01; EMCY 0x8130).
+    pub heartbeat_timeouts: u64,
+    /// What the injected faults did.
+    pub faults: FaultCounts,
 }
 
 impl fmt::Display for SimSummary {
@@ -201,7 +211,29 @@ impl fmt::Display for SimSummary {
             self.drive_nmt,
             self.encoder_nmt,
             self.max_abs_tau_h_nm
-        )
+        )?;
+        if self.rpdo_timeouts + self.heartbeat_timeouts > 0 {
+            write!(
+                f,
+                ", watchdog: {} RPDO timeouts, {} heartbeat timeouts",
+                self.rpdo_timeouts, self.heartbeat_timeouts
+            )?;
+        }
+        let c = &self.faults;
+        if !c.is_empty() {
+            write!(
+                f,
+                ", faults: {} injected, TPDOs dropped {} corrupted {} duplicated {} delayed {}, {} flood frames, {} slowed SYNCs",
+                c.injections,
+                c.dropped,
+                c.corrupted,
+                c.duplicated,
+                c.delayed,
+                c.flood_frames,
+                c.slowed_syncs
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -216,8 +248,12 @@ pub struct Simulator {
     mech: Mechanics,
     sample: Sample,
     motion_start: Option<u64>,
-    tx: mpsc::Sender<Injection>,
-    rx: mpsc::Receiver<Injection>,
+    tx: mpsc::Sender<ScheduledFault>,
+    rx: mpsc::Receiver<ScheduledFault>,
+    faults: Faults,
+    watchdog: Watchdog,
+    /// When a fault reaction that no step ramps down ends on the wall clock.
+    reaction_deadline: Option<Instant>,
     stats: SimSummary,
     closed: bool,
 }
@@ -275,6 +311,9 @@ impl Simulator {
             motion_start: None,
             tx,
             rx,
+            faults: Faults::new(config.seed),
+            watchdog: Watchdog::new(),
+            reaction_deadline: None,
             stats: SimSummary {
                 frames_in: 0,
                 frames_out: 0,
@@ -292,6 +331,9 @@ impl Simulator {
                 sim_time_s: 0.0,
                 motion_time_s: 0.0,
                 max_abs_tau_h_nm: 0.0,
+                rpdo_timeouts: 0,
+                heartbeat_timeouts: 0,
+                faults: FaultCounts::default(),
             },
             closed: false,
             bus,
@@ -299,11 +341,17 @@ impl Simulator {
         })
     }
 
-    /// A handle to inject EMCYs and faults while it runs.
+    /// A handle to inject faults before and while it runs.
     pub fn handle(&self) -> SimHandle {
         SimHandle {
             tx: self.tx.clone(),
         }
+    }
+
+    /// The injections queued by handles and not yet taken by a run (tests).
+    #[cfg(test)]
+    pub(crate) fn pending_injections(&self) -> Vec<ScheduledFault> {
+        self.rx.try_iter().collect()
     }
 
     /// The configuration.
@@ -324,15 +372,20 @@ impl Simulator {
         let dt = Duration::from_secs_f64(self.config.rig.dt_s());
         let mut next_tick = now + dt;
         while !stop.load(Ordering::Relaxed) && !self.closed {
-            while let Ok(i) = self.rx.try_recv() {
-                self.inject(i);
+            while let Ok(f) = self.rx.try_recv() {
+                self.faults.schedule(f);
             }
+            self.fire_due();
             let now = Instant::now();
-            for hb in [self.drive.heartbeat(now), self.encoder.heartbeat(now)]
-                .into_iter()
-                .flatten()
-            {
-                self.send(hb);
+            for (role, hb) in [
+                (NodeRole::Drive, self.drive.heartbeat(now)),
+                (NodeRole::Encoder, self.encoder.heartbeat(now)),
+            ] {
+                if let Some(hb) = hb
+                    && self.faults.heartbeat_on(role)
+                {
+                    self.send(hb);
+                }
             }
             if self.config.free_run {
                 while now >= next_tick {
@@ -354,13 +407,32 @@ impl Simulator {
             if self.config.free_run {
                 until = until.min(next_tick);
             }
+            for due in [
+                self.watchdog.deadline(&self.drive.od),
+                self.reaction_deadline,
+            ]
+            .into_iter()
+            .flatten()
+            {
+                until = until.min(due);
+            }
             match self.bus.recv(until.saturating_duration_since(now)) {
                 Ok(Some(Incoming::Frame(f))) => {
                     self.stats.frames_in += 1;
                     self.handle_frame(&f);
+                    // Frames keep coming: still check a master silent for twice its
+                    // timeout (normally the checks wait for an empty queue).
+                    let now = Instant::now();
+                    if self
+                        .watchdog
+                        .late_deadline(&self.drive.od)
+                        .is_some_and(|d| now >= d)
+                    {
+                        self.check_watchdog(now);
+                    }
                 }
                 Ok(Some(Incoming::Error(_))) => self.stats.error_frames += 1,
-                Ok(None) => {}
+                Ok(None) => self.check_watchdog(Instant::now()),
                 Err(BusError::Closed) => break,
                 Err(e) => return Err(e.into()),
             }
@@ -372,6 +444,11 @@ impl Simulator {
     fn summary(&self) -> SimSummary {
         let dt = self.config.rig.dt_s();
         SimSummary {
+            faults: FaultCounts {
+                injections: self.stats.faults.injections,
+                slowed_syncs: self.stats.faults.slowed_syncs,
+                ..self.faults.counts.clone()
+            },
             drive_state: self.app.state,
             drive_nmt: self.drive.nmt,
             encoder_nmt: self.encoder.nmt,
@@ -405,14 +482,58 @@ impl Simulator {
         self.send(e.frame(cob));
     }
 
-    fn inject(&mut self, i: Injection) {
+    /// Acts on the injections whose trigger has come.
+    fn fire_due(&mut self) {
+        let motion = self.motion_start.map(|_| self.motion_time());
+        for i in self.faults.due(self.stats.syncs, motion) {
+            self.apply(i);
+        }
+    }
+
+    fn apply(&mut self, i: Injection) {
+        self.stats.faults.injections += 1;
+        if self.faults.set(i) {
+            return;
+        }
         match i {
             Injection::Emcy { node, emcy } => self.send_emcy(node, emcy),
             Injection::DriveFault { code } => {
                 let e = self.app.fault(&mut self.drive.od, code);
                 self.send_emcy(NodeRole::Drive, e);
             }
+            Injection::LeaveOperation { to } => {
+                self.app.leave_operation(&mut self.drive.od, to.state());
+            }
+            _ => unreachable!("Faults::set takes the others"),
         }
+    }
+
+    /// The watchdogs' wall-clock checks, and the end of a fault reaction that no step
+    /// ramps down.
+    fn check_watchdog(&mut self, now: Instant) {
+        while let Some(trip) = self.watchdog.check(now, self.app.state, &self.drive.od) {
+            self.trip(trip, now);
+        }
+        if let Some(d) = self.reaction_deadline
+            && now >= d
+        {
+            self.reaction_deadline = None;
+            self.app.end_fault_reaction(&mut self.drive.od);
+        }
+    }
+
+    fn trip(&mut self, trip: Trip, now: Instant) {
+        match trip {
+            Trip::Rpdo => self.stats.rpdo_timeouts += 1,
+            Trip::Heartbeat => self.stats.heartbeat_timeouts += 1,
+        }
+        let e = self
+            .app
+            .fault_reaction(&mut self.drive.od, trip.emcy_code());
+        if self.app.state == State::FaultReactionActive {
+            self.reaction_deadline = Some(now + Duration::from_secs_f64(QUICK_STOP_S));
+        }
+        self.send_emcy(NodeRole::Drive, e);
     }
 
     fn handle_frame(&mut self, f: &Frame) {
@@ -424,15 +545,32 @@ impl Simulator {
             }
         } else if id == rig.sync_cob_id {
             self.stats.syncs += 1;
+            let slow = self.faults.slow();
+            if !slow.is_zero() {
+                std::thread::sleep(slow);
+                self.watchdog.postpone(slow);
+                self.stats.faults.slowed_syncs += 1;
+            }
+            self.fire_due();
             if !self.config.free_run {
+                let rate = self.config.rig.rate_hz;
+                if let Some(trip) = self.watchdog.on_sync(self.app.state, &self.drive.od, rate) {
+                    self.trip(trip, Instant::now());
+                }
                 self.step();
             }
             self.send_tpdos();
+        } else if let Some(node) = id.checked_sub(cob::heartbeat(0))
+            && node <= 0x7F
+        {
+            self.watchdog
+                .on_heartbeat(node as u8, Instant::now(), &self.drive.od);
         } else if id == cob::rpdo1(rig.drive_id) {
             if self.drive.operational() {
                 match DriveRpdo1::decode(f.data()) {
                     Some(r) => {
                         self.stats.rpdos += 1;
+                        self.watchdog.on_rpdo(Instant::now(), self.app.state);
                         self.app.receive_rpdo(r);
                     }
                     None => {
@@ -474,14 +612,16 @@ impl Simulator {
         self.stats.sdo_requests += 1;
         if abort.is_some() {
             self.stats.sdo_aborts += 1;
-        } else if let Some(Request::Download(a, _)) = Request::decode(request)
-            && a == od::PRODUCER_HEARTBEAT_MS
-        {
-            let node = match role {
-                NodeRole::Drive => &mut self.drive,
-                NodeRole::Encoder => &mut self.encoder,
-            };
-            node.schedule_heartbeat(Instant::now());
+        } else if let Some(Request::Download(a, _)) = Request::decode(request) {
+            if a == od::PRODUCER_HEARTBEAT_MS {
+                let node = match role {
+                    NodeRole::Drive => &mut self.drive,
+                    NodeRole::Encoder => &mut self.encoder,
+                };
+                node.schedule_heartbeat(Instant::now());
+            } else if a == od::CONSUMER_HEARTBEAT_1 && role == NodeRole::Drive {
+                self.watchdog.reset_consumer();
+            }
         }
         self.send(frame);
     }
@@ -496,6 +636,10 @@ impl Simulator {
         match reset {
             Reset::Node => self.app.reset(&self.config.rig, &mut self.drive.od),
             Reset::Communication | Reset::None => {}
+        }
+        if reset != Reset::None {
+            // 0x1016 is back at its default (off).
+            self.watchdog.reset_consumer();
         }
         if was_operational && !self.drive.operational() {
             self.app.connection_lost(&mut self.drive.od);
@@ -518,6 +662,11 @@ impl Simulator {
     fn step(&mut self) {
         self.mech.step(self.app.command());
         self.stats.steps += 1;
+        if self.reaction_deadline.is_some() {
+            // The steps ramp it down; the wall clock ends it only when they stop.
+            self.reaction_deadline = (self.app.state == State::FaultReactionActive)
+                .then(|| Instant::now() + Duration::from_secs_f64(QUICK_STOP_S));
+        }
         if let Some(e) = self.app.latch(&mut self.drive.od) {
             self.send_emcy(NodeRole::Drive, e);
         }
@@ -538,6 +687,7 @@ impl Simulator {
         let um = self.measurement.measure(&self.config.rig, phi_h);
         self.encoder.od.set(od::ENCODER_POSITION, um.into());
         self.publish_sample();
+        self.fire_due();
     }
 
     /// Writes the live values of the drive into its dictionary.
@@ -555,35 +705,42 @@ impl Simulator {
         );
     }
 
+    /// The TPDOs of a SYNC, through the injected faults ([`Faults::tpdos`]).
     fn send_tpdos(&mut self) {
         let rig = &self.config.rig;
         let mut frames = Vec::with_capacity(3);
         if self.drive.operational() {
             let od = &self.drive.od;
             let get = |a| od.get(a).unwrap_or(0);
-            frames.push(
+            frames.push((
+                NodeRole::Drive,
                 DriveTpdo1 {
                     statusword: get(od::STATUSWORD) as u16,
                     position_inc: get(od::POSITION_ACTUAL) as i32,
                 }
                 .frame(cob::tpdo1(rig.drive_id)),
-            );
-            frames.push(
+            ));
+            frames.push((
+                NodeRole::Drive,
                 DriveTpdo2 {
                     velocity_rpm: get(od::VELOCITY_ACTUAL) as i32,
                 }
                 .frame(cob::tpdo2(rig.drive_id)),
-            );
+            ));
         }
         if self.encoder.operational() {
-            frames.push(
+            let um = self.encoder.od.get(od::ENCODER_POSITION).unwrap_or(0) as i32;
+            frames.push((
+                NodeRole::Encoder,
                 EncoderTpdo1 {
-                    position_um: self.encoder.od.get(od::ENCODER_POSITION).unwrap_or(0) as i32,
+                    position_um: um.wrapping_add(self.faults.glitch_um()),
                 }
                 .frame(cob::tpdo1(rig.encoder_id)),
-            );
+            ));
         }
-        for f in frames {
+        let mut out = Vec::with_capacity(frames.len());
+        self.faults.tpdos(self.stats.syncs, &frames, &mut out);
+        for f in out {
             self.send(f);
         }
     }
@@ -779,7 +936,7 @@ mod tests {
         );
 
         let unknown = Address {
-            index: 0x2000,
+            index: 0x2100,
             sub: 0,
         };
         assert_eq!(m.read(1, unknown), Err(AbortCode::NO_OBJECT));
