@@ -547,8 +547,9 @@ impl Simulator {
             self.stats.syncs += 1;
             let slow = self.faults.slow();
             if !slow.is_zero() {
+                let t = Instant::now();
                 std::thread::sleep(slow);
-                self.watchdog.postpone(slow);
+                self.watchdog.postpone(t.elapsed());
                 self.stats.faults.slowed_syncs += 1;
             }
             self.fire_due();
@@ -749,6 +750,8 @@ impl Simulator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fault::{Corruption, FLOOD_IDS, LeaveTo};
+    use crate::watchdog::RPDO_TIMEOUT_MS;
     use sea_driver::bus::{MemoryBus, MemoryEndpoint};
     use sea_driver::canopen::cia402::Controlword;
     use sea_driver::canopen::od::Address;
@@ -756,6 +759,9 @@ mod tests {
     use std::thread::JoinHandle;
 
     const WAIT: Duration = Duration::from_secs(2);
+
+    /// The RPDO timeout of the tests that are not about it, ms.
+    const LENIENT_MS: u16 = 5000;
 
     /// A tiny NMT master and SYNC producer on the other end of an in-memory bus.
     struct Master {
@@ -768,6 +774,8 @@ mod tests {
         seen: Vec<Frame>,
         /// Wall time to wait between an RPDO and the next SYNC in `bring_up`.
         settle: Duration,
+        /// SYNCs sent.
+        syncs: u64,
     }
 
     /// One SYNC's samples.
@@ -800,10 +808,14 @@ mod tests {
                 handle,
                 seen: Vec::new(),
                 settle,
+                syncs: 0,
             }
         }
 
         fn send(&mut self, f: Frame) {
+            if f.id() == self.rig.sync_cob_id {
+                self.syncs += 1;
+            }
             self.bus.send(&f).unwrap();
         }
 
@@ -873,7 +885,9 @@ mod tests {
         }
 
         /// Reset communication, mode 9, start, enable over RPDO1 and SYNCs; returns the
-        /// samples of the first SYNC in Operation enabled.
+        /// samples of the first SYNC in Operation enabled. The RPDO timeout is then
+        /// [`LENIENT_MS`]: the tests that are not about it give this master room on a
+        /// loaded host (test threads in parallel stall for tens of ms).
         fn bring_up(&mut self) -> Samples {
             let (drive, encoder) = (self.rig.drive_id, self.rig.encoder_id);
             self.send(NmtCommand::ResetCommunication.frame(0));
@@ -893,7 +907,61 @@ mod tests {
                 steps += 1;
                 assert!(steps <= 3, "stuck in {state}");
             }
+            self.rpdo_timeout(LENIENT_MS);
             s
+        }
+
+        /// The frames the simulator sends from now until it answers an SDO upload of
+        /// 0x1000 (so, before it handles anything sent after); the answer is not
+        /// included.
+        fn fence(&mut self) -> Vec<Frame> {
+            self.seen.clear();
+            self.send(Request::Upload(od::DEVICE_TYPE).frame(self.rig.drive_id));
+            let answer = cob::sdo_tx(self.rig.drive_id);
+            let mut got = Vec::new();
+            loop {
+                let f = self.expect_any();
+                if f.id() == answer {
+                    return got;
+                }
+                got.push(f);
+            }
+        }
+
+        fn expect_any(&mut self) -> Frame {
+            match self.bus.recv(WAIT).unwrap() {
+                Some(Incoming::Frame(f)) => f,
+                other => panic!("no frame within {WAIT:?}: {other:?}"),
+            }
+        }
+
+        /// A SYNC and every frame it brought.
+        fn sync_frames(&mut self) -> Vec<Frame> {
+            self.send(Frame::new(self.rig.sync_cob_id, &[]).unwrap());
+            self.fence()
+        }
+
+        /// Injects `i` so that it acts before the next frame sent; returns the frames
+        /// sent meanwhile (an injected EMCY among them).
+        fn inject(&mut self, i: Injection) -> Vec<Frame> {
+            assert!(self.handle.inject(i));
+            // The injection is taken at the top of the simulator's loop: at the latest
+            // after it handled the first fence's request, so before the second's.
+            let mut got = self.fence();
+            got.extend(self.fence());
+            got
+        }
+
+        /// One period of a live master: RPDO1 with `target_rpm`, then the SYNC.
+        fn cycle(&mut self, target_rpm: i32) -> Samples {
+            self.rpdo(Controlword::ENABLE_OPERATION, target_rpm);
+            self.sync()
+        }
+
+        /// Sets the RPDO timeout 0x2000, ms.
+        fn rpdo_timeout(&mut self, ms: u16) {
+            self.write(self.rig.drive_id, RPDO_TIMEOUT_MS, Value::u16(ms))
+                .unwrap();
         }
 
         fn finish(mut self) -> SimSummary {
@@ -1018,7 +1086,8 @@ mod tests {
         );
         let mut got = vec![k1];
         for _ in 0..20 {
-            got.push(m.sync());
+            // The same target every period, as a master does (the RPDO watchdog).
+            got.push(m.cycle(target));
         }
         assert_ne!(got[1].drive2.velocity_rpm, 0, "moving at k+2");
 
@@ -1189,5 +1258,368 @@ mod tests {
             .run(Arc::new(AtomicBool::new(false)))
             .unwrap();
         assert_eq!(summary.syncs, 0);
+    }
+
+    fn emcy_codes(frames: &[Frame], cob: u16) -> Vec<u16> {
+        frames
+            .iter()
+            .filter(|f| f.id() == cob)
+            .map(|f| Emcy::decode(f.data()).unwrap().code)
+            .collect()
+    }
+
+    fn state_of(s: &Samples) -> State {
+        State::from_statusword(s.drive1.statusword).unwrap()
+    }
+
+    /// The master dies (no RPDO, no SYNC): the drive quick-stops on the wall clock
+    /// 0x2000 ms after the last RPDO, enters Fault and sends EMCY 0x8250; not before the
+    /// first RPDO in Operation enabled armed it.
+    #[test]
+    fn the_drive_stops_on_its_own_when_the_master_dies() {
+        let mut m = Master::start(SimConfig::default());
+        assert_eq!(
+            m.read(1, RPDO_TIMEOUT_MS),
+            Ok(Value::u16(crate::watchdog::DEFAULT_RPDO_TIMEOUT_MS))
+        );
+        m.bring_up();
+        // 100 ms rather than the default 20: this master is a test thread that a
+        // loaded host may stall for tens of ms.
+        m.rpdo_timeout(100);
+        // Enabled, but no RPDO in Operation enabled yet: not armed.
+        std::thread::sleep(Duration::from_millis(150));
+        assert_eq!(emcy_codes(&m.fence(), 0x081), Vec::<u16>::new());
+        let target = m.rig.target_rpm(20.0);
+        for _ in 0..50 {
+            assert_eq!(state_of(&m.cycle(target)), State::OperationEnabled);
+        }
+        let last_rpdo = Instant::now();
+        m.rpdo(Controlword::ENABLE_OPERATION, target);
+        // The master is dead from here.
+        let e = Emcy::decode(m.expect(0x081).data()).unwrap();
+        let after = last_rpdo.elapsed();
+        assert_eq!((e.code, e.register), (Emcy::RPDO_TIMEOUT, 0x11));
+        // Not early; late only by the host's scheduling.
+        assert!(
+            after >= Duration::from_millis(100) && after < Duration::from_secs(1),
+            "EMCY {after:?} after the last RPDO"
+        );
+        // Without SYNCs no period ramps it down: Fault after the quick-stop time.
+        std::thread::sleep(Duration::from_millis(30));
+        let sw = m.read(1, od::STATUSWORD).unwrap().as_u32() as u16;
+        assert_eq!(State::from_statusword(sw), Some(State::Fault));
+        assert_eq!(m.read(1, od::ERROR_REGISTER), Ok(Value::u8(0x11)));
+        // A master that comes back finds it stopped and in Fault until a reset.
+        let s = m.cycle(target);
+        assert_eq!(state_of(&s), State::Fault);
+        m.rpdo(Controlword::FAULT_RESET, 0);
+        assert_eq!(state_of(&m.sync()), State::SwitchOnDisabled);
+        let summary = m.finish();
+        assert_eq!((summary.rpdo_timeouts, summary.heartbeat_timeouts), (1, 0));
+    }
+
+    /// SYNCs go on but the RPDOs stop (the master's loop stalled): SYNC-locked, the
+    /// drive counts SYNC periods and trips at the same SYNC every run; 0x2000 is
+    /// written by SDO.
+    #[test]
+    fn missing_rpdos_between_syncs_trip_after_the_timeout_in_periods() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        // 500 ms: 500 periods at 1 kHz (and room on the wall clock for a slow host).
+        m.rpdo_timeout(500);
+        let target = m.rig.target_rpm(10.0);
+        for _ in 0..20 {
+            m.cycle(target);
+        }
+        m.seen.clear();
+        for k in 1..500 {
+            let s = m.sync();
+            assert_eq!(state_of(&s), State::OperationEnabled, "period {k}");
+        }
+        assert_eq!(emcy_codes(&m.seen, 0x081), Vec::<u16>::new());
+        let s = m.sync();
+        assert_eq!(state_of(&s), State::FaultReactionActive);
+        assert_eq!(emcy_codes(&m.seen, 0x081), vec![Emcy::RPDO_TIMEOUT]);
+        // The quick-stop ramp, then Fault at zero command; the motor comes to rest.
+        let mut n = 0;
+        let mut s = s;
+        while state_of(&s) == State::FaultReactionActive {
+            s = m.sync();
+            n += 1;
+            assert!(n <= 11, "still reacting after {n} periods");
+        }
+        assert_eq!(state_of(&s), State::Fault);
+        for _ in 0..300 {
+            s = m.sync();
+        }
+        assert_eq!(s.drive2.velocity_rpm, 0);
+        let summary = m.finish();
+        assert_eq!(summary.rpdo_timeouts, 1);
+        assert_eq!(summary.drive_state, State::Fault);
+    }
+
+    /// The consumer heartbeat 0x1016:01 = 0x7F << 16 | 400 ms: once the master's
+    /// heartbeat 0x77F was seen, its absence for 400 ms faults the drive (EMCY 0x8130),
+    /// even while RPDOs and SYNCs go on. (Long times: the master is a test thread.)
+    #[test]
+    fn a_missing_master_heartbeat_faults_the_drive() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        m.write(1, od::CONSUMER_HEARTBEAT_1, Value::u32(0x007F_0190))
+            .unwrap();
+        let target = m.rig.target_rpm(5.0);
+        // Not armed before the first heartbeat.
+        std::thread::sleep(Duration::from_millis(450));
+        let heartbeat = NmtState::Operational.heartbeat(0x7F);
+        let start = Instant::now();
+        let mut last_hb = start - Duration::from_secs(1);
+        while start.elapsed() < Duration::from_millis(500) {
+            if last_hb.elapsed() >= Duration::from_millis(20) {
+                // The time before the send: the simulator cannot see it earlier.
+                last_hb = Instant::now();
+                m.send(heartbeat);
+            }
+            assert_eq!(state_of(&m.cycle(target)), State::OperationEnabled);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert_eq!(emcy_codes(&m.seen, 0x081), Vec::<u16>::new());
+        // The heartbeat stops; the loop goes on.
+        let stopped = Instant::now();
+        let mut s = m.cycle(target);
+        while state_of(&s) == State::OperationEnabled {
+            assert!(stopped.elapsed() < Duration::from_secs(3), "no reaction");
+            std::thread::sleep(Duration::from_millis(1));
+            s = m.cycle(target);
+        }
+        let after = last_hb.elapsed();
+        assert_eq!(emcy_codes(&m.seen, 0x081), vec![Emcy::HEARTBEAT]);
+        assert!(after >= Duration::from_millis(400), "{after:?}");
+        for _ in 0..20 {
+            s = m.cycle(target);
+        }
+        assert_eq!(state_of(&s), State::Fault);
+        let summary = m.finish();
+        assert_eq!((summary.heartbeat_timeouts, summary.rpdo_timeouts), (1, 0));
+    }
+
+    fn ids(frames: &[Frame]) -> Vec<u16> {
+        frames.iter().map(|f| f.id()).collect()
+    }
+
+    /// Drop (burst and rate), duplicate, corrupt and flood, as a master sees them.
+    #[test]
+    fn injected_tpdo_faults_reach_the_bus() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        let all = vec![0x181, 0x281, 0x182];
+        assert_eq!(ids(&m.sync_frames()), all);
+        m.inject(Injection::DropBurst { cycles: 2 });
+        assert_eq!(ids(&m.sync_frames()), Vec::<u16>::new());
+        assert_eq!(ids(&m.sync_frames()), Vec::<u16>::new());
+        assert_eq!(ids(&m.sync_frames()), all);
+        m.inject(Injection::DropRate { rate: 1.0 });
+        assert_eq!(ids(&m.sync_frames()), Vec::<u16>::new());
+        m.inject(Injection::DropRate { rate: 0.0 });
+        assert_eq!(ids(&m.sync_frames()), all);
+        m.inject(Injection::Duplicate { cycles: 1 });
+        assert_eq!(
+            ids(&m.sync_frames()),
+            vec![0x181, 0x181, 0x281, 0x281, 0x182, 0x182]
+        );
+        m.inject(Injection::Corrupt {
+            kind: Corruption::Dlc,
+            cycles: 1,
+        });
+        let f = m.sync_frames();
+        assert_eq!(ids(&f), all);
+        let lens: Vec<usize> = f.iter().map(|f| f.data().len()).collect();
+        assert_eq!(lens, vec![5, 3, 3], "one byte short");
+        m.inject(Injection::Corrupt {
+            kind: Corruption::Payload,
+            cycles: 1,
+        });
+        let f = m.sync_frames();
+        let lens: Vec<usize> = f.iter().map(|f| f.data().len()).collect();
+        assert_eq!(lens, vec![6, 4, 4], "the right length");
+        let clean = m.sync();
+        let corrupted = EncoderTpdo1::decode(f[2].data()).unwrap();
+        assert_ne!(corrupted, clean.encoder, "random bytes");
+        m.inject(Injection::Flood {
+            frames: 40,
+            cycles: 2,
+        });
+        for _ in 0..2 {
+            let f = m.sync_frames();
+            assert_eq!(ids(&f[..3]), all);
+            assert_eq!(f.len(), 43);
+            assert!(f[3..].iter().all(|f| FLOOD_IDS.contains(&f.id())));
+        }
+        assert_eq!(ids(&m.sync_frames()), all);
+        let summary = m.finish();
+        assert_eq!(
+            (
+                summary.faults.dropped,
+                summary.faults.duplicated,
+                summary.faults.corrupted,
+                summary.faults.flood_frames
+            ),
+            (9, 3, 6, 80)
+        );
+        assert_eq!(summary.faults.injections, 7);
+        assert!(summary.to_string().contains("dropped 9"), "{summary}");
+    }
+
+    /// Delay sends stale encoder values late; a glitch jumps the reported position for
+    /// its cycles; both as a master sees them, against the motion.
+    #[test]
+    fn delays_and_glitches_show_in_the_encoder_values() {
+        let motion = Motion::Sine {
+            hz: 2.0,
+            amplitude_rad: 0.5,
+        };
+        let mut m = Master::start(SimConfig {
+            motion: motion.clone(),
+            ..SimConfig::default()
+        });
+        m.bring_up();
+        let rig = m.rig.clone();
+        let want = |n: u32| rig.position_um(motion.phi_h(f64::from(n) * rig.dt_s()));
+        let encoder = |f: &[Frame]| -> Vec<i32> {
+            f.iter()
+                .filter(|f| f.id() == 0x182)
+                .map(|f| EncoderTpdo1::decode(f.data()).unwrap().position_um)
+                .collect()
+        };
+        m.inject(Injection::Delay {
+            node: NodeRole::Encoder,
+            cycles: 2,
+        });
+        // Motion step n = 1, 2, ...: the encoder's value of step n comes at n + 2.
+        let f1 = m.sync_frames();
+        assert_eq!((ids(&f1), encoder(&f1)), (vec![0x181, 0x281], vec![]));
+        assert_eq!(encoder(&m.sync_frames()), Vec::<i32>::new());
+        assert_eq!(encoder(&m.sync_frames()), vec![want(1)]);
+        assert_eq!(encoder(&m.sync_frames()), vec![want(2)]);
+        m.inject(Injection::Delay {
+            node: NodeRole::Encoder,
+            cycles: 0,
+        });
+        // What was held goes out at once, then the fresh value.
+        assert_eq!(encoder(&m.sync_frames()), vec![want(3), want(4), want(5)]);
+        m.inject(Injection::Glitch {
+            um: 5000,
+            cycles: 2,
+        });
+        assert_eq!(encoder(&m.sync_frames()), vec![want(6) + 5000]);
+        assert_eq!(encoder(&m.sync_frames()), vec![want(7) + 5000]);
+        assert_eq!(encoder(&m.sync_frames()), vec![want(8)]);
+        // Scheduled: a glitch at motion time 15 ms, a burst at the SYNC after next.
+        let syncs = m.syncs;
+        assert!(m.handle.schedule("glitch:-300@t:0.015".parse().unwrap()));
+        let burst = format!("burst:1@sync:{}", syncs + 2).parse().unwrap();
+        assert!(m.handle.schedule(burst));
+        m.fence();
+        assert_eq!(encoder(&m.sync_frames()), vec![want(9)]);
+        assert_eq!(ids(&m.sync_frames()), Vec::<u16>::new(), "the burst");
+        for n in 11..15 {
+            assert_eq!(encoder(&m.sync_frames()), vec![want(n)]);
+        }
+        assert_eq!(encoder(&m.sync_frames()), vec![want(15) - 300]);
+        assert_eq!(encoder(&m.sync_frames()), vec![want(16)]);
+        m.finish();
+    }
+
+    /// Heartbeats stop and resume per node; EMCYs from either node; the drive falls
+    /// out of Operation enabled.
+    #[test]
+    fn heartbeats_emcys_and_leaving_operation() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        for node in [1, 2] {
+            m.write(node, od::PRODUCER_HEARTBEAT_MS, Value::u16(10))
+                .unwrap();
+        }
+        let heartbeats = |m: &mut Master| {
+            m.seen.clear();
+            // About 15 each at 10 ms; at least one on a loaded host, where the
+            // simulator may only wake for the fence and send the due ones after its
+            // answer (hence two fences).
+            std::thread::sleep(Duration::from_millis(150));
+            let mut f = m.fence();
+            f.extend(m.fence());
+            (
+                f.iter().filter(|f| f.id() == 0x701).count(),
+                f.iter().filter(|f| f.id() == 0x702).count(),
+            )
+        };
+        let (d, e) = heartbeats(&mut m);
+        assert!(d >= 1 && e >= 1, "{d} {e}");
+        m.inject(Injection::Heartbeat {
+            node: NodeRole::Drive,
+            on: false,
+        });
+        let (d, e) = heartbeats(&mut m);
+        assert!(d == 0 && e >= 1, "{d} {e}");
+        m.inject("heartbeat encoder off".parse().unwrap());
+        assert_eq!(heartbeats(&mut m), (0, 0));
+        m.inject(Injection::Clear);
+        let (d, e) = heartbeats(&mut m);
+        assert!(d >= 1 && e >= 1, "{d} {e}");
+
+        let f = m.inject("emcy encoder 0x5000".parse().unwrap());
+        assert_eq!(emcy_codes(&f, 0x082), vec![0x5000]);
+        let e = f.iter().find(|f| f.id() == 0x082).unwrap();
+        assert_eq!(Emcy::decode(e.data()).unwrap().register, 0x81);
+
+        let target = m.rig.target_rpm(10.0);
+        m.cycle(target);
+        m.cycle(target);
+        m.inject(Injection::LeaveOperation {
+            to: LeaveTo::QuickStop,
+        });
+        let s = m.cycle(target);
+        assert_eq!(state_of(&s), State::QuickStopActive);
+        m.rpdo(Controlword::DISABLE_VOLTAGE, 0);
+        m.sync();
+        m.bring_up();
+        m.inject("leave-operation".parse().unwrap());
+        for _ in 0..3 {
+            let s = m.cycle(target);
+            assert_eq!(state_of(&s), State::SwitchOnDisabled, "stays out");
+        }
+        let summary = m.finish();
+        assert_eq!(summary.drive_state, State::SwitchOnDisabled);
+        assert_eq!(summary.emcys, 1);
+    }
+
+    /// `slow`: every SYNC is answered late; the drive's RPDO watchdog does not count
+    /// the simulator's own delay, so a live master is not faulted.
+    #[test]
+    fn a_slow_simulator_answers_late_without_tripping_its_watchdog() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        // RPDOs come 400 ms apart, the timeout is 300 ms: only the simulator's own
+        // sleep makes the gap.
+        m.rpdo_timeout(300);
+        let target = m.rig.target_rpm(5.0);
+        m.cycle(target);
+        m.inject(Injection::Slow { ms: 400 });
+        for _ in 0..3 {
+            let t = Instant::now();
+            let s = m.cycle(target);
+            assert!(
+                t.elapsed() >= Duration::from_millis(400),
+                "{:?}",
+                t.elapsed()
+            );
+            assert_eq!(state_of(&s), State::OperationEnabled);
+        }
+        m.inject("slow 0".parse().unwrap());
+        let t = Instant::now();
+        m.cycle(target);
+        assert!(t.elapsed() < Duration::from_millis(400));
+        let summary = m.finish();
+        assert_eq!(summary.rpdo_timeouts, 0);
+        assert_eq!(summary.faults.slowed_syncs, 3);
     }
 }
