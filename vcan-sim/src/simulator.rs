@@ -1622,4 +1622,34 @@ mod tests {
         assert_eq!(summary.rpdo_timeouts, 0);
         assert_eq!(summary.faults.slowed_syncs, 3);
     }
+
+    /// Free run: the mechanics go on on the simulator's clock, so a dead master's
+    /// drive visibly ramps down and comes to rest after the RPDO timeout.
+    #[test]
+    fn a_free_running_drive_comes_to_rest_when_the_master_dies() {
+        let mut m = Master::start(SimConfig {
+            free_run: true,
+            ..SimConfig::default()
+        });
+        m.bring_up();
+        m.rpdo_timeout(100);
+        let target = m.rig.target_rpm(20.0);
+        for _ in 0..20 {
+            m.cycle(target);
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let moving = m.read(1, od::VELOCITY_ACTUAL).unwrap().as_u32() as i32;
+        assert!(moving != 0, "moving before");
+        // The master dies.
+        let e = Emcy::decode(m.expect(0x081).data()).unwrap();
+        assert_eq!(e.code, Emcy::RPDO_TIMEOUT);
+        // The velocity loop settles within about 0.3 s of zero command.
+        std::thread::sleep(Duration::from_millis(600));
+        let sw = m.read(1, od::STATUSWORD).unwrap().as_u32() as u16;
+        assert_eq!(State::from_statusword(sw), Some(State::Fault));
+        assert_eq!(m.read(1, od::VELOCITY_ACTUAL), Ok(Value::i32(0)));
+        let summary = m.finish();
+        assert_eq!(summary.rpdo_timeouts, 1);
+        assert!(summary.steps > summary.syncs + 500, "{summary}");
+    }
 }
