@@ -77,6 +77,17 @@ pub enum BringUpError {
     Bus(#[from] BusError),
 }
 
+/// The drive's RPDO timeout written in lockstep runs, ms: a simulation waits for its
+/// cycles without deadlines, so the drive's own watchdog must not judge the host either.
+pub const LOCKSTEP_RPDO_TIMEOUT_MS: u16 = 5000;
+
+/// Manufacturer object of the drive's RPDO timeout (ms, u16), as the simulated drive's
+/// EDS defines it.
+pub const RPDO_TIMEOUT_OBJECT: od::Address = od::Address {
+    index: 0x2000,
+    sub: 0,
+};
+
 /// Start-up options.
 #[derive(Debug, Clone, Copy)]
 pub struct BringUpOptions {
@@ -84,6 +95,8 @@ pub struct BringUpOptions {
     pub boot_timeout: Duration,
     /// The SDO client.
     pub sdo: SdoClient,
+    /// A lockstep (simulation) run: the drive's watchdogs get lockstep timeouts.
+    pub lockstep: bool,
 }
 
 impl Default for BringUpOptions {
@@ -91,6 +104,7 @@ impl Default for BringUpOptions {
         Self {
             boot_timeout: Duration::from_secs(3),
             sdo: SdoClient::default(),
+            lockstep: false,
         }
     }
 }
@@ -181,6 +195,40 @@ pub fn bring_up(
         });
     }
     log("drive mode 0x6060 = 9 (cyclic synchronous velocity), confirmed by 0x6061".into());
+    // The drive's own watchdogs: it stops by itself if this driver dies.
+    let slow = |ms: u16| {
+        if opts.lockstep {
+            ms.max(LOCKSTEP_RPDO_TIMEOUT_MS)
+        } else {
+            ms
+        }
+    };
+    if rig.drive_rpdo_timeout_ms > 0 {
+        let ms = slow(rig.drive_rpdo_timeout_ms);
+        sdo.write(
+            bus,
+            rig.drive_id,
+            RPDO_TIMEOUT_OBJECT,
+            Value::u16(ms),
+            other,
+        )?;
+        log(format!("drive RPDO timeout 0x2000 = {ms} ms"));
+    }
+    if rig.drive_heartbeat_consumer_ms > 0 {
+        let ms = slow(rig.drive_heartbeat_consumer_ms);
+        let v = u32::from(rig.master_id) << 16 | u32::from(ms);
+        sdo.write(
+            bus,
+            rig.drive_id,
+            od::CONSUMER_HEARTBEAT_1,
+            Value::u32(v),
+            other,
+        )?;
+        log(format!(
+            "drive consumer heartbeat 0x1016:01 = master node {} within {ms} ms",
+            rig.master_id
+        ));
+    }
     for (id, _) in nodes {
         bus.send(&NmtCommand::Start.frame(id))?;
     }

@@ -37,6 +37,9 @@ pub struct LoopOptions {
     /// With `lockstep`, do not sleep between cycles: run as fast as the simulator
     /// answers (scripted tests; physics time is SYNC-counted either way).
     pub unpaced: bool,
+    /// Start enabling at the first cycle (scripted runs): a command sent from outside
+    /// would arrive after a host-dependent number of idle cycles.
+    pub enable_at_start: bool,
     /// The bound on a lockstep wait.
     pub lockstep_wait: Duration,
     /// In real time, the TPDOs must be in by this fraction of the period.
@@ -61,11 +64,12 @@ impl Default for LoopOptions {
         Self {
             lockstep: false,
             unpaced: false,
+            enable_at_start: false,
             lockstep_wait: Duration::from_secs(2),
             tpdo_deadline_fraction: 0.7,
             missing_tpdo_limit: 3,
             late_streak_limit: 10,
-            ramp_s: 0.2,
+            ramp_s: 0.02,
             state_change_cycles: 500,
             render_cycles: None,
         }
@@ -145,6 +149,7 @@ pub struct ControlLoop<B: Bus> {
     /// Positions of the previous cycle (motor increments, encoder um), when fresh.
     prev_positions: [Option<i32>; 2],
     rendered: u64,
+    next_master_heartbeat_ns: u64,
     last_heartbeat_ns: [u64; 2],
     nmt: [Option<NmtState>; 2],
 }
@@ -163,7 +168,11 @@ impl<B: Bus> ControlLoop<B> {
             active: 0,
             ch,
             cycle: 0,
-            state: LoopState::Idle,
+            state: if opts.enable_at_start {
+                LoopState::Enabling
+            } else {
+                LoopState::Idle
+            },
             drive: None,
             inputs: Inputs::default(),
             omega_d: 0.0,
@@ -178,6 +187,7 @@ impl<B: Bus> ControlLoop<B> {
             late_streak: 0,
             prev_positions: [None; 2],
             rendered: 0,
+            next_master_heartbeat_ns: now,
             last_heartbeat_ns: [now; 2],
             nmt: [None; 2],
         }
@@ -236,6 +246,15 @@ impl<B: Bus> ControlLoop<B> {
             }
             self.prev_controlword = controlword;
             let done_ns = monotonic_ns();
+            // The master's own heartbeat, which the drive's consumer watches.
+            if done_ns >= self.next_master_heartbeat_ns {
+                self.next_master_heartbeat_ns =
+                    done_ns + u64::from(self.rig.master_heartbeat_ms) * 1_000_000;
+                let hb = NmtState::Operational.heartbeat(self.rig.master_id);
+                if self.bus.send(&hb).is_err() {
+                    self.fault(FaultCause::Bus);
+                }
+            }
             self.publish(
                 flags,
                 wake.late_ns,

@@ -10,6 +10,8 @@
 //! increments_per_rev = 2000      # motor encoder increments per motor revolution
 //! direction = -1                 # +1 or -1: winch angle phi_m per positive motor turn
 //! heartbeat_ms = 100
+//! rpdo_timeout_ms = 20           # the drive stops by itself without RPDO1 (0x2000:00)
+//! heartbeat_consumer_ms = 150    # ... or without the master's heartbeat (0x1016:01)
 //! [encoder]
 //! node_id = 2
 //! heartbeat_ms = 100
@@ -17,6 +19,8 @@
 //! sync_cob_id = 0x080
 //! bitrate = 1000000
 //! heartbeat_timeout_periods = 3
+//! master_id = 0x7F               # the driver's heartbeat is 0x700 + master_id
+//! master_heartbeat_ms = 50
 //! [limits]
 //! max_abs_tau_h_nm = 0.15        # |tau_h| beyond: a cable may go slack
 //! handle_travel_m = 0.025        # either side of zero
@@ -60,6 +64,17 @@ pub struct Rig {
     pub sync_cob_id: u16,
     /// Bus bit rate, bit/s (for bus-load figures).
     pub bitrate: u32,
+    /// The driver's own node id as NMT master: its heartbeat is 0x700 + this.
+    pub master_id: u8,
+    /// Period of the master's heartbeat, ms.
+    pub master_heartbeat_ms: u16,
+    /// The drive's RPDO timeout (manufacturer object 0x2000:00 of the simulated drive,
+    /// written at start-up), ms: without RPDO1 for this long the drive stops by itself.
+    /// 0: not configured.
+    pub drive_rpdo_timeout_ms: u16,
+    /// The drive's consumer heartbeat time for the master (0x1016:01), ms. 0: not
+    /// configured.
+    pub drive_heartbeat_consumer_ms: u16,
     /// Safety limits of the mechanics.
     pub limits: Limits,
 }
@@ -103,6 +118,10 @@ impl Default for Rig {
             heartbeat_timeout_periods: 3,
             sync_cob_id: crate::canopen::cob::SYNC,
             bitrate: 1_000_000,
+            master_id: 0x7F,
+            master_heartbeat_ms: 50,
+            drive_rpdo_timeout_ms: 20,
+            drive_heartbeat_consumer_ms: 150,
             limits: Limits::default(),
         }
     }
@@ -135,6 +154,8 @@ struct DriveTable {
     increments_per_rev: Option<f64>,
     direction: Option<i8>,
     heartbeat_ms: Option<u16>,
+    rpdo_timeout_ms: Option<u16>,
+    heartbeat_consumer_ms: Option<u16>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -150,6 +171,8 @@ struct BusTable {
     sync_cob_id: Option<u16>,
     bitrate: Option<u32>,
     heartbeat_timeout_periods: Option<u32>,
+    master_id: Option<u8>,
+    master_heartbeat_ms: Option<u16>,
 }
 
 impl Rig {
@@ -216,6 +239,12 @@ impl Rig {
             if let Some(h) = d.heartbeat_ms {
                 rig.drive_heartbeat_ms = heartbeat(h)?;
             }
+            if let Some(t) = d.rpdo_timeout_ms {
+                rig.drive_rpdo_timeout_ms = t;
+            }
+            if let Some(t) = d.heartbeat_consumer_ms {
+                rig.drive_heartbeat_consumer_ms = t;
+            }
         }
         if let Some(e) = f.encoder {
             if let Some(id) = e.node_id {
@@ -224,6 +253,23 @@ impl Rig {
             if let Some(h) = e.heartbeat_ms {
                 rig.encoder_heartbeat_ms = heartbeat(h)?;
             }
+        }
+        if rig.drive_heartbeat_consumer_ms != 0
+            && rig.drive_heartbeat_consumer_ms <= rig.master_heartbeat_ms
+        {
+            return Err(err(
+                "heartbeat_consumer_ms",
+                format!(
+                    "`heartbeat_consumer_ms` ({} ms) must exceed the master's heartbeat period ({} ms)",
+                    rig.drive_heartbeat_consumer_ms, rig.master_heartbeat_ms
+                ),
+            ));
+        }
+        if rig.master_id == rig.drive_id || rig.master_id == rig.encoder_id {
+            return Err(err(
+                "master_id",
+                format!("`master_id` {} is also a node's id", rig.master_id),
+            ));
         }
         if rig.drive_id == rig.encoder_id {
             return Err(err(
@@ -254,6 +300,12 @@ impl Rig {
                     ));
                 }
                 rig.bitrate = r;
+            }
+            if let Some(id) = b.master_id {
+                rig.master_id = node("master_id", id)?;
+            }
+            if let Some(h) = b.master_heartbeat_ms {
+                rig.master_heartbeat_ms = heartbeat(h)?;
             }
             if let Some(n) = b.heartbeat_timeout_periods {
                 if n == 0 {

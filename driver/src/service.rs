@@ -331,10 +331,15 @@ pub async fn run<B: Bus + 'static>(
     // The control thread: bring-up (blocking, may allocate), then the loop.
     let (up_tx, up_rx) = oneshot::channel::<Result<Operational, BringUpError>>();
     let mut opts = cfg.loop_opts;
+    opts.enable_at_start |= cfg.enable_at_start;
     if let Some(d) = cfg.duration_s {
         opts.render_cycles = Some((d * rig.rate_hz).round() as u64);
     }
-    let (rig_t, rt, bu) = (rig.clone(), cfg.realtime, cfg.bring_up);
+    let (rig_t, rt) = (rig.clone(), cfg.realtime);
+    let bu = BringUpOptions {
+        lockstep: opts.lockstep,
+        ..cfg.bring_up
+    };
     let thread = std::thread::Builder::new()
         .name("sea-control".into())
         .spawn(move || {
@@ -384,9 +389,6 @@ pub async fn run<B: Bus + 'static>(
         }
         Err(_) => return Err(ServiceError::LoopPanicked),
     };
-    if cfg.enable_at_start {
-        let _ = command_tx.push(LoopCommand::Enable);
-    }
     let mut recorder = match &cfg.record {
         Some(p) => Some(Recorder::create(p).map_err(|source| ServiceError::Io {
             what: "cannot create the recording",

@@ -1,7 +1,8 @@
 //! Benchmark: the bare control loop (`sea_driver::control_loop::ControlLoop`) against
 //! the simulator on the in-memory bus, lockstep and unpaced, for a given number of
 //! rendering cycles: as fast as the two threads can exchange SYNC / TPDOs / RPDO.
-//! Prints one JSON line (cycles run, wall time of the loop, cycles/s, us per cycle);
+//! Prints one JSON line (cycles run, wall time of the loop, cycles/s, us per cycle, the
+//! loop's own work per cycle from TPDOs in to RPDO sent, p50 and p99);
 //! not a test. `bench/run-loop` runs it natively and under callgrind.
 //!
 //! `cargo run --release -p sea-acceptance --example loop_cycles -- [RENDER_CYCLES] [CONTROLLER.toml]`
@@ -20,6 +21,7 @@ use sea_driver::bringup::{BringUpOptions, bring_up};
 use sea_driver::bus::MemoryBus;
 use sea_driver::control_law::ControlLaw;
 use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use sea_driver::metrics::Percentiles;
 use sea_driver::rig::Rig;
 use sea_driver::telemetry::{Event, LoopCommand, Sample};
 use sea_synth::controller::Controller;
@@ -76,7 +78,10 @@ fn main() -> anyhow::Result<()> {
             bring_up(
                 &mut driver_bus,
                 &rig,
-                &BringUpOptions::default(),
+                &BringUpOptions {
+                    lockstep: true,
+                    ..BringUpOptions::default()
+                },
                 &mut |_| {},
                 &mut |_| {},
             )?;
@@ -88,9 +93,12 @@ fn main() -> anyhow::Result<()> {
             Ok::<_, anyhow::Error>((wall, lp.into_bus()))
         })?;
     let (mut samples_seen, mut faults) = (0u64, 0u64);
+    // The loop's own work per cycle (last TPDO in to RPDO sent), from the samples.
+    let mut compute_us: Vec<f64> = Vec::with_capacity(render as usize + 10_000);
     let mut drain = |samples_seen: &mut u64, faults: &mut u64| {
-        while sample_rx.pop().is_ok() {
+        while let Ok(s) = sample_rx.pop() {
             *samples_seen += 1;
+            compute_us.push(f64::from(s.compute_us));
         }
         while let Ok(e) = event_rx.pop() {
             *faults += u64::from(matches!(e, Event::Fault { .. }));
@@ -109,12 +117,15 @@ fn main() -> anyhow::Result<()> {
     sim.join()
         .map_err(|_| anyhow::anyhow!("simulator thread panicked"))??;
     let cycles = counters.cycles.load(Ordering::Relaxed);
+    let c = Percentiles::of(&mut compute_us);
     let s = wall.as_secs_f64();
     println!(
-        "{{\"render_cycles\": {render}, \"cycles\": {cycles}, \"samples\": {samples_seen}, \"samples_lost\": {}, \"faults\": {faults}, \"wall_s\": {s:.6}, \"cycles_per_s\": {:.1}, \"us_per_cycle\": {:.3}}}",
+        "{{\"render_cycles\": {render}, \"cycles\": {cycles}, \"samples\": {samples_seen}, \"samples_lost\": {}, \"faults\": {faults}, \"wall_s\": {s:.6}, \"cycles_per_s\": {:.1}, \"us_per_cycle\": {:.3}, \"compute_us_p50\": {:.2}, \"compute_us_p99\": {:.2}}}",
         counters.samples_lost.load(Ordering::Relaxed),
         cycles as f64 / s,
-        1e6 * s / cycles as f64
+        1e6 * s / cycles as f64,
+        c.p50,
+        c.p99
     );
     anyhow::ensure!(faults == 0, "the loop faulted");
     Ok(())

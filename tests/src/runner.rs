@@ -101,6 +101,11 @@ pub fn run(
     opts: &RunOptions,
 ) -> anyhow::Result<Outcome> {
     let mut rig = Rig::default();
+    if !matches!(target, Target::Rig(_)) {
+        // A loaded host stalls threads for hundreds of ms: the simulated nodes'
+        // heartbeats stay supervised, with 3 s of patience instead of 300 ms.
+        rig.heartbeat_timeout_periods = 30;
+    }
     if let Some(r) = s.rate_hz {
         rig.rate_hz = r;
     }

@@ -78,7 +78,11 @@ fn drive_state(s: &Sample) -> Option<DriveState> {
 
 #[test]
 fn an_operator_session_with_faults_and_resets() {
-    let rig = Rig::default();
+    // Heartbeats supervised with 3 s of patience: a loaded host stalls threads.
+    let rig = Rig {
+        heartbeat_timeout_periods: 30,
+        ..Rig::default()
+    };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers");
     let laws: Vec<LoopLaw> = ["paper-hinf-0.6.toml", "tuned-order3-0.3.toml"]
         .iter()
@@ -114,7 +118,10 @@ fn an_operator_session_with_faults_and_resets() {
         bring_up(
             &mut driver_bus,
             &rig,
-            &BringUpOptions::default(),
+            &BringUpOptions {
+                lockstep: true,
+                ..BringUpOptions::default()
+            },
             &mut |_| {},
             &mut |_| {},
         )

@@ -59,7 +59,11 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn the_control_thread_does_not_allocate_while_cycling() {
-    let rig = Rig::default();
+    // Heartbeats supervised with 3 s of patience: a loaded host stalls threads.
+    let rig = Rig {
+        heartbeat_timeout_periods: 30,
+        ..Rig::default()
+    };
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
     let k = load_checked(&path, &rig, false).unwrap();
     let (mut driver_bus, sim_bus) = MemoryBus::pair();
@@ -89,7 +93,10 @@ fn the_control_thread_does_not_allocate_while_cycling() {
         bring_up(
             &mut driver_bus,
             &rig,
-            &BringUpOptions::default(),
+            &BringUpOptions {
+                lockstep: true,
+                ..BringUpOptions::default()
+            },
             &mut |_| {},
             &mut |_| {},
         )

@@ -50,5 +50,11 @@ fn two_lockstep_runs_record_the_same_run() {
         runs.push(without_timing);
     }
     assert!(runs[0].len() > 10_000, "{} lines", runs[0].len());
-    assert_eq!(runs[0], runs[1]);
+    let first_difference = runs[0].iter().zip(&runs[1]).position(|(a, b)| a != b);
+    assert_eq!(
+        (runs[0].len(), first_difference),
+        (runs[1].len(), None),
+        "first differing line: {:?}",
+        first_difference.map(|i| (&runs[0][i], &runs[1][i]))
+    );
 }
