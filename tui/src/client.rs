@@ -1,0 +1,236 @@
+//! The socket client: connects to the driver, reads its JSON lines into
+//! [`ServerMessage`]s for the dashboard, writes the dashboard's commands, and when the
+//! driver goes away says so and reconnects. Runs on a tokio runtime; the dashboard's
+//! thread gets [`ClientEvent`]s on a std channel.
+
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::Duration;
+
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::UnixStream;
+use tokio::runtime::Handle;
+use tokio::sync::mpsc as tmpsc;
+
+use crate::wire::{Command, ServerMessage};
+
+/// What the client tells the dashboard.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ClientEvent {
+    /// Trying to connect (start-up).
+    Connecting {
+        /// Attempts so far.
+        attempt: u32,
+    },
+    /// Connected (in view mode the `view` command, id 0, is already sent).
+    Connected,
+    /// A message from the driver.
+    Message(ServerMessage),
+    /// A line that is not a message this dashboard can read.
+    Malformed(String),
+    /// Not connected: the connection failed or was lost; retrying.
+    Disconnected {
+        /// Why.
+        reason: String,
+        /// Attempts since the last connection.
+        attempt: u32,
+    },
+}
+
+/// The sending side of a running client; dropping it ends the client.
+#[derive(Debug, Clone)]
+pub struct Client {
+    lines: tmpsc::UnboundedSender<String>,
+}
+
+impl Client {
+    /// Starts a client of the driver at `path` on `rt`, sending what happens to
+    /// `events`. With `view`, each connection first makes itself read-only.
+    pub fn spawn(
+        rt: &Handle,
+        path: PathBuf,
+        view: bool,
+        events: mpsc::Sender<ClientEvent>,
+    ) -> Self {
+        let (tx, rx) = tmpsc::unbounded_channel();
+        rt.spawn(run(path, view, events, rx));
+        Self { lines: tx }
+    }
+
+    /// Sends one command line (a JSON object without its newline). Lines sent while
+    /// disconnected are dropped (the dashboard does not send then).
+    pub fn send(&self, line: String) {
+        let _ = self.lines.send(line);
+    }
+}
+
+/// Delay before the next attempt: fast at first (a demo driver starting up), then 1 s.
+fn backoff(attempt: u32) -> Duration {
+    Duration::from_millis(match attempt {
+        0..=5 => 100,
+        6..=10 => 300,
+        _ => 1000,
+    })
+}
+
+async fn run(
+    path: PathBuf,
+    view: bool,
+    events: mpsc::Sender<ClientEvent>,
+    mut lines: tmpsc::UnboundedReceiver<String>,
+) {
+    let mut attempt: u32 = 0;
+    let mut ever = false;
+    loop {
+        attempt += 1;
+        let reason = match UnixStream::connect(&path).await {
+            Err(e) => format!("cannot connect to {}: {e}", path.display()),
+            Ok(stream) => {
+                attempt = 0;
+                ever = true;
+                match session(stream, view, &events, &mut lines).await {
+                    Ok(End::AppGone) => return,
+                    Ok(End::Closed) => "the driver closed the connection".to_string(),
+                    Err(e) => format!("connection lost: {e}"),
+                }
+            }
+        };
+        let ev = if ever || attempt > 20 {
+            ClientEvent::Disconnected { reason, attempt }
+        } else {
+            ClientEvent::Connecting { attempt }
+        };
+        if events.send(ev).is_err() {
+            return;
+        }
+        // Drop what was queued while not connected, and notice the dashboard leaving.
+        let sleep = tokio::time::sleep(backoff(attempt));
+        tokio::pin!(sleep);
+        loop {
+            tokio::select! {
+                _ = &mut sleep => break,
+                l = lines.recv() => if l.is_none() { return },
+            }
+        }
+    }
+}
+
+enum End {
+    AppGone,
+    Closed,
+}
+
+async fn session(
+    stream: UnixStream,
+    view: bool,
+    events: &mpsc::Sender<ClientEvent>,
+    lines: &mut tmpsc::UnboundedReceiver<String>,
+) -> std::io::Result<End> {
+    let (r, mut w) = stream.into_split();
+    if view {
+        let mut l = Command::View.to_line(0);
+        l.push('\n');
+        w.write_all(l.as_bytes()).await?;
+    }
+    if events.send(ClientEvent::Connected).is_err() {
+        return Ok(End::AppGone);
+    }
+    let mut input = BufReader::with_capacity(1 << 16, r).lines();
+    loop {
+        tokio::select! {
+            // `next_line` is cancel-safe: a command does not lose a partial line.
+            l = input.next_line() => {
+                let Some(l) = l? else { return Ok(End::Closed) };
+                let ev = match ServerMessage::parse(&l) {
+                    Ok(m) => ClientEvent::Message(m),
+                    Err(e) => ClientEvent::Malformed(e.to_string()),
+                };
+                if events.send(ev).is_err() {
+                    return Ok(End::AppGone);
+                }
+            }
+            c = lines.recv() => {
+                let Some(mut c) = c else { return Ok(End::AppGone) };
+                c.push('\n');
+                w.write_all(c.as_bytes()).await?;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::net::UnixListener;
+
+    #[test]
+    fn talks_to_a_driver_and_reconnects_when_it_comes_back() {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let dir = std::env::temp_dir().join(format!("sea-tui-client-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("d.sock");
+        let _ = std::fs::remove_file(&path);
+        let (tx, rx) = mpsc::channel();
+        let client = Client::spawn(rt.handle(), path.clone(), true, tx);
+        let next = || rx.recv_timeout(Duration::from_secs(5)).unwrap();
+        // No driver yet: connecting.
+        assert!(matches!(next(), ClientEvent::Connecting { attempt: 1 }));
+
+        // A fake driver: says hello, answers the first line it reads, then hangs up.
+        let serve = |listener: UnixListener| async move {
+            let (s, _) = listener.accept().await.unwrap();
+            let (r, mut w) = s.into_split();
+            w.write_all(b"{\"type\":\"hello\",\"version\":1,\"rate_hz\":1000.0}\nnot json\n")
+                .await
+                .unwrap();
+            let mut r = BufReader::new(r).lines();
+            let first = r.next_line().await.unwrap().unwrap();
+            let second = r.next_line().await.unwrap().unwrap();
+            (first, second)
+        };
+        let listener = rt.block_on(async { UnixListener::bind(&path) }).unwrap();
+        let server = rt.spawn(serve(listener));
+        loop {
+            match next() {
+                ClientEvent::Connecting { .. } => continue,
+                ev => {
+                    assert_eq!(ev, ClientEvent::Connected);
+                    break;
+                }
+            }
+        }
+        let ClientEvent::Message(ServerMessage::Hello(h)) = next() else {
+            panic!("no hello")
+        };
+        assert_eq!(h.rate_hz, 1000.0);
+        assert!(matches!(next(), ClientEvent::Malformed(_)));
+        client.send(Command::Stop.to_line(5));
+        let (first, second) = rt.block_on(server).unwrap();
+        assert_eq!(first, r#"{"cmd":"view","id":0}"#, "view goes first");
+        assert_eq!(second, r#"{"cmd":"stop","id":5}"#);
+        let ClientEvent::Disconnected { reason, .. } = next() else {
+            panic!("not disconnected")
+        };
+        assert!(reason.contains("closed"), "{reason}");
+
+        // The driver comes back: the client reconnects by itself.
+        std::fs::remove_file(&path).unwrap();
+        let listener = rt.block_on(async { UnixListener::bind(&path) }).unwrap();
+        let _server = rt.spawn(serve(listener));
+        loop {
+            match next() {
+                ClientEvent::Disconnected { .. } => continue,
+                ev => {
+                    assert_eq!(ev, ClientEvent::Connected);
+                    break;
+                }
+            }
+        }
+        drop(client);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,313 @@
+//! The embedded demo: `vcan-sim` and `sea-driver` in this process on the in-memory bus,
+//! the driver serving its socket as on the rig, so the dashboard connects through the
+//! same code path. The driver runs paced at its rate in lockstep (waiting for each
+//! cycle's TPDOs without a wall-clock deadline), so host stalls do not fault the demo.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+
+use sea_driver::bus::MemoryBus;
+use sea_driver::control_loop::LoopOptions;
+use sea_driver::controller_check::{self, CheckedController, ControllerRefused};
+use sea_driver::rig::Rig;
+use sea_driver::service::{self, RunReport, ServiceConfig, ServiceError};
+use tokio::sync::watch;
+use vcan_sim::{Motion, SimConfig, SimError, Simulator};
+
+/// The shipped controllers the demo loads without `--controller`: the paper's 0.6 Ks
+/// H-infinity controller first, the tuned order-3 controllers at the paper's four
+/// stiffnesses, and the paper's PID.
+pub const SHIPPED: [(&str, &str); 6] = [
+    (
+        "paper-hinf-0.6.toml",
+        include_str!("../../controllers/paper-hinf-0.6.toml"),
+    ),
+    (
+        "tuned-order3-0.toml",
+        include_str!("../../controllers/tuned-order3-0.toml"),
+    ),
+    (
+        "tuned-order3-0.3.toml",
+        include_str!("../../controllers/tuned-order3-0.3.toml"),
+    ),
+    (
+        "tuned-order3-0.6.toml",
+        include_str!("../../controllers/tuned-order3-0.6.toml"),
+    ),
+    (
+        "tuned-order3-0.9.toml",
+        include_str!("../../controllers/tuned-order3-0.9.toml"),
+    ),
+    (
+        "paper-pid.toml",
+        include_str!("../../controllers/paper-pid.toml"),
+    ),
+];
+
+/// The demo's default motion: the paper's 0-6 Hz chirp of 1 rad over 10 s, repeated.
+pub const DEFAULT_MOTION: &str = "chirp-repeat:0:6:1.0:10";
+
+/// Why the demo could not start or ended badly.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// A controller was refused (unstable, or not passive enough at the rate).
+    #[error(transparent)]
+    Controller(#[from] ControllerRefused),
+    /// The shipped controllers could not be written out.
+    #[error("cannot write the shipped controllers to {path}")]
+    Write {
+        /// Where.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The simulator could not start or failed.
+    #[error("the simulator failed")]
+    Sim(#[from] SimError),
+    /// The driver failed.
+    #[error("the driver failed")]
+    Driver(#[from] ServiceError),
+    /// A thread could not be started or panicked.
+    #[error("the demo's {0} thread failed")]
+    Thread(&'static str),
+}
+
+/// How to run the demo.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// Controller files; empty: the shipped ones ([`SHIPPED`]).
+    pub controllers: Vec<PathBuf>,
+    /// The hand's motion.
+    pub motion: Motion,
+    /// The socket the driver serves.
+    pub socket: PathBuf,
+    /// Where `r` records (default: the driver's `sea-recording-TIME.csv`).
+    pub record: Option<PathBuf>,
+    /// Run controllers whose passivity deficit exceeds the rig's margin.
+    pub allow_nonpassive: bool,
+}
+
+/// A running demo; [`Demo::stop`] ends it (dropping it stops it without waiting).
+#[derive(Debug)]
+pub struct Demo {
+    shutdown: watch::Sender<bool>,
+    driver: Option<JoinHandle<Result<RunReport, ServiceError>>>,
+    sim_stop: Arc<AtomicBool>,
+    sim: Option<JoinHandle<Result<vcan_sim::SimSummary, SimError>>>,
+    socket: PathBuf,
+    scratch: Option<PathBuf>,
+}
+
+/// Loads the controllers: the given files, or the shipped ones written to `scratch`.
+fn load(
+    opts: &DemoOptions,
+    rig: &Rig,
+    scratch: &Path,
+) -> Result<Vec<CheckedController>, DemoError> {
+    if !opts.controllers.is_empty() {
+        return opts
+            .controllers
+            .iter()
+            .map(|p| {
+                Ok(controller_check::load_checked(
+                    p,
+                    rig,
+                    opts.allow_nonpassive,
+                )?)
+            })
+            .collect();
+    }
+    std::fs::create_dir_all(scratch).map_err(|source| DemoError::Write {
+        path: scratch.to_path_buf(),
+        source,
+    })?;
+    SHIPPED
+        .iter()
+        .map(|(name, text)| {
+            let p = scratch.join(name);
+            std::fs::write(&p, text).map_err(|source| DemoError::Write {
+                path: p.clone(),
+                source,
+            })?;
+            Ok(controller_check::load_checked(
+                &p,
+                rig,
+                opts.allow_nonpassive,
+            )?)
+        })
+        .collect()
+}
+
+impl Demo {
+    /// Starts the simulator and the driver (the drive stays disabled: the operator
+    /// enables it).
+    pub fn start(opts: DemoOptions) -> Result<Self, DemoError> {
+        let rig = Rig::default();
+        let scratch = std::env::temp_dir().join(format!("sea-tui-demo-{}", std::process::id()));
+        let controllers = load(&opts, &rig, &scratch)?;
+        let cfg = ServiceConfig {
+            rig: rig.clone(),
+            controllers,
+            record: opts.record.clone(),
+            socket: Some(opts.socket.clone()),
+            duration_s: None,
+            enable_at_start: false,
+            loop_opts: LoopOptions {
+                lockstep: true,
+                unpaced: false,
+                ..LoopOptions::default()
+            },
+            realtime: Default::default(),
+            bring_up: Default::default(),
+            log: false,
+        };
+        let sim_cfg = SimConfig {
+            rig,
+            motion: opts.motion.clone(),
+            ..SimConfig::default()
+        };
+        let (driver_bus, sim_bus) = MemoryBus::pair();
+        let sim = Simulator::new(Box::new(sim_bus), sim_cfg)?;
+        let sim_stop = Arc::new(AtomicBool::new(false));
+        let stop = sim_stop.clone();
+        let sim = std::thread::Builder::new()
+            .name("demo-vcan-sim".into())
+            .spawn(move || sim.run(stop))
+            .map_err(|_| DemoError::Thread("simulator"))?;
+        let (shutdown, rx) = watch::channel(false);
+        let driver = std::thread::Builder::new()
+            .name("demo-sea-driver".into())
+            .spawn(move || {
+                let rt = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .map_err(|source| ServiceError::Io {
+                        what: "cannot start the demo driver's runtime",
+                        path: PathBuf::new(),
+                        source,
+                    })?;
+                rt.block_on(service::run(driver_bus, cfg, rx))
+            })
+            .map_err(|_| DemoError::Thread("driver"))?;
+        Ok(Self {
+            shutdown,
+            driver: Some(driver),
+            sim_stop,
+            sim: Some(sim),
+            socket: opts.socket,
+            scratch: opts.controllers.is_empty().then_some(scratch),
+        })
+    }
+
+    /// The socket the demo driver serves.
+    pub fn socket(&self) -> &Path {
+        &self.socket
+    }
+
+    /// The demo driver ended on its own (it failed to start, or faulted out).
+    pub fn finished(&self) -> bool {
+        self.driver.as_ref().is_none_or(JoinHandle::is_finished)
+    }
+
+    /// Shuts the driver down (ramp, quick stop, disable, as at the end of any run),
+    /// then the simulator; returns the driver's report.
+    pub fn stop(mut self) -> Result<RunReport, DemoError> {
+        let _ = self.shutdown.send(true);
+        let report = self
+            .driver
+            .take()
+            .map(|h| h.join().map_err(|_| DemoError::Thread("driver")))
+            .transpose()?;
+        self.sim_stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.sim.take() {
+            h.join().map_err(|_| DemoError::Thread("simulator"))??;
+        }
+        match report {
+            Some(r) => Ok(r?),
+            None => Err(DemoError::Thread("driver")),
+        }
+    }
+}
+
+impl Drop for Demo {
+    fn drop(&mut self) {
+        let _ = self.shutdown.send(true);
+        self.sim_stop.store(true, Ordering::Relaxed);
+        if let Some(d) = &self.scratch {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::{Command, ServerMessage};
+    use std::io::{BufRead, BufReader, Write};
+    use std::os::unix::net::UnixStream;
+    use std::time::{Duration, Instant};
+
+    /// The demo serves the shipped controllers on its socket, enables on command and
+    /// streams samples; stopping it ends the run cleanly.
+    #[test]
+    fn the_demo_serves_the_dashboard_protocol() {
+        let socket =
+            std::env::temp_dir().join(format!("sea-tui-demo-test-{}.sock", std::process::id()));
+        let demo = Demo::start(DemoOptions {
+            controllers: Vec::new(),
+            motion: DEFAULT_MOTION.parse().unwrap(),
+            socket: socket.clone(),
+            record: None,
+            allow_nonpassive: false,
+        })
+        .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let stream = loop {
+            match UnixStream::connect(demo.socket()) {
+                Ok(s) => break s,
+                Err(e) if Instant::now() < deadline => {
+                    let _ = e;
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                Err(e) => panic!("the demo socket never came up: {e}"),
+            }
+        };
+        stream
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        let mut w = stream.try_clone().unwrap();
+        let mut r = BufReader::new(stream);
+        let mut line = String::new();
+        r.read_line(&mut line).unwrap();
+        let ServerMessage::Hello(h) = ServerMessage::parse(&line).unwrap() else {
+            panic!("no hello: {line}")
+        };
+        assert_eq!(h.controllers.len(), SHIPPED.len());
+        assert!(h.lockstep);
+        assert!(h.controllers.iter().all(|c| c.design_bounds.is_some()));
+        writeln!(w, "{}", Command::Enable.to_line(1)).unwrap();
+        let (mut ok, mut running) = (false, false);
+        while !(ok && running) {
+            line.clear();
+            r.read_line(&mut line).unwrap();
+            match ServerMessage::parse(&line).unwrap() {
+                ServerMessage::Reply(rep) if rep.id == Some(1) => {
+                    assert!(rep.ok, "{rep:?}");
+                    ok = true;
+                }
+                ServerMessage::Samples { samples } => {
+                    running |= samples
+                        .iter()
+                        .any(|s| s.state == crate::wire::LoopState::Running);
+                }
+                _ => {}
+            }
+            assert!(Instant::now() < deadline, "never ran");
+        }
+        let report = demo.stop().unwrap();
+        assert!(report.faults.is_empty(), "{:?}", report.faults);
+        assert!(report.table2.samples > 0);
+    }
+}

@@ -1,0 +1,241 @@
+//! End to end: the real `sea-tui --demo` in a tmux session. Two captures a second apart
+//! show the labels and changing values; Enter enables; `e` puts the drive in quick stop
+//! within 100 ms of the dashboard's own (the driver's loop) time; `q` gives the shell
+//! back. `.ci/run` installs tmux: without it this test fails, by design.
+
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_sea-tui");
+const PROMPT: &str = "tmux-test$";
+
+struct Tmux {
+    server: String,
+}
+
+impl Tmux {
+    fn run(&self, args: &[&str]) -> Output {
+        Command::new("tmux")
+            .arg("-L")
+            .arg(&self.server)
+            .args(args)
+            .output()
+            .expect("tmux is not installed: .ci/run must install it (apt-get install tmux)")
+    }
+
+    fn capture(&self) -> String {
+        let o = self.run(&["capture-pane", "-p", "-t", "t"]);
+        assert!(
+            o.status.success(),
+            "capture-pane: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    }
+
+    fn keys(&self, keys: &[&str]) {
+        let mut args = vec!["send-keys", "-t", "t"];
+        args.extend_from_slice(keys);
+        let o = self.run(&args);
+        assert!(
+            o.status.success(),
+            "send-keys: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+
+    /// Polls the pane every 5 ms until `pred` holds; the pane and the wall time taken.
+    fn wait_for(
+        &self,
+        what: &str,
+        timeout: Duration,
+        pred: impl Fn(&str) -> bool,
+    ) -> (String, Duration) {
+        let t0 = Instant::now();
+        loop {
+            let p = self.capture();
+            if pred(&p) {
+                return (p, t0.elapsed());
+            }
+            assert!(
+                t0.elapsed() < timeout,
+                "timed out waiting for {what}; the pane:\n{p}"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = self.run(&["kill-server"]);
+    }
+}
+
+/// The number after `prefix` in the pane (`t=12.345s` -> 12.345).
+fn number_after(pane: &str, prefix: &str) -> Option<f64> {
+    let i = pane.find(prefix)? + prefix.len();
+    let s: String = pane[i..]
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || matches!(c, '.' | '-' | '+' | 'e'))
+        .collect();
+    s.trim_end_matches('e').parse().ok()
+}
+
+/// The chart titles' current values, e.g. the text after ` tau_h ` up to the next space.
+fn chart_values(pane: &str) -> Vec<String> {
+    [" tau_h ", " e ", " omega_d ", " phi_h "]
+        .iter()
+        .map(|k| {
+            pane.find(k)
+                .map(|i| {
+                    pane[i + k.len()..]
+                        .split_whitespace()
+                        .next()
+                        .unwrap_or("")
+                        .to_string()
+                })
+                .unwrap_or_default()
+        })
+        .collect()
+}
+
+#[test]
+fn demo_in_tmux_shows_live_values_estops_within_100ms_and_quits() {
+    let v = Command::new("tmux").arg("-V").output();
+    assert!(
+        v.as_ref().is_ok_and(|o| o.status.success()),
+        "tmux is not installed: .ci/run must install it (apt-get install tmux): {v:?}"
+    );
+    let tmux = Tmux {
+        server: format!("sea-tui-test-{}", std::process::id()),
+    };
+    let shell = format!(
+        "env -i PATH=/usr/bin:/bin TERM=xterm-256color PS1='{PROMPT} ' bash --norc --noprofile"
+    );
+    let o = tmux.run(&[
+        "new-session",
+        "-d",
+        "-s",
+        "t",
+        "-x",
+        "140",
+        "-y",
+        "45",
+        &shell,
+    ]);
+    assert!(
+        o.status.success(),
+        "tmux new-session: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    tmux.wait_for("the shell prompt", Duration::from_secs(10), |p| {
+        p.contains(PROMPT)
+    });
+    tmux.keys(&[&format!("{BIN} --demo"), "Enter"]);
+
+    // Connected, streaming: the drive waits for the operator.
+    let (first, _) = tmux.wait_for("the live dashboard", Duration::from_secs(60), |p| {
+        p.contains("● live") && p.contains("switch on disabled") && p.contains("IDLE")
+    });
+    for label in [
+        "sea-tui",
+        "tau_h",
+        "tau_d",
+        "[Nm]",
+        " e ",
+        "omega_d",
+        "[rad/s]",
+        "sat ±44",
+        "phi_h",
+        "[rad]",
+        "CiA 402",
+        "n1 drive",
+        "n2 encoder",
+        "Operational",
+        "Controller 1/6",
+        "paper H-infinity",
+        "passive@1000Hz yes",
+        "Loop",
+        "bus 47.5%",
+        "Table 2",
+        "Recording",
+        "Faults (0)",
+        "E-STOP",
+    ] {
+        assert!(first.contains(label), "missing `{label}`:\n{first}");
+    }
+    let t_a = number_after(&first, "t=").expect("loop time shown");
+    std::thread::sleep(Duration::from_secs(1));
+    let second = tmux.capture();
+    let t_b = number_after(&second, "t=").expect("loop time shown");
+    assert!(
+        t_b > t_a + 0.3,
+        "the loop time shown did not advance: {t_a} -> {t_b}"
+    );
+
+    // Enable: the chirp runs, the values change.
+    tmux.keys(&["Enter"]);
+    let (running, _) = tmux.wait_for("running", Duration::from_secs(20), |p| {
+        p.contains("RUNNING") && p.contains("operation enabled")
+    });
+    std::thread::sleep(Duration::from_millis(1000));
+    let later = tmux.capture();
+    let (va, vb) = (chart_values(&running), chart_values(&later));
+    assert!(
+        va.iter().all(|v| !v.is_empty() && v != "–"),
+        "values shown: {va:?}\n{running}"
+    );
+    assert_ne!(
+        va, vb,
+        "the chart values did not change in 1 s:\n{running}\n{later}"
+    );
+    let peak = number_after(&later, "max|e| ").expect("max |e| shown");
+    assert!(peak > 0.0, "Table 2 running: {later}");
+
+    // Emergency stop.
+    tmux.keys(&["e"]);
+    let (stopped, wall) = tmux.wait_for("quick stop", Duration::from_secs(10), |p| {
+        p.contains("quick stop active") && p.contains("QUICK STOP")
+    });
+    eprintln!("e-stop shown on the pane {wall:?} (wall clock) after the key");
+    assert!(stopped.contains("E-STOP sent at t="), "{stopped}");
+    let (stopped, _) = tmux.wait_for("the e-stop timing", Duration::from_secs(5), |p| {
+        p.contains("ms of loop time after the key")
+    });
+    let sent = number_after(&stopped, "E-STOP sent at t=").expect("e-stop send time shown");
+    let seen = number_after(&stopped, "drive in quick stop at t=").expect("quick stop time shown");
+    let ms = (seen - sent) * 1e3;
+    eprintln!("quick stop {ms:.1} ms of loop time after the key (sent t={sent}, seen t={seen})");
+    assert!(
+        (0.0..=100.0).contains(&ms),
+        "quick stop after {ms} ms of loop time:\n{stopped}"
+    );
+
+    // Quit: the shell is back, the dashboard's screen gone.
+    tmux.keys(&["q"]);
+    let (back, _) = tmux.wait_for("the shell back", Duration::from_secs(20), |p| {
+        !p.contains("tau_h") && p.lines().filter(|l| l.contains(PROMPT)).count() >= 2
+    });
+    let o = tmux.run(&[
+        "display-message",
+        "-p",
+        "-t",
+        "t",
+        "#{pane_current_command}",
+    ]);
+    let cmd = String::from_utf8_lossy(&o.stdout).trim().to_string();
+    assert_eq!(cmd, "bash", "the dashboard is still running:\n{back}");
+    assert!(!back.contains("panicked"), "{back}");
+}
+
+#[test]
+fn parses_pane_numbers() {
+    assert_eq!(number_after("x t=12.345s y", "t="), Some(12.345));
+    assert_eq!(number_after("max|e| 0.00770 Nm", "max|e| "), Some(0.0077));
+    assert_eq!(number_after("nothing", "t="), None);
+    assert_eq!(
+        chart_values(" tau_h +0.0123 tau_d -0.1 [Nm]\n e +1.2e-4 [Nm]\n omega_d +3.0\n phi_h +0.5"),
+        ["+0.0123", "+1.2e-4", "+3.0", "+0.5"]
+    );
+}
