@@ -21,7 +21,8 @@ the next SYNC goes out as soon as the RPDO is sent (like `--lockstep --unpaced`)
   sine of 0.5 rad).
 - `socketcan`: a real bus (vcan0) with the `vcan-sim` binary running on it; start-up as
   the driver does it (NMT reset communication, the two boot-ups, SDO writes of 0x1017 =
-  100 ms on both nodes and 0x6060 = 9, NMT start), then the controlword sequence 0x06,
+  100 ms on both nodes, 0x6060 = 9 and, where the simulator has it, the RPDO timeout
+  0x2000 = 5000 ms as the driver writes it in lockstep; NMT start), then the controlword sequence 0x06,
   0x07, 0x0F over SYNC cycles until Operation enabled; at the end quick stop and disable
   voltage.
 
@@ -118,13 +119,15 @@ def wait_for(bus, pred, timeout, what):
             return m
 
 
-def sdo_write(bus, node, index, sub, value, size, timeout):
+def sdo_write(bus, node, index, sub, value, size, timeout, optional=False):
     cmd = {1: 0x2F, 2: 0x2B, 4: 0x23}[size]
     data = struct.pack("<BHB", cmd, index, sub) + value.to_bytes(size, "little") + bytes(4 - size)
     bus.send(can.Message(arbitration_id=0x600 + node, data=data, is_extended_id=False))
     r = wait_for(bus, lambda m: m.arbitration_id == 0x580 + node, timeout, f"SDO answer of node {node}")
     if r.data[0] != 0x60:
         code = struct.unpack_from("<I", r.data, 4)[0]
+        if optional:
+            return False
         sys.exit(f"loop_peer_python: SDO write {index:#06x}:{sub} on node {node} aborted: {code:#010x}")
 
 
@@ -138,6 +141,9 @@ def start_up(bus, drive, encoder, timeout):
     for node in (drive, encoder):
         sdo_write(bus, node, 0x1017, 0, 100, 2, timeout)
     sdo_write(bus, drive, 0x6060, 0, 9, 1, timeout)
+    # The drive's RPDO timeout (0x2000:00, a watchdog of newer vcan-sim builds), set as
+    # sea-driver sets it in lockstep (5000 ms); an older simulator without it aborts.
+    sdo_write(bus, drive, 0x2000, 0, 5000, 2, timeout, optional=True)
     bus.send(can.Message(arbitration_id=0x000, data=[0x01, 0], is_extended_id=False))
 
 
