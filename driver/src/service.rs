@@ -368,8 +368,23 @@ pub async fn run<B: Bus + 'static>(
             match bring_up(&mut bus, &rig_t, &bu, &mut say, &mut other) {
                 Ok(op) => {
                     let _ = up_tx.send(Ok(op));
-                    let mut lp = ControlLoop::new(bus, rig_t, opts, laws, channels);
+                    let mut lp = ControlLoop::new(bus, rig_t.clone(), opts, laws, channels);
                     lp.run();
+                    // The drive stays disabled; stop it watching a master that leaves.
+                    let mut bus = lp.into_bus();
+                    if rig_t.drive_heartbeat_consumer_ms > 0 {
+                        let off = crate::canopen::sdo::Value::u32(0);
+                        let addr = crate::canopen::od::CONSUMER_HEARTBEAT_1;
+                        if let Err(e) =
+                            bu.sdo
+                                .write(&mut bus, rig_t.drive_id, addr, off, &mut |_| {})
+                            && log
+                        {
+                            eprintln!(
+                                "sea-driver: could not clear the drive's consumer heartbeat: {e}"
+                            );
+                        }
+                    }
                 }
                 Err(e) => {
                     let _ = up_tx.send(Err(e));

@@ -5,5 +5,6 @@
 //! rig) and checks it.
 #![deny(missing_docs)]
 
+pub mod harness;
 pub mod runner;
 pub mod scenario;

@@ -3,74 +3,14 @@
 //! EMCY, the CiA 402 fault reset, stop, controller switching, shutdown.
 
 use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
 
-use rtrb::{Consumer, Producer};
-use sea_driver::bringup::{BringUpOptions, bring_up};
-use sea_driver::bus::MemoryBus;
+use sea_acceptance::harness::Session;
 use sea_driver::canopen::cia402::State as DriveState;
-use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use sea_driver::control_loop::{LoopLaw, LoopOptions};
 use sea_driver::controller_check::load_checked;
 use sea_driver::rig::Rig;
 use sea_driver::telemetry::{Event, FaultCause, LoopCommand, LoopState, Sample};
-use vcan_sim::{Injection, SimConfig, Simulator};
-
-struct Operator {
-    samples: Consumer<Sample>,
-    events: Consumer<Event>,
-    commands: Producer<LoopCommand>,
-    seen: Vec<Event>,
-    last: Option<Sample>,
-}
-
-impl Operator {
-    fn drain(&mut self) {
-        while let Ok(s) = self.samples.pop() {
-            self.last = Some(s);
-        }
-        while let Ok(e) = self.events.pop() {
-            self.seen.push(e);
-        }
-    }
-
-    /// Sends `cmd` and returns the loop's verdict on it.
-    fn command(&mut self, cmd: LoopCommand) -> Option<&'static str> {
-        let before = self.seen.len();
-        self.commands.push(cmd).unwrap();
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            self.drain();
-            if let Some(r) = self.seen[before..].iter().find_map(|e| match e {
-                Event::Command {
-                    command, refused, ..
-                } if *command == cmd => Some(*refused),
-                _ => None,
-            }) {
-                return r;
-            }
-            assert!(Instant::now() < deadline, "no answer to {cmd:?}");
-            std::thread::sleep(Duration::from_millis(1));
-        }
-    }
-
-    fn wait_for(&mut self, what: &str, pred: impl Fn(&Sample) -> bool) -> Sample {
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            self.drain();
-            if let Some(s) = self.last.filter(|s| pred(s)) {
-                return s;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "timed out waiting for {what}: {:?}",
-                self.last
-            );
-            std::thread::sleep(Duration::from_millis(1));
-        }
-    }
-}
+use vcan_sim::{Injection, SimConfig};
 
 fn drive_state(s: &Sample) -> Option<DriveState> {
     DriveState::from_statusword(s.statusword)
@@ -94,48 +34,12 @@ fn an_operator_session_with_faults_and_resets() {
             }
         })
         .collect();
-    let (mut driver_bus, sim_bus) = MemoryBus::pair();
-    let sim = Simulator::new(Box::new(sim_bus), SimConfig::default()).unwrap();
-    let inject = sim.handle();
-    let stop = Arc::new(AtomicBool::new(false));
-    let stop_sim = stop.clone();
-    let sim = std::thread::spawn(move || sim.run(stop_sim));
-    let (samples_tx, samples) = rtrb::RingBuffer::new(1 << 16);
-    let (events_tx, events) = rtrb::RingBuffer::new(4096);
-    let (commands, commands_rx) = rtrb::RingBuffer::new(16);
-    let ch = LoopChannels {
-        samples: samples_tx,
-        events: events_tx,
-        commands: commands_rx,
-        counters: Arc::new(LoopCounters::default()),
-    };
     // Lockstep paced at the rate: slow enough for this thread to follow the states.
     let opts = LoopOptions {
         lockstep: true,
         ..LoopOptions::default()
     };
-    let control = std::thread::spawn(move || {
-        bring_up(
-            &mut driver_bus,
-            &rig,
-            &BringUpOptions {
-                lockstep: true,
-                ..BringUpOptions::default()
-            },
-            &mut |_| {},
-            &mut |_| {},
-        )
-        .unwrap();
-        let mut lp = ControlLoop::new(driver_bus, rig, opts, laws, ch);
-        lp.run();
-    });
-    let mut op = Operator {
-        samples,
-        events,
-        commands,
-        seen: Vec::new(),
-        last: None,
-    };
+    let mut op = Session::start(rig, SimConfig::default(), opts, laws, |b| b);
 
     assert_eq!(op.command(LoopCommand::Enable), None);
     op.wait_for("running", |s| s.state == LoopState::Running);
@@ -159,7 +63,7 @@ fn an_operator_session_with_faults_and_resets() {
     op.wait_for("running again", |s| s.state == LoopState::Running);
 
     // The drive faults by itself: the loop stops on its EMCY and stays stopped.
-    assert!(inject.inject(Injection::DriveFault { code: 0x2310 }));
+    assert!(op.sim.inject(Injection::DriveFault { code: 0x2310 }));
     let s = op.wait_for("drive fault", |s| drive_state(s) == Some(DriveState::Fault));
     assert_eq!((s.state, s.omega_d), (LoopState::Fault, 0.0));
     assert!(op.seen.iter().any(|e| matches!(
@@ -197,14 +101,10 @@ fn an_operator_session_with_faults_and_resets() {
     assert!((s.tau_d + 0.3 * 0.0484 * s.phi_h).abs() < 1e-12);
 
     // Shutdown: ramp, quick stop, disable voltage, end.
-    assert_eq!(op.command(LoopCommand::Shutdown), None);
-    control.join().unwrap();
-    op.drain();
-    let end = op.seen.iter().find_map(|e| match e {
+    let (events, _) = op.finish();
+    let end = events.iter().find_map(|e| match e {
         Event::Ended { drive, .. } => Some(*drive),
         _ => None,
     });
     assert_eq!(end, Some(Some(DriveState::SwitchOnDisabled)));
-    stop.store(true, Ordering::Relaxed);
-    sim.join().unwrap().unwrap();
 }

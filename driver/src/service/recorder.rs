@@ -20,7 +20,7 @@ pub const HEADER: &str = "cycle,t_s,phi_h_rad,phi_m_rad,tau_h_nm,tau_d_nm,e_nm,o
 const QUEUE_BATCHES: usize = 4096;
 
 /// One CSV line of a sample.
-pub fn csv_line(s: &Sample, out: &mut impl Write) -> std::io::Result<()> {
+pub fn csv_line(s: &Sample, out: &mut impl std::fmt::Write) -> std::fmt::Result {
     let state = serde_json::to_value(s.state)
         .ok()
         .and_then(|v| v.as_str().map(str::to_owned))
@@ -120,14 +120,21 @@ fn write_loop(
 ) -> std::io::Result<()> {
     let mut last_flush = Instant::now();
     let mut last_sync = Instant::now();
+    // Each line goes to the file in one write, so a flush (or a kill after one) never
+    // leaves half a line.
+    let mut line = String::with_capacity(256);
     loop {
         match rx.recv_timeout(Duration::from_millis(100)) {
             Ok(batch) => {
                 for s in &batch {
-                    match csv_line(s, &mut file) {
-                        Ok(()) => c.written.fetch_add(1, Ordering::Relaxed),
-                        Err(_) => c.lost.fetch_add(1, Ordering::Relaxed),
-                    };
+                    line.clear();
+                    let ok =
+                        csv_line(s, &mut line).is_ok() && file.write_all(line.as_bytes()).is_ok();
+                    if ok {
+                        c.written.fetch_add(1, Ordering::Relaxed);
+                    } else {
+                        c.lost.fetch_add(1, Ordering::Relaxed);
+                    }
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}

@@ -1,0 +1,188 @@
+//! A control loop and a simulator wired together on the in-memory bus, driven command by
+//! command from a test: what an operator does at the rig, with the simulator's fault
+//! injection at hand. The loop runs on its own thread exactly as in the driver.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use rtrb::{Consumer, Producer, RingBuffer};
+use sea_driver::bringup::{BringUpOptions, bring_up};
+use sea_driver::bus::{Bus, MemoryBus, MemoryEndpoint};
+use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use sea_driver::rig::Rig;
+use sea_driver::telemetry::{Event, LoopCommand, Sample};
+use vcan_sim::{SimConfig, SimHandle, SimSummary, Simulator};
+
+/// How long a wait may take before the test fails.
+const PATIENCE: Duration = Duration::from_secs(20);
+
+/// A running loop + simulator pair.
+#[derive(Debug)]
+pub struct Session {
+    samples: Consumer<Sample>,
+    events: Consumer<Event>,
+    commands: Producer<LoopCommand>,
+    /// Every event so far.
+    pub seen: Vec<Event>,
+    /// The latest sample.
+    pub last: Option<Sample>,
+    /// The simulator's fault injection.
+    pub sim: SimHandle,
+    stop: Arc<AtomicBool>,
+    sim_thread: Option<JoinHandle<Result<SimSummary, vcan_sim::SimError>>>,
+    control: Option<JoinHandle<()>>,
+}
+
+impl Session {
+    /// Starts the simulator and brings the bus up, then runs the loop with `laws`. The
+    /// loop's bus can be wrapped (`wrap`), to inject what the simulator cannot send.
+    pub fn start<B, F>(
+        rig: Rig,
+        sim: SimConfig,
+        opts: LoopOptions,
+        laws: Vec<LoopLaw>,
+        wrap: F,
+    ) -> Self
+    where
+        B: Bus + 'static,
+        F: FnOnce(MemoryEndpoint) -> B + Send + 'static,
+    {
+        let (driver_bus, sim_bus) = MemoryBus::pair();
+        let sim = Simulator::new(
+            Box::new(sim_bus),
+            SimConfig {
+                rig: rig.clone(),
+                ..sim
+            },
+        )
+        .expect("valid simulator options");
+        let handle = sim.handle();
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop_sim = stop.clone();
+        let sim_thread = std::thread::spawn(move || sim.run(stop_sim));
+        let (samples_tx, samples) = RingBuffer::new(1 << 16);
+        let (events_tx, events) = RingBuffer::new(4096);
+        let (commands, commands_rx) = RingBuffer::new(64);
+        let ch = LoopChannels {
+            samples: samples_tx,
+            events: events_tx,
+            commands: commands_rx,
+            counters: Arc::new(LoopCounters::default()),
+        };
+        let control = std::thread::spawn(move || {
+            let mut bus = driver_bus;
+            let bu = BringUpOptions {
+                lockstep: opts.lockstep,
+                ..BringUpOptions::default()
+            };
+            bring_up(&mut bus, &rig, &bu, &mut |_| {}, &mut |_| {}).expect("bring-up");
+            let mut lp = ControlLoop::new(wrap(bus), rig, opts, laws, ch);
+            lp.run();
+        });
+        Self {
+            samples,
+            events,
+            commands,
+            seen: Vec::new(),
+            last: None,
+            sim: handle,
+            stop,
+            sim_thread: Some(sim_thread),
+            control: Some(control),
+        }
+    }
+
+    fn drain(&mut self) {
+        while let Ok(s) = self.samples.pop() {
+            self.last = Some(s);
+        }
+        while let Ok(e) = self.events.pop() {
+            self.seen.push(e);
+        }
+    }
+
+    /// Sends `cmd`; returns the loop's verdict (`None`: accepted, else why refused).
+    pub fn command(&mut self, cmd: LoopCommand) -> Option<&'static str> {
+        let before = self.seen.len();
+        self.commands.push(cmd).expect("command ring has room");
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            self.drain();
+            if let Some(r) = self.seen[before..].iter().find_map(|e| match e {
+                Event::Command {
+                    command, refused, ..
+                } if *command == cmd => Some(*refused),
+                _ => None,
+            }) {
+                return r;
+            }
+            assert!(Instant::now() < deadline, "no answer to {cmd:?}");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Waits for a sample meeting `pred` and returns it.
+    pub fn wait_for(&mut self, what: &str, pred: impl Fn(&Sample) -> bool) -> Sample {
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            self.drain();
+            if let Some(s) = self.last.filter(|s| pred(s)) {
+                return s;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "timed out waiting for {what}: {:?}\nlast events: {:?}",
+                self.last,
+                &self.seen[self.seen.len().saturating_sub(8)..]
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Waits for an event meeting `pred` and returns it.
+    pub fn wait_event(&mut self, what: &str, pred: impl Fn(&Event) -> bool) -> Event {
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            self.drain();
+            if let Some(e) = self.seen.iter().find(|e| pred(e)) {
+                return *e;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "timed out waiting for {what}; last events: {:?}",
+                &self.seen[self.seen.len().saturating_sub(8)..]
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Shuts the loop down (ramp, quick stop, disable) and stops the simulator.
+    pub fn finish(mut self) -> (Vec<Event>, SimSummary) {
+        self.command(LoopCommand::Shutdown);
+        self.control
+            .take()
+            .expect("once")
+            .join()
+            .expect("loop thread");
+        self.drain();
+        self.stop.store(true, Ordering::Relaxed);
+        let summary = self
+            .sim_thread
+            .take()
+            .expect("once")
+            .join()
+            .expect("sim thread")
+            .expect("sim ran");
+        (std::mem::take(&mut self.seen), summary)
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        // A failed test still stops both threads.
+        let _ = self.commands.push(LoopCommand::Shutdown);
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
