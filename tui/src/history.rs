@@ -2,6 +2,7 @@
 //! column gets the minimum and the maximum of the samples that fall in it (in the order
 //! they happened), so a one-sample peak is never hidden, whatever the window.
 
+use std::cell::RefCell;
 use std::collections::VecDeque;
 
 use crate::wire::Sample;
@@ -22,11 +23,12 @@ pub enum Signal {
 }
 
 impl Signal {
-    fn index(self) -> usize {
+    /// Index of the signal in [`History::decimate`]'s output.
+    pub fn index(self) -> usize {
         self as usize
     }
 
-    fn of(s: &Sample) -> [f64; 5] {
+    fn of(s: &Sample) -> [f64; SIGNALS] {
         [s.tau_h, s.tau_d, s.e, s.omega_d, s.phi_h]
     }
 }
@@ -37,11 +39,59 @@ pub const MAX_WINDOW_S: f64 = 60.0;
 /// The windows `+` and `-` step through, s.
 pub const WINDOWS_S: [f64; 7] = [1.0, 2.0, 5.0, 10.0, 20.0, 30.0, 60.0];
 
+/// Number of signals.
+pub const SIGNALS: usize = 5;
+
+/// One screen column's extremes: per signal `(t, v)` of its minimum and maximum.
+#[derive(Debug, Clone, Copy)]
+struct Column {
+    index: i64,
+    lo: [(f64, f64); SIGNALS],
+    hi: [(f64, f64); SIGNALS],
+}
+
+impl Column {
+    fn new(index: i64) -> Self {
+        Self {
+            index,
+            lo: [(0.0, f64::INFINITY); SIGNALS],
+            hi: [(0.0, f64::NEG_INFINITY); SIGNALS],
+        }
+    }
+
+    fn add(&mut self, t: f64, v: &[f64; SIGNALS]) {
+        for (i, &x) in v.iter().enumerate() {
+            // NaN compares false: skipped.
+            if x < self.lo[i].1 {
+                self.lo[i] = (t, x);
+            }
+            if x > self.hi[i].1 {
+                self.hi[i] = (t, x);
+            }
+        }
+    }
+}
+
+/// The columns computed so far, kept from frame to frame: each frame adds only the
+/// samples that arrived since the last one (the window scrolls by whole columns).
+#[derive(Debug, Default)]
+struct Decimation {
+    width: f64,
+    generation: u64,
+    next_seq: u64,
+    columns: VecDeque<Column>,
+}
+
 /// Samples of the last [`MAX_WINDOW_S`] of loop time.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub struct History {
     t: VecDeque<f64>,
-    v: VecDeque<[f64; 5]>,
+    v: VecDeque<[f64; SIGNALS]>,
+    /// Sequence number of the oldest sample held.
+    first_seq: u64,
+    /// Changes when the history starts over.
+    generation: u64,
+    cache: RefCell<Decimation>,
 }
 
 impl History {
@@ -61,13 +111,16 @@ impl History {
         while self.t.front().is_some_and(|&t| t < keep_from) {
             self.t.pop_front();
             self.v.pop_front();
+            self.first_seq += 1;
         }
     }
 
     /// Forgets everything.
     pub fn clear(&mut self) {
+        self.first_seq += self.t.len() as u64;
         self.t.clear();
         self.v.clear();
+        self.generation += 1;
     }
 
     /// Samples held.
@@ -90,65 +143,80 @@ impl History {
         self.v.back().map(|v| v[sig.index()])
     }
 
-    /// `sig` over `[t0, t1]` decimated to `columns` columns of equal time: per column
-    /// its minimum and maximum, in time order (one point when they coincide). Columns
-    /// are aligned to multiples of their width in absolute loop time, so the picture
-    /// does not shimmer as the window scrolls. Non-finite values are skipped.
-    pub fn decimate(
-        &self,
-        sig: Signal,
-        t0: f64,
-        t1: f64,
-        columns: usize,
-        out: &mut Vec<(f64, f64)>,
-    ) {
-        out.clear();
-        if columns == 0 || t1 <= t0 {
+    /// Every signal over `[t0, t1]` decimated to `columns` columns of equal time, into
+    /// `out` (indexed by [`Signal`]): per column its minimum and maximum, in time order
+    /// (one point when they coincide). Columns are aligned to multiples of their width in
+    /// absolute loop time, so the picture does not shimmer as the window scrolls, and
+    /// they are kept between calls, so a frame costs the new samples and the columns,
+    /// not the window. Non-finite values are skipped.
+    pub fn decimate(&self, t0: f64, t1: f64, columns: usize, out: &mut [Vec<(f64, f64)>; SIGNALS]) {
+        for o in out.iter_mut() {
+            o.clear();
+        }
+        if columns == 0 || t1 <= t0 || !(t0.is_finite() && t1.is_finite()) {
             return;
         }
         let w = (t1 - t0) / columns as f64;
-        let i = sig.index();
-        let start = self.t.partition_point(|&t| t < t0);
-        let mut bucket: Option<i64> = None;
-        // (t, v) of the column's min and max.
-        let (mut lo, mut hi) = ((0.0, f64::INFINITY), (0.0, f64::NEG_INFINITY));
-        let flush = |out: &mut Vec<(f64, f64)>, lo: (f64, f64), hi: (f64, f64)| {
-            if lo.1 > hi.1 {
-                return; // empty
+        let col = |t: f64| (t / w).floor() as i64;
+        let first_col = col(t0);
+        let last_col = col(t1);
+        let mut c = self.cache.borrow_mut();
+        if c.width != w || c.generation != self.generation {
+            // New geometry or a new run: start from the window's first column.
+            let start = self.t.partition_point(|&t| col(t) < first_col);
+            *c = Decimation {
+                width: w,
+                generation: self.generation,
+                next_seq: self.first_seq + start as u64,
+                columns: VecDeque::new(),
+            };
+        }
+        let end = self.first_seq + self.t.len() as u64;
+        let from = c.next_seq.max(self.first_seq);
+        for seq in from..end {
+            let i = (seq - self.first_seq) as usize;
+            let t = self.t[i];
+            let b = col(t);
+            if c.columns.back().is_none_or(|k| k.index != b) {
+                c.columns.push_back(Column::new(b));
             }
-            if lo.0 == hi.0 {
-                out.push(lo);
-            } else if lo.0 < hi.0 {
-                out.push(lo);
-                out.push(hi);
-            } else {
-                out.push(hi);
-                out.push(lo);
-            }
-        };
-        for (t, v) in self.t.range(start..).zip(self.v.range(start..)) {
-            if *t > t1 {
-                break;
-            }
-            let x = v[i];
-            if !x.is_finite() {
-                continue;
-            }
-            let b = (t / w).floor() as i64;
-            if bucket != Some(b) {
-                flush(out, lo, hi);
-                bucket = Some(b);
-                lo = (*t, f64::INFINITY);
-                hi = (*t, f64::NEG_INFINITY);
-            }
-            if x < lo.1 {
-                lo = (*t, x);
-            }
-            if x > hi.1 {
-                hi = (*t, x);
+            if let Some(k) = c.columns.back_mut() {
+                k.add(t, &self.v[i]);
             }
         }
-        flush(out, lo, hi);
+        c.next_seq = end;
+        while c.columns.front().is_some_and(|k| k.index < first_col) {
+            c.columns.pop_front();
+        }
+        for k in c.columns.iter().take_while(|k| k.index <= last_col) {
+            for (i, o) in out.iter_mut().enumerate() {
+                let (lo, hi) = (k.lo[i], k.hi[i]);
+                if lo.1 > hi.1 {
+                    continue; // no finite value in this column
+                }
+                if lo.0 == hi.0 {
+                    o.push(lo);
+                } else if lo.0 < hi.0 {
+                    o.push(lo);
+                    o.push(hi);
+                } else {
+                    o.push(hi);
+                    o.push(lo);
+                }
+            }
+        }
+    }
+}
+
+impl Clone for History {
+    fn clone(&self) -> Self {
+        Self {
+            t: self.t.clone(),
+            v: self.v.clone(),
+            first_seq: self.first_seq,
+            generation: self.generation,
+            cache: RefCell::default(),
+        }
     }
 }
 
@@ -217,8 +285,9 @@ mod tests {
             };
             h.push(&sample(t, e));
         }
-        let mut out = Vec::new();
-        h.decimate(Signal::E, 0.0, 10.0, 60, &mut out);
+        let mut all = Default::default();
+        h.decimate(0.0, 10.0, 60, &mut all);
+        let out = &all[Signal::E.index()];
         assert!(out.len() <= 2 * 61, "{}", out.len());
         let max = out.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
         let min = out.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
@@ -247,11 +316,41 @@ mod tests {
         h.push(&sample(0.1, 1.0));
         h.push(&sample(0.2, f64::NAN));
         h.push(&sample(0.9, 2.0));
-        let mut out = Vec::new();
-        h.decimate(Signal::E, 0.0, 1.0, 10, &mut out);
-        assert_eq!(out, vec![(0.1, 1.0), (0.9, 2.0)]);
-        h.decimate(Signal::E, 0.0, 1.0, 0, &mut out);
-        assert!(out.is_empty());
+        let mut out = Default::default();
+        h.decimate(0.0, 1.0, 10, &mut out);
+        assert_eq!(out[Signal::E.index()], vec![(0.1, 1.0), (0.9, 2.0)]);
+        h.decimate(0.0, 1.0, 0, &mut out);
+        assert!(out[Signal::E.index()].is_empty());
+    }
+
+    /// Frame after frame, the kept columns give what a fresh decimation of the same
+    /// window gives.
+    #[test]
+    fn incremental_decimation_matches_a_fresh_one() {
+        let mut h = History::default();
+        let (mut kept, mut fresh) = (Default::default(), Default::default());
+        let columns = 150;
+        for frame in 0..400 {
+            for k in 0..33 {
+                let i = frame * 33 + k;
+                let t = i as f64 / 1000.0;
+                let e = if i % 977 == 0 {
+                    f64::NAN
+                } else {
+                    (t * 13.0).sin() + (i % 7) as f64 * 0.01
+                };
+                h.push(&sample(t, e));
+            }
+            let t1 = h.last_t().unwrap();
+            h.decimate(t1 - 5.0, t1, columns, &mut kept);
+            let copy = h.clone();
+            copy.decimate(t1 - 5.0, t1, columns, &mut fresh);
+            assert_eq!(kept, fresh, "frame {frame}");
+        }
+        // The history starting over resets the columns.
+        h.push(&sample(0.0, 1.0));
+        h.decimate(-5.0, 0.0, columns, &mut kept);
+        assert_eq!(kept[Signal::E.index()], vec![(0.0, 1.0)]);
     }
 
     #[test]

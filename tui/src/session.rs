@@ -102,7 +102,11 @@ fn run_on(
         let now = Instant::now();
         let wait = next_frame.saturating_duration_since(now).min(period);
         if event::poll(wait)? {
-            // Every pending input now, then send at once.
+            // What the driver said first (an e-stop is timed from the newest sample),
+            // then every pending input, then send at once.
+            while let Ok(ev) = rx.try_recv() {
+                app.on_client(ev);
+            }
             loop {
                 match event::read()? {
                     Event::Key(k) if k.kind != KeyEventKind::Release => app.on_key(k),

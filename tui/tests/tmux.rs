@@ -9,6 +9,14 @@ use std::time::{Duration, Instant};
 const BIN: &str = env!("CARGO_BIN_EXE_sea-tui");
 const PROMPT: &str = "tmux-test$";
 
+/// The tests run one at a time: each runs a demo driver paced at 1 kHz, and the host
+/// is shared.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 struct Tmux {
     server: String,
 }
@@ -102,32 +110,13 @@ fn chart_values(pane: &str) -> Vec<String> {
 
 #[test]
 fn demo_in_tmux_shows_live_values_estops_within_100ms_and_quits() {
-    let v = Command::new("tmux").arg("-V").output();
-    assert!(
-        v.as_ref().is_ok_and(|o| o.status.success()),
-        "tmux is not installed: .ci/run must install it (apt-get install tmux): {v:?}"
-    );
+    let _one = serial();
     let tmux = Tmux {
         server: format!("sea-tui-test-{}", std::process::id()),
     };
-    let shell = format!(
-        "env -i PATH=/usr/bin:/bin TERM=xterm-256color PS1='{PROMPT} ' bash --norc --noprofile"
-    );
-    let o = tmux.run(&[
-        "new-session",
-        "-d",
-        "-s",
-        "t",
-        "-x",
-        "140",
-        "-y",
-        "45",
-        &shell,
-    ]);
-    assert!(
-        o.status.success(),
-        "tmux new-session: {}",
-        String::from_utf8_lossy(&o.stderr)
+    new_shell(
+        &tmux,
+        &["new-session", "-d", "-s", "t", "-x", "140", "-y", "45"],
     );
     tmux.wait_for("the shell prompt", Duration::from_secs(10), |p| {
         p.contains(PROMPT)
@@ -136,7 +125,10 @@ fn demo_in_tmux_shows_live_values_estops_within_100ms_and_quits() {
 
     // Connected, streaming: the drive waits for the operator.
     let (first, _) = tmux.wait_for("the live dashboard", Duration::from_secs(60), |p| {
-        p.contains("● live") && p.contains("switch on disabled") && p.contains("IDLE")
+        p.contains("● live")
+            && p.contains("switch on disabled")
+            && p.contains("IDLE")
+            && p.contains("n2 encoder")
     });
     for label in [
         "sea-tui",
@@ -227,6 +219,114 @@ fn demo_in_tmux_shows_live_values_estops_within_100ms_and_quits() {
     let cmd = String::from_utf8_lossy(&o.stdout).trim().to_string();
     assert_eq!(cmd, "bash", "the dashboard is still running:\n{back}");
     assert!(!back.contains("panicked"), "{back}");
+}
+
+/// The pid of the `sea-tui` the pane's shell runs.
+fn dashboard_pid(tmux: &Tmux) -> u32 {
+    let o = tmux.run(&["display-message", "-p", "-t", "t", "#{pane_pid}"]);
+    let shell = String::from_utf8_lossy(&o.stdout).trim().to_string();
+    let o = Command::new("pgrep")
+        .args(["-P", &shell, "-x", "sea-tui"])
+        .output()
+        .expect("pgrep");
+    String::from_utf8_lossy(&o.stdout)
+        .trim()
+        .parse()
+        .unwrap_or_else(|_| panic!("no sea-tui under the pane's shell {shell}"))
+}
+
+/// A tmux session `t` running a plain shell with the prompt [`PROMPT`].
+fn new_shell(tmux: &Tmux, args: &[&str]) {
+    let v = Command::new("tmux").arg("-V").output();
+    assert!(
+        v.as_ref().is_ok_and(|o| o.status.success()),
+        "tmux is not installed: .ci/run must install it (apt-get install tmux): {v:?}"
+    );
+    let shell = format!(
+        "env -i PATH=/usr/bin:/bin TERM=xterm-256color PS1='{PROMPT} ' bash --norc --noprofile"
+    );
+    let mut a = args.to_vec();
+    a.push(&shell);
+    let o = tmux.run(&a);
+    assert!(
+        o.status.success(),
+        "tmux {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// A driver that goes away shows "DISCONNECTED" and is found again when it comes back;
+/// a `--view` dashboard refuses keys that act; SIGTERM restores the terminal.
+#[test]
+fn disconnection_retry_view_mode_and_sigterm() {
+    let _one = serial();
+    let tmux = Tmux {
+        server: format!("sea-tui-test2-{}", std::process::id()),
+    };
+    let dir = std::env::temp_dir().join(format!("sea-tui-tmux2-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sock = dir.join("d.sock");
+    let sock_s = sock.display().to_string();
+    let start_driver = || {
+        Command::new(BIN)
+            .args(["--demo", "--headless", "--socket", &sock_s])
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("the headless demo")
+    };
+    let stop_driver = |mut d: std::process::Child| {
+        let _ = Command::new("kill")
+            .args(["-TERM", &d.id().to_string()])
+            .status();
+        let _ = d.wait();
+    };
+    let driver = start_driver();
+    new_shell(
+        &tmux,
+        &["new-session", "-d", "-s", "t", "-x", "100", "-y", "30"],
+    );
+    tmux.wait_for("the shell prompt", Duration::from_secs(10), |p| {
+        p.contains(PROMPT)
+    });
+    tmux.keys(&[&format!("{BIN} --view --socket {sock_s}"), "Enter"]);
+    tmux.wait_for("the live dashboard", Duration::from_secs(60), |p| {
+        p.contains("● live") && p.contains(" view") && p.contains("IDLE")
+    });
+    // View mode: the driver was told first, and keys that act are refused here.
+    tmux.wait_for("the view reply", Duration::from_secs(10), |p| {
+        p.contains("view mode: the driver refuses")
+    });
+    tmux.keys(&["Enter"]);
+    tmux.wait_for("the local refusal", Duration::from_secs(10), |p| {
+        p.contains("read-only (--view): enable not sent")
+    });
+
+    // The driver goes away, and comes back.
+    stop_driver(driver);
+    tmux.wait_for("disconnected", Duration::from_secs(20), |p| {
+        p.contains("DISCONNECTED") && p.contains("retrying")
+    });
+    let driver = start_driver();
+    tmux.wait_for("live again", Duration::from_secs(60), |p| {
+        p.contains("● live") && !p.contains("DISCONNECTED from")
+    });
+
+    // SIGTERM: the dashboard quits and the terminal is restored.
+    let pid = dashboard_pid(&tmux);
+    let _ = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
+    let (back, _) = tmux.wait_for("the shell back", Duration::from_secs(20), |p| {
+        !p.contains("tau_h") && p.lines().filter(|l| l.contains(PROMPT)).count() >= 2
+    });
+    assert!(!back.contains("panicked"), "{back}");
+    // A restored terminal echoes and takes a line: the shell runs what is typed.
+    tmux.keys(&["echo restored-$((6*7))", "Enter"]);
+    tmux.wait_for("the shell working", Duration::from_secs(10), |p| {
+        p.contains("restored-42")
+    });
+    stop_driver(driver);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -10,7 +10,7 @@ use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType};
 
 use super::fmt_sig;
 use crate::app::App;
-use crate::history::{Signal, y_range};
+use crate::history::{SIGNALS, Signal, y_range};
 
 /// Width of the y-axis labels, columns.
 const Y_LABEL_W: u16 = 8;
@@ -91,21 +91,22 @@ pub(super) fn render(f: &mut Frame, area: Rect, app: &App) {
     let t1 = app.history.last_t().unwrap_or(app.window_s);
     let t0 = t1 - app.window_s;
     let omega_max = app.hello.as_ref().map_or(44.0, |h| h.omega_max_rad_s);
-    let mut data: [Vec<(f64, f64)>; 2] = [Vec::new(), Vec::new()];
+    // All charts share the width: one decimation for all signals.
+    let columns = usize::from(area.width.saturating_sub(Y_LABEL_W + 1)) * DOTS_PER_COLUMN;
+    let mut all: [Vec<(f64, f64)>; SIGNALS] = Default::default();
+    app.history.decimate(t0, t1, columns, &mut all);
     for (i, (panel, rect)) in PANELS.iter().zip(rows.iter()).enumerate() {
         let last_chart = i + 1 == PANELS.len();
-        let columns = usize::from(rect.width.saturating_sub(Y_LABEL_W + 1)) * DOTS_PER_COLUMN;
-        for (s, out) in panel.series.iter().zip(data.iter_mut()) {
-            app.history.decimate(s.signal, t0, t1, columns, out);
-        }
+        let data: Vec<&[(f64, f64)]> = panel
+            .series
+            .iter()
+            .map(|s| all[s.signal.index()].as_slice())
+            .collect();
         let is_omega = panel.series[0].signal == Signal::OmegaD;
         let bounds = if is_omega {
             [-1.15 * omega_max, 1.15 * omega_max]
         } else {
-            y_range(
-                data.iter().take(panel.series.len()).map(Vec::as_slice),
-                panel.min_span,
-            )
+            y_range(data.iter().copied(), panel.min_span)
         };
         let mut title = Vec::new();
         for s in panel.series {
@@ -145,7 +146,7 @@ pub(super) fn render(f: &mut Frame, area: Rect, app: &App) {
                 );
             }
         }
-        for (s, d) in panel.series.iter().zip(data.iter()) {
+        for (s, d) in panel.series.iter().zip(data.iter().copied()) {
             datasets.push(
                 Dataset::default()
                     .data(d)
