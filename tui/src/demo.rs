@@ -144,7 +144,13 @@ impl Demo {
     /// Starts the simulator and the driver (the drive stays disabled: the operator
     /// enables it).
     pub fn start(opts: DemoOptions) -> Result<Self, DemoError> {
-        let rig = Rig::default();
+        // A loaded host stalls threads for hundreds of ms: the simulated nodes'
+        // heartbeats stay supervised, with 3 s of patience instead of 300 ms (as the
+        // acceptance runner does).
+        let rig = Rig {
+            heartbeat_timeout_periods: 30,
+            ..Rig::default()
+        };
         let scratch = std::env::temp_dir().join(format!("sea-tui-demo-{}", std::process::id()));
         let controllers = load(&opts, &rig, &scratch)?;
         let cfg = ServiceConfig {

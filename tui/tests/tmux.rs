@@ -182,6 +182,10 @@ fn demo_in_tmux_shows_live_values_estops_within_100ms_and_quits() {
         va, vb,
         "the chart values did not change in 1 s:\n{running}\n{later}"
     );
+    assert!(
+        later.contains("Faults (0)"),
+        "a fault while running:\n{later}"
+    );
     let peak = number_after(&later, "max|e| ").expect("max |e| shown");
     assert!(peak > 0.0, "Table 2 running: {later}");
 
