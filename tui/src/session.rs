@@ -3,6 +3,10 @@
 //! watches), keys handled as they come (an emergency stop is sent at once, not at the
 //! next frame), the driver's messages drained continuously, and a redraw every 1/30 s
 //! that skips ahead rather than falling behind.
+//!
+//! The terminal is read on its own thread: crossterm's reader spins inside `poll` once
+//! the terminal has hung up (a closed tmux pane, a dropped ssh session), and the loop
+//! must still see the hangup signal, quit, and leave the driver alone.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -11,6 +15,32 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use ratatui::crossterm::event::{self, Event, KeyEventKind};
+
+/// What the input thread reads.
+enum Input {
+    Event(Event),
+    Gone(std::io::Error),
+}
+
+/// Reads the terminal on its own thread until it fails or the loop is gone.
+fn spawn_input() -> std::io::Result<mpsc::Receiver<Input>> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::Builder::new()
+        .name("sea-tui-input".into())
+        .spawn(move || {
+            loop {
+                let m = match event::read() {
+                    Ok(e) => Input::Event(e),
+                    Err(e) => Input::Gone(e),
+                };
+                let gone = matches!(m, Input::Gone(_));
+                if tx.send(m).is_err() || gone {
+                    return;
+                }
+            }
+        })?;
+    Ok(rx)
+}
 use tokio::runtime::Handle;
 
 use crate::app::App;
@@ -90,6 +120,7 @@ fn run_on(
     rt: &Handle,
     stop: &AtomicBool,
 ) -> std::io::Result<FrameStats> {
+    let input = spawn_input()?;
     let (tx, rx) = mpsc::channel();
     let client = Client::spawn(rt, opts.socket.clone(), opts.view_only, tx);
     let mut app = App::new(opts.source.clone(), opts.view_only);
@@ -101,21 +132,28 @@ fn run_on(
     loop {
         let now = Instant::now();
         let wait = next_frame.saturating_duration_since(now).min(period);
-        if event::poll(wait)? {
+        let first = match input.recv_timeout(wait) {
+            Ok(m) => Some(m),
+            Err(mpsc::RecvTimeoutError::Timeout) => None,
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(std::io::Error::other("the terminal input ended"));
+            }
+        };
+        if let Some(first) = first {
             // What the driver said first (an e-stop is timed from the newest sample),
             // then every pending input, then send at once.
             while let Ok(ev) = rx.try_recv() {
                 app.on_client(ev);
             }
-            loop {
-                match event::read()? {
-                    Event::Key(k) if k.kind != KeyEventKind::Release => app.on_key(k),
-                    Event::Resize(..) => next_frame = Instant::now(),
-                    _ => {}
+            let mut next = Some(first);
+            while let Some(m) = next {
+                match m {
+                    Input::Event(Event::Key(k)) if k.kind != KeyEventKind::Release => app.on_key(k),
+                    Input::Event(Event::Resize(..)) => next_frame = Instant::now(),
+                    Input::Event(_) => {}
+                    Input::Gone(e) => return Err(e),
                 }
-                if !event::poll(Duration::ZERO)? {
-                    break;
-                }
+                next = input.try_recv().ok();
             }
             for line in app.take_outbox() {
                 client.send(line);

@@ -329,6 +329,28 @@ fn disconnection_retry_view_mode_and_sigterm() {
     tmux.wait_for("the shell working", Duration::from_secs(10), |p| {
         p.contains("restored-42")
     });
+
+    // The terminal hangs up (the pane is closed): the dashboard ends, the driver runs on.
+    tmux.keys(&[&format!("{BIN} --socket {sock_s}"), "Enter"]);
+    tmux.wait_for("the dashboard again", Duration::from_secs(60), |p| {
+        p.contains("● live")
+    });
+    let pid = dashboard_pid(&tmux);
+    let _ = tmux.run(&["kill-session", "-t", "t"]);
+    let t0 = Instant::now();
+    while std::path::Path::new(&format!("/proc/{pid}")).exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the dashboard {pid} outlived its terminal"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut driver = driver;
+    assert!(
+        driver.try_wait().unwrap().is_none(),
+        "quitting the dashboards stopped the driver"
+    );
+    std::os::unix::net::UnixStream::connect(&sock).expect("the driver still serves");
     stop_driver(driver);
     let _ = std::fs::remove_dir_all(&dir);
 }
