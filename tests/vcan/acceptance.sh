@@ -7,6 +7,9 @@
 #   3. determinism: a second identical run records the same cycles
 #   4. refusals: no nodes on the bus, a rig demanding more hand damping, an unknown key
 #   5. a third-party CANopen stack (python canopen) against the simulator
+#   6. SIGKILL of the driver mid-run: the drive's own watchdog stops the motor
+#   7. a fault injected through vcan-sim's control socket: the driver stops and says why
+#   8. a short soak through the binaries: nothing lost, memory flat
 # Every check prints one PASS/FAIL line; the script exits 1 if any failed. Behaviour is
 # judged, never timing: the guest is 5-20x slower than the host.
 #
@@ -62,10 +65,12 @@ forget() { # drop pid $1 from BG once it has been waited for
 	for p in "${BG[@]}"; do [[ $p == "$1" ]] || keep+=("$p"); done
 	BG=("${keep[@]}")
 }
-# Wait (behaviour, not time: up to a generous limit) until file $1 contains $2.
+# Wait (behaviour, not time: up to a generous limit) until file $1 contains $2; give up
+# early if process $3 (optional) has exited.
 wait_for() {
 	for _ in $(seq 1 600); do
 		grep -q -- "$2" "$1" 2>/dev/null && return 0
+		[[ -z ${3:-} ]] || kill -0 "$3" 2>/dev/null || return 1
 		sleep 0.1
 	done
 	return 1
@@ -282,8 +287,121 @@ check_canopen_peer() {
 	fi
 }
 
+# --- 6. the driver dies: the drive stops by itself ------------------------------------
+# SIGKILL leaves the driver no chance to stop the motor: the drive must, by its RPDO
+# timeout (0x2000). A lockstep run writes 5 s there (the guest's stalls must not trip
+# it); the 20 ms of real time is tested on the in-memory bus (vcan-sim's watchdog tests).
+check_driver_killed() {
+	local rc=0 t_kill t_emcy
+	start_candump "$SHM/kill.log" || return 1
+	start_sim "$WORK/sim-kill.out" --rig "$GUEST_RIG" --motion sine:1:0.5 || return 1
+	"$BIN/sea-driver" --can vcan0 --no-socket --rig "$GUEST_RIG" --controller "$CONTROLLER" \
+		--enable --lockstep --record "$WORK/killed.csv" >"$WORK/killed.out" 2>"$WORK/killed.err" &
+	local driver=$!
+	BG+=("$driver")
+	wait_for "$WORK/killed.csv" ",running," "$driver" || {
+		fail "driver killed: it never rendered ($(tail -n 2 "$WORK/killed.err"))"
+		return
+	}
+	sleep 1
+	kill -KILL "$driver"
+	wait "$driver" 2>/dev/null || true
+	forget "$driver"
+	# The drive's EMCY on the bus (0x8250 RPDO timeout or 0x8130 heartbeat consumer,
+	# whichever of its watchdogs trips first), then its fault in the sim's summary.
+	wait_for "$SHM/kill.log" " 081#\(5082\|3081\)" "$SIM" || true
+	stop "$SIM" || true
+	stop_candump "$SHM/kill.log" || true
+	cp "$SHM/kill.log" "$WORK/kill.log"
+	t_kill=$(awk '$3 ~ /^201#/ { t = substr($1, 2, length($1) - 2) } END { print t }' "$WORK/kill.log")
+	t_emcy=$(awk '$3 ~ /^081#(5082|3081)/ { print substr($1, 2, length($1) - 2); exit }' "$WORK/kill.log")
+	local code
+	code=$(awk '$3 ~ /^081#(5082|3081)/ { print "0x" substr($3, 7, 2) substr($3, 5, 2); exit }' "$WORK/kill.log")
+	if [[ -z $t_emcy ]]; then
+		fail "driver killed: no EMCY 0x8250/0x8130 from the drive ($(tail -n 3 "$WORK/sim-kill.out"))"
+	elif ! grep -Eiq "drive.*fault" "$WORK/sim-kill.out"; then
+		fail "driver killed: EMCY seen but the drive did not end in fault: $(tail -n 5 "$WORK/sim-kill.out")"
+	else
+		pass "driver killed (SIGKILL): the drive stopped by itself, EMCY $code $(awk -v a="$t_kill" -v b="$t_emcy" 'BEGIN { printf "%.0f", (b - a) * 1000 }') ms after the last RPDO (watchdogs at 5000 ms in lockstep)"
+	fi
+	# The recording is readable up to its last flush: a header, whole lines, no footer.
+	local fields bad
+	fields=$(head -n 1 "$WORK/killed.csv" | awk -F, '{ print NF }')
+	bad=$(awk -F, -v n="$fields" 'NR > 1 && NF != n' "$WORK/killed.csv" | wc -l)
+	if [[ $bad == 0 ]] && ! grep -q '^# end' "$WORK/killed.csv" && (($(wc -l <"$WORK/killed.csv") > 10)); then
+		pass "driver killed: recording readable, $(($(wc -l <"$WORK/killed.csv") - 1)) whole records, no footer"
+	else
+		fail "driver killed: recording has $bad malformed lines (or a footer, or is empty)"
+	fi
+}
+
+# --- 7. a fault injected on the real bus -------------------------------------------
+# vcan-sim's control socket makes the drive send an EMCY mid-run: the driver must stop
+# the actuator, name the cause, exit 3, and leave the drive disabled.
+check_injected_fault() {
+	local rc=0
+	start_sim "$WORK/sim-fault.out" --rig "$GUEST_RIG" --control "$SHM/sim.sock" || return 1
+	run_driver fault --rig "$GUEST_RIG" --controller "$CONTROLLER" --enable --lockstep --duration 5 \
+		--summary "$WORK/fault.json" &
+	local driver=$!
+	BG+=("$driver")
+	for _ in $(seq 1 600); do
+		[[ -S $SHM/sim.sock ]] && "$PY" - "$SHM/sim.sock" <<'PY' && break
+import socket, sys
+s = socket.socket(socket.AF_UNIX)
+s.connect(sys.argv[1])
+s.sendall(b"emcy drive 0x2310 @sync:1500\n")
+sys.exit(0 if s.makefile().readline().startswith("ok") else 1)
+PY
+		sleep 0.1
+	done
+	wait "$driver" || rc=$?
+	forget "$driver"
+	stop "$SIM" || true
+	if [[ $rc == 3 ]] && grep -q "EMCY 0x2310" "$WORK/fault.err" &&
+		grep -q '"final_drive_state": "switch_on_disabled"' "$WORK/fault.json"; then
+		pass "injected EMCY 0x2310 on vcan0: driver stopped the actuator, exit 3, drive switch on disabled"
+	else
+		fail "injected EMCY: exit $rc, $(grep -m1 FAULT "$WORK/fault.err"), $(grep final_drive_state "$WORK/fault.json")"
+	fi
+}
+
+# --- 8. soak (short form) --------------------------------------------------------------
+# 20 s of rendering (SEA_SOAK_S to change) through the two binaries: every cycle
+# recorded, nothing lost, no fault, and the driver's memory flat after warm-up.
+check_soak() {
+	local secs=${SEA_SOAK_S:-20} rc=0 rss0 rss1
+	start_sim "$WORK/sim-soak.out" --rig "$GUEST_RIG" --motion sine:1.5:0.8 || return 1
+	"$BIN/sea-driver" --can vcan0 --no-socket --rig "$GUEST_RIG" --controller "$CONTROLLER" \
+		--enable --lockstep --duration "$secs" --record "$WORK/soak.csv" \
+		--summary "$WORK/soak.json" >"$WORK/soak.out" 2>"$WORK/soak.err" &
+	local driver=$!
+	BG+=("$driver")
+	wait_for "$WORK/soak.csv" ",running," || true
+	sleep 2
+	rss0=$(awk '/VmRSS/ { print $2 }' "/proc/$driver/status" 2>/dev/null || echo 0)
+	rss1=$rss0
+	while kill -0 "$driver" 2>/dev/null; do
+		rss1=$(awk '/VmRSS/ { print $2 }' "/proc/$driver/status" 2>/dev/null || echo "$rss1")
+		sleep 1
+	done
+	wait "$driver" || rc=$?
+	forget "$driver"
+	stop "$SIM" || true
+	local records cycles
+	# Data lines: all but the header and the footer (which starts with '#').
+	records=$(($(grep -vc '^#' "$WORK/soak.csv") - 1))
+	cycles=$(sed -n 's/^# end: \([0-9]*\) records, 0 lost$/\1/p' "$WORK/soak.csv")
+	if [[ $rc == 0 && -n $cycles && $records == "$cycles" ]] && ((rss1 <= rss0 + 4096)); then
+		pass "soak ${secs} s on vcan0: $cycles records, 0 lost, no fault, driver RSS ${rss0} -> ${rss1} kB"
+	else
+		fail "soak: exit $rc, records $records, footer '${cycles:-none}', RSS ${rss0} -> ${rss1} kB"
+	fi
+}
+
 for t in "1 check_scenarios" "2 check_decoded_run" "3 check_determinism" \
-	"4 check_refusals" "5 check_canopen_peer"; do
+	"4 check_refusals" "5 check_canopen_peer" "6 check_driver_killed" \
+	"7 check_injected_fault" "8 check_soak"; do
 	read -r n fn <<<"$t"
 	[[ -z ${SEA_VCAN_ONLY:-} || " $SEA_VCAN_ONLY " == *" $n "* ]] || continue
 	echo "== acceptance $n: $fn"
