@@ -91,9 +91,3 @@ pub trait Bus: Send {
     /// A short name for logs (`vcan0`, `mem`).
     fn name(&self) -> &str;
 }
-
-/// Opens `iface`: `mem` is not valid here (an in-memory bus has to be created by the
-/// process that owns both ends); anything else is a SocketCAN interface.
-pub fn open_socketcan(iface: &str) -> Result<SocketCanBus, BusError> {
-    SocketCanBus::open(iface)
-}
