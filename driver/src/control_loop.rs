@@ -49,7 +49,8 @@ pub struct LoopOptions {
     /// This many late cycles in a row (woken more than half a period late) are a fault,
     /// in real time (lockstep does not judge the host's timing).
     pub late_streak_limit: u32,
-    /// Duration of the ramp to zero after a stop, s.
+    /// Duration of the ramp to zero after a stop, s. Short: while the command ramps the
+    /// motor keeps winding the spring (0.2 s wound it to the torque limit at 0 Ks).
     pub ramp_s: f64,
     /// Cycles the drive may take to reach a commanded state.
     pub state_change_cycles: u32,
