@@ -377,8 +377,9 @@ check_soak() {
 		--summary "$WORK/soak.json" >"$WORK/soak.out" 2>"$WORK/soak.err" &
 	local driver=$!
 	BG+=("$driver")
-	wait_for "$WORK/soak.csv" ",running," || true
-	sleep 2
+	wait_for "$WORK/soak.csv" ",running," "$driver" || true
+	# Warm-up: a quarter of the run (thread arenas and buffers fill first).
+	sleep "$((secs / 4 + 1))"
 	rss0=$(awk '/VmRSS/ { print $2 }' "/proc/$driver/status" 2>/dev/null || echo 0)
 	rss1=$rss0
 	while kill -0 "$driver" 2>/dev/null; do
@@ -392,7 +393,9 @@ check_soak() {
 	# Data lines: all but the header and the footer (which starts with '#').
 	records=$(($(grep -vc '^#' "$WORK/soak.csv") - 1))
 	cycles=$(sed -n 's/^# end: \([0-9]*\) records, 0 lost$/\1/p' "$WORK/soak.csv")
-	if [[ $rc == 0 && -n $cycles && $records == "$cycles" ]] && ((rss1 <= rss0 + 4096)); then
+	# 8 MB of allocator slack, as the in-memory soak allows: the short form shows a
+	# steady process, the full one (SEA_SOAK_S=600) would show a per-cycle leak.
+	if [[ $rc == 0 && -n $cycles && $records == "$cycles" ]] && ((rss1 <= rss0 + 8192)); then
 		pass "soak ${secs} s on vcan0: $cycles records, 0 lost, no fault, driver RSS ${rss0} -> ${rss1} kB"
 	else
 		fail "soak: exit $rc, records $records, footer '${cycles:-none}', RSS ${rss0} -> ${rss1} kB"
