@@ -293,7 +293,8 @@ pub async fn run<B: Bus + 'static>(
 ) -> Result<RunReport, ServiceError> {
     let rig = cfg.rig.clone();
     let log = cfg.log;
-    let (sample_tx, mut sample_rx) = rtrb::RingBuffer::<Sample>::new(SAMPLE_RING);
+    let (mut sample_tx, mut sample_rx) = rtrb::RingBuffer::<Sample>::new(SAMPLE_RING);
+    prefault(&mut sample_tx, &mut sample_rx);
     let (event_tx, mut event_rx) = rtrb::RingBuffer::<Event>::new(4096);
     let (mut command_tx, command_rx) = rtrb::RingBuffer::<LoopCommand>::new(256);
     let counters = Arc::new(LoopCounters::default());
@@ -577,6 +578,35 @@ pub async fn run<B: Bus + 'static>(
         final_loop_state: mon.last.map_or(LoopState::Idle, |s| s.state),
         bus_load_percent: bus_load,
     })
+}
+
+/// Writes once through the whole sample ring, so its pages are resident before the loop
+/// runs: the loop would otherwise take a page fault every few cycles during its first
+/// minute (and the process would look as if it grew).
+fn prefault(tx: &mut rtrb::Producer<Sample>, rx: &mut rtrb::Consumer<Sample>) {
+    let blank = Sample {
+        cycle: 0,
+        t_s: 0.0,
+        phi_h: 0.0,
+        phi_m: 0.0,
+        tau_h: 0.0,
+        tau_d: 0.0,
+        e: 0.0,
+        omega_d: 0.0,
+        phi_m_rate: 0.0,
+        statusword: 0,
+        state: LoopState::Idle,
+        controller: 0,
+        flags: 0,
+        late_us: 0.0,
+        cycle_us: 0.0,
+        compute_us: 0.0,
+    };
+    for _ in 0..tx.buffer().capacity() {
+        if tx.push(blank).is_err() || rx.pop().is_err() {
+            break;
+        }
+    }
 }
 
 fn record_toggle(

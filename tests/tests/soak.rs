@@ -117,9 +117,10 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
     }
     assert!(report.table2.samples as f64 >= seconds * 1000.0 - 1.0);
     let warm_kb = warm_kb.expect("the run outlasted its warm-up");
-    // A fixed-memory run: allow 8 MB of allocator slack over the warm-up figure.
+    // A fixed-memory run (the sample ring is prefaulted, statistics are fixed-size):
+    // allow 2 MB of allocator slack over the warm-up figure.
     assert!(
-        peak_kb <= warm_kb + 8 * 1024,
+        peak_kb <= warm_kb + 2 * 1024,
         "memory grew from {warm_kb} kB to {peak_kb} kB"
     );
     eprintln!(
