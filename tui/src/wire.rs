@@ -153,9 +153,13 @@ impl LoopState {
         }
     }
 
-    /// At rest: the driver accepts a controller switch.
+    /// At rest: the driver accepts a controller switch (the states of its own rule in
+    /// `sea_driver::control_loop`: the motor is not rendering).
     pub fn at_rest(self) -> bool {
-        matches!(self, Self::Idle | Self::Holding)
+        matches!(
+            self,
+            Self::Idle | Self::Holding | Self::QuickStop | Self::Fault
+        )
     }
 }
 
