@@ -58,6 +58,11 @@ pub struct TuneOptions {
     pub pidf_warm_start: bool,
     /// Restarts from perturbations of the best start (basin hopping).
     pub hops: usize,
+    /// Iterations of each start and hop before the best are polished: most starts end
+    /// far from the best one's basin, and a short run tells them apart.
+    pub screen_iter: usize,
+    /// How many of the best screened results are then run on to `sqp.max_iter`.
+    pub polish: usize,
     /// Local optimizer options.
     pub sqp: SqpOptions,
 }
@@ -76,6 +81,8 @@ impl Default for TuneOptions {
             warm_starts: Vec::new(),
             pidf_warm_start: true,
             hops: 4,
+            screen_iter: 150,
+            polish: 2,
             sqp: SqpOptions::default(),
         }
     }
@@ -138,6 +145,7 @@ struct StartResult {
     theta: Vec<f64>,
     objective: f64,
     violation: f64,
+    iterations: usize,
 }
 
 /// The start of index `i` (warm starts first, then seeded random ones): denominators
@@ -206,7 +214,11 @@ pub fn tune(
     let pr = Problem::new(st, plant, opts.zd_ratio, req, rate);
     let sign = plant.g1.dc_sign();
     let n_first = opts.warm_starts.len() + opts.starts;
-    let total = n_first + opts.hops;
+    let total = n_first + opts.hops + opts.polish;
+    let screen = SqpOptions {
+        max_iter: opts.screen_iter.min(opts.sqp.max_iter),
+        ..opts.sqp.clone()
+    };
     let threads = match opts.threads {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
         n => n,
@@ -240,7 +252,7 @@ pub fn tune(
         0..n_first,
         threads,
         &first,
-        &opts.sqp,
+        &screen,
         &mut results,
         &report,
     );
@@ -252,14 +264,33 @@ pub fn tune(
         let hop = |i: usize| perturb(&pr, &best, opts.seed, i);
         run_parallel(
             &pr,
-            n_first..total,
+            n_first..n_first + opts.hops,
             threads,
             &hop,
-            &opts.sqp,
+            &screen,
             &mut results,
             &report,
         );
     }
+    // Round 3: the best screened results run on to convergence (or `max_iter`).
+    let mut ranked: Vec<&StartResult> = results.iter().filter(|r| !r.theta.is_empty()).collect();
+    ranked.sort_by(|a, b| better(a, b));
+    let polish: Vec<Vec<f64>> = ranked
+        .iter()
+        .take(opts.polish)
+        .map(|r| r.theta.clone())
+        .collect();
+    let first_polish = n_first + opts.hops;
+    let again = |i: usize| polish.get(i - first_polish).cloned();
+    run_parallel(
+        &pr,
+        first_polish..first_polish + polish.len(),
+        threads,
+        &again,
+        &opts.sqp,
+        &mut results,
+        &report,
+    );
     let best = best_of(&results).ok_or(TuneError::NoStart(st))?;
     let mut r = finish(plant, req, opts, best.theta.clone(), best.index, t0)?;
     r.runs = results.len();
@@ -272,17 +303,21 @@ fn best_of(results: &[StartResult]) -> Option<&StartResult> {
     results
         .iter()
         .filter(|r| !r.theta.is_empty())
-        .min_by(|a, b| {
-            let fa = a.violation <= sqp::VIOLATION_TOL;
-            let fb = b.violation <= sqp::VIOLATION_TOL;
-            fb.cmp(&fa)
-                .then(if fa {
-                    a.objective.total_cmp(&b.objective)
-                } else {
-                    a.violation.total_cmp(&b.violation)
-                })
-                .then(a.index.cmp(&b.index))
+        .min_by(|a, b| better(a, b))
+}
+
+/// The order of [`best_of`]: feasible before infeasible, then by objective (feasible)
+/// or violation (infeasible), then by index.
+fn better(a: &StartResult, b: &StartResult) -> std::cmp::Ordering {
+    let fa = a.violation <= sqp::VIOLATION_TOL;
+    let fb = b.violation <= sqp::VIOLATION_TOL;
+    fb.cmp(&fa)
+        .then(if fa {
+            a.objective.total_cmp(&b.objective)
+        } else {
+            a.violation.total_cmp(&b.violation)
         })
+        .then(a.index.cmp(&b.index))
 }
 
 /// A stable random perturbation of `theta` (hop `i`): each parameter scaled by
@@ -336,6 +371,7 @@ fn run_parallel(
                             index: i,
                             objective: r.eval.objective * pr.objective_scale,
                             violation: r.eval.violation,
+                            iterations: r.iterations,
                             theta: r.theta,
                         },
                         None => StartResult {
@@ -343,6 +379,7 @@ fn run_parallel(
                             theta: Vec::new(),
                             objective: f64::INFINITY,
                             violation: f64::INFINITY,
+                            iterations: 0,
                         },
                     };
                     if tx.send(r).is_err() {
@@ -355,8 +392,8 @@ fn run_parallel(
         for r in rx {
             if std::env::var_os("SEA_TUNE_DEBUG").is_some() {
                 eprintln!(
-                    "start {}: objective {:.6} violation {:.3e}",
-                    r.index, r.objective, r.violation
+                    "start {}: objective {:.6} violation {:.3e} iterations {}",
+                    r.index, r.objective, r.violation, r.iterations
                 );
             }
             results.push(r);

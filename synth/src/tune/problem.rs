@@ -13,6 +13,7 @@
 
 use std::f64::consts::PI;
 
+use nalgebra::{DMatrix, DVector};
 use num_complex::Complex64;
 
 use crate::analysis::{log_grid_rad_s, spec_transfer};
@@ -36,6 +37,16 @@ const LOWEST_HZ: f64 = 1e-6;
 /// to remove and no physical weight: 1e-4 N s/m is 1e-4 of the default margin, and
 /// changes `|S|` by about 1e-8, within the analysis' `passivity_tol`.
 pub const PASSIVITY_SLACK_N_S_PER_M: f64 = 1e-4;
+
+/// The unit of a strict passivity constraint's value, N s/m at the handle. The SQP
+/// tolerates constraint values up to [`crate::tune::sqp::VIOLATION_TOL`], so this sets
+/// the deficit it lets pass (5e-5 N s/m beyond the slack, which `analyze` accepts with
+/// a wide margin: its `passivity_tol` of 1e-6 on the scattering peak is about 1e-2
+/// N s/m). It was 1e-3 N s/m: then the strong curvature of the passivity boundary near
+/// a lightly damped closed-loop mode broke that tolerance at every step of a few 1e-3
+/// relative, and the iteration crept along the boundary (at 0.6 Ks, a random start's
+/// weighted error after 600 iterations 0.011 against 0.0016).
+pub const PASSIVITY_UNIT_N_S_PER_M: f64 = 0.1;
 
 /// Relative margin by which the optimizer tightens each gain bound, so that a solution
 /// accepted within the merit's tolerance ([`crate::tune::sqp`]) still meets the bound
@@ -335,15 +346,16 @@ impl Problem {
             Target::Stability => unreachable!("stability is not evaluated at a frequency"),
             Target::Passivity | Target::SampledPassivity(_) => {
                 // Z = -T_{phi tau}, Zbar = Z / (j w); the deficit -Re Zbar / r^2 in N s/m,
-                // less the allowed limit and slack, per unit of the limit (or of 1 mN s/m
-                // for strict passivity), through asinh: the sign (feasibility) is kept,
-                // values near the bound stay linear, and the deficits of 1e4 N s/m that a
-                // random start renders at low frequency do not swamp the model.
+                // less the allowed limit and slack, per unit of the limit (or of
+                // PASSIVITY_UNIT_N_S_PER_M for strict passivity), through asinh: the sign
+                // (feasibility) is kept, values near the bound stay linear, and the
+                // deficits of 1e4 N s/m that a random start renders at low frequency do
+                // not swamp the model.
                 let limit = match target {
                     Target::SampledPassivity(l) => l * (1.0 - BOUND_MARGIN),
                     _ => 0.0,
                 };
-                let unit = limit.max(1e-3);
+                let unit = limit.max(PASSIVITY_UNIT_N_S_PER_M);
                 let (t, dt) = loop_transfer(&pp.p, &k, Input::PhiH as usize, Output::TauH as usize);
                 let jw = Complex64::new(0.0, pp.w);
                 let x = ((t / jw).re / self.r2 - limit - PASSIVITY_SLACK_N_S_PER_M) / unit;
@@ -413,6 +425,28 @@ impl Problem {
     /// Evaluates all targets: `None` when the loop is unstable. With `exact`, the grid's
     /// peaks are checked against the Hamiltonian peaks of the closed loop.
     pub fn evaluate(&self, theta: &[f64], exact: bool) -> Option<Evaluation> {
+        self.evaluate_with(theta, exact, true)
+    }
+
+    /// [`Self::evaluate`] on the grid, without the stability sample's gradient (which
+    /// costs `p` eigenvalue problems): for line-search trials, most of which are
+    /// rejected. [`Self::accept`] completes an accepted one.
+    pub fn trial(&self, theta: &[f64]) -> Option<Evaluation> {
+        self.evaluate_with(theta, false, false)
+    }
+
+    /// Completes a [`Self::trial`] evaluation with the stability sample.
+    pub fn accept(&self, theta: &[f64], mut eval: Evaluation) -> Evaluation {
+        let decay = eval.per_target[self.groups.len()] - STABILITY_MARGIN_RAD_S;
+        if !eval.samples.iter().any(|s| s.target == self.groups.len())
+            && decay + STABILITY_MARGIN_RAD_S > -10.0
+        {
+            eval.samples.push(self.stability_sample(theta, decay));
+        }
+        eval
+    }
+
+    fn evaluate_with(&self, theta: &[f64], exact: bool, stability: bool) -> Option<Evaluation> {
         let decay = self.slowest_decay(theta)?;
         if decay >= 0.0 {
             return None;
@@ -463,14 +497,18 @@ impl Problem {
             peaks.sort_by(|a, b| b.1.total_cmp(&a.1));
             let top = peaks.first().map(|p| p.1).unwrap_or(f64::NEG_INFINITY);
             per_target.push(top);
+            // Every local maximum of a constraint is kept: a lightly damped mode can make
+            // one far below its bound cross it within a small step (seen for passivity
+            // near a 0.15-damped closed-loop pair), and only a sample in the model stops
+            // the step from doing so.
             let keep = |v: f64| match g.target {
                 Target::Objective => v >= 0.5 * top,
-                _ => v >= top - 0.5 * top.abs().max(0.05),
+                _ => true,
             };
             // The frequency-domain value is the one used: where the Hamiltonian located a
             // peak its own value can differ in the 5th digit at very low frequency, where
             // the closed-loop realization has nearly cancelling slow modes.
-            for &(w, _) in peaks.iter().filter(|p| keep(p.1)).take(6) {
+            for &(w, _) in peaks.iter().filter(|p| keep(p.1)).take(12) {
                 let (value, grad) =
                     self.value(g.target, &self.plant_point(w, g.sampled), theta, true);
                 samples.push(Sample {
@@ -484,7 +522,7 @@ impl Problem {
         // Stability enters the model once the slowest mode is within 10 rad/s of the
         // axis, so that steps steer away from the boundary instead of being rejected.
         per_target.push(decay + STABILITY_MARGIN_RAD_S);
-        if decay + STABILITY_MARGIN_RAD_S > -10.0 {
+        if stability && decay + STABILITY_MARGIN_RAD_S > -10.0 {
             samples.push(self.stability_sample(theta, decay));
         }
         let objective = per_target[0];
@@ -500,14 +538,20 @@ impl Problem {
         })
     }
 
-    /// The given samples' targets and frequencies re-evaluated at `theta`.
+    /// The given samples' targets and frequencies re-evaluated at `theta` (a stability
+    /// sample's value only).
     pub fn resample(&self, theta: &[f64], samples: &[Sample]) -> Vec<Sample> {
         samples
             .iter()
             .map(|s| {
                 if s.target == self.groups.len() {
+                    // The value anew, the gradient kept: a fresh one is the current
+                    // evaluation's own stability sample.
                     let decay = self.slowest_decay(theta).unwrap_or(1.0);
-                    return self.stability_sample(theta, decay);
+                    return Sample {
+                        value: decay + STABILITY_MARGIN_RAD_S,
+                        ..s.clone()
+                    };
                 }
                 let g = &self.groups[s.target];
                 let (value, grad) =
@@ -520,6 +564,65 @@ impl Problem {
                 }
             })
             .collect()
+    }
+
+    /// The Hessian of `sum_j lambda_j f_j` over the given samples (target, frequency,
+    /// multiplier) at `theta`, for the SQP's curvature model: each sample's Hessian in
+    /// the parameters by differences of its exact gradient, plus, at an interior peak,
+    /// the term the peak's own motion adds to the Hessian of `max_w f(theta, w)`:
+    /// `-(d grad f / dw)(d grad f / dw)' / f_ww`, positive semidefinite at a maximum
+    /// (`f_ww < 0`). A model at fixed frequencies misses it and overestimates the
+    /// decrease of a peak that moves. The stability sample is left out (its value is a
+    /// spectral abscissa, whose curvature differences cannot resolve).
+    pub fn lagrangian_hessian(&self, theta: &[f64], rows: &[(&Sample, f64)]) -> DMatrix<f64> {
+        let p = theta.len();
+        let mut h = DMatrix::zeros(p, p);
+        for &(s, lambda) in rows {
+            if lambda <= 1e-12 || s.target >= self.groups.len() {
+                continue;
+            }
+            let g = &self.groups[s.target];
+            let pp = self.plant_point(s.w, g.sampled);
+            let (v0, g0) = self.value(g.target, &pp, theta, true);
+            let mut hj = DMatrix::zeros(p, p);
+            let mut t = theta.to_vec();
+            for k in 0..p {
+                let step = 1e-6 * theta[k].abs().max(1.0);
+                t[k] = theta[k] + step;
+                let (_, gk) = self.value(g.target, &pp, &t, true);
+                t[k] = theta[k];
+                for i in 0..p {
+                    hj[(i, k)] = (gk[i] - g0[i]) / step;
+                }
+            }
+            hj = (&hj + hj.transpose()) * 0.5;
+            let (lo, hi) = (g.grid[0].w, g.grid[g.grid.len() - 1].w);
+            if s.w > lo * 1.001 && s.w < hi / 1.001 {
+                let eta: f64 = 1e-4;
+                let (vp, gp) = self.value(
+                    g.target,
+                    &self.plant_point(s.w * eta.exp(), g.sampled),
+                    theta,
+                    true,
+                );
+                let (vm, gm) = self.value(
+                    g.target,
+                    &self.plant_point(s.w * (-eta).exp(), g.sampled),
+                    theta,
+                    true,
+                );
+                let f_ww = (vp - 2.0 * v0 + vm) / (eta * eta);
+                if f_ww < -1e-12 * (1.0 + v0.abs()) {
+                    let dg = DVector::from_iterator(
+                        p,
+                        gp.iter().zip(&gm).map(|(a, b)| (a - b) / (2.0 * eta)),
+                    );
+                    hj -= &dg * dg.transpose() / f_ww;
+                }
+            }
+            h += hj * lambda;
+        }
+        h
     }
 
     /// Where the Hamiltonian puts the peak of a target over its band, for proper loops:

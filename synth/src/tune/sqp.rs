@@ -3,13 +3,18 @@
 //! At each iterate the active and near-active frequency samples of every target give
 //! a local model: minimize `t + d' B d / 2 + rho s` over the step `d` subject to
 //! `f_j + g_j' d <= t` (objective samples), `c_k + h_k' d <= s` (constraints), `s >= 0`
-//! and `|d|_inf <= Delta`. This is the "smooth epigraph SQP over the active
-//! frequencies" of the non-smooth H-infinity literature (Apkarian & Noll 2006; Curtis,
-//! Mitchell & Overton's BFGS-SQP, 2017): the max of smooth functions is made smooth by
-//! the extra variable `t`, and `B` is a damped-BFGS model of the Lagrangian's curvature.
+//! and `|d_j| <= Delta max(1, |theta_j|)` (a trust region relative to each parameter).
+//! This is the "smooth epigraph SQP over the active frequencies" of the non-smooth
+//! H-infinity literature (Apkarian & Noll 2006; Curtis, Mitchell & Overton 2017): the
+//! max of smooth functions is made smooth by the extra variable `t`. `B` is the
+//! Lagrangian's Hessian at the samples the last step was active on, with the curvature
+//! the peaks' own motion adds ([`Problem::lagrangian_hessian`]), made positive
+//! definite. It replaced a damped-BFGS model, which learned the strong curvature of
+//! the passivity boundary near a lightly damped mode too slowly.
 //! Steps are accepted on the exact merit `F + rho max(0, C)` (the true peaks, not the
-//! model's), by backtracking; steps that destabilize the loop are rejected, so every
-//! iterate has a stable loop. The small dense QP is solved by Clarabel.
+//! model's), by backtracking after one second-order correction; steps that destabilize
+//! the loop are rejected, so every iterate has a stable loop. The small dense QP is
+//! solved by Clarabel.
 //!
 //! `SEA_SQP_DEBUG=1` in the environment traces every iteration and line-search trial
 //! on stderr.
@@ -131,7 +136,7 @@ fn qp_step(
     problem_targets: &[Target],
     samples: &[Sample],
     b: &DMatrix<f64>,
-    delta: f64,
+    radius: &[f64],
     rho: f64,
     merit0: f64,
     phase: Phase,
@@ -163,9 +168,9 @@ fn qp_step(
     a[(r0, is)] = -1.0;
     for j in 0..p {
         a[(r0 + 1 + 2 * j, j)] = 1.0;
-        rhs[r0 + 1 + 2 * j] = delta;
+        rhs[r0 + 1 + 2 * j] = radius[j];
         a[(r0 + 2 + 2 * j, j)] = -1.0;
-        rhs[r0 + 2 + 2 * j] = delta;
+        rhs[r0 + 2 + 2 * j] = radius[j];
     }
     let mut pm = DMatrix::zeros(nx, nx);
     pm.view_mut((0, 0), (p, p)).copy_from(b);
@@ -212,15 +217,42 @@ fn qp_step(
     })
 }
 
-/// Gradient of the Lagrangian `sum_j lambda_j grad_j` over the samples.
-fn lagrangian_grad(samples: &[Sample], duals: &[f64], p: usize) -> DVector<f64> {
-    let mut g = DVector::zeros(p);
-    for (s, l) in samples.iter().zip(duals) {
-        for (j, v) in s.grad.iter().enumerate() {
-            g[j] += l * v;
-        }
-    }
-    g
+/// Per-parameter size of the trust region in units of `delta`: relative to the parameter
+/// (coefficients of one controller span 1..1000 in the scaled units of
+/// [`crate::tune::structure`], so an absolute box would let the large ones move by a
+/// relative 1e-5 per step), and at least 1 so that a parameter can cross zero.
+fn trust_scale(theta: &[f64]) -> Vec<f64> {
+    theta.iter().map(|t| t.abs().max(1.0)).collect()
+}
+
+/// Largest step component relative to its trust-region size.
+fn rel_amax(d: &DVector<f64>, scale: &[f64]) -> f64 {
+    d.iter()
+        .zip(scale)
+        .map(|(d, s)| d.abs() / s)
+        .fold(0.0, f64::max)
+}
+
+/// The curvature model to start from: the identity in the relative units of
+/// [`trust_scale`].
+fn initial_curvature(theta: &[f64]) -> DMatrix<f64> {
+    DMatrix::from_diagonal(&DVector::from_iterator(
+        theta.len(),
+        trust_scale(theta).iter().map(|s| 1.0 / (s * s)),
+    ))
+}
+
+/// `h` with its eigenvalues raised to a floor: 1e-6 of the largest, and at least 1e-8 of
+/// the relative-unit identity of [`initial_curvature`], so that the QP is convex and
+/// directions of no curvature are held by the trust region.
+fn positive_definite(h: DMatrix<f64>, theta: &[f64]) -> DMatrix<f64> {
+    let eig = h.symmetric_eigen();
+    let top = eig.eigenvalues.amax();
+    let floor = (1e-6 * top).max(1e-12);
+    let d = DMatrix::from_diagonal(&eig.eigenvalues.map(|l| l.max(floor)));
+    let b = &eig.eigenvectors * d * eig.eigenvectors.transpose();
+    let b = (&b + b.transpose()) * 0.5;
+    b + initial_curvature(theta) * 1e-8
 }
 
 /// Minimizes the problem's objective subject to its constraints from `theta0`, whose
@@ -230,7 +262,7 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
     let p = theta0.len();
     let mut theta = theta0;
     let mut eval = problem.evaluate(&theta, true)?;
-    let mut b = DMatrix::<f64>::identity(p, p);
+    let mut b = initial_curvature(&theta);
     let mut delta = opts.trust_init;
     let mut rho = opts.penalty;
     let mut memory: Vec<Sample> = Vec::new();
@@ -253,18 +285,20 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
         let mut samples = eval.samples.clone();
         samples.extend(problem.resample(&theta, &memory));
         let m0 = merit(&eval, rho, phase);
+        let scale = trust_scale(&theta);
+        let radius = |delta: f64| -> Vec<f64> { scale.iter().map(|s| delta * s).collect() };
         let debug = std::env::var_os("SEA_SQP_DEBUG").is_some();
         // An interior-point QP can fail on a badly conditioned model: retry with the
         // curvature model reset to a scaled identity, then with a smaller region.
-        let step = qp_step(&targets, &samples, &b, delta, rho, m0, phase)
+        let step = qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
             .or_else(|| {
-                let scale = (b.trace() / p as f64).clamp(1e-6, 1e6);
-                b = DMatrix::identity(p, p) * scale;
-                qp_step(&targets, &samples, &b, delta, rho, m0, phase)
+                let mean = (b.trace() / p as f64).clamp(1e-6, 1e6);
+                b = DMatrix::identity(p, p) * mean;
+                qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
             })
             .or_else(|| {
                 delta *= 0.1;
-                qp_step(&targets, &samples, &b, delta, rho, m0, phase)
+                qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
             });
         let Some(step) = step else {
             if debug {
@@ -279,20 +313,20 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
                 eval.violation,
                 step.predicted,
                 delta,
-                step.d.amax(),
+                rel_amax(&step.d, &scale),
                 rho,
                 samples.len()
             );
         }
         if step.predicted <= opts.tol * (1.0 + m0.abs())
-            && (delta < 1e-6 || step.d.amax() < 0.5 * delta)
+            && (delta < 1e-6 || rel_amax(&step.d, &scale) < 0.5 * delta)
         {
             // Converged (a tiny predicted decrease with room to move). From the
             // feasibility phase, go on to optimize if the point is feasible enough.
             if phase == Phase::Feasibility && eval.violation <= FEASIBILITY_PHASE_ABOVE {
                 phase = Phase::Optimality;
                 history.clear();
-                b = DMatrix::identity(p, p);
+                b = initial_curvature(&theta);
                 delta = opts.trust_init;
                 continue;
             }
@@ -316,7 +350,7 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
                 .zip(step.d.iter())
                 .map(|(t, d)| t + alpha * d)
                 .collect();
-            let ev = problem.evaluate(&trial, false);
+            let ev = problem.trial(&trial);
             if debug {
                 match &ev {
                     None => eprintln!("   alpha {alpha}: unstable"),
@@ -330,11 +364,54 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
                 }
             }
             let reference = history.iter().copied().fold(m0, f64::max);
+            let sufficient = |e: &Evaluation, alpha: f64| {
+                merit(e, rho, phase) <= reference - 1e-4 * alpha * step.predicted.max(0.0)
+            };
             if let Some(e) = ev
-                && merit(&e, rho, phase) <= reference - 1e-4 * alpha * step.predicted.max(0.0)
+                && sufficient(&e, alpha)
             {
                 accepted = Some((trial, e));
                 break;
+            }
+            // A rejected full step gets one second-order correction (Nocedal & Wright,
+            // Sec. 18.3): the model again, with each sample's value taken at the trial
+            // point less its linear part, so that the step also cancels the curvature of
+            // the constraints it ran into. Without it, steps along a curved passivity
+            // boundary are cut to a fraction of the region each time (the Maratos effect).
+            if alpha == 1.0 {
+                let at_trial = problem.resample(&trial, &samples);
+                let corrected: Vec<Sample> = samples
+                    .iter()
+                    .zip(&at_trial)
+                    .map(|(s, t)| Sample {
+                        value: t.value
+                            - s.grad
+                                .iter()
+                                .zip(step.d.iter())
+                                .map(|(g, d)| g * d)
+                                .sum::<f64>(),
+                        ..s.clone()
+                    })
+                    .collect();
+                if let Some(soc) = qp_step(&targets, &corrected, &b, &radius(delta), rho, m0, phase)
+                {
+                    let trial: Vec<f64> =
+                        theta.iter().zip(soc.d.iter()).map(|(t, d)| t + d).collect();
+                    if let Some(e) = problem.trial(&trial) {
+                        if debug {
+                            eprintln!(
+                                "   soc: obj {:.6} viol {:.3e} merit {:.6}",
+                                e.objective,
+                                e.violation,
+                                merit(&e, rho, phase)
+                            );
+                        }
+                        if sufficient(&e, 1.0) {
+                            accepted = Some((trial, e));
+                            break;
+                        }
+                    }
+                }
             }
             alpha *= 0.5;
         }
@@ -345,29 +422,17 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
             }
             continue;
         };
-        // Damped BFGS (Powell) on the Lagrangian at the same samples.
-        let s_vec = DVector::from_iterator(p, trial.iter().zip(&theta).map(|(a, b)| a - b));
-        let g_old = lagrangian_grad(&samples, &step.duals, p);
-        let g_new = lagrangian_grad(&problem.resample(&trial, &samples), &step.duals, p);
-        let y = g_new - g_old;
-        let bs = &b * &s_vec;
-        let sbs = s_vec.dot(&bs);
-        let sy = s_vec.dot(&y);
-        if sbs > 1e-16 {
-            let theta_d = if sy >= 0.2 * sbs {
-                1.0
-            } else {
-                0.8 * sbs / (sbs - sy)
-            };
-            let r = &y * theta_d + &bs * (1.0 - theta_d);
-            let sr = s_vec.dot(&r);
-            if sr > 1e-16 {
-                b = &b - (&bs * bs.transpose()) / sbs + (&r * r.transpose()) / sr;
-            }
+        // The curvature model: the Lagrangian's Hessian at the new iterate, from the
+        // step's multipliers on its samples, made positive definite.
+        let rows: Vec<(&Sample, f64)> = samples.iter().zip(step.duals.iter().copied()).collect();
+        if rows.iter().any(|r| r.1 > 1e-12) {
+            b = positive_definite(problem.lagrangian_hessian(&trial, &rows), &trial);
+        } else {
+            b = initial_curvature(&trial);
         }
         // Trust region: grow after full steps that hit it, shrink after backtracking.
-        let step_len = step.d.amax() * alpha;
-        if alpha == 1.0 && step.d.amax() >= 0.9 * delta {
+        let step_len = rel_amax(&step.d, &scale) * alpha;
+        if alpha == 1.0 && rel_amax(&step.d, &scale) >= 0.9 * delta {
             delta = (2.0 * delta).min(opts.trust_max);
         } else if alpha < 1.0 {
             delta = step_len.max(1e-6);
@@ -385,10 +450,12 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
             elastic = 0;
         }
         // Every few iterations, check the grid against the exact peaks.
-        let e = if it % 8 == 7 {
-            problem.evaluate(&trial, true).unwrap_or(e)
-        } else {
-            e
+        let e = match (it % 8 == 7)
+            .then(|| problem.evaluate(&trial, true))
+            .flatten()
+        {
+            Some(exact) => exact,
+            None => problem.accept(&trial, e),
         };
         history.push_back(m0);
         if history.len() > 4 {
@@ -401,7 +468,7 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
         if phase == Phase::Feasibility && eval.violation <= 0.0 {
             phase = Phase::Optimality;
             history.clear();
-            b = DMatrix::identity(p, p);
+            b = initial_curvature(&theta);
             delta = opts.trust_init;
         }
     }
