@@ -1,8 +1,8 @@
 //! `sea-synth sweep`: the smallest achievable error across desired stiffnesses.
 //!
 //! The first stiffness is tuned with the usual seeded starts; each next one with a warm
-//! start from the previous result and [`WARM_RANDOM_STARTS`] random starts, so the sweep
-//! follows a family of controllers.
+//! start from the previous result, [`WARM_RANDOM_STARTS`] random starts and
+//! [`WARM_HOPS`] hops, so the sweep follows a family of controllers.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -14,7 +14,10 @@ use crate::requirements::{PAPER_GAMMA_1, Requirements};
 use crate::tune::{TuneError, TuneOptions, tune};
 
 /// Random starts per stiffness once the previous stiffness gives a warm start.
-pub const WARM_RANDOM_STARTS: usize = 3;
+pub const WARM_RANDOM_STARTS: usize = 2;
+
+/// Basin hops per stiffness once the previous stiffness gives a warm start.
+pub const WARM_HOPS: usize = 2;
 
 /// One stiffness of a sweep.
 #[derive(Debug, Clone, PartialEq)]
@@ -88,16 +91,23 @@ pub fn sweep(
     let mut rows = Vec::new();
     let mut warm: Option<Vec<f64>> = None;
     for (zd, req) in cases {
-        // With a neighbour to start from, a few random starts besides it suffice.
-        let opts = TuneOptions {
-            zd_ratio: *zd,
-            warm_starts: warm.iter().cloned().collect(),
-            starts: if warm.is_some() {
-                base.starts.min(WARM_RANDOM_STARTS)
-            } else {
-                base.starts
+        // With a neighbour to start from, a few random starts and hops besides it
+        // suffice, one result is polished, and the filtered-PID continuation is not
+        // needed.
+        let opts = match &warm {
+            Some(theta) => TuneOptions {
+                zd_ratio: *zd,
+                warm_starts: vec![theta.clone()],
+                starts: base.starts.min(WARM_RANDOM_STARTS),
+                hops: base.hops.min(WARM_HOPS),
+                polish: base.polish.min(1),
+                pidf_warm_start: false,
+                ..base.clone()
             },
-            ..base.clone()
+            None => TuneOptions {
+                zd_ratio: *zd,
+                ..base.clone()
+            },
         };
         let r = tune(plant, req, &opts, &|_| {}).map_err(|e| SweepError::Tune(*zd, e))?;
         let file = out_dir.join(format!("zd-{zd:.2}.toml"));
