@@ -574,7 +574,16 @@ impl Problem {
     /// (`f_ww < 0`). A model at fixed frequencies misses it and overestimates the
     /// decrease of a peak that moves. The stability sample is left out (its value is a
     /// spectral abscissa, whose curvature differences cannot resolve).
-    pub fn lagrangian_hessian(&self, theta: &[f64], rows: &[(&Sample, f64)]) -> DMatrix<f64> {
+    ///
+    /// `f_ww` and `d grad f / dw` are central differences in `ln w` of half-width
+    /// `peak_stencil`: small (1e-4) for the Hessian itself, wider for a curvature that
+    /// holds over a step (see [`crate::tune::sqp`]).
+    pub fn lagrangian_hessian(
+        &self,
+        theta: &[f64],
+        rows: &[(&Sample, f64)],
+        peak_stencil: f64,
+    ) -> DMatrix<f64> {
         let p = theta.len();
         let mut h = DMatrix::zeros(p, p);
         for &(s, lambda) in rows {
@@ -598,7 +607,7 @@ impl Problem {
             hj = (&hj + hj.transpose()) * 0.5;
             let (lo, hi) = (g.grid[0].w, g.grid[g.grid.len() - 1].w);
             if s.w > lo * 1.001 && s.w < hi / 1.001 {
-                let eta: f64 = 1e-4;
+                let eta = peak_stencil;
                 let (vp, gp) = self.value(
                     g.target,
                     &self.plant_point(s.w * eta.exp(), g.sampled),
@@ -691,6 +700,63 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn lagrangian_hessian_is_the_hessian_of_the_moving_peak() {
+        // Reference: second differences of the peak function F(theta) = max_w f(theta, w)
+        // near an interior peak, each F located anew by golden section. The Hessian at
+        // fixed frequency alone would miss the peak-motion term and fail this (it is 0
+        // for H[1,1], against 0.024). The differences use steps of 1e-5: at 1e-4 the
+        // peak has already moved out of its quadratic range (H[1,1] 0.005).
+        let st = Structure::Order(2);
+        let plant = SeaPlant::default();
+        let req = Requirements::paper(0.6);
+        let pr = Problem::new(st, &plant, 0.6, &req, None);
+        let mut r = crate::tune::rng::SplitMix64::new(5);
+        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
+        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
+        let th = st.start(&poles, &draws, 0.01);
+        let ev = pr.evaluate(&th, false).expect("a stable start");
+        let s = ev
+            .samples
+            .iter()
+            .find(|s| {
+                s.target < pr.groups.len() && {
+                    let g = &pr.groups[s.target].grid;
+                    s.w > g[0].w * 1.01 && s.w < g[g.len() - 1].w / 1.01
+                }
+            })
+            .expect("an interior peak");
+        let h = pr.lagrangian_hessian(&th, &[(s, 1.0)], 1e-4);
+        let g = &pr.groups[s.target];
+        let peak = |t: &[f64]| {
+            let f = |w: f64| {
+                pr.value(g.target, &pr.plant_point(w, g.sampled), t, false)
+                    .0
+            };
+            crate::norms::golden_max(&f, s.w / 1.02, s.w * 1.02, 80).1
+        };
+        let f0 = peak(&th);
+        let top = h.amax();
+        for (i, j) in [(0, 0), (1, 1), (3, 3), (0, 3), (2, 4)] {
+            let hs = 1e-5;
+            let (hi, hj) = (hs * th[i].abs().max(1.0), hs * th[j].abs().max(1.0));
+            let at = |di: f64, dj: f64| {
+                let mut t = th.clone();
+                t[i] += di;
+                t[j] += dj;
+                peak(&t)
+            };
+            let fd = (at(hi, hj) - at(hi, 0.0) - at(0.0, hj) + f0) / (hi * hj);
+            assert!(
+                (fd - h[(i, j)]).abs() <= 2e-2 * top,
+                "{} at {:.2} rad/s, H[{i},{j}]: {} vs differences {fd}",
+                g.target.name(),
+                s.w,
+                h[(i, j)]
+            );
         }
     }
 

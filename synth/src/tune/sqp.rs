@@ -71,6 +71,16 @@ pub struct SqpResult {
 /// trade a 1e-5 violation against real progress, and the steps shrink to nothing.
 pub const VIOLATION_TOL: f64 = 5e-4;
 
+/// Half-width in `ln w` over which the curvature of a moving peak is measured for the
+/// model. The envelope `max_w f` of a flat peak bends sharply only within a tiny
+/// neighbourhood: at a relative step of 1e-4 its curvature is already 5x below the
+/// limit value (see the test `lagrangian_hessian_is_the_hessian_of_the_moving_peak`),
+/// and the steps taken are 1e-3..1e-1. The limit value (a stencil of 1e-4) made the
+/// model too stiff: from the same seeds, the weighted errors at 0, 0.3, 0.6 and 0.9 Ks
+/// were 0.0167, 0.00161, 0.00109 and 0.00011, against 0.0109, 0.00141, 0.00048 and
+/// 0.000048 with this stencil (about 10 % of the frequency).
+const PEAK_CURVATURE_STENCIL: f64 = 0.1;
+
 /// Worst constraint value above which an iteration starts (or stays) in the feasibility
 /// phase.
 const FEASIBILITY_PHASE_ABOVE: f64 = 0.05;
@@ -426,7 +436,10 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
         // step's multipliers on its samples, made positive definite.
         let rows: Vec<(&Sample, f64)> = samples.iter().zip(step.duals.iter().copied()).collect();
         if rows.iter().any(|r| r.1 > 1e-12) {
-            b = positive_definite(problem.lagrangian_hessian(&trial, &rows), &trial);
+            b = positive_definite(
+                problem.lagrangian_hessian(&trial, &rows, PEAK_CURVATURE_STENCIL),
+                &trial,
+            );
         } else {
             b = initial_curvature(&trial);
         }
