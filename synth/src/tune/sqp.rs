@@ -386,8 +386,8 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
             // A rejected full step gets one second-order correction (Nocedal & Wright,
             // Sec. 18.3): the model again, with each sample's value taken at the trial
             // point less its linear part, so that the step also cancels the curvature of
-            // the constraints it ran into. Without it, steps along a curved passivity
-            // boundary are cut to a fraction of the region each time (the Maratos effect).
+            // the constraints it ran into (the Maratos effect: a good step rejected only
+            // because a curved constraint it follows is violated to second order).
             if alpha == 1.0 {
                 let at_trial = problem.resample(&trial, &samples);
                 let corrected: Vec<Sample> = samples
