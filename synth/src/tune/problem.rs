@@ -669,16 +669,21 @@ impl Problem {
 mod tests {
     use super::*;
 
+    /// A seeded start with small gains (stable for the open-loop stable plant).
+    fn small_random_start(st: Structure) -> Vec<f64> {
+        let mut r = crate::tune::rng::SplitMix64::new(5);
+        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
+        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
+        st.start(&poles, &draws, 0.01)
+    }
+
     #[test]
     fn gradients_match_finite_differences_for_every_target() {
         let st = Structure::Order(2);
         let plant = SeaPlant::default();
         let req = Requirements::paper(0.6);
         let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0));
-        let mut r = crate::tune::rng::SplitMix64::new(5);
-        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
-        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
-        let th = st.start(&poles, &draws, 0.01);
+        let th = small_random_start(st);
         assert!(pr.is_stable(&th));
         for g in &pr.groups {
             for w in [3.0, 60.0, 700.0] {
@@ -714,10 +719,7 @@ mod tests {
         let plant = SeaPlant::default();
         let req = Requirements::paper(0.6);
         let pr = Problem::new(st, &plant, 0.6, &req, None);
-        let mut r = crate::tune::rng::SplitMix64::new(5);
-        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
-        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
-        let th = st.start(&poles, &draws, 0.01);
+        let th = small_random_start(st);
         let ev = pr.evaluate(&th, false).expect("a stable start");
         let s = ev
             .samples
