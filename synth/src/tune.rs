@@ -61,7 +61,8 @@ pub struct TuneOptions {
     /// Iterations of each start and hop before the best are polished: most starts end
     /// far from the best one's basin, and a short run tells them apart.
     pub screen_iter: usize,
-    /// How many of the best screened results are then run on to `sqp.max_iter`.
+    /// How many of the best screened results then run up to `sqp.max_iter` more
+    /// iterations.
     pub polish: usize,
     /// Local optimizer options.
     pub sqp: SqpOptions,
@@ -272,7 +273,7 @@ pub fn tune(
             &report,
         );
     }
-    // Round 3: the best screened results run on to convergence (or `max_iter`).
+    // Round 3: the best screened results run on, to convergence or `max_iter` more.
     let mut ranked: Vec<&StartResult> = results.iter().filter(|r| !r.theta.is_empty()).collect();
     ranked.sort_by(|a, b| better(a, b));
     let polish: Vec<Vec<f64>> = ranked
