@@ -4,12 +4,12 @@
 
 use std::time::{Duration, Instant};
 
-use crate::bus::{Bus, BusError, Incoming};
-use crate::canopen::nmt::{NmtCommand, NmtState};
-use crate::canopen::od;
-use crate::canopen::sdo::{SdoClient, SdoError, Value};
-use crate::frame::Frame;
-use crate::rig::Rig;
+use sea_canopen::bus::{Bus, BusError, Incoming};
+use sea_canopen::frame::Frame;
+use sea_canopen::nmt::{NmtCommand, NmtState};
+use sea_canopen::od;
+use sea_canopen::sdo::{SdoClient, SdoError, Value};
+use sea_rig::Rig;
 
 /// Identity object 0x1018 of a node.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -80,13 +80,6 @@ pub enum BringUpError {
 /// The drive's RPDO timeout written in lockstep runs, ms: a simulation waits for its
 /// cycles without deadlines, so the drive's own watchdog must not judge the host either.
 pub const LOCKSTEP_RPDO_TIMEOUT_MS: u16 = 5000;
-
-/// Manufacturer object of the drive's RPDO timeout (ms, u16), as the simulated drive's
-/// EDS defines it.
-pub const RPDO_TIMEOUT_OBJECT: od::Address = od::Address {
-    index: 0x2000,
-    sub: 0,
-};
 
 /// Start-up options.
 #[derive(Debug, Clone, Copy)]
@@ -208,7 +201,7 @@ pub fn bring_up(
         sdo.write(
             bus,
             rig.drive_id,
-            RPDO_TIMEOUT_OBJECT,
+            od::RPDO_TIMEOUT_MS,
             Value::u16(ms),
             other,
         )?;

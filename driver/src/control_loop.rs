@@ -14,19 +14,19 @@ use std::time::Duration;
 use rtrb::{Consumer, Producer};
 
 use crate::bringup::sync_frame;
-use crate::bus::{Bus, Incoming};
-use crate::canopen::cia402::{Controlword, State as DriveState};
-use crate::canopen::cob;
-use crate::canopen::emcy::Emcy;
-use crate::canopen::nmt::NmtState;
-use crate::canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
 use crate::control_law::ControlLaw;
 use crate::realtime::{Schedule, Wake, monotonic_ns};
-use crate::rig::Rig;
 use crate::telemetry::{
     Event, FLAG_LATE, FLAG_MISSING_DRIVE, FLAG_MISSING_ENCODER, FLAG_MISSING_VELOCITY,
     FLAG_SATURATED, FaultCause, LoopCommand, LoopState, Sample,
 };
+use sea_canopen::bus::{Bus, Incoming};
+use sea_canopen::cia402::{Controlword, State as DriveState};
+use sea_canopen::cob;
+use sea_canopen::emcy::Emcy;
+use sea_canopen::nmt::NmtState;
+use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
+use sea_rig::Rig;
 
 /// How the loop is timed and supervised.
 #[derive(Debug, Clone, Copy)]
@@ -304,7 +304,7 @@ impl<B: Bus> ControlLoop<B> {
             let f = match incoming {
                 Incoming::Frame(f) => f,
                 Incoming::Error(class) => {
-                    if class & crate::bus::FATAL_ERROR_CLASSES != 0 {
+                    if class & sea_canopen::bus::FATAL_ERROR_CLASSES != 0 {
                         self.fault(FaultCause::ErrorFrame { class });
                     }
                     continue;

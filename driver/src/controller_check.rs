@@ -8,7 +8,7 @@ use sea_synth::controller::Controller;
 use sea_synth::sampled::{SampledReport, analyze_sampled};
 
 use crate::control_law::ControlLaw;
-use crate::rig::Rig;
+use sea_rig::Rig;
 
 /// Grid points of the passivity scan up to Nyquist (the same density `sea-synth
 /// analyze --rate` uses).

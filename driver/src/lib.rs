@@ -4,15 +4,11 @@
 #![deny(missing_docs)]
 
 pub mod bringup;
-pub mod bus;
-pub mod canopen;
 pub mod control_law;
 pub mod control_loop;
 pub mod controller_check;
-pub mod frame;
 pub mod metrics;
 pub mod protocol;
 pub mod realtime;
-pub mod rig;
 pub mod service;
 pub mod telemetry;

@@ -7,12 +7,12 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
+use sea_canopen::bus::SocketCanBus;
 use sea_driver::bringup::BringUpOptions;
-use sea_driver::bus::SocketCanBus;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::controller_check::load_checked;
-use sea_driver::rig::{Rig, check_rate};
 use sea_driver::service::{self, RealtimeOptions, ServiceConfig};
+use sea_rig::{Rig, check_rate};
 
 /// Runs the stiffness controller on the rig: brings the CANopen bus up (NMT, SDO),
 /// checks the controller at the loop rate, cycles SYNC / TPDO / RPDO, and serves the

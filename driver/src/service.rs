@@ -17,22 +17,22 @@ pub use recorder::{HEADER as RECORDING_HEADER, Recorder};
 pub use socket::default_path as default_socket_path;
 
 use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up};
-use crate::bus::{Bus, Incoming};
-use crate::canopen::cia402;
-use crate::canopen::emcy::Emcy;
 use crate::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
 use crate::controller_check::CheckedController;
-use crate::frame::Frame;
 use crate::metrics::{Histogram, Percentiles, Table2, Table2Accumulator};
 use crate::protocol::{
     ClientCommand, ControllerInfo, NodeStatus, ServerMessage, Status, TimingStatus,
 };
 use crate::realtime;
-use crate::rig::Rig;
 use crate::telemetry::{
     Event, FLAG_LATE, FLAG_MISSING_DRIVE, FLAG_MISSING_ENCODER, FLAG_MISSING_VELOCITY, FaultCause,
     LoopCommand, LoopState, Sample,
 };
+use sea_canopen::bus::{Bus, Incoming};
+use sea_canopen::cia402;
+use sea_canopen::emcy::Emcy;
+use sea_canopen::frame::Frame;
+use sea_rig::Rig;
 use socket::CommandRequest;
 
 /// Samples the ring holds: 65 s at 1 kHz, so even a long stall of the host's
@@ -236,7 +236,7 @@ pub fn fault_text(c: &FaultCause) -> String {
         FaultCause::ErrorFrame { class } => {
             format!(
                 "CAN error frame ({})",
-                crate::bus::error_class_names(*class)
+                sea_canopen::bus::error_class_names(*class)
             )
         }
     }
@@ -374,8 +374,8 @@ pub async fn run<B: Bus + 'static>(
                     // The drive stays disabled; stop it watching a master that leaves.
                     let mut bus = lp.into_bus();
                     if rig_t.drive_heartbeat_consumer_ms > 0 {
-                        let off = crate::canopen::sdo::Value::u32(0);
-                        let addr = crate::canopen::od::CONSUMER_HEARTBEAT_1;
+                        let off = sea_canopen::sdo::Value::u32(0);
+                        let addr = sea_canopen::od::CONSUMER_HEARTBEAT_1;
                         if let Err(e) =
                             bu.sdo
                                 .write(&mut bus, rig_t.drive_id, addr, off, &mut |_| {})

@@ -3,9 +3,9 @@
 
 use serde::Serialize;
 
-use crate::canopen::cia402;
-use crate::canopen::emcy::Emcy;
-use crate::canopen::nmt::NmtState;
+use sea_canopen::cia402;
+use sea_canopen::emcy::Emcy;
+use sea_canopen::nmt::NmtState;
 
 /// Sample flag: the cycle woke after its deadline.
 pub const FLAG_LATE: u8 = 1 << 0;

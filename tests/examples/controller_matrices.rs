@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release -p sea-acceptance --example controller_matrices -- CONTROLLER.toml [RATE_HZ]`
 
-use sea_driver::rig::Rig;
+use sea_rig::Rig;
 use sea_synth::controller::Controller;
 
 fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {

@@ -4,9 +4,9 @@
 //!
 //! `cargo run --release -p sea-acceptance --example loop_bus_load`
 
-use sea_driver::frame::Frame;
-use sea_driver::rig::Rig;
+use sea_canopen::frame::Frame;
 use sea_driver::service::{bus_load_percent, cycle_frames};
+use sea_rig::Rig;
 
 fn main() {
     let bitrate = Rig::default().bitrate;

@@ -17,13 +17,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use sea_canopen::bus::MemoryBus;
 use sea_driver::bringup::{BringUpOptions, bring_up};
-use sea_driver::bus::MemoryBus;
 use sea_driver::control_law::ControlLaw;
 use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
 use sea_driver::metrics::Percentiles;
-use sea_driver::rig::Rig;
 use sea_driver::telemetry::{Event, LoopCommand, Sample};
+use sea_rig::Rig;
 use sea_synth::controller::Controller;
 use vcan_sim::{Motion, SimConfig, Simulator};
 

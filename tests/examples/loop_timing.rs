@@ -13,13 +13,13 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use sea_driver::bus::MemoryBus;
+use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::controller_check::load_checked;
 use sea_driver::metrics::Percentiles;
 use sea_driver::realtime::Schedule;
-use sea_driver::rig::Rig;
 use sea_driver::service::{self, ServiceConfig};
+use sea_rig::Rig;
 use vcan_sim::{Motion, SimConfig, Simulator};
 
 fn bare(rate_hz: f64, seconds: f64) -> Percentiles {

@@ -8,11 +8,11 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use rtrb::{Consumer, Producer, RingBuffer};
+use sea_canopen::bus::{Bus, MemoryBus, MemoryEndpoint};
 use sea_driver::bringup::{BringUpOptions, bring_up};
-use sea_driver::bus::{Bus, MemoryBus, MemoryEndpoint};
 use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
-use sea_driver::rig::Rig;
 use sea_driver::telemetry::{Event, LoopCommand, Sample};
+use sea_rig::Rig;
 use vcan_sim::{SimConfig, SimHandle, SimSummary, Simulator};
 
 /// How long a wait may take before the test fails.

@@ -9,11 +9,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, bail};
 
 use nalgebra::DVector;
-use sea_driver::bus::{Bus, MemoryBus, SocketCanBus};
+use sea_canopen::bus::{Bus, MemoryBus, SocketCanBus};
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::controller_check::check;
-use sea_driver::rig::Rig;
 use sea_driver::service::{self, RunReport, ServiceConfig};
+use sea_rig::Rig;
 use sea_synth::closed_loop::{ClosedLoop, Input, Output};
 use sea_synth::controller::Controller;
 use sea_synth::sampled::SampledLoop;

@@ -5,11 +5,11 @@
 use std::path::Path;
 
 use sea_acceptance::harness::Session;
-use sea_driver::canopen::cia402::State as DriveState;
+use sea_canopen::cia402::State as DriveState;
 use sea_driver::control_loop::{LoopLaw, LoopOptions};
 use sea_driver::controller_check::load_checked;
-use sea_driver::rig::Rig;
 use sea_driver::telemetry::{Event, FaultCause, LoopCommand, LoopState, Sample};
+use sea_rig::Rig;
 use vcan_sim::{Injection, SimConfig};
 
 fn drive_state(s: &Sample) -> Option<DriveState> {

@@ -8,12 +8,12 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
+use sea_canopen::bus::MemoryBus;
 use sea_driver::bringup::{BringUpOptions, bring_up};
-use sea_driver::bus::MemoryBus;
 use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
 use sea_driver::controller_check::load_checked;
-use sea_driver::rig::Rig;
 use sea_driver::telemetry::{Event, LoopCommand, Sample};
+use sea_rig::Rig;
 use vcan_sim::{SimConfig, Simulator};
 
 struct Counting;

@@ -9,11 +9,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use sea_driver::bus::MemoryBus;
+use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::controller_check::load_checked;
-use sea_driver::rig::Rig;
 use sea_driver::service::{self, ServiceConfig};
+use sea_rig::Rig;
 use vcan_sim::{SimConfig, Simulator};
 
 /// Resident set size of this process, kB.

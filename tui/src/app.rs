@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
-use sea_driver::canopen::cia402;
+use sea_canopen::cia402;
 
 use crate::client::ClientEvent;
 use crate::history::{History, WINDOWS_S};

@@ -8,11 +8,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 
-use sea_driver::bus::MemoryBus;
+use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::controller_check::{self, CheckedController, ControllerRefused};
-use sea_driver::rig::Rig;
 use sea_driver::service::{self, RunReport, ServiceConfig, ServiceError};
+use sea_rig::Rig;
 use tokio::sync::watch;
 use vcan_sim::{Motion, SimConfig, SimError, Simulator};
 

@@ -226,10 +226,10 @@ mod tests {
     use super::*;
     use crate::fault::{Injection, Trigger};
     use crate::simulator::{SimConfig, Simulator};
-    use sea_driver::bus::MemoryBus;
+    use sea_canopen::bus::MemoryBus;
     use std::io::{BufRead, BufReader};
 
-    fn sim() -> (Simulator, SimHandle, sea_driver::bus::MemoryEndpoint) {
+    fn sim() -> (Simulator, SimHandle, sea_canopen::bus::MemoryEndpoint) {
         let (master, s) = MemoryBus::pair();
         let sim = Simulator::new(Box::new(s), SimConfig::default()).unwrap();
         let h = sim.handle();

@@ -9,10 +9,10 @@
 
 use std::collections::BTreeMap;
 
-use sea_driver::canopen::cob;
-use sea_driver::canopen::od::{self, Address};
-use sea_driver::canopen::sdo::{AbortCode, Value};
-use sea_driver::rig::Rig;
+use sea_canopen::cob;
+use sea_canopen::od::{self, Address};
+use sea_canopen::sdo::{AbortCode, Value};
+use sea_rig::Rig;
 
 /// Vendor id 0x1018:01 of both simulated nodes (made up; not a CiA-assigned id).
 pub const VENDOR_ID: u32 = 0x0000_5EA0;
@@ -27,6 +27,8 @@ pub const DRIVE_DEVICE_TYPE: u32 = 0x0002_0192;
 /// Device type 0x1000 of the encoder: CiA 406, additional information 8 (absolute linear
 /// encoder).
 pub const ENCODER_DEVICE_TYPE: u32 = 0x0008_0196;
+/// The default of the simulated drive's RPDO timeout 0x2000:00, ms.
+pub const DEFAULT_RPDO_TIMEOUT_MS: u16 = 20;
 /// PDO transmission type 1: synchronous, every SYNC (0x1400:02, 0x180x:02).
 pub const TRANSMISSION_SYNC: i64 = 1;
 
@@ -361,7 +363,7 @@ impl Dictionary {
     }
 
     /// The drive's dictionary (CiA 301 communication objects, CiA 402 objects of
-    /// cyclic synchronous velocity, the PDO mapping of `sea_driver::canopen::pdo`, and
+    /// cyclic synchronous velocity, the PDO mapping of `sea_canopen::pdo`, and
     /// the manufacturer object 0x2000:00 "RPDO timeout" of [`crate::watchdog`]).
     pub fn drive(rig: &Rig) -> Self {
         use Access::*;
@@ -452,12 +454,12 @@ impl Dictionary {
         );
         b.var(od::TARGET_VELOCITY, "Target velocity", I32, Rw, true, 0);
         b.var(
-            crate::watchdog::RPDO_TIMEOUT_MS,
+            od::RPDO_TIMEOUT_MS,
             "RPDO timeout",
             U16,
             Rw,
             false,
-            crate::watchdog::DEFAULT_RPDO_TIMEOUT_MS.into(),
+            DEFAULT_RPDO_TIMEOUT_MS.into(),
         );
         Self::from_builder(b)
     }

@@ -7,12 +7,12 @@
 //! that SYNC to the following one, so the samples sent at SYNC k+2 are the first to
 //! show a target sent after the samples of SYNC k.
 
-use sea_driver::canopen::cia402::{self, STATUSWORD_REMOTE, State};
-use sea_driver::canopen::emcy::Emcy;
-use sea_driver::canopen::od::{self, Address};
-use sea_driver::canopen::pdo::DriveRpdo1;
-use sea_driver::canopen::sdo::AbortCode;
-use sea_driver::rig::Rig;
+use sea_canopen::cia402::{self, STATUSWORD_REMOTE, State};
+use sea_canopen::emcy::Emcy;
+use sea_canopen::od::{self, Address};
+use sea_canopen::pdo::DriveRpdo1;
+use sea_canopen::sdo::AbortCode;
+use sea_rig::Rig;
 
 use crate::dictionary::Dictionary;
 
@@ -258,7 +258,7 @@ impl DriveApp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sea_driver::canopen::cia402::Controlword;
+    use sea_canopen::cia402::Controlword;
 
     fn enabled(rig: &Rig) -> (DriveApp, Dictionary) {
         let mut od = Dictionary::drive(rig);

@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use sea_driver::canopen::od::Address;
+use sea_canopen::od::Address;
 
 use crate::dictionary::{Access, DataType, Dictionary, Entry, ObjectKind};
 
@@ -324,7 +324,7 @@ pub const ENCODER: FileInfo = FileInfo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sea_driver::rig::Rig;
+    use sea_rig::Rig;
 
     fn check_against(text: &str, od: &Dictionary) {
         let parsed = parse(text, od.node_id()).unwrap();

@@ -2,7 +2,7 @@
 //! travel (0x6004, `x = phi_h r`), with the optional Gaussian noise and coarser
 //! resolution of `--noise` and `--quantization`.
 
-use sea_driver::rig::Rig;
+use sea_rig::Rig;
 
 use crate::rng::SplitMix64;
 

@@ -33,7 +33,7 @@
 //! random choices (drop rate, payloads, flood ids) come from their own generator seeded
 //! from `--seed`, so a SYNC-locked run with `@sync:` triggers is the same every time.
 //!
-//! Not injectable: CAN error frames, error passive and bus-off. The [`sea_driver::bus::Bus`]
+//! Not injectable: CAN error frames, error passive and bus-off. The [`sea_canopen::bus::Bus`]
 //! trait sends data frames only and the in-memory bus has no error path; on SocketCAN
 //! (vcan or a real controller) a raw socket cannot transmit an error frame either: error
 //! frames are made by the CAN controller's driver from the controller's error state, and
@@ -45,9 +45,9 @@ use std::fmt;
 use std::str::FromStr;
 use std::time::Duration;
 
-use sea_driver::canopen::cia402::State;
-use sea_driver::canopen::emcy::Emcy;
-use sea_driver::frame::Frame;
+use sea_canopen::cia402::State;
+use sea_canopen::emcy::Emcy;
+use sea_canopen::frame::Frame;
 use serde::Serialize;
 
 use crate::drive::error_register_bits;
@@ -798,7 +798,7 @@ mod tests {
                 "emcy drive 0x2310",
                 Emcy {
                     node: NodeRole::Drive,
-                    emcy: sea_driver::canopen::emcy::Emcy {
+                    emcy: sea_canopen::emcy::Emcy {
                         code: 0x2310,
                         register: 0x03,
                         vendor: [0; 5],

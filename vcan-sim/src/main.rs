@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use sea_driver::bus::SocketCanBus;
-use sea_driver::rig::Rig;
+use sea_canopen::bus::SocketCanBus;
+use sea_rig::Rig;
 use vcan_sim::control::ControlServer;
 use vcan_sim::dictionary::Dictionary;
 use vcan_sim::{Disturbance, Motion, ScheduledFault, SimConfig, Simulator, eds};

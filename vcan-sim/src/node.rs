@@ -4,11 +4,11 @@
 
 use std::time::{Duration, Instant};
 
-use sea_driver::canopen::cob;
-use sea_driver::canopen::nmt::{NmtCommand, NmtState};
-use sea_driver::canopen::od::{self, Address};
-use sea_driver::canopen::sdo::{AbortCode, Request, Response};
-use sea_driver::frame::Frame;
+use sea_canopen::cob;
+use sea_canopen::frame::Frame;
+use sea_canopen::nmt::{NmtCommand, NmtState};
+use sea_canopen::od::{self, Address};
+use sea_canopen::sdo::{AbortCode, Request, Response};
 
 use crate::dictionary::Dictionary;
 
@@ -183,8 +183,8 @@ impl Node {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sea_driver::canopen::sdo::Value;
-    use sea_driver::rig::Rig;
+    use sea_canopen::sdo::Value;
+    use sea_rig::Rig;
 
     fn node() -> Node {
         let mut n = Node::new(2, Dictionary::encoder(&Rig::default()));

@@ -29,16 +29,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use sea_driver::bus::{Bus, BusError, Incoming};
-use sea_driver::canopen::cia402::State;
-use sea_driver::canopen::cob;
-use sea_driver::canopen::emcy::Emcy;
-use sea_driver::canopen::nmt::{NmtCommand, NmtState};
-use sea_driver::canopen::od;
-use sea_driver::canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
-use sea_driver::canopen::sdo::Request;
-use sea_driver::frame::Frame;
-use sea_driver::rig::{self, Rig};
+use sea_canopen::bus::{Bus, BusError, Incoming};
+use sea_canopen::cia402::State;
+use sea_canopen::cob;
+use sea_canopen::emcy::Emcy;
+use sea_canopen::frame::Frame;
+use sea_canopen::nmt::{NmtCommand, NmtState};
+use sea_canopen::od;
+use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
+use sea_canopen::sdo::Request;
+use sea_rig::Rig;
 use serde::Serialize;
 
 use crate::dictionary::Dictionary;
@@ -282,7 +282,7 @@ impl Simulator {
     /// A simulator on `bus`; checks the options and builds the drive model.
     pub fn new(bus: Box<dyn Bus>, config: SimConfig) -> Result<Self, SimError> {
         let rig = &config.rig;
-        rig::check_rate(rig.rate_hz).map_err(SimError::Config)?;
+        sea_rig::check_rate(rig.rate_hz).map_err(SimError::Config)?;
         if rig.drive_id == rig.encoder_id {
             return Err(SimError::Config(format!(
                 "the drive and the encoder both have node id {}; give them different ids in the rig file",
@@ -605,7 +605,7 @@ impl Simulator {
         &mut self,
         role: NodeRole,
         request: &[u8],
-        resp: Option<(Frame, Option<sea_driver::canopen::sdo::AbortCode>)>,
+        resp: Option<(Frame, Option<sea_canopen::sdo::AbortCode>)>,
     ) {
         let Some((frame, abort)) = resp else {
             return;
@@ -751,11 +751,11 @@ impl Simulator {
 mod tests {
     use super::*;
     use crate::fault::{Corruption, FLOOD_IDS, LeaveTo};
-    use crate::watchdog::RPDO_TIMEOUT_MS;
-    use sea_driver::bus::{MemoryBus, MemoryEndpoint};
-    use sea_driver::canopen::cia402::Controlword;
-    use sea_driver::canopen::od::Address;
-    use sea_driver::canopen::sdo::{AbortCode, SdoClient, SdoError, Value};
+    use sea_canopen::bus::{MemoryBus, MemoryEndpoint};
+    use sea_canopen::cia402::Controlword;
+    use sea_canopen::od::Address;
+    use sea_canopen::od::RPDO_TIMEOUT_MS;
+    use sea_canopen::sdo::{AbortCode, SdoClient, SdoError, Value};
     use std::thread::JoinHandle;
 
     const WAIT: Duration = Duration::from_secs(2);
@@ -1030,8 +1030,8 @@ mod tests {
         m.send(Request::Unsupported(od::TARGET_VELOCITY).frame(1));
         let f = m.expect(0x581);
         assert_eq!(
-            sea_driver::canopen::sdo::Response::decode(f.data()),
-            Some(sea_driver::canopen::sdo::Response::Abort(
+            sea_canopen::sdo::Response::decode(f.data()),
+            Some(sea_canopen::sdo::Response::Abort(
                 od::TARGET_VELOCITY,
                 AbortCode::COMMAND_SPECIFIER
             ))
@@ -1280,7 +1280,7 @@ mod tests {
         let mut m = Master::start(SimConfig::default());
         assert_eq!(
             m.read(1, RPDO_TIMEOUT_MS),
-            Ok(Value::u16(crate::watchdog::DEFAULT_RPDO_TIMEOUT_MS))
+            Ok(Value::u16(crate::dictionary::DEFAULT_RPDO_TIMEOUT_MS))
         );
         m.bring_up();
         // 100 ms rather than the default 20: this master is a test thread that a

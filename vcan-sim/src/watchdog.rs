@@ -2,7 +2,7 @@
 //! that dies mid-run cannot leave the motor running:
 //!
 //! - RPDO timeout, manufacturer object 0x2000:00 "RPDO timeout" (UNSIGNED16, rw, ms,
-//!   default [`DEFAULT_RPDO_TIMEOUT_MS`], 0 = off). Armed by the first RPDO1 received in
+//!   default [`DEFAULT_RPDO_TIMEOUT_MS`](crate::dictionary::DEFAULT_RPDO_TIMEOUT_MS), 0 = off). Armed by the first RPDO1 received in
 //!   Operation enabled (so a slow start-up never trips it), disarmed when the drive
 //!   leaves Operation enabled. It trips when no RPDO1 has arrived for the timeout on the
 //!   wall clock (the primary check: a dead master sends no SYNC either), or, when the
@@ -26,20 +26,13 @@
 
 use std::time::{Duration, Instant};
 
-use sea_driver::canopen::cia402::State;
-use sea_driver::canopen::emcy::Emcy;
-use sea_driver::canopen::od::{self, Address};
+use sea_canopen::cia402::State;
+use sea_canopen::emcy::Emcy;
+use sea_canopen::od;
 
+#[cfg(test)]
+use crate::dictionary::DEFAULT_RPDO_TIMEOUT_MS;
 use crate::dictionary::Dictionary;
-
-/// 0x2000:00 "RPDO timeout", ms (UNSIGNED16, rw; 0: off).
-pub const RPDO_TIMEOUT_MS: Address = Address {
-    index: 0x2000,
-    sub: 0,
-};
-
-/// The default of 0x2000:00, ms.
-pub const DEFAULT_RPDO_TIMEOUT_MS: u16 = 20;
 
 /// Which watchdog tripped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,7 +63,7 @@ pub fn consumer_heartbeat(od: &Dictionary) -> Option<(u8, Duration)> {
 
 /// The RPDO timeout 0x2000:00, `None` when off.
 pub fn rpdo_timeout(od: &Dictionary) -> Option<Duration> {
-    let ms = od.get(RPDO_TIMEOUT_MS).unwrap_or(0) as u64;
+    let ms = od.get(od::RPDO_TIMEOUT_MS).unwrap_or(0) as u64;
     (ms > 0).then(|| Duration::from_millis(ms))
 }
 
@@ -209,8 +202,8 @@ impl Watchdog {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sea_driver::canopen::sdo::Value;
-    use sea_driver::rig::Rig;
+    use sea_canopen::sdo::Value;
+    use sea_rig::Rig;
 
     const OE: State = State::OperationEnabled;
 
@@ -226,7 +219,7 @@ mod tests {
     fn the_rpdo_timeout_is_a_dictionary_entry_of_20_ms() {
         let od = od();
         assert_eq!(
-            od.read(RPDO_TIMEOUT_MS),
+            od.read(od::RPDO_TIMEOUT_MS),
             Ok(Value::u16(DEFAULT_RPDO_TIMEOUT_MS))
         );
         assert_eq!(rpdo_timeout(&od), Some(ms(20)));
@@ -277,7 +270,7 @@ mod tests {
         }
         assert_eq!(w.on_sync(OE, &od, 2000.0), Some(Trip::Rpdo));
         assert!(!w.rpdo_armed());
-        od.set(RPDO_TIMEOUT_MS, 0);
+        od.set(od::RPDO_TIMEOUT_MS, 0);
         w.on_rpdo(t0, OE);
         for _ in 0..1000 {
             assert_eq!(w.on_sync(OE, &od, 1000.0), None);

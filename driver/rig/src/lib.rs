@@ -1,4 +1,4 @@
-//! The rig file: node ids, COB-IDs, encoder scalings and limits of one physical rig.
+//! `sea-rig`: the rig file: node ids, COB-IDs, encoder scalings and limits of one physical rig.
 //! Every key is optional; left out, it keeps the default of the paper's rig.
 //!
 //! ```toml
@@ -26,6 +26,7 @@
 //! handle_travel_m = 0.025        # either side of zero
 //! max_handle_speed_m_s = 1.0     # a faster encoder step is a glitch
 //! ```
+#![deny(missing_docs)]
 
 use std::path::{Path, PathBuf};
 
@@ -116,7 +117,7 @@ impl Default for Rig {
             drive_heartbeat_ms: 100,
             encoder_heartbeat_ms: 100,
             heartbeat_timeout_periods: 3,
-            sync_cob_id: crate::canopen::cob::SYNC,
+            sync_cob_id: sea_canopen::cob::SYNC,
             bitrate: 1_000_000,
             master_id: 0x7F,
             master_heartbeat_ms: 50,

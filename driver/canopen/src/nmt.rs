@@ -1,6 +1,6 @@
 //! NMT node control (COB-ID 0x000) and the NMT states a heartbeat reports (CiA 301, 7.2.8).
 
-use super::cob;
+use crate::cob;
 use crate::frame::Frame;
 
 /// An NMT command from the master.
@@ -48,7 +48,7 @@ impl NmtCommand {
 }
 
 /// The NMT state of a node as its heartbeat reports it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NmtState {
     /// Boot-up message (0x00): the node has just (re)started.

@@ -5,10 +5,10 @@
 use std::fmt;
 use std::time::{Duration, Instant};
 
-use super::cob;
-use super::od::Address;
 use crate::bus::{Bus, BusError, Incoming};
+use crate::cob;
 use crate::frame::Frame;
+use crate::od::Address;
 
 /// An SDO abort code (CiA 301, table 22).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -404,7 +404,7 @@ impl SdoClient {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::canopen::od;
+    use crate::od;
 
     /// Command bytes from CiA 301 (and the summary): 0x2F/0x2B/0x23 for 1/2/4
     /// byte downloads, 0x40 upload request, 0x60 download reply, 0x4F/0x4B/0x43 upload

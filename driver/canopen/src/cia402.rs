@@ -5,7 +5,7 @@
 use std::fmt;
 
 /// A drive state of the CiA 402 state machine.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum State {
     /// Not ready to switch on (initialising).
