@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use rtrb::{Consumer, Producer};
+use rtrb::{Consumer, Producer, RingBuffer};
 
 use crate::bringup::sync_frame;
 use crate::control_law::ControlLaw;
@@ -26,7 +26,7 @@ use sea_canopen::cob;
 use sea_canopen::emcy::Emcy;
 use sea_canopen::nmt::NmtState;
 use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
-use sea_rig::Rig;
+use sea_rig::{NodeRole, PerNode, Rig};
 
 /// How the loop is timed and supervised.
 #[derive(Debug, Clone, Copy)]
@@ -95,9 +95,31 @@ pub struct LoopCounters {
     pub events_lost: AtomicU64,
     /// Cycles run.
     pub cycles: AtomicU64,
-    /// `CLOCK_MONOTONIC` of the last heartbeat of the drive and the encoder, ns (0:
-    /// none yet).
-    pub heartbeat_ns: [AtomicU64; 2],
+    /// `CLOCK_MONOTONIC` of the last heartbeat of each slave, ns (0: none yet).
+    pub heartbeat_ns: PerNode<AtomicU64>,
+}
+
+/// How many entries each ring between the loop and the service holds.
+#[derive(Debug, Clone, Copy)]
+pub struct RingCapacity {
+    /// Per-cycle samples.
+    pub samples: usize,
+    /// Events.
+    pub events: usize,
+    /// Commands.
+    pub commands: usize,
+}
+
+impl Default for RingCapacity {
+    /// The service's: 65 s of samples at 1 kHz, so even a long stall of the host's
+    /// non-real-time side loses nothing.
+    fn default() -> Self {
+        Self {
+            samples: 1 << 16,
+            events: 4096,
+            commands: 256,
+        }
+    }
 }
 
 /// The loop's ends of the rings.
@@ -111,6 +133,113 @@ pub struct LoopChannels {
     pub commands: Consumer<LoopCommand>,
     /// Shared counters.
     pub counters: Arc<LoopCounters>,
+}
+
+/// The other ends, for the non-real-time side.
+#[derive(Debug)]
+pub struct ServiceChannels {
+    /// Per-cycle samples in.
+    pub samples: Consumer<Sample>,
+    /// Events in.
+    pub events: Consumer<Event>,
+    /// Commands out.
+    pub commands: Producer<LoopCommand>,
+    /// Shared counters.
+    pub counters: Arc<LoopCounters>,
+}
+
+impl LoopChannels {
+    /// The rings between the loop and the service, with the sample ring written through
+    /// once so that its pages are resident before the loop runs (the loop would
+    /// otherwise take a page fault every few cycles while it first fills the ring).
+    pub fn new(capacity: RingCapacity) -> (Self, ServiceChannels) {
+        let (mut samples, mut sample_rx) = RingBuffer::new(capacity.samples);
+        let (events, event_rx) = RingBuffer::new(capacity.events);
+        let (command_tx, commands) = RingBuffer::new(capacity.commands);
+        for _ in 0..capacity.samples {
+            if samples.push(Sample::default()).is_err() || sample_rx.pop().is_err() {
+                break;
+            }
+        }
+        let counters = Arc::new(LoopCounters::default());
+        let service = ServiceChannels {
+            samples: sample_rx,
+            events: event_rx,
+            commands: command_tx,
+            counters: counters.clone(),
+        };
+        let lp = Self {
+            samples,
+            events,
+            commands,
+            counters,
+        };
+        (lp, service)
+    }
+}
+
+/// The loop's state with what each state owns; [`LoopState`] is what it publishes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    Idle {
+        /// Cycles left of sending fault reset (bit 7) to a drive in CiA 402 Fault.
+        fault_reset_cycles: u8,
+    },
+    Enabling,
+    Running,
+    Ramping(Ramp),
+    Holding,
+    QuickStop,
+    Disabling,
+    Fault,
+}
+
+impl Phase {
+    const IDLE: Phase = Phase::Idle {
+        fault_reset_cycles: 0,
+    };
+
+    fn state(&self) -> LoopState {
+        match self {
+            Phase::Idle { .. } => LoopState::Idle,
+            Phase::Enabling => LoopState::Enabling,
+            Phase::Running => LoopState::Running,
+            Phase::Ramping(_) => LoopState::Ramping,
+            Phase::Holding => LoopState::Holding,
+            Phase::QuickStop => LoopState::QuickStop,
+            Phase::Disabling => LoopState::Disabling,
+            Phase::Fault => LoopState::Fault,
+        }
+    }
+}
+
+/// A linear ramp of `omega_d` to zero over a whole number of cycles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ramp {
+    from_rad_s: f64,
+    cycles: u64,
+    done: u64,
+}
+
+impl Ramp {
+    /// One cycle further: the command of this cycle, and whether the ramp is over.
+    fn advance(&mut self) -> (f64, bool) {
+        self.done += 1;
+        let left = 1.0 - self.done as f64 / self.cycles as f64;
+        (self.from_rad_s * left.max(0.0), self.done >= self.cycles)
+    }
+}
+
+/// What the supervisor remembers from cycle to cycle.
+#[derive(Debug, Clone, Copy)]
+struct Watch {
+    /// Consecutive cycles each TPDO was missing (drive TPDO1, drive TPDO2, encoder).
+    missing: [u32; 3],
+    late_streak: u32,
+    /// Positions of the previous cycle (motor increments, encoder um), when fresh.
+    prev_positions: PerNode<Option<i32>>,
+    last_heartbeat_ns: PerNode<u64>,
+    nmt: PerNode<Option<NmtState>>,
 }
 
 /// The latest process data received.
@@ -133,26 +262,19 @@ pub struct ControlLoop<B: Bus> {
     ch: LoopChannels,
     // State of the run.
     cycle: u64,
-    state: LoopState,
+    phase: Phase,
+    /// Cycles since the phase last changed.
+    in_phase: u32,
+    /// A shutdown was asked: the stop sequence ends the run instead of holding.
+    shutting_down: bool,
+    /// Cycles rendered (Running), against `render_cycles`.
+    rendered: u64,
     drive: Option<DriveState>,
     inputs: Inputs,
     omega_d: f64,
-    ramp_from: f64,
-    ramp_cycles: u64,
-    ramp_done: u64,
-    shutting_down: bool,
-    /// Cycles left of sending fault reset (bit 7) to a drive in CiA 402 Fault.
-    fault_reset_cycles: u8,
-    in_state: u32,
     prev_controlword: u16,
-    missing: [u32; 3],
-    late_streak: u32,
-    /// Positions of the previous cycle (motor increments, encoder um), when fresh.
-    prev_positions: [Option<i32>; 2],
-    rendered: u64,
+    watch: Watch,
     next_master_heartbeat_ns: u64,
-    last_heartbeat_ns: [u64; 2],
-    nmt: [Option<NmtState>; 2],
 }
 
 impl<B: Bus> ControlLoop<B> {
@@ -169,28 +291,26 @@ impl<B: Bus> ControlLoop<B> {
             active: 0,
             ch,
             cycle: 0,
-            state: if opts.enable_at_start {
-                LoopState::Enabling
+            phase: if opts.enable_at_start {
+                Phase::Enabling
             } else {
-                LoopState::Idle
+                Phase::IDLE
             },
+            in_phase: 0,
+            shutting_down: false,
+            rendered: 0,
             drive: None,
             inputs: Inputs::default(),
             omega_d: 0.0,
-            ramp_from: 0.0,
-            ramp_cycles: 1,
-            ramp_done: 0,
-            shutting_down: false,
-            fault_reset_cycles: 0,
-            in_state: 0,
             prev_controlword: Controlword::DISABLE_VOLTAGE,
-            missing: [0; 3],
-            late_streak: 0,
-            prev_positions: [None; 2],
-            rendered: 0,
+            watch: Watch {
+                missing: [0; 3],
+                late_streak: 0,
+                prev_positions: PerNode::default(),
+                last_heartbeat_ns: PerNode::both(now),
+                nmt: PerNode::default(),
+            },
             next_master_heartbeat_ns: now,
-            last_heartbeat_ns: [now; 2],
-            nmt: [None; 2],
         }
     }
 
@@ -228,7 +348,7 @@ impl<B: Bus> ControlLoop<B> {
             while let Ok(cmd) = self.ch.commands.pop() {
                 self.command(cmd);
             }
-            if self.state == LoopState::Running {
+            if self.phase == Phase::Running {
                 self.rendered += 1;
                 if self.opts.render_cycles.is_some_and(|n| self.rendered > n) {
                     self.command(LoopCommand::Shutdown);
@@ -262,9 +382,9 @@ impl<B: Bus> ControlLoop<B> {
                 done_ns.saturating_sub(wake.now_ns),
                 done_ns.saturating_sub(inputs_ns),
             );
-            if self.state == LoopState::Disabling
+            if self.phase == Phase::Disabling
                 && (self.drive == Some(DriveState::SwitchOnDisabled)
-                    || self.in_state > self.opts.state_change_cycles)
+                    || self.in_phase > self.opts.state_change_cycles)
             {
                 let _ = self.ch.events.push(Event::Ended {
                     cycle: self.cycle,
@@ -348,52 +468,52 @@ impl<B: Bus> ControlLoop<B> {
         let dt = self.rig.dt_s();
         let lim = self.rig.limits;
         let r = self.rig.plant.winch_radius_m;
-        let fresh = [
-            missing & FLAG_MISSING_DRIVE == 0,
-            missing & FLAG_MISSING_ENCODER == 0,
-        ];
-        let now = [self.inputs.position_inc, self.inputs.position_um];
+        let fresh = PerNode {
+            drive: missing & FLAG_MISSING_DRIVE == 0,
+            encoder: missing & FLAG_MISSING_ENCODER == 0,
+        };
+        let now = PerNode {
+            drive: self.inputs.position_inc,
+            encoder: self.inputs.position_um,
+        };
         // The most a position may move in one period, in its own units, plus a count of
         // quantization: the motor at twice its velocity limit, the hand at its speed.
         let one_rad_inc = self.rig.position_inc(1.0).unsigned_abs() as f64;
-        let max_step = [
-            2.0 * self.rig.plant.omega_max_rad_s * dt * one_rad_inc + 1.0,
-            lim.max_handle_speed_m_s * dt * 1e6 + 1.0,
-        ];
-        let nodes = [self.rig.drive_id, self.rig.encoder_id];
-        for i in 0..2 {
-            if !fresh[i] {
-                self.prev_positions[i] = None;
+        let max_step = PerNode {
+            drive: 2.0 * self.rig.plant.omega_max_rad_s * dt * one_rad_inc + 1.0,
+            encoder: lim.max_handle_speed_m_s * dt * 1e6 + 1.0,
+        };
+        for role in NodeRole::ALL {
+            if !fresh[role] {
+                self.watch.prev_positions[role] = None;
                 continue;
             }
-            if let Some(p) = self.prev_positions[i]
-                && (f64::from(now[i]) - f64::from(p)).abs() > max_step[i]
+            if let Some(p) = self.watch.prev_positions[role]
+                && (f64::from(now[role]) - f64::from(p)).abs() > max_step[role]
             {
-                self.fault(FaultCause::EncoderStep { node: nodes[i] });
+                let node = self.rig.node_ids()[role];
+                self.fault(FaultCause::EncoderStep { node });
             }
-            self.prev_positions[i] = Some(now[i]);
+            self.watch.prev_positions[role] = Some(now[role]);
         }
         let s = self.signals();
-        if fresh[1] && (s.phi_h * r).abs() > lim.handle_travel_m {
+        if fresh.encoder && (s.phi_h * r).abs() > lim.handle_travel_m {
             self.fault(FaultCause::TravelLimit);
         }
-        if fresh[0] && fresh[1] && s.tau_h.abs() > lim.max_abs_tau_h_nm {
+        if fresh.drive && fresh.encoder && s.tau_h.abs() > lim.max_abs_tau_h_nm {
             self.fault(FaultCause::TorqueLimit);
         }
     }
 
     fn heartbeat(&mut self, node: u8, st: NmtState) {
-        let i = if node == self.rig.drive_id {
-            0
-        } else if node == self.rig.encoder_id {
-            1
-        } else {
+        let Some(role) = self.rig.role_of(node) else {
             return;
         };
-        self.last_heartbeat_ns[i] = monotonic_ns();
-        self.ch.counters.heartbeat_ns[i].store(self.last_heartbeat_ns[i], Ordering::Relaxed);
-        if self.nmt[i] != Some(st) {
-            self.nmt[i] = Some(st);
+        let now = monotonic_ns();
+        self.watch.last_heartbeat_ns[role] = now;
+        self.ch.counters.heartbeat_ns[role].store(now, Ordering::Relaxed);
+        if self.watch.nmt[role] != Some(st) {
+            self.watch.nmt[role] = Some(st);
             self.event(Event::Nmt {
                 cycle: self.cycle,
                 node,
@@ -406,12 +526,12 @@ impl<B: Bus> ControlLoop<B> {
     /// state.
     fn supervise(&mut self, missing: u8) {
         self.supervise_mechanics(missing);
-        self.late_streak = if missing & FLAG_LATE != 0 {
-            self.late_streak + 1
+        self.watch.late_streak = if missing & FLAG_LATE != 0 {
+            self.watch.late_streak + 1
         } else {
             0
         };
-        if !self.opts.lockstep && self.late_streak >= self.opts.late_streak_limit {
+        if !self.opts.lockstep && self.watch.late_streak >= self.opts.late_streak_limit {
             self.fault(FaultCause::LateCycles);
         }
         let nodes = [self.rig.drive_id, self.rig.drive_id, self.rig.encoder_id];
@@ -423,29 +543,25 @@ impl<B: Bus> ControlLoop<B> {
         .into_iter()
         .enumerate()
         {
-            self.missing[i] = if missing & bit != 0 {
-                self.missing[i] + 1
+            self.watch.missing[i] = if missing & bit != 0 {
+                self.watch.missing[i] + 1
             } else {
                 0
             };
-            if self.missing[i] >= self.opts.missing_tpdo_limit {
+            if self.watch.missing[i] >= self.opts.missing_tpdo_limit {
                 self.fault(FaultCause::MissingTpdo { node: nodes[i] });
             }
         }
         let now = monotonic_ns();
-        for (i, (node, ms)) in [
-            (self.rig.drive_id, self.rig.drive_heartbeat_ms),
-            (self.rig.encoder_id, self.rig.encoder_heartbeat_ms),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let timeout_ns =
-                u64::from(ms) * 1_000_000 * u64::from(self.rig.heartbeat_timeout_periods);
-            if now.saturating_sub(self.last_heartbeat_ns[i]) > timeout_ns {
+        for role in NodeRole::ALL {
+            let timeout_ns = u64::from(self.rig.heartbeat_ms()[role])
+                * 1_000_000
+                * u64::from(self.rig.heartbeat_timeout_periods);
+            if now.saturating_sub(self.watch.last_heartbeat_ns[role]) > timeout_ns {
+                let node = self.rig.node_ids()[role];
                 self.fault(FaultCause::HeartbeatTimeout { node });
                 // One report per loss: the age restarts.
-                self.last_heartbeat_ns[i] = now;
+                self.watch.last_heartbeat_ns[role] = now;
             }
         }
         if missing & FLAG_MISSING_DRIVE == 0 {
@@ -460,8 +576,8 @@ impl<B: Bus> ControlLoop<B> {
             }
         }
         let tracking = matches!(
-            self.state,
-            LoopState::Running | LoopState::Ramping | LoopState::Holding
+            self.phase,
+            Phase::Running | Phase::Ramping(_) | Phase::Holding
         );
         if tracking && self.drive != Some(DriveState::OperationEnabled) {
             self.fault(FaultCause::DriveLeftOperation {
@@ -482,11 +598,11 @@ impl<B: Bus> ControlLoop<B> {
     /// Applies a command in the current state, or says why not.
     fn apply(&mut self, cmd: LoopCommand) -> Result<(), &'static str> {
         use LoopState::*;
-        match (cmd, self.state) {
-            (LoopCommand::Enable, Idle) => self.go(Enabling, "enable command"),
+        match (cmd, self.phase.state()) {
+            (LoopCommand::Enable, Idle) => self.go(Phase::Enabling, "enable command"),
             (LoopCommand::Enable, Holding) => {
                 self.laws[self.active].law.reset();
-                self.go(Running, "enable command");
+                self.go(Phase::Running, "enable command");
             }
             (LoopCommand::Enable, Fault | QuickStop) => {
                 return Err("stopped by a fault or emergency stop: reset first");
@@ -494,14 +610,14 @@ impl<B: Bus> ControlLoop<B> {
             (LoopCommand::Enable, Enabling | Running) => {}
             (LoopCommand::Enable, Ramping | Disabling) => return Err("busy stopping"),
             (LoopCommand::Stop, Running) => self.start_ramp(),
-            (LoopCommand::Stop, Enabling) => self.go(Idle, "stop command"),
+            (LoopCommand::Stop, Enabling) => self.go(Phase::IDLE, "stop command"),
             (LoopCommand::Stop, _) => {}
             (LoopCommand::EmergencyStop, Fault | Disabling | QuickStop) => {}
             (LoopCommand::EmergencyStop, _) => {
                 self.omega_d = 0.0;
-                self.go(QuickStop, "emergency stop");
+                self.go(Phase::QuickStop, "emergency stop");
             }
-            (LoopCommand::SetController(i), Idle | Holding | Fault | QuickStop) => {
+            (LoopCommand::SetController(i), state) if state.at_rest() => {
                 if usize::from(i) >= self.laws.len() {
                     return Err("no loaded controller with that index");
                 }
@@ -517,22 +633,21 @@ impl<B: Bus> ControlLoop<B> {
             }
             (LoopCommand::Reset, Fault | QuickStop | Idle) => {
                 // A drive in its own Fault state is reset by a rising edge of bit 7.
-                if matches!(
+                let in_fault = matches!(
                     self.drive,
                     Some(DriveState::Fault | DriveState::FaultReactionActive)
-                ) {
-                    self.fault_reset_cycles = 3;
-                }
-                self.go(Idle, "operator reset");
+                );
+                let fault_reset_cycles = if in_fault { 3 } else { 0 };
+                self.go(Phase::Idle { fault_reset_cycles }, "operator reset");
             }
             (LoopCommand::Reset, _) => {}
-            (LoopCommand::Shutdown, _) => {
+            (LoopCommand::Shutdown, state) => {
                 self.shutting_down = true;
-                match self.state {
+                match state {
                     Running => self.start_ramp(),
                     Ramping | QuickStop | Disabling => {}
-                    Holding => self.go(QuickStop, "shutdown"),
-                    Idle | Enabling | Fault => self.go(Disabling, "shutdown"),
+                    Holding => self.go(Phase::QuickStop, "shutdown"),
+                    Idle | Enabling | Fault => self.go(Phase::Disabling, "shutdown"),
                 }
             }
         }
@@ -542,18 +657,18 @@ impl<B: Bus> ControlLoop<B> {
     /// The state machine's output for this cycle: the controlword, and `omega_d` set.
     /// Returns (controlword, saturated).
     fn step(&mut self) -> (u16, bool) {
-        use LoopState::*;
-        self.in_state += 1;
+        self.in_phase += 1;
         let mut saturated = false;
-        let cw = match self.state {
-            Idle => {
+        let cw = match self.phase {
+            Phase::Idle { fault_reset_cycles } => {
                 self.omega_d = 0.0;
-                if self.fault_reset_cycles > 0 {
-                    self.fault_reset_cycles -= 1;
+                if fault_reset_cycles > 0 {
+                    let left = fault_reset_cycles - 1;
+                    self.phase = Phase::Idle {
+                        fault_reset_cycles: left,
+                    };
                     // 0 first, then bit 7: the drive acts on the rising edge.
-                    if self.prev_controlword & Controlword::FAULT_RESET == 0
-                        && self.fault_reset_cycles < 2
-                    {
+                    if self.prev_controlword & Controlword::FAULT_RESET == 0 && left < 2 {
                         Controlword::FAULT_RESET
                     } else {
                         Controlword::DISABLE_VOLTAGE
@@ -562,22 +677,22 @@ impl<B: Bus> ControlLoop<B> {
                     Controlword::DISABLE_VOLTAGE
                 }
             }
-            Enabling => {
+            Phase::Enabling => {
                 self.omega_d = 0.0;
                 match self.drive {
                     Some(DriveState::OperationEnabled) => {
                         self.laws[self.active].law.reset();
-                        self.go(Running, "drive in operation enabled");
+                        self.go(Phase::Running, "drive in operation enabled");
                         Controlword::ENABLE_OPERATION
                     }
                     Some(DriveState::Fault | DriveState::FaultReactionActive) => {
-                        self.go(Idle, "drive in fault");
+                        self.go(Phase::IDLE, "drive in fault");
                         self.warn("the drive is in fault: reset it first");
                         Controlword::DISABLE_VOLTAGE
                     }
-                    _ if self.in_state > self.opts.state_change_cycles => {
+                    _ if self.in_phase > self.opts.state_change_cycles => {
                         self.warn("the drive did not reach operation enabled");
-                        self.go(Idle, "enable timed out");
+                        self.go(Phase::IDLE, "enable timed out");
                         Controlword::DISABLE_VOLTAGE
                     }
                     Some(s) => s
@@ -586,7 +701,7 @@ impl<B: Bus> ControlLoop<B> {
                     None => Controlword::DISABLE_VOLTAGE,
                 }
             }
-            Running => {
+            Phase::Running => {
                 let s = self.signals();
                 let law = &mut self.laws[self.active].law;
                 let u = law.step(s.tau_h, s.e);
@@ -601,44 +716,44 @@ impl<B: Bus> ControlLoop<B> {
                     Controlword::ENABLE_OPERATION
                 }
             }
-            Ramping => {
-                self.ramp_done += 1;
-                let left = 1.0 - self.ramp_done as f64 / self.ramp_cycles as f64;
-                self.omega_d = self.ramp_from * left.max(0.0);
-                if self.ramp_done >= self.ramp_cycles {
+            Phase::Ramping(mut ramp) => {
+                let (omega_d, done) = ramp.advance();
+                self.omega_d = omega_d;
+                self.phase = Phase::Ramping(ramp);
+                if done {
                     if self.shutting_down {
-                        self.go(QuickStop, "ramp done, shutting down");
+                        self.go(Phase::QuickStop, "ramp done, shutting down");
                     } else {
-                        self.go(Holding, "ramp done");
+                        self.go(Phase::Holding, "ramp done");
                     }
                 }
                 Controlword::ENABLE_OPERATION
             }
-            Holding => {
+            Phase::Holding => {
                 self.omega_d = 0.0;
                 Controlword::ENABLE_OPERATION
             }
-            QuickStop => {
+            Phase::QuickStop => {
                 self.omega_d = 0.0;
                 let stopped = matches!(
                     self.drive,
                     Some(DriveState::QuickStopActive | DriveState::SwitchOnDisabled)
                 );
-                if self.shutting_down && (stopped || self.in_state > self.opts.state_change_cycles)
+                if self.shutting_down && (stopped || self.in_phase > self.opts.state_change_cycles)
                 {
-                    self.go(Disabling, "quick stop done");
+                    self.go(Phase::Disabling, "quick stop done");
                 }
                 Controlword::QUICK_STOP
             }
-            Disabling => {
+            Phase::Disabling => {
                 self.omega_d = 0.0;
                 Controlword::DISABLE_VOLTAGE
             }
-            Fault => {
+            Phase::Fault => {
                 // omega_d = 0 at once, quick stop, then disable voltage.
                 self.omega_d = 0.0;
                 if self.shutting_down {
-                    self.go(Disabling, "shutdown");
+                    self.go(Phase::Disabling, "shutdown");
                 }
                 let stopped = matches!(
                     self.drive,
@@ -649,7 +764,7 @@ impl<B: Bus> ControlLoop<B> {
                             | DriveState::NotReadyToSwitchOn
                     )
                 );
-                if stopped || self.in_state > 20 {
+                if stopped || self.in_phase > 20 {
                     Controlword::DISABLE_VOLTAGE
                 } else {
                     Controlword::QUICK_STOP
@@ -690,7 +805,7 @@ impl<B: Bus> ControlLoop<B> {
                 .rig
                 .phi_m_rate_rad_s(f64::from(self.inputs.velocity_rpm)),
             statusword: self.inputs.statusword,
-            state: self.state,
+            state: self.phase.state(),
             controller: self.active as u8,
             flags,
             late_us: late_ns as f32 / 1e3,
@@ -706,14 +821,16 @@ impl<B: Bus> ControlLoop<B> {
     }
 
     fn start_ramp(&mut self) {
-        self.ramp_from = self.omega_d;
-        self.ramp_cycles = ((self.opts.ramp_s * self.rig.rate_hz).round() as u64).max(1);
-        self.ramp_done = 0;
-        self.go(LoopState::Ramping, "stop: ramping to zero");
+        let ramp = Ramp {
+            from_rad_s: self.omega_d,
+            cycles: ((self.opts.ramp_s * self.rig.rate_hz).round() as u64).max(1),
+            done: 0,
+        };
+        self.go(Phase::Ramping(ramp), "stop: ramping to zero");
     }
 
     fn fault(&mut self, cause: FaultCause) {
-        if matches!(self.state, LoopState::Fault | LoopState::Disabling) {
+        if matches!(self.phase, Phase::Fault | Phase::Disabling) {
             return;
         }
         self.omega_d = 0.0;
@@ -721,7 +838,7 @@ impl<B: Bus> ControlLoop<B> {
             cycle: self.cycle,
             cause,
         });
-        self.go(LoopState::Fault, "fault");
+        self.go(Phase::Fault, "fault");
         // A scripted run (a duration) cannot go on after a fault: end it, disabled.
         if self.opts.render_cycles.is_some() {
             self.shutting_down = true;
@@ -735,17 +852,20 @@ impl<B: Bus> ControlLoop<B> {
         });
     }
 
-    fn go(&mut self, to: LoopState, cause: &'static str) {
-        if to == self.state {
+    /// Enters `to`. Entering the state the loop is already in only replaces what the
+    /// state carries (a reset in Idle restarts its fault-reset pulse): no event, and
+    /// the time in the state runs on.
+    fn go(&mut self, to: Phase, cause: &'static str) {
+        let (from, to_state) = (self.phase.state(), to.state());
+        self.phase = to;
+        if to_state == from {
             return;
         }
-        let from = self.state;
-        self.state = to;
-        self.in_state = 0;
+        self.in_phase = 0;
         self.event(Event::State {
             cycle: self.cycle,
             from,
-            to,
+            to: to_state,
             cause,
         });
     }

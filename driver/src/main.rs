@@ -81,11 +81,22 @@ struct Args {
     quiet: bool,
 }
 
+/// Exit status: 2 for an input that cannot be used (flag, value, rig or controller
+/// file: nothing was enabled), 1 for a run that failed (start-up, a fault, the bus),
+/// 0 otherwise.
 #[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> ExitCode {
     let args = Args::parse();
-    match run(args).await {
-        Ok(code) => code,
+    let cfg = match configure(&args) {
+        Ok(cfg) => cfg,
+        Err(e) => {
+            eprintln!("sea-driver: error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&args, cfg).await {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
         Err(e) => {
             eprintln!("sea-driver: error: {e:#}");
             ExitCode::from(1)
@@ -93,7 +104,8 @@ async fn main() -> ExitCode {
     }
 }
 
-async fn run(args: Args) -> anyhow::Result<ExitCode> {
+/// The service's configuration from the flags and files, or what is wrong with them.
+fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     if args.can == "mem" {
         anyhow::bail!(
             "--can mem: the in-memory bus exists only inside one process; run the driver and the simulator together with `sea-scenario --bus mem` or `sea-tui --demo`, or use a vcan interface"
@@ -134,7 +146,6 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         controllers.push(c);
     }
-    let bus = SocketCanBus::open(&args.can)?;
     let socket = if args.no_socket {
         None
     } else {
@@ -167,6 +178,12 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
         },
         log: !args.quiet,
     };
+    Ok(cfg)
+}
+
+/// Runs the service to its end; `Ok(false)` when a fault stopped the actuator.
+async fn run(args: &Args, cfg: ServiceConfig) -> anyhow::Result<bool> {
+    let bus = SocketCanBus::open(&args.can)?;
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     tokio::spawn(async move {
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
@@ -183,9 +200,5 @@ async fn run(args: Args) -> anyhow::Result<ExitCode> {
         std::fs::write(p, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("cannot write the summary {}", p.display()))?;
     }
-    Ok(if report.faults.is_empty() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(3)
-    })
+    Ok(report.faults.is_empty())
 }

@@ -5,6 +5,7 @@
 mod recorder;
 mod socket;
 
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -13,11 +14,13 @@ use std::time::Duration;
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
-pub use recorder::{HEADER as RECORDING_HEADER, Recorder};
+pub use recorder::{HEADER as RECORDING_HEADER, Recorder, RecordingEnd, sidecar_path};
 pub use socket::default_path as default_socket_path;
 
-use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up};
-use crate::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up, sync_frame};
+use crate::control_loop::{
+    ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
+};
 use crate::controller_check::CheckedController;
 use crate::metrics::{Histogram, Percentiles, Table2, Table2Accumulator};
 use crate::protocol::{
@@ -30,14 +33,12 @@ use crate::telemetry::{
 };
 use sea_canopen::bus::{Bus, Incoming};
 use sea_canopen::cia402;
+use sea_canopen::cob;
 use sea_canopen::emcy::Emcy;
 use sea_canopen::frame::Frame;
-use sea_rig::Rig;
+use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
+use sea_rig::{NodeRole, PerNode, Rig};
 use socket::CommandRequest;
-
-/// Samples the ring holds: 65 s at 1 kHz, so even a long stall of the host's
-/// non-real-time side loses nothing.
-const SAMPLE_RING: usize = 1 << 16;
 
 /// What the control thread asks of the OS.
 #[derive(Debug, Clone, Copy, Default)]
@@ -129,21 +130,26 @@ pub struct RunReport {
     pub bus_load_percent: f64,
 }
 
-/// The cyclic frames of one period: SYNC, three TPDOs, one RPDO.
-pub fn cycle_frames() -> [Frame; 5] {
+/// The cyclic frames of one period, as the rig's node ids and PDO layout make them:
+/// SYNC, the drive's TPDO1 and TPDO2, the encoder's TPDO1, the drive's RPDO1.
+pub fn cycle_frames(rig: &Rig) -> [Frame; 5] {
+    let (d, e) = (rig.drive_id, rig.encoder_id);
+    let zeros = [0u8; 8];
+    let frame = |id: u16, len: usize| Frame::new(id, &zeros[..len]).expect("checked COB-ID");
     [
-        Frame::from_array(0x080, []),
-        Frame::from_array(0x181, [0; 6]),
-        Frame::from_array(0x281, [0; 4]),
-        Frame::from_array(0x182, [0; 4]),
-        Frame::from_array(0x201, [0; 6]),
+        sync_frame(rig),
+        frame(cob::tpdo1(d), DriveTpdo1::LEN),
+        frame(cob::tpdo2(d), DriveTpdo2::LEN),
+        frame(cob::tpdo1(e), EncoderTpdo1::LEN),
+        frame(cob::rpdo1(d), DriveRpdo1::LEN),
     ]
 }
 
-/// Bus load of the cyclic traffic at `rate_hz` on `bitrate`, percent, worst case.
-pub fn bus_load_percent(rate_hz: f64, bitrate: u32) -> f64 {
-    let bits: u32 = cycle_frames().iter().map(Frame::wire_bits_max).sum();
-    100.0 * f64::from(bits) * rate_hz / f64::from(bitrate)
+/// Bus load of the cyclic traffic of `rig` at `rate_hz`, percent of its bit rate, worst
+/// case (bit stuffing).
+pub fn bus_load_percent(rig: &Rig, rate_hz: f64) -> f64 {
+    let bits: u32 = cycle_frames(rig).iter().map(Frame::wire_bits_max).sum();
+    100.0 * f64::from(bits) * rate_hz / f64::from(rig.bitrate)
 }
 
 /// Text of an event for the log.
@@ -242,9 +248,245 @@ pub fn fault_text(c: &FaultCause) -> String {
     }
 }
 
-/// The service's view of the run, fed by the loop's samples and events.
+/// Runs the driver on `bus` until `shutdown` turns true or `--duration` is reached:
+/// then ramps to zero, quick-stops, disables, and reports.
+pub async fn run<B: Bus + 'static>(
+    bus: B,
+    cfg: ServiceConfig,
+    shutdown: watch::Receiver<bool>,
+) -> Result<RunReport, ServiceError> {
+    let (channels, ends) = LoopChannels::new(RingCapacity::default());
+    let mut control = ControlThread::spawn(bus, &cfg, channels)?;
+    let nodes = control.operational().await?;
+    let recorder = match &cfg.record {
+        Some(p) => Some(Recorder::create(p).map_err(|source| ServiceError::Io {
+            what: "cannot create the recording",
+            path: p.clone(),
+            source,
+        })?),
+        None => None,
+    };
+    let (out, commands) = serve_clients(&cfg)?;
+    let mut monitor = Monitor::new(&cfg, ends, out, recorder);
+    monitor.follow(&control.thread, commands, shutdown).await;
+    control
+        .thread
+        .join()
+        .map_err(|_| ServiceError::LoopPanicked)?;
+    if let Some(p) = &cfg.socket {
+        let _ = std::fs::remove_file(p);
+    }
+    monitor.report(nodes)
+}
+
+/// The control thread: bring-up (blocking, may allocate), then the loop, then the
+/// drive told to stop watching the master that leaves.
+struct ControlThread {
+    thread: std::thread::JoinHandle<()>,
+    up: oneshot::Receiver<Result<Operational, BringUpError>>,
+}
+
+impl ControlThread {
+    fn spawn<B: Bus + 'static>(
+        bus: B,
+        cfg: &ServiceConfig,
+        channels: LoopChannels,
+    ) -> Result<Self, ServiceError> {
+        let (up_tx, up) = oneshot::channel();
+        let mut opts = cfg.loop_opts;
+        opts.enable_at_start |= cfg.enable_at_start;
+        if let Some(d) = cfg.duration_s {
+            opts.render_cycles = Some((d * cfg.rig.rate_hz).round() as u64);
+        }
+        let bring_up_opts = BringUpOptions {
+            lockstep: opts.lockstep,
+            ..cfg.bring_up
+        };
+        let laws: Vec<LoopLaw> = cfg
+            .controllers
+            .iter()
+            .map(|c| LoopLaw {
+                law: c.law.clone(),
+                zd_ratio: c.controller.zd_ratio,
+            })
+            .collect();
+        let (rig, realtime, log) = (cfg.rig.clone(), cfg.realtime, cfg.log);
+        let thread = std::thread::Builder::new()
+            .name("sea-control".into())
+            .spawn(move || {
+                let mut bus = bus;
+                apply_realtime(&realtime, log);
+                let mut say = |l: String| {
+                    if log {
+                        eprintln!("sea-driver: {l}");
+                    }
+                };
+                let mut other = |i: Incoming| {
+                    if log {
+                        log_startup_emcy(&rig, i);
+                    }
+                };
+                match bring_up(&mut bus, &rig, &bring_up_opts, &mut say, &mut other) {
+                    Ok(op) => {
+                        let _ = up_tx.send(Ok(op));
+                        let mut lp = ControlLoop::new(bus, rig.clone(), opts, laws, channels);
+                        lp.run();
+                        release_drive(lp.into_bus(), &rig, &bring_up_opts, log);
+                    }
+                    Err(e) => {
+                        let _ = up_tx.send(Err(e));
+                    }
+                }
+            })
+            .map_err(|source| ServiceError::Io {
+                what: "cannot start the control thread",
+                path: PathBuf::new(),
+                source,
+            })?;
+        Ok(Self { thread, up })
+    }
+
+    /// Waits for the bus to be up; a failed start-up ends the thread.
+    async fn operational(&mut self) -> Result<Operational, ServiceError> {
+        match (&mut self.up).await {
+            Ok(Ok(op)) => Ok(op),
+            Ok(Err(e)) => {
+                while !self.thread.is_finished() {
+                    tokio::time::sleep(Duration::from_millis(1)).await;
+                }
+                Err(e.into())
+            }
+            Err(_) => Err(ServiceError::LoopPanicked),
+        }
+    }
+}
+
+/// An EMCY that arrives during start-up is logged (the loop judges those after).
+fn log_startup_emcy(rig: &Rig, incoming: Incoming) {
+    if let Incoming::Frame(f) = incoming
+        && f.id() != rig.sync_cob_id
+        && let Some(node) = cob::emcy_node(f.id())
+        && let Some(e) = Emcy::decode(f.data())
+    {
+        eprintln!(
+            "sea-driver: EMCY {:#06x} ({}) from node {node} during start-up",
+            e.code,
+            e.description(),
+        );
+    }
+}
+
+/// The drive stays disabled after the loop; it stops watching the master's heartbeat,
+/// which is about to end.
+fn release_drive<B: Bus>(mut bus: B, rig: &Rig, opts: &BringUpOptions, log: bool) {
+    if rig.drive_heartbeat_consumer_ms == 0 {
+        return;
+    }
+    let off = sea_canopen::sdo::Value::u32(0);
+    let addr = sea_canopen::od::CONSUMER_HEARTBEAT_1;
+    if let Err(e) = opts
+        .sdo
+        .write(&mut bus, rig.drive_id, addr, off, &mut |_| {})
+        && log
+    {
+        eprintln!("sea-driver: could not clear the drive's consumer heartbeat: {e}");
+    }
+}
+
+/// Serves the dashboard socket when one is configured: the broadcast of outgoing
+/// lines, and the clients' commands (a closed channel without a socket).
+fn serve_clients(
+    cfg: &ServiceConfig,
+) -> Result<
+    (
+        broadcast::Sender<Arc<String>>,
+        mpsc::Receiver<CommandRequest>,
+    ),
+    ServiceError,
+> {
+    let (out_tx, _) = broadcast::channel::<Arc<String>>(1024);
+    let (cmd_tx, cmd_rx) = mpsc::channel::<CommandRequest>(64);
+    if let Some(path) = &cfg.socket {
+        let listener = socket::bind(path).map_err(|source| ServiceError::Io {
+            what: "cannot serve the socket",
+            path: path.clone(),
+            source,
+        })?;
+        let rig = &cfg.rig;
+        let hello = ServerMessage::Hello {
+            version: 1,
+            rate_hz: rig.rate_hz,
+            ks_nm_per_rad: rig.plant.ks_nm_per_rad,
+            omega_max_rad_s: rig.plant.omega_max_rad_s,
+            controllers: cfg.controllers.iter().map(controller_info).collect(),
+            lockstep: cfg.loop_opts.lockstep,
+        };
+        let hello = Arc::new(serde_json::to_string(&hello).expect("serializable"));
+        tokio::spawn(socket::serve(listener, hello, out_tx.clone(), cmd_tx));
+        if cfg.log {
+            eprintln!("sea-driver: dashboard socket {}", path.display());
+        }
+    }
+    Ok((out_tx, cmd_rx))
+}
+
+/// What the dashboard is told of a loaded controller.
+fn controller_info(c: &CheckedController) -> ControllerInfo {
+    let design = c.controller.design.as_ref();
+    ControllerInfo {
+        name: c.controller.name.clone(),
+        path: c.path.display().to_string(),
+        zd_ratio: c.controller.zd_ratio,
+        design_peaks: design.map(|d| d.peaks.clone()),
+        design_bounds: Some(design.map_or_else(
+            || sea_synth::requirements::Requirements::paper(c.controller.zd_ratio),
+            |d| d.requirements.clone(),
+        )),
+        b_def_n_s_per_m: c.sampled.b_def_n_s_per_m,
+        passive_at_rate: c.sampled.ok,
+    }
+}
+
+/// Where a client's command goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Route {
+    /// To the control loop.
+    Loop(LoopCommand),
+    /// To the recording, on or off.
+    Record(bool),
+    /// Answered by the connection itself (status, view): acknowledged here.
+    Acknowledge,
+}
+
+impl ClientCommand {
+    fn route(&self) -> Route {
+        match *self {
+            ClientCommand::Enable { .. } => Route::Loop(LoopCommand::Enable),
+            ClientCommand::Stop { .. } => Route::Loop(LoopCommand::Stop),
+            ClientCommand::Estop { .. } => Route::Loop(LoopCommand::EmergencyStop),
+            ClientCommand::Reset { .. } => Route::Loop(LoopCommand::Reset),
+            ClientCommand::Controller { index, .. } => {
+                Route::Loop(LoopCommand::SetController(index))
+            }
+            ClientCommand::Record { on, .. } => Route::Record(on),
+            ClientCommand::Status { .. } | ClientCommand::View { .. } => Route::Acknowledge,
+        }
+    }
+}
+
+/// The service's view of the run, fed by the loop's samples and events: statistics,
+/// the recording, what goes to the clients, and the replies owed to them.
 struct Monitor {
-    rate_hz: f64,
+    rig: Rig,
+    log: bool,
+    loop_ends: ServiceChannels,
+    out: broadcast::Sender<Arc<String>>,
+    recorder: Option<Recorder>,
+    record_path: Option<PathBuf>,
+    /// Replies owed for commands sent to the loop, in the order the loop answers.
+    pending: VecDeque<oneshot::Sender<Result<(), String>>>,
+    batch: Vec<Sample>,
+    bus_load_percent: f64,
     table2: Table2Accumulator,
     late_us: Histogram,
     cycle_us: Histogram,
@@ -253,11 +495,119 @@ struct Monitor {
     missing_cycles: u64,
     last: Option<Sample>,
     drive: Option<cia402::State>,
-    nmt: [Option<String>; 2],
+    nmt: PerNode<Option<String>>,
     faults: Vec<String>,
 }
 
 impl Monitor {
+    fn new(
+        cfg: &ServiceConfig,
+        loop_ends: ServiceChannels,
+        out: broadcast::Sender<Arc<String>>,
+        recorder: Option<Recorder>,
+    ) -> Self {
+        let rig = cfg.rig.clone();
+        Self {
+            bus_load_percent: bus_load_percent(&rig, rig.rate_hz),
+            table2: Table2Accumulator::new(rig.rate_hz),
+            rig,
+            log: cfg.log,
+            loop_ends,
+            out,
+            recorder,
+            record_path: cfg.record.clone(),
+            pending: VecDeque::new(),
+            batch: Vec::with_capacity(256),
+            late_us: Histogram::default(),
+            cycle_us: Histogram::default(),
+            compute_us: Histogram::default(),
+            late_cycles: 0,
+            missing_cycles: 0,
+            last: None,
+            drive: None,
+            nmt: PerNode::default(),
+            faults: Vec::new(),
+        }
+    }
+
+    /// Follows the loop every 5 ms until its thread has ended: drains its rings,
+    /// answers the clients, and asks for the shutdown when it is signalled.
+    async fn follow(
+        &mut self,
+        thread: &std::thread::JoinHandle<()>,
+        mut commands: mpsc::Receiver<CommandRequest>,
+        mut shutdown: watch::Receiver<bool>,
+    ) {
+        let mut tick = tokio::time::interval(Duration::from_millis(5));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let (mut shutdown_sent, mut ticks, mut loop_done) = (false, 0u64, false);
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {}
+                _ = shutdown.changed() => {}
+                Some((cmd, reply)) = commands.recv(), if !loop_done => self.command(cmd, reply),
+            }
+            self.drain();
+            ticks += 1;
+            if ticks % 20 == 0 && self.out.receiver_count() > 0 {
+                self.broadcast(&ServerMessage::Status(Box::new(self.status())));
+            }
+            if !shutdown_sent && *shutdown.borrow() {
+                let _ = self.loop_ends.commands.push(LoopCommand::Shutdown);
+                shutdown_sent = true;
+            }
+            if loop_done {
+                break;
+            }
+            // One more drain after the thread ends, so its last samples are kept.
+            loop_done = thread.is_finished();
+        }
+        for r in self.pending.drain(..) {
+            let _ = r.send(Err("the driver shut down".into()));
+        }
+    }
+
+    fn command(&mut self, cmd: ClientCommand, reply: oneshot::Sender<Result<(), String>>) {
+        match cmd.route() {
+            Route::Record(on) => {
+                let _ = reply.send(self.record(on));
+            }
+            Route::Acknowledge => {
+                let _ = reply.send(Ok(()));
+            }
+            Route::Loop(c) => {
+                if self.loop_ends.commands.push(c).is_ok() {
+                    self.pending.push_back(reply);
+                } else {
+                    let _ = reply.send(Err("the loop's command queue is full".into()));
+                }
+            }
+        }
+    }
+
+    /// Takes everything the loop has published since the last call.
+    fn drain(&mut self) {
+        self.batch.clear();
+        while let Ok(s) = self.loop_ends.samples.pop() {
+            self.sample(&s);
+            self.batch.push(s);
+        }
+        while let Ok(e) = self.loop_ends.events.pop() {
+            self.event(e);
+        }
+        if !self.batch.is_empty() {
+            if self.out.receiver_count() > 0 {
+                let m = ServerMessage::Samples {
+                    samples: self.batch.clone(),
+                };
+                self.broadcast(&m);
+            }
+            if let Some(r) = &self.recorder {
+                r.push(self.batch.clone());
+            }
+        }
+    }
+
     fn sample(&mut self, s: &Sample) {
         self.late_us.push(f64::from(s.late_us));
         self.cycle_us.push(f64::from(s.cycle_us));
@@ -271,416 +621,130 @@ impl Monitor {
         self.last = Some(*s);
     }
 
-    fn event(&mut self, e: &Event, drive_id: u8) {
+    fn event(&mut self, e: Event) {
+        let text = describe(&e, self.rig.rate_hz);
         match e {
-            Event::Drive { state, .. } => self.drive = *state,
+            Event::Drive { state, .. } => self.drive = state,
             Event::Nmt { node, state, .. } => {
-                let i = usize::from(*node != drive_id);
-                self.nmt[i] = Some(format!("{state:?}"));
+                if let Some(role) = self.rig.role_of(node) {
+                    self.nmt[role] = Some(format!("{state:?}"));
+                }
             }
-            Event::Fault { .. } => self.faults.push(describe(e, self.rate_hz)),
+            Event::Fault { .. } => self.faults.push(text.clone()),
+            Event::Command { refused, .. } => {
+                if let Some(r) = self.pending.pop_front() {
+                    let _ = r.send(refused.map_or(Ok(()), |s| Err(s.to_string())));
+                }
+            }
             _ => {}
         }
+        if self.log {
+            eprintln!("sea-driver: {text}");
+        }
+        if self.out.receiver_count() > 0 {
+            self.broadcast(&ServerMessage::Event { event: e, text });
+        }
     }
-}
 
-/// Runs the driver on `bus` until `shutdown` turns true or `--duration` is reached:
-/// then ramps to zero, quick-stops, disables, and reports.
-pub async fn run<B: Bus + 'static>(
-    bus: B,
-    cfg: ServiceConfig,
-    mut shutdown: watch::Receiver<bool>,
-) -> Result<RunReport, ServiceError> {
-    let rig = cfg.rig.clone();
-    let log = cfg.log;
-    let (mut sample_tx, mut sample_rx) = rtrb::RingBuffer::<Sample>::new(SAMPLE_RING);
-    prefault(&mut sample_tx, &mut sample_rx);
-    let (event_tx, mut event_rx) = rtrb::RingBuffer::<Event>::new(4096);
-    let (mut command_tx, command_rx) = rtrb::RingBuffer::<LoopCommand>::new(256);
-    let counters = Arc::new(LoopCounters::default());
-    let channels = LoopChannels {
-        samples: sample_tx,
-        events: event_tx,
-        commands: command_rx,
-        counters: counters.clone(),
-    };
-    let laws: Vec<LoopLaw> = cfg
-        .controllers
-        .iter()
-        .map(|c| LoopLaw {
-            law: c.law.clone(),
-            zd_ratio: c.controller.zd_ratio,
-        })
-        .collect();
-    let infos: Vec<ControllerInfo> = cfg
-        .controllers
-        .iter()
-        .map(|c| ControllerInfo {
-            name: c.controller.name.clone(),
-            path: c.path.display().to_string(),
-            zd_ratio: c.controller.zd_ratio,
-            design_peaks: c.controller.design.as_ref().map(|d| d.peaks.clone()),
-            design_bounds: Some(c.controller.design.as_ref().map_or_else(
-                || sea_synth::requirements::Requirements::paper(c.controller.zd_ratio),
-                |d| d.requirements.clone(),
-            )),
-            b_def_n_s_per_m: c.sampled.b_def_n_s_per_m,
-            passive_at_rate: c.sampled.ok,
-        })
-        .collect();
+    fn broadcast(&self, m: &ServerMessage) {
+        if self.out.receiver_count() > 0 {
+            let _ = self
+                .out
+                .send(Arc::new(serde_json::to_string(m).expect("serializable")));
+        }
+    }
 
-    // The control thread: bring-up (blocking, may allocate), then the loop.
-    let (up_tx, up_rx) = oneshot::channel::<Result<Operational, BringUpError>>();
-    let mut opts = cfg.loop_opts;
-    opts.enable_at_start |= cfg.enable_at_start;
-    if let Some(d) = cfg.duration_s {
-        opts.render_cycles = Some((d * rig.rate_hz).round() as u64);
-    }
-    let (rig_t, rt) = (rig.clone(), cfg.realtime);
-    let bu = BringUpOptions {
-        lockstep: opts.lockstep,
-        ..cfg.bring_up
-    };
-    let thread = std::thread::Builder::new()
-        .name("sea-control".into())
-        .spawn(move || {
-            let mut bus = bus;
-            apply_realtime(&rt, log);
-            let mut say = |l: String| {
-                if log {
-                    eprintln!("sea-driver: {l}");
-                }
-            };
-            let mut other = |i: Incoming| {
-                if let Incoming::Frame(f) = i
-                    && let Some(e) = (f.id() & 0x780 == 0x080 && f.id() != 0x080)
-                        .then(|| Emcy::decode(f.data()))
-                        .flatten()
-                    && log
-                {
-                    eprintln!(
-                        "sea-driver: EMCY {:#06x} ({}) from node {} during start-up",
-                        e.code,
-                        e.description(),
-                        f.id() - 0x080
-                    );
-                }
-            };
-            match bring_up(&mut bus, &rig_t, &bu, &mut say, &mut other) {
-                Ok(op) => {
-                    let _ = up_tx.send(Ok(op));
-                    let mut lp = ControlLoop::new(bus, rig_t.clone(), opts, laws, channels);
-                    lp.run();
-                    // The drive stays disabled; stop it watching a master that leaves.
-                    let mut bus = lp.into_bus();
-                    if rig_t.drive_heartbeat_consumer_ms > 0 {
-                        let off = sea_canopen::sdo::Value::u32(0);
-                        let addr = sea_canopen::od::CONSUMER_HEARTBEAT_1;
-                        if let Err(e) =
-                            bu.sdo
-                                .write(&mut bus, rig_t.drive_id, addr, off, &mut |_| {})
-                            && log
-                        {
-                            eprintln!(
-                                "sea-driver: could not clear the drive's consumer heartbeat: {e}"
-                            );
-                        }
-                    }
-                }
-                Err(e) => {
-                    let _ = up_tx.send(Err(e));
-                }
+    /// Recording on or off, from a client. Without `--record`, a new file per
+    /// recording in the working directory.
+    fn record(&mut self, on: bool) -> Result<(), String> {
+        match (on, self.recorder.take()) {
+            (true, Some(r)) => {
+                self.recorder = Some(r);
+                Ok(())
             }
-        })
-        .map_err(|source| ServiceError::Io {
-            what: "cannot start the control thread",
-            path: PathBuf::new(),
-            source,
-        })?;
-    let nodes = match up_rx.await {
-        Ok(Ok(op)) => op,
-        Ok(Err(e)) => {
-            let _ = thread.join();
-            return Err(e.into());
-        }
-        Err(_) => return Err(ServiceError::LoopPanicked),
-    };
-    let mut recorder = match &cfg.record {
-        Some(p) => Some(Recorder::create(p).map_err(|source| ServiceError::Io {
-            what: "cannot create the recording",
-            path: p.clone(),
-            source,
-        })?),
-        None => None,
-    };
-    let (out_tx, _) = broadcast::channel::<Arc<String>>(1024);
-    let (cmd_tx, mut cmd_rx) = mpsc::channel::<CommandRequest>(64);
-    if let Some(path) = &cfg.socket {
-        let listener = socket::bind(path).map_err(|source| ServiceError::Io {
-            what: "cannot serve the socket",
-            path: path.clone(),
-            source,
-        })?;
-        let hello = ServerMessage::Hello {
-            version: 1,
-            rate_hz: rig.rate_hz,
-            ks_nm_per_rad: rig.plant.ks_nm_per_rad,
-            omega_max_rad_s: rig.plant.omega_max_rad_s,
-            controllers: infos.clone(),
-            lockstep: cfg.loop_opts.lockstep,
-        };
-        let hello = Arc::new(serde_json::to_string(&hello).expect("serializable"));
-        tokio::spawn(socket::serve(
-            listener,
-            hello,
-            out_tx.clone(),
-            cmd_tx.clone(),
-        ));
-        if log {
-            eprintln!("sea-driver: dashboard socket {}", path.display());
-        }
-    }
-    drop(cmd_tx);
-
-    let mut mon = Monitor {
-        rate_hz: rig.rate_hz,
-        table2: Table2Accumulator::new(rig.rate_hz),
-        late_us: Histogram::default(),
-        cycle_us: Histogram::default(),
-        compute_us: Histogram::default(),
-        late_cycles: 0,
-        missing_cycles: 0,
-        last: None,
-        drive: None,
-        nmt: [None, None],
-        faults: Vec::new(),
-    };
-    let mut pending: std::collections::VecDeque<oneshot::Sender<Result<(), String>>> =
-        Default::default();
-    let mut tick = tokio::time::interval(Duration::from_millis(5));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut shutdown_sent = false;
-    let mut ticks: u64 = 0;
-    let bus_load = bus_load_percent(rig.rate_hz, rig.bitrate);
-    let mut batch: Vec<Sample> = Vec::with_capacity(256);
-    let mut loop_done = false;
-    loop {
-        tokio::select! {
-            _ = tick.tick() => {}
-            _ = shutdown.changed() => {}
-            Some((cmd, reply)) = cmd_rx.recv(), if !loop_done => {
-                match cmd {
-                    ClientCommand::Record { on, .. } => {
-                        let r = record_toggle(on, &mut recorder, &cfg.record);
-                        let _ = reply.send(r);
-                    }
-                    ClientCommand::Status { .. } | ClientCommand::View { .. } => {
-                        let _ = reply.send(Ok(()));
-                    }
-                    c => {
-                        let lc = match c {
-                            ClientCommand::Enable { .. } => LoopCommand::Enable,
-                            ClientCommand::Stop { .. } => LoopCommand::Stop,
-                            ClientCommand::Estop { .. } => LoopCommand::EmergencyStop,
-                            ClientCommand::Reset { .. } => LoopCommand::Reset,
-                            ClientCommand::Controller { index, .. } => LoopCommand::SetController(index),
-                            _ => unreachable!("handled above"),
-                        };
-                        if command_tx.push(lc).is_ok() {
-                            pending.push_back(reply);
-                        } else {
-                            let _ = reply.send(Err("the loop's command queue is full".into()));
-                        }
-                    }
-                }
-            }
-        }
-        // Drain the loop's rings.
-        batch.clear();
-        while let Ok(s) = sample_rx.pop() {
-            mon.sample(&s);
-            batch.push(s);
-        }
-        while let Ok(e) = event_rx.pop() {
-            mon.event(&e, rig.drive_id);
-            let text = describe(&e, rig.rate_hz);
-            if log {
-                eprintln!("sea-driver: {text}");
-            }
-            if let Event::Command { refused, .. } = e
-                && let Some(r) = pending.pop_front()
-            {
-                let _ = r.send(refused.map_or(Ok(()), |s| Err(s.to_string())));
-            }
-            if out_tx.receiver_count() > 0 {
-                let m = ServerMessage::Event { event: e, text };
-                let _ = out_tx.send(Arc::new(serde_json::to_string(&m).expect("serializable")));
-            }
-        }
-        if !batch.is_empty() {
-            if out_tx.receiver_count() > 0 {
-                let m = ServerMessage::Samples {
-                    samples: batch.clone(),
-                };
-                let _ = out_tx.send(Arc::new(serde_json::to_string(&m).expect("serializable")));
-            }
-            if let Some(r) = &recorder {
-                r.push(batch.clone());
-            }
-        }
-        ticks += 1;
-        if ticks % 20 == 0 && out_tx.receiver_count() > 0 {
-            let st = status(&mon, &counters, &rig, bus_load, &recorder);
-            let m = ServerMessage::Status(Box::new(st));
-            let _ = out_tx.send(Arc::new(serde_json::to_string(&m).expect("serializable")));
-        }
-        if !shutdown_sent && *shutdown.borrow() {
-            let _ = command_tx.push(LoopCommand::Shutdown);
-            shutdown_sent = true;
-        }
-        if loop_done {
-            break;
-        }
-        // One more drain after the thread ends, so its last samples are kept.
-        loop_done = thread.is_finished();
-    }
-    for r in pending {
-        let _ = r.send(Err("the driver shut down".into()));
-    }
-    thread.join().map_err(|_| ServiceError::LoopPanicked)?;
-    let records = match recorder {
-        Some(r) => {
-            let path = r.path.clone();
-            Some(r.close().map_err(|source| ServiceError::Io {
-                what: "cannot finish the recording",
-                path,
-                source,
-            })?)
-        }
-        None => None,
-    };
-    if let Some(p) = &cfg.socket {
-        let _ = std::fs::remove_file(p);
-    }
-    Ok(RunReport {
-        nodes,
-        table2: mon.table2.finish(),
-        late_us: mon.late_us.percentiles(),
-        cycle_us: mon.cycle_us.percentiles(),
-        compute_us: mon.compute_us.percentiles(),
-        cycles: counters.cycles.load(Ordering::Relaxed),
-        late_cycles: mon.late_cycles,
-        missing_cycles: mon.missing_cycles,
-        samples_lost: counters.samples_lost.load(Ordering::Relaxed),
-        records,
-        faults: mon.faults,
-        final_drive_state: mon.drive,
-        final_loop_state: mon.last.map_or(LoopState::Idle, |s| s.state),
-        bus_load_percent: bus_load,
-    })
-}
-
-/// Writes once through the whole sample ring, so its pages are resident before the loop
-/// runs: the loop would otherwise take a page fault every few cycles during its first
-/// minute (and the process would look as if it grew).
-fn prefault(tx: &mut rtrb::Producer<Sample>, rx: &mut rtrb::Consumer<Sample>) {
-    let blank = Sample {
-        cycle: 0,
-        t_s: 0.0,
-        phi_h: 0.0,
-        phi_m: 0.0,
-        tau_h: 0.0,
-        tau_d: 0.0,
-        e: 0.0,
-        omega_d: 0.0,
-        phi_m_rate: 0.0,
-        statusword: 0,
-        state: LoopState::Idle,
-        controller: 0,
-        flags: 0,
-        late_us: 0.0,
-        cycle_us: 0.0,
-        compute_us: 0.0,
-    };
-    for _ in 0..tx.buffer().capacity() {
-        if tx.push(blank).is_err() || rx.pop().is_err() {
-            break;
-        }
-    }
-}
-
-fn record_toggle(
-    on: bool,
-    recorder: &mut Option<Recorder>,
-    default: &Option<PathBuf>,
-) -> Result<(), String> {
-    match (on, recorder.is_some()) {
-        (true, true) | (false, false) => Ok(()),
-        (false, true) => {
-            let r = recorder.take().expect("checked");
-            r.close()
+            (false, None) => Ok(()),
+            (false, Some(r)) => r
+                .close()
                 .map(|_| ())
-                .map_err(|e| format!("closing the recording: {e}"))
-        }
-        (true, false) => {
-            let path = default.clone().unwrap_or_else(|| {
-                let t = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_secs())
-                    .unwrap_or(0);
-                PathBuf::from(format!("sea-recording-{t}.csv"))
-            });
-            *recorder =
-                Some(Recorder::create(&path).map_err(|e| format!("{}: {e}", path.display()))?);
-            Ok(())
+                .map_err(|e| format!("closing the recording: {e}")),
+            (true, None) => {
+                let path = self.record_path.clone().unwrap_or_else(|| {
+                    let t = std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map(|d| d.as_secs())
+                        .unwrap_or(0);
+                    PathBuf::from(format!("sea-recording-{t}.csv"))
+                });
+                let r = Recorder::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                self.recorder = Some(r);
+                Ok(())
+            }
         }
     }
-}
 
-fn status(
-    mon: &Monitor,
-    counters: &LoopCounters,
-    rig: &Rig,
-    bus_load: f64,
-    recorder: &Option<Recorder>,
-) -> Status {
-    let now = realtime::monotonic_ns();
-    let age = |i: usize| {
-        let t = counters.heartbeat_ns[i].load(Ordering::Relaxed);
-        (t != 0).then(|| now.saturating_sub(t) as f64 / 1e6)
-    };
-    Status {
-        state: mon.last.map_or(LoopState::Idle, |s| s.state),
-        drive_state: mon.drive.map(|s| s.to_string()),
-        controller: mon.last.map_or(0, |s| s.controller),
-        nodes: vec![
+    fn status(&self) -> Status {
+        let counters = &self.loop_ends.counters;
+        let now = realtime::monotonic_ns();
+        let node = |role: NodeRole| {
+            let t = counters.heartbeat_ns[role].load(Ordering::Relaxed);
             NodeStatus {
-                id: rig.drive_id,
-                role: "drive".into(),
-                nmt: mon.nmt[0].clone(),
-                heartbeat_age_ms: age(0),
+                id: self.rig.node_ids()[role],
+                role: role.name().into(),
+                nmt: self.nmt[role].clone(),
+                heartbeat_age_ms: (t != 0).then(|| now.saturating_sub(t) as f64 / 1e6),
+            }
+        };
+        let recorder = self.recorder.as_ref();
+        Status {
+            state: self.last.map_or(LoopState::Idle, |s| s.state),
+            drive_state: self.drive.map(|s| s.to_string()),
+            controller: self.last.map_or(0, |s| s.controller),
+            nodes: NodeRole::ALL.into_iter().map(node).collect(),
+            timing: TimingStatus {
+                late_us: self.late_us.percentiles().into(),
+                cycle_us: self.cycle_us.percentiles().into(),
+                late_cycles: self.late_cycles,
+                missing_cycles: self.missing_cycles,
             },
-            NodeStatus {
-                id: rig.encoder_id,
-                role: "encoder".into(),
-                nmt: mon.nmt[1].clone(),
-                heartbeat_age_ms: age(1),
-            },
-        ],
-        timing: TimingStatus {
-            late_us: mon.late_us.percentiles().into(),
-            cycle_us: mon.cycle_us.percentiles().into(),
-            late_cycles: mon.late_cycles,
-            missing_cycles: mon.missing_cycles,
-        },
-        bus_load_percent: bus_load,
-        metrics: mon.table2.running(),
-        recording: recorder.as_ref().map(|r| r.path.display().to_string()),
-        records: recorder
-            .as_ref()
-            .map_or(0, |r| r.counters.written.load(Ordering::Relaxed)),
-        samples_lost: counters.samples_lost.load(Ordering::Relaxed),
-        faults: mon.faults.clone(),
+            bus_load_percent: self.bus_load_percent,
+            metrics: self.table2.running(),
+            recording: recorder.map(|r| r.path.display().to_string()),
+            records: recorder.map_or(0, |r| r.counters.written.load(Ordering::Relaxed)),
+            samples_lost: counters.samples_lost.load(Ordering::Relaxed),
+            faults: self.faults.clone(),
+        }
+    }
+
+    /// The run's report, once the loop has ended; the recording is closed.
+    fn report(self, nodes: Operational) -> Result<RunReport, ServiceError> {
+        let records = match self.recorder {
+            Some(r) => {
+                let path = r.path.clone();
+                Some(r.close().map_err(|source| ServiceError::Io {
+                    what: "cannot finish the recording",
+                    path,
+                    source,
+                })?)
+            }
+            None => None,
+        };
+        let counters = &self.loop_ends.counters;
+        Ok(RunReport {
+            nodes,
+            table2: self.table2.finish(),
+            late_us: self.late_us.percentiles(),
+            cycle_us: self.cycle_us.percentiles(),
+            compute_us: self.compute_us.percentiles(),
+            cycles: counters.cycles.load(Ordering::Relaxed),
+            late_cycles: self.late_cycles,
+            missing_cycles: self.missing_cycles,
+            samples_lost: counters.samples_lost.load(Ordering::Relaxed),
+            records,
+            faults: self.faults,
+            final_drive_state: self.drive,
+            final_loop_state: self.last.map_or(LoopState::Idle, |s| s.state),
+            bus_load_percent: self.bus_load_percent,
+        })
     }
 }
 

@@ -19,7 +19,7 @@ pub const FLAG_MISSING_ENCODER: u8 = 1 << 3;
 pub const FLAG_SATURATED: u8 = 1 << 4;
 
 /// One control cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct Sample {
     /// Cycle number since the loop started.
     pub cycle: u64,
@@ -56,10 +56,11 @@ pub struct Sample {
 }
 
 /// The control loop's own state (the operator's view of the actuator).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LoopState {
     /// Cycling, drive not enabled; waiting for an enable command.
+    #[default]
     Idle,
     /// Stepping the drive through the CiA 402 enable sequence.
     Enabling,
@@ -75,6 +76,17 @@ pub enum LoopState {
     Disabling,
     /// A fault stopped the actuator; needs an operator reset.
     Fault,
+}
+
+impl LoopState {
+    /// At rest: the motor is not rendering, so the loop accepts a controller switch
+    /// (idle, holding at zero, quick-stopped or faulted).
+    pub fn at_rest(self) -> bool {
+        matches!(
+            self,
+            LoopState::Idle | LoopState::Holding | LoopState::QuickStop | LoopState::Fault
+        )
+    }
 }
 
 /// Why the loop stopped the actuator.

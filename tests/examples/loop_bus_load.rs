@@ -9,8 +9,9 @@ use sea_driver::service::{bus_load_percent, cycle_frames};
 use sea_rig::Rig;
 
 fn main() {
-    let bitrate = Rig::default().bitrate;
-    let frames = cycle_frames();
+    let rig = Rig::default();
+    let bitrate = rig.bitrate;
+    let frames = cycle_frames(&rig);
     println!("| frame | data bytes | bits (no stuffing) | bits (worst-case stuffing) |");
     println!("|---|---|---|---|");
     for f in &frames {
@@ -35,7 +36,7 @@ fn main() {
         let lo = 100.0 * f64::from(min) * rate / f64::from(bitrate);
         println!(
             "| {rate} Hz | {lo:.1} - {:.1} % | {:.0} - {:.0} | |",
-            bus_load_percent(rate, bitrate),
+            bus_load_percent(&rig, rate),
             1e6 * f64::from(min) / f64::from(bitrate),
             1e6 * f64::from(max) / f64::from(bitrate)
         );

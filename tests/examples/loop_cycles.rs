@@ -20,9 +20,11 @@ use std::time::Instant;
 use sea_canopen::bus::MemoryBus;
 use sea_driver::bringup::{BringUpOptions, bring_up};
 use sea_driver::control_law::ControlLaw;
-use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use sea_driver::control_loop::{
+    ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
+};
 use sea_driver::metrics::Percentiles;
-use sea_driver::telemetry::{Event, LoopCommand, Sample};
+use sea_driver::telemetry::{Event, LoopCommand};
 use sea_rig::Rig;
 use sea_synth::controller::Controller;
 use vcan_sim::{Motion, SimConfig, Simulator};
@@ -52,19 +54,20 @@ fn main() -> anyhow::Result<()> {
         .name("simulator".into())
         .spawn(move || sim.run(stop_sim))?;
 
-    let (samples, mut sample_rx) = rtrb::RingBuffer::<Sample>::new(1 << 14);
-    let (events, mut event_rx) = rtrb::RingBuffer::<Event>::new(1024);
-    let (mut commands, command_rx) = rtrb::RingBuffer::<LoopCommand>::new(16);
+    let (ch, ends) = LoopChannels::new(RingCapacity {
+        samples: 1 << 14,
+        events: 1024,
+        commands: 16,
+    });
+    let ServiceChannels {
+        samples: mut sample_rx,
+        events: mut event_rx,
+        mut commands,
+        counters,
+    } = ends;
     commands
         .push(LoopCommand::Enable)
         .map_err(|_| anyhow::anyhow!("command ring full"))?;
-    let counters = Arc::new(LoopCounters::default());
-    let ch = LoopChannels {
-        samples,
-        events,
-        commands: command_rx,
-        counters: counters.clone(),
-    };
     let opts = LoopOptions {
         lockstep: true,
         unpaced: true,

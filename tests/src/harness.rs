@@ -7,10 +7,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use rtrb::{Consumer, Producer, RingBuffer};
+use rtrb::{Consumer, Producer};
 use sea_canopen::bus::{Bus, MemoryBus, MemoryEndpoint};
 use sea_driver::bringup::{BringUpOptions, bring_up};
-use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use sea_driver::control_loop::{
+    ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
+};
 use sea_driver::telemetry::{Event, LoopCommand, Sample};
 use sea_rig::Rig;
 use vcan_sim::{SimConfig, SimHandle, SimSummary, Simulator};
@@ -62,15 +64,16 @@ impl Session {
         let stop = Arc::new(AtomicBool::new(false));
         let stop_sim = stop.clone();
         let sim_thread = std::thread::spawn(move || sim.run(stop_sim));
-        let (samples_tx, samples) = RingBuffer::new(1 << 16);
-        let (events_tx, events) = RingBuffer::new(4096);
-        let (commands, commands_rx) = RingBuffer::new(64);
-        let ch = LoopChannels {
-            samples: samples_tx,
-            events: events_tx,
-            commands: commands_rx,
-            counters: Arc::new(LoopCounters::default()),
-        };
+        let (ch, ends) = LoopChannels::new(RingCapacity {
+            commands: 64,
+            ..RingCapacity::default()
+        });
+        let ServiceChannels {
+            samples,
+            events,
+            commands,
+            ..
+        } = ends;
         let control = std::thread::spawn(move || {
             let mut bus = driver_bus;
             let bu = BringUpOptions {

@@ -10,9 +10,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use sea_canopen::bus::MemoryBus;
 use sea_driver::bringup::{BringUpOptions, bring_up};
-use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopCounters, LoopLaw, LoopOptions};
+use sea_driver::control_loop::{
+    ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
+};
 use sea_driver::controller_check::load_checked;
-use sea_driver::telemetry::{Event, LoopCommand, Sample};
+use sea_driver::telemetry::{Event, LoopCommand};
 use sea_rig::Rig;
 use vcan_sim::{SimConfig, Simulator};
 
@@ -72,17 +74,18 @@ fn the_control_thread_does_not_allocate_while_cycling() {
     let stop_sim = stop.clone();
     let sim = std::thread::spawn(move || sim.run(stop_sim));
 
-    let (samples, mut sample_rx) = rtrb::RingBuffer::<Sample>::new(1 << 14);
-    let (events, mut event_rx) = rtrb::RingBuffer::<Event>::new(1024);
-    let (mut commands, command_rx) = rtrb::RingBuffer::<LoopCommand>::new(16);
+    let (ch, ends) = LoopChannels::new(RingCapacity {
+        samples: 1 << 14,
+        events: 1024,
+        commands: 16,
+    });
+    let ServiceChannels {
+        samples: mut sample_rx,
+        events: mut event_rx,
+        mut commands,
+        counters,
+    } = ends;
     commands.push(LoopCommand::Enable).unwrap();
-    let counters = Arc::new(LoopCounters::default());
-    let ch = LoopChannels {
-        samples,
-        events,
-        commands: command_rx,
-        counters: counters.clone(),
-    };
     let opts = LoopOptions {
         lockstep: true,
         unpaced: true,

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::controller_check::load_checked;
-use sea_driver::service::{self, ServiceConfig};
+use sea_driver::service::{self, RecordingEnd, ServiceConfig, sidecar_path};
 use sea_rig::Rig;
 use vcan_sim::{SimConfig, Simulator};
 
@@ -102,17 +102,18 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
     assert_eq!(report.records, Some((report.cycles, 0)));
     let text = std::fs::read_to_string(&record).unwrap();
     let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len() as u64, report.cycles + 1, "header + records");
+    let end: RecordingEnd =
+        serde_json::from_str(&std::fs::read_to_string(sidecar_path(&record)).unwrap()).unwrap();
     assert_eq!(
-        lines.len() as u64,
-        report.cycles + 2,
-        "header + records + footer"
-    );
-    assert_eq!(
-        *lines.last().unwrap(),
-        format!("# end: {} records, 0 lost", report.cycles)
+        end,
+        RecordingEnd {
+            records: report.cycles,
+            lost: 0
+        }
     );
     // Every cycle number once, in order.
-    for (i, l) in lines[1..lines.len() - 1].iter().enumerate() {
+    for (i, l) in lines[1..].iter().enumerate() {
         assert!(l.starts_with(&format!("{},", i + 1)), "line {}: {l}", i + 2);
     }
     assert!(report.table2.samples as f64 >= seconds * 1000.0 - 1.0);
@@ -128,4 +129,5 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
         report.cycles, report.late_cycles
     );
     let _ = std::fs::remove_file(&record);
+    let _ = std::fs::remove_file(sidecar_path(&record));
 }

@@ -186,11 +186,11 @@ check_decoded_run() {
 
 # behaviour CSV: columns 1-13 of a recording with FLAG_LATE (bit 0 of flags) cleared.
 behaviour() {
-	awk -F, -v OFS=, 'NR == 1 || /^#/ { print; next } { $13 = $13 - $13 % 2; NF = 13; print }' "$1"
+	awk -F, -v OFS=, 'NR == 1 { print; next } { $13 = $13 - $13 % 2; NF = 13; print }' "$1"
 }
 
 check_determinism() {
-	local rc=0 f footer
+	local rc=0 f
 	binary_run 2 || rc=$?
 	if [[ $rc != 0 ]]; then
 		fail "determinism: second run's driver exited $rc: $(tail -n 3 "$WORK/run2.err")"
@@ -201,18 +201,21 @@ check_determinism() {
 	# lockstep); everything else, including the missing-TPDO and saturation flags, must
 	# be identical.
 	if cmp -s <(behaviour "$WORK/run1.csv") <(behaviour "$WORK/run2.csv"); then
-		pass "determinism: run2.csv = run1.csv in columns 1-12 and flags & ~FLAG_LATE ($(($(wc -l <"$WORK/run1.csv") - 2)) records)"
+		pass "determinism: run2.csv = run1.csv in columns 1-12 and flags & ~FLAG_LATE ($(($(wc -l <"$WORK/run1.csv") - 1)) records)"
 	else
 		fail "determinism: run1.csv and run2.csv differ: $(diff <(behaviour "$WORK/run1.csv") <(behaviour "$WORK/run2.csv") | head -n 4 | tr '\n' ' ')"
 	fi
 	# For the record: how many rows differ only in the timing bit.
 	echo "acceptance: note: $(diff <(cut -d, -f1-13 "$WORK/run1.csv") <(cut -d, -f1-13 "$WORK/run2.csv") | grep -c '^<' || true) rows differ in columns 1-13 (FLAG_LATE only)"
+	# The counts of a clean end are in the sidecar beside the CSV, which holds only data.
 	for f in run1 run2; do
-		footer=$(tail -n 1 "$WORK/$f.csv")
-		if [[ $footer =~ ^#\ end:\ [0-9]+\ records,\ 0\ lost$ ]]; then
-			pass "$f.csv footer: $footer"
+		local end rows
+		end=$(cat "$WORK/$f.end.json" 2>/dev/null || echo missing)
+		rows=$(($(wc -l <"$WORK/$f.csv") - 1))
+		if [[ $end == "{\"records\":$rows,\"lost\":0}" ]]; then
+			pass "$f.end.json: $end, as many as the CSV's $rows rows"
 		else
-			fail "$f.csv footer says '$footer' (want '# end: N records, 0 lost')"
+			fail "$f.end.json says '$end' (want {\"records\":$rows,\"lost\":0})"
 		fi
 	done
 }
@@ -249,7 +252,7 @@ check_refusals() {
 		echo 'min_env_damping = 0.1   # N s/m: less than the 0.574 the controller needs'
 		tail -n +2 "$GUEST_RIG"
 	} >"$WORK/rig-strict.toml"
-	expect_refusal "controller needing more damping than the rig's min_env_damping" strict 1 \
+	expect_refusal "controller needing more damping than the rig's min_env_damping" strict 2 \
 		"min_env_damping" "$CONTROLLER" -- \
 		--controller "$CONTROLLER" --rig "$WORK/rig-strict.toml" --enable --duration 0.2
 	# ...and run when the operator says it is a simulation study.
@@ -268,7 +271,7 @@ check_refusals() {
 		echo 'gain_fudge = 2.0   # not a controller key'
 		cat "$CONTROLLER"
 	} >"$WORK/unknown-key.toml"
-	expect_refusal "controller file with an unknown key" unknownkey 1 \
+	expect_refusal "controller file with an unknown key" unknownkey 2 \
 		"$WORK/unknown-key.toml" "gain_fudge" -- \
 		--controller "$WORK/unknown-key.toml" --enable --duration 0.2
 }
@@ -324,20 +327,21 @@ check_driver_killed() {
 	else
 		pass "driver killed (SIGKILL): the drive stopped by itself, EMCY $code $(awk -v a="$t_kill" -v b="$t_emcy" 'BEGIN { printf "%.0f", (b - a) * 1000 }') ms after the last RPDO (watchdogs at 5000 ms in lockstep)"
 	fi
-	# The recording is readable up to its last flush: a header, whole lines, no footer.
+	# The recording is readable up to its last flush: a header, whole lines, and no
+	# sidecar (only a clean end writes one).
 	local fields bad
 	fields=$(head -n 1 "$WORK/killed.csv" | awk -F, '{ print NF }')
 	bad=$(awk -F, -v n="$fields" 'NR > 1 && NF != n' "$WORK/killed.csv" | wc -l)
-	if [[ $bad == 0 ]] && ! grep -q '^# end' "$WORK/killed.csv" && (($(wc -l <"$WORK/killed.csv") > 10)); then
-		pass "driver killed: recording readable, $(($(wc -l <"$WORK/killed.csv") - 1)) whole records, no footer"
+	if [[ $bad == 0 ]] && [[ ! -e $WORK/killed.end.json ]] && (($(wc -l <"$WORK/killed.csv") > 10)); then
+		pass "driver killed: recording readable, $(($(wc -l <"$WORK/killed.csv") - 1)) whole records, no end sidecar"
 	else
-		fail "driver killed: recording has $bad malformed lines (or a footer, or is empty)"
+		fail "driver killed: recording has $bad malformed lines (or an end sidecar, or is empty)"
 	fi
 }
 
 # --- 7. a fault injected on the real bus -------------------------------------------
 # vcan-sim's control socket makes the drive send an EMCY mid-run: the driver must stop
-# the actuator, name the cause, exit 3, and leave the drive disabled.
+# the actuator, name the cause, exit 1, and leave the drive disabled.
 check_injected_fault() {
 	local rc=0
 	start_sim "$WORK/sim-fault.out" --rig "$GUEST_RIG" --control "$SHM/sim.sock" || return 1
@@ -358,9 +362,9 @@ PY
 	wait "$driver" || rc=$?
 	forget "$driver"
 	stop "$SIM" || true
-	if [[ $rc == 3 ]] && grep -q "EMCY 0x2310" "$WORK/fault.err" &&
+	if [[ $rc == 1 ]] && grep -q "EMCY 0x2310" "$WORK/fault.err" &&
 		grep -q '"final_drive_state": "switch_on_disabled"' "$WORK/fault.json"; then
-		pass "injected EMCY 0x2310 on vcan0: driver stopped the actuator, exit 3, drive switch on disabled"
+		pass "injected EMCY 0x2310 on vcan0: driver stopped the actuator, exit 1, drive switch on disabled"
 	else
 		fail "injected EMCY: exit $rc, $(grep -m1 FAULT "$WORK/fault.err"), $(grep final_drive_state "$WORK/fault.json")"
 	fi
@@ -390,15 +394,15 @@ check_soak() {
 	forget "$driver"
 	stop "$SIM" || true
 	local records cycles
-	# Data lines: all but the header and the footer (which starts with '#').
-	records=$(($(grep -vc '^#' "$WORK/soak.csv") - 1))
-	cycles=$(sed -n 's/^# end: \([0-9]*\) records, 0 lost$/\1/p' "$WORK/soak.csv")
+	# Data lines: all but the header; the clean end's counts are in the sidecar.
+	records=$(($(wc -l <"$WORK/soak.csv") - 1))
+	cycles=$(sed -n 's/^{"records":\([0-9]*\),"lost":0}$/\1/p' "$WORK/soak.end.json" 2>/dev/null || true)
 	# 8 MB of allocator slack, as the in-memory soak allows: the short form shows a
 	# steady process, the full one (SEA_SOAK_S=600) would show a per-cycle leak.
 	if [[ $rc == 0 && -n $cycles && $records == "$cycles" ]] && ((rss1 <= rss0 + 8192)); then
 		pass "soak ${secs} s on vcan0: $cycles records, 0 lost, no fault, driver RSS ${rss0} -> ${rss1} kB"
 	else
-		fail "soak: exit $rc, records $records, footer '${cycles:-none}', RSS ${rss0} -> ${rss1} kB"
+		fail "soak: exit $rc, records $records, sidecar records ${cycles:-none}, RSS ${rss0} -> ${rss1} kB"
 	fi
 }
 

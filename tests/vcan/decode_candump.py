@@ -221,7 +221,7 @@ def main():
     # --- rig quantities per SYNC, against the driver's own recording -----------------
     rows = []
     with open(a.record) as f:
-        for r in csv.DictReader(line for line in f if not line.startswith("#")):
+        for r in csv.DictReader(f):
             rows.append(r)
     check(len(rows) == n, f"recording has one row per SYNC ({len(rows)} rows, {n} SYNCs)")
     worst = {"phi_h_rad": 0.0, "phi_m_rad": 0.0, "tau_h_nm": 0.0, "e_nm": 0.0}
@@ -238,7 +238,7 @@ def main():
         e = -a.zd * KS * ph - tau_h
         for col, v in (("phi_h_rad", ph), ("phi_m_rad", pm), ("tau_h_nm", tau_h), ("e_nm", e)):
             worst[col] = max(worst[col], abs(v - float(r[col])))
-        if int(r["statusword"], 16) != u16(c["tpdo1"], 0):
+        if int(r["statusword"]) != u16(c["tpdo1"], 0):
             mismatched += 1
         # target rpm = round(omega_d * gear * 60 / 2pi), omega_d printed to 1e-6
         rpm = i32(c["rpdo"], 2)

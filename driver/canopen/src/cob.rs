@@ -8,6 +8,14 @@ pub const SYNC: u16 = 0x080;
 pub const fn emcy(id: u8) -> u16 {
     0x080 + id as u16
 }
+/// The node whose EMCY COB-ID `cob_id` is, if it is one (0x081..=0x0FF).
+pub const fn emcy_node(cob_id: u16) -> Option<u8> {
+    if cob_id > emcy(0) && cob_id <= emcy(127) {
+        Some((cob_id - emcy(0)) as u8)
+    } else {
+        None
+    }
+}
 /// TPDO1 of node `id` (node to master).
 pub const fn tpdo1(id: u8) -> u16 {
     0x180 + id as u16

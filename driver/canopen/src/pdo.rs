@@ -41,6 +41,9 @@ fn i32_at(d: &[u8], at: usize) -> i32 {
 }
 
 impl DriveTpdo1 {
+    /// Payload length, bytes.
+    pub const LEN: usize = 6;
+
     /// Encodes with COB-ID `cob`.
     pub fn frame(&self, cob: u16) -> Frame {
         let s = self.statusword.to_le_bytes();
@@ -49,7 +52,7 @@ impl DriveTpdo1 {
     }
     /// Decodes a 6-byte payload.
     pub fn decode(d: &[u8]) -> Option<Self> {
-        (d.len() == 6).then(|| Self {
+        (d.len() == Self::LEN).then(|| Self {
             statusword: u16::from_le_bytes([d[0], d[1]]),
             position_inc: i32_at(d, 2),
         })
@@ -57,32 +60,41 @@ impl DriveTpdo1 {
 }
 
 impl DriveTpdo2 {
+    /// Payload length, bytes.
+    pub const LEN: usize = 4;
+
     /// Encodes with COB-ID `cob`.
     pub fn frame(&self, cob: u16) -> Frame {
         Frame::from_array(cob, self.velocity_rpm.to_le_bytes())
     }
     /// Decodes a 4-byte payload.
     pub fn decode(d: &[u8]) -> Option<Self> {
-        (d.len() == 4).then(|| Self {
+        (d.len() == Self::LEN).then(|| Self {
             velocity_rpm: i32_at(d, 0),
         })
     }
 }
 
 impl EncoderTpdo1 {
+    /// Payload length, bytes.
+    pub const LEN: usize = 4;
+
     /// Encodes with COB-ID `cob`.
     pub fn frame(&self, cob: u16) -> Frame {
         Frame::from_array(cob, self.position_um.to_le_bytes())
     }
     /// Decodes a 4-byte payload.
     pub fn decode(d: &[u8]) -> Option<Self> {
-        (d.len() == 4).then(|| Self {
+        (d.len() == Self::LEN).then(|| Self {
             position_um: i32_at(d, 0),
         })
     }
 }
 
 impl DriveRpdo1 {
+    /// Payload length, bytes.
+    pub const LEN: usize = 6;
+
     /// Encodes with COB-ID `cob`.
     pub fn frame(&self, cob: u16) -> Frame {
         let c = self.controlword.to_le_bytes();
@@ -91,7 +103,7 @@ impl DriveRpdo1 {
     }
     /// Decodes a 6-byte payload.
     pub fn decode(d: &[u8]) -> Option<Self> {
-        (d.len() == 6).then(|| Self {
+        (d.len() == Self::LEN).then(|| Self {
             controlword: u16::from_le_bytes([d[0], d[1]]),
             target_rpm: i32_at(d, 2),
         })

@@ -32,6 +32,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+mod node;
+pub use node::{NodeRole, PerNode};
+
 use sea_synth::plant::SeaPlant;
 use sea_synth::toml_file::{self, FileError};
 
@@ -396,6 +399,29 @@ impl Rig {
     /// Encoder reading (micrometres, rounded) of a handle angle.
     pub fn position_um(&self, phi_h_rad: f64) -> i32 {
         (phi_h_rad * self.plant.winch_radius_m * 1e6).round() as i32
+    }
+
+    /// The slaves' node ids.
+    pub fn node_ids(&self) -> PerNode<u8> {
+        PerNode {
+            drive: self.drive_id,
+            encoder: self.encoder_id,
+        }
+    }
+
+    /// Which slave has node id `id`, if either.
+    pub fn role_of(&self, id: u8) -> Option<NodeRole> {
+        NodeRole::ALL
+            .into_iter()
+            .find(|&r| self.node_ids()[r] == id)
+    }
+
+    /// The producer heartbeat times configured on the slaves, ms.
+    pub fn heartbeat_ms(&self) -> PerNode<u16> {
+        PerNode {
+            drive: self.drive_heartbeat_ms,
+            encoder: self.encoder_heartbeat_ms,
+        }
     }
 
     /// Control period, s.

@@ -1,7 +1,9 @@
 //! The recording: every cycle's sample as a CSV line, written off the loop by its own
 //! thread. Nothing is dropped silently: a full queue is counted, flushes are periodic
 //! (and fsync'd) so a killed driver leaves a file readable up to the last flush, and a
-//! clean close writes a footer with the record count.
+//! clean close writes the counts to a sidecar JSON file beside the CSV
+//! ([`sidecar_path`]), so the CSV itself stays plain data that pandas or polars read
+//! without options. No sidecar: the recording did not end cleanly.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -16,6 +18,20 @@ use crate::telemetry::Sample;
 /// The CSV header: names with units.
 pub const HEADER: &str = "cycle,t_s,phi_h_rad,phi_m_rad,tau_h_nm,tau_d_nm,e_nm,omega_d_rad_s,phi_m_rate_rad_s,statusword,state,controller,flags,late_us,cycle_us,compute_us";
 
+/// The end-of-recording file beside `csv`: `run.csv` -> `run.end.json`.
+pub fn sidecar_path(csv: &Path) -> PathBuf {
+    csv.with_extension("end.json")
+}
+
+/// What the sidecar says of a recording that ended cleanly.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct RecordingEnd {
+    /// Records (CSV lines after the header) written.
+    pub records: u64,
+    /// Records lost (queue full or a write error).
+    pub lost: u64,
+}
+
 /// Batches the writer may fall behind by before batches count as lost.
 const QUEUE_BATCHES: usize = 4096;
 
@@ -27,7 +43,7 @@ pub fn csv_line(s: &Sample, out: &mut impl std::fmt::Write) -> std::fmt::Result 
         .unwrap_or_default();
     writeln!(
         out,
-        "{},{:.6},{:.9},{:.9},{:.9},{:.9},{:.9},{:.6},{:.6},{:#06x},{},{},{},{:.1},{:.1},{:.2}",
+        "{},{:.6},{:.9},{:.9},{:.9},{:.9},{:.9},{:.6},{:.6},{},{},{},{},{:.1},{:.1},{:.2}",
         s.cycle,
         s.t_s,
         s.phi_h,
@@ -69,7 +85,12 @@ pub struct Recorder {
 
 impl Recorder {
     /// Creates `path` (truncating it), writes the header and starts the writer thread.
+    /// A sidecar left from an earlier recording to `path` is removed first.
     pub fn create(path: &Path) -> std::io::Result<Self> {
+        match std::fs::remove_file(sidecar_path(path)) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+            _ => {}
+        }
         let mut file = BufWriter::with_capacity(1 << 16, File::create(path)?);
         writeln!(file, "{HEADER}")?;
         let (tx, rx) = sync_channel(QUEUE_BATCHES);
@@ -99,17 +120,22 @@ impl Recorder {
         }
     }
 
-    /// Flushes, writes the footer, fsyncs and closes. Returns (written, lost).
+    /// Flushes, fsyncs and closes, then writes the sidecar. Returns (written, lost).
     pub fn close(mut self) -> std::io::Result<(u64, u64)> {
         drop(self.tx.take());
         if let Some(t) = self.thread.take() {
             t.join()
                 .map_err(|_| std::io::Error::other("recorder thread panicked"))??;
         }
-        Ok((
-            self.counters.written.load(Ordering::Relaxed),
-            self.counters.lost.load(Ordering::Relaxed),
-        ))
+        let end = RecordingEnd {
+            records: self.counters.written.load(Ordering::Relaxed),
+            lost: self.counters.lost.load(Ordering::Relaxed),
+        };
+        let json = serde_json::to_string(&end).map_err(std::io::Error::other)?;
+        let sidecar = sidecar_path(&self.path);
+        std::fs::write(&sidecar, json + "\n")?;
+        File::open(&sidecar)?.sync_all()?;
+        Ok((end.records, end.lost))
     }
 }
 
@@ -149,9 +175,6 @@ fn write_loop(
             last_sync = Instant::now();
         }
     }
-    let written = c.written.load(Ordering::Relaxed);
-    let lost = c.lost.load(Ordering::Relaxed);
-    writeln!(file, "# end: {written} records, {lost} lost")?;
     file.flush()?;
     file.get_ref().sync_all()
 }
@@ -183,7 +206,7 @@ mod tests {
     }
 
     #[test]
-    fn writes_every_record_a_header_and_a_footer() {
+    fn writes_every_record_after_a_header_and_the_counts_beside() {
         let path = std::env::temp_dir().join(format!("sea-rec-{}.csv", std::process::id()));
         let rec = Recorder::create(&path).unwrap();
         rec.push((1..=3).map(sample).collect());
@@ -192,14 +215,28 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines[0], HEADER);
-        assert_eq!(lines.len(), 6);
+        assert_eq!(lines.len(), 5, "header and four records, nothing else");
         assert!(lines[1].starts_with("1,0.001000,0.500000000,0.250000000,-0.012100000"));
         assert!(
-            lines[1].contains(",0x0237,running,0,0,12.5,40.0,1.50"),
+            lines[1].contains(",567,running,0,0,12.5,40.0,1.50"),
             "{}",
             lines[1]
         );
-        assert_eq!(lines[5], "# end: 4 records, 0 lost");
         assert_eq!(lines[1].split(',').count(), HEADER.split(',').count());
+        let end: RecordingEnd =
+            serde_json::from_str(&std::fs::read_to_string(sidecar_path(&path)).unwrap()).unwrap();
+        assert_eq!(
+            end,
+            RecordingEnd {
+                records: 4,
+                lost: 0
+            }
+        );
+        // A new recording to the same file drops the old sidecar until it ends.
+        let rec = Recorder::create(&path).unwrap();
+        assert!(!sidecar_path(&path).exists());
+        rec.close().unwrap();
+        let _ = std::fs::remove_file(sidecar_path(&path));
+        let _ = std::fs::remove_file(&path);
     }
 }
