@@ -598,22 +598,22 @@ fn draw_magnitude_panel(area: &Area, x: &FreqAxis, p: &MagPanel) -> DrawResult {
         },
     );
 
-    if let (Some((pf, pdb)), Some(s)) = (peak, p.spec) {
-        if y.contains(&pdb) {
-            let at = match s.peak_hz {
-                // Off the axis, the marker sits at its edge: say so.
-                Some(f) if f < x.range.start || f > x.range.end => {
-                    format!("{} Hz (off axis)", sig(f, 3))
-                }
-                Some(f) => format!("{} Hz", sig(f, 3)),
-                None => "f -> inf".to_string(),
-            };
-            // As many digits as the axis resolves, so a peak just over its bound
-            // does not read as equal to it.
-            let d = db_decimals(y.end - y.start);
-            let label = format!("peak {} ({pdb:.*} dB) at {at}", sig(s.peak, 3 + d), d + 1);
-            draw_peak(&plot, px(&ch, base, (pf, pdb)), &label, &mut obstacles)?;
-        }
+    if let (Some((pf, pdb)), Some(s)) = (peak, p.spec)
+        && y.contains(&pdb)
+    {
+        let at = match s.peak_hz {
+            // Off the axis, the marker sits at its edge: say so.
+            Some(f) if f < x.range.start || f > x.range.end => {
+                format!("{} Hz (off axis)", sig(f, 3))
+            }
+            Some(f) => format!("{} Hz", sig(f, 3)),
+            None => "f -> inf".to_string(),
+        };
+        // As many digits as the axis resolves, so a peak just over its bound
+        // does not read as equal to it.
+        let d = db_decimals(y.end - y.start);
+        let label = format!("peak {} ({pdb:.*} dB) at {at}", sig(s.peak, 3 + d), d + 1);
+        draw_peak(&plot, px(&ch, base, (pf, pdb)), &label, &mut obstacles)?;
     }
     draw_legend(&plot, &legend, &obstacles)
 }

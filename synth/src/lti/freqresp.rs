@@ -707,7 +707,7 @@ mod tests {
         let b = DMatrix::from_fn(n, m, |i, _| rnd() * grade[i]);
         let c = DMatrix::from_fn(p, n, |_, j| rnd() / grade[j]);
         // D = 0 for odd seeds, so that it does not dominate at high frequencies.
-        let d_scale = if seed % 2 == 0 { 1.0 } else { 0.0 };
+        let d_scale = if seed.is_multiple_of(2) { 1.0 } else { 0.0 };
         let d = DMatrix::from_fn(p, m, |_, _| d_scale * rnd());
         match domain {
             Domain::Continuous => {
