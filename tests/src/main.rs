@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use sea_acceptance::runner::{self, RunOptions, Target};
+use sea_acceptance::runner::{self, RunError, RunOptions, Target};
 use sea_acceptance::scenario::Scenario;
 
 /// Runs scenarios (tests/scenarios/*.toml by default) with the driver and the
@@ -43,23 +43,32 @@ fn main() -> ExitCode {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(e) => {
-            eprintln!("sea-scenario: error: {e:#}");
-            ExitCode::from(2)
+            eprintln!("sea-scenario: error: {e}");
+            ExitCode::from(match e {
+                RunError::Input(_) => 2,
+                RunError::Run(_) => 1,
+            })
         }
     }
 }
 
-fn run(args: &Args) -> anyhow::Result<bool> {
+/// Runs every scenario; `Ok(false)` when one is out of its bounds.
+fn run(args: &Args) -> Result<bool, RunError> {
+    let input = |what: &str, p: &std::path::Path, e: std::io::Error| {
+        RunError::Input(anyhow::anyhow!("{what} {}: {e}", p.display()))
+    };
     let scenarios = if args.scenarios.is_empty() {
-        Scenario::all_in(&args.root.join("tests/scenarios"))?
+        Scenario::all_in(&args.root.join("tests/scenarios"))
+            .map_err(|e| RunError::Input(e.into()))?
     } else {
         args.scenarios
             .iter()
             .map(|p| Scenario::from_file(p))
-            .collect::<Result<_, _>>()?
+            .collect::<Result<_, _>>()
+            .map_err(|e| RunError::Input(e.into()))?
     };
     if let Some(d) = &args.record_dir {
-        std::fs::create_dir_all(d)?;
+        std::fs::create_dir_all(d).map_err(|e| input("--record-dir", d, e))?;
     }
     let mut outcomes = Vec::new();
     for s in &scenarios {
@@ -80,10 +89,10 @@ fn run(args: &Args) -> anyhow::Result<bool> {
     let table = runner::table(&outcomes);
     print!("{table}");
     if let Some(p) = &args.table {
-        std::fs::write(p, &table)?;
+        std::fs::write(p, &table).map_err(|e| input("--table", p, e))?;
     }
     if let Some(p) = &args.table2 {
-        std::fs::write(p, runner::table2(&outcomes))?;
+        std::fs::write(p, runner::table2(&outcomes)).map_err(|e| input("--table2", p, e))?;
     }
     let failed: Vec<&str> = outcomes
         .iter()

@@ -94,12 +94,53 @@ impl Outcome {
 }
 
 /// Runs `s` with controllers resolved against `root`.
+/// Why a scenario produced no outcome: its inputs (exit 2) or its run (exit 1).
+#[derive(Debug)]
+pub enum RunError {
+    /// A file, motion or controller the scenario names cannot be used.
+    Input(anyhow::Error),
+    /// The run itself failed: the bus, start-up, the simulator.
+    Run(anyhow::Error),
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::Input(e) | RunError::Run(e) => write!(f, "{e:#}"),
+        }
+    }
+}
+
+/// Runs scenario `s` against `target`.
 pub fn run(
     s: &Scenario,
     root: &Path,
     target: &Target,
     opts: &RunOptions,
-) -> anyhow::Result<Outcome> {
+) -> Result<Outcome, RunError> {
+    let (cfg, sim_cfg, analysis) = prepare(s, root, target, opts).map_err(RunError::Input)?;
+    let report = execute(target, cfg, sim_cfg).map_err(RunError::Run)?;
+    let analysis = (!matches!(target, Target::Rig(_)))
+        .then_some(analysis)
+        .flatten();
+    let checks = checks(s, &report, analysis);
+    Ok(Outcome {
+        scenario: s.name.clone(),
+        report,
+        analysis_max_abs_e_nm: analysis.map(|a| a.0),
+        sampled_max_abs_e_nm: analysis.map(|a| a.1),
+        checks,
+    })
+}
+
+/// The driver's and the simulator's configuration for `s`, and sea-synth's references.
+#[allow(clippy::type_complexity)]
+fn prepare(
+    s: &Scenario,
+    root: &Path,
+    target: &Target,
+    opts: &RunOptions,
+) -> anyhow::Result<(ServiceConfig, SimConfig, Option<(f64, f64)>)> {
     let mut rig = Rig::default();
     if !matches!(target, Target::Rig(_)) {
         // A loaded host stalls threads for hundreds of ms: the simulated nodes'
@@ -152,7 +193,11 @@ pub fn run(
         seed: s.sim.seed.unwrap_or(1),
         free_run: false,
     };
-    let report = match target {
+    Ok((cfg, sim_cfg, analysis))
+}
+
+fn execute(target: &Target, cfg: ServiceConfig, sim_cfg: SimConfig) -> anyhow::Result<RunReport> {
+    Ok(match target {
         Target::Memory => {
             let (driver, sim) = MemoryBus::pair();
             with_sim(driver, Box::new(sim), sim_cfg, cfg)?
@@ -163,17 +208,6 @@ pub fn run(
             with_sim(driver, Box::new(sim), sim_cfg, cfg)?
         }
         Target::Rig(iface) => drive(SocketCanBus::open(iface)?, cfg)?,
-    };
-    let analysis = (!matches!(target, Target::Rig(_)))
-        .then_some(analysis)
-        .flatten();
-    let checks = checks(s, &report, analysis);
-    Ok(Outcome {
-        scenario: s.name.clone(),
-        report,
-        analysis_max_abs_e_nm: analysis.map(|a| a.0),
-        sampled_max_abs_e_nm: analysis.map(|a| a.1),
-        checks,
     })
 }
 
