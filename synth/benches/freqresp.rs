@@ -27,11 +27,11 @@ use std::time::Duration;
 
 use criterion::Criterion;
 use num_complex::Complex64;
-use sea_synth::analysis::{AnalysisOptions, analyze, log_grid_rad_s, spec_transfer};
+use sea_synth::analysis::{AnalysisOptions, analyze, spec_transfer};
 use sea_synth::closed_loop::{ClosedLoop, Input, Output};
 use sea_synth::controller::Controller;
 use sea_synth::lti::{FrequencyResponse, ImproperStateSpace};
-use sea_synth::norms::{PeakOptions, band_peak_improper};
+use sea_synth::norms::{PeakOptions, band_peak_improper, log_grid_rad_s};
 use sea_synth::plant::SeaPlant;
 use sea_synth::requirements::{Requirements, SpecKind};
 use serde_json::{Value, json};

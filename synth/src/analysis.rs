@@ -1,6 +1,6 @@
 //! Analysis of a controller against the requirements: the numbers of the paper's
-//! Section 4.2, as a typed result. Rendering lives in [`crate::report`] and
-//! [`crate::plot`].
+//! Section 4.2, as a typed result. Its table is in [`crate::report`]; its figures are in
+//! the `plot` module (cargo feature `plot`).
 
 use std::f64::consts::PI;
 
@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::closed_loop::{ClosedLoop, Input, Output};
 use crate::controller::Controller;
 use crate::lti::{DiscretizeError, FrequencyResponse, ImproperStateSpace, InterconnectError};
-use crate::norms::{Band, PeakOptions, band_peak_improper, golden_min};
+use crate::norms::{Band, PeakOptions, band_peak_improper, golden_min, log_grid_rad_s};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
 use crate::sampled::{SampledReport, analyze_sampled};
@@ -178,14 +178,6 @@ pub struct Analysis {
 
 fn hz(w: f64) -> Option<f64> {
     w.is_finite().then_some(w / (2.0 * PI))
-}
-
-/// Logarithmic frequency grid, rad/s, `points` from `lo_hz` to `hi_hz`.
-pub fn log_grid_rad_s(lo_hz: f64, hi_hz: f64, points: usize) -> Vec<f64> {
-    let (l0, l1) = (lo_hz.ln(), hi_hz.ln());
-    (0..points)
-        .map(|k| 2.0 * PI * (l0 + (l1 - l0) * k as f64 / (points - 1).max(1) as f64).exp())
-        .collect()
 }
 
 /// The closed-loop transfer a requirement bounds.

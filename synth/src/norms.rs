@@ -216,6 +216,17 @@ fn axis_pole_in_band(poles: &[Complex64], band: Band, sigma: &dyn Fn(f64) -> f64
         })
 }
 
+/// Logarithmic frequency grid, rad/s, `points` from `lo_hz` to `hi_hz`.
+pub fn log_grid_rad_s(lo_hz: f64, hi_hz: f64, points: usize) -> Vec<f64> {
+    let (l0, l1) = (lo_hz.ln(), hi_hz.ln());
+    (0..points)
+        .map(|k| {
+            2.0 * std::f64::consts::PI
+                * (l0 + (l1 - l0) * k as f64 / (points - 1).max(1) as f64).exp()
+        })
+        .collect()
+}
+
 /// Logarithmic grid over the band, spanning the poles' frequencies, with the band edges
 /// and the poles' natural frequencies and damped frequencies added.
 fn log_grid(band: Band, poles: &[Complex64], points: usize) -> Vec<f64> {

@@ -20,7 +20,7 @@ use serde::Serialize;
 use crate::closed_loop::{Input, Output, generalized_plant_with};
 use crate::controller::DiscreteController;
 use crate::lti::{Discretization, Domain, FrequencyResponse, InterconnectError, StateSpace};
-use crate::norms::golden_min;
+use crate::norms::{golden_min, log_grid_rad_s};
 use crate::plant::SeaPlant;
 
 /// A passivity deficit below this counts as none, N s/m: 1 mN s/m, a thousandth of the
@@ -144,7 +144,7 @@ pub fn analyze_sampled(
         .map(|g| -g[(0, 0)] / plant.ks_nm_per_rad);
     let z = sl.impedance();
     let nyquist_hz = k.rate_hz / 2.0;
-    let grid = crate::analysis::log_grid_rad_s(1e-3, nyquist_hz * 0.9999, grid_points);
+    let grid = log_grid_rad_s(1e-3, nyquist_hz * 0.9999, grid_points);
     let (mut re_min, mut w_min, mut ratio_min) = (f64::INFINITY, grid[0], f64::INFINITY);
     for &w in &grid {
         let zb = zbar(&z, w);

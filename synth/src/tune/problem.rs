@@ -16,10 +16,10 @@ use std::f64::consts::PI;
 use nalgebra::{DMatrix, DVector};
 use num_complex::Complex64;
 
-use crate::analysis::{log_grid_rad_s, spec_transfer};
+use crate::analysis::spec_transfer;
 use crate::closed_loop::{ClosedLoop, Input, Output};
 use crate::lti::{Discretization, FrequencyResponse};
-use crate::norms::{Band, PeakOptions, band_peak};
+use crate::norms::{Band, PeakOptions, band_peak, log_grid_rad_s};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
 use crate::sampled::{SampledLoop, delay};
