@@ -9,16 +9,19 @@ use clap::{Args, Parser, Subcommand};
 use sea_synth::analysis::{AnalysisOptions, analyze, fig5_curves};
 use sea_synth::controller::Controller;
 use sea_synth::plant::SeaPlant;
+use sea_synth::plot::sweep::{SWEEP_FILE, SweepPoint, write_sweep};
 use sea_synth::requirements::Requirements;
-use sea_synth::sweep::{SweepRow, parse_range, sweep};
+use sea_synth::sweep::{SweepError, SweepRow, parse_range, sweep};
 use sea_synth::tune::structure::Structure;
-use sea_synth::tune::{Progress, TuneOptions, tune};
+use sea_synth::tune::{Progress, TuneError, TuneOptions, tune};
 
 #[derive(Parser)]
 #[command(
     name = "sea-synth",
     version,
-    about = "Stiffness controllers for a cable-driven SEA (Yu, Zou & Sun, MSSP 2019)"
+    about = "Stiffness controllers for a cable-driven SEA (Yu, Zou & Sun, MSSP 2019)",
+    after_help = "Exit status: 0 all checks met; 1 a requirement failed or tune/sweep found \
+                  no feasible controller; 2 an input (file, flag, value) it cannot use."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -108,20 +111,22 @@ enum Command {
     },
     /// Tune every stiffness of a range, each warm-started from its neighbour.
     Sweep {
-        /// Stiffness range START:END:STEP in units of Ks, e.g. 0:1:0.05.
+        /// Stiffness range START:END:STEP in units of Ks, e.g. 0:1:0.05 (0 <= START <
+        /// END, 0 < STEP <= END - START), or one stiffness Z.
         #[arg(long)]
         zd: String,
         #[command(flatten)]
         model: Model,
         #[command(flatten)]
         synthesis: Synthesis,
-        /// Directory for the controllers, the table and the plot.
-        #[arg(long, default_value = "docs/sweep")]
+        /// Directory for the controllers, the table and the plot (created if missing).
+        #[arg(long, default_value = "sweep-out")]
         out_dir: PathBuf,
     },
 }
 
-/// Exit status: 0 all met, 1 a requirement failed, 2 bad input.
+/// Exit status: 0 all met; 1 a requirement failed, or tune or sweep found no feasible
+/// controller; 2 an input it cannot use (clap's own usage errors exit 2 too).
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
@@ -215,6 +220,12 @@ fn progress_printer(quiet: bool) -> impl Fn(Progress) + Sync {
     }
 }
 
+/// A run that found no controller to check: said on stderr, exit status 1.
+fn failed(e: &dyn std::error::Error) -> anyhow::Result<bool> {
+    eprintln!("sea-synth: {e}");
+    Ok(false)
+}
+
 fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -285,7 +296,11 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             opts.gamma_e = gamma_e
                 .map(|g| check_positive("--gamma-e", g))
                 .transpose()?;
-            let r = tune(&plant, &req, &opts, &progress_printer(synthesis.quiet))?;
+            let r = match tune(&plant, &req, &opts, &progress_printer(synthesis.quiet)) {
+                Ok(r) => r,
+                Err(e @ TuneError::NoStart(_)) => return failed(&e),
+                Err(e) => return Err(e.into()),
+            };
             print_stdout(&r.analysis.to_string())?;
             if !r.feasible {
                 eprintln!(
@@ -327,7 +342,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 .iter()
                 .map(|&z| load_model(&model, z).map(|(_, r)| (z, r)))
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            let rows: Vec<SweepRow> = sweep(&plant, &cases, &base, &out_dir, &|row: &SweepRow| {
+            let rows = sweep(&plant, &cases, &base, &out_dir, &|row: &SweepRow| {
                 if !synthesis.quiet {
                     eprintln!(
                         "sweep: Zd = {:.2} Ks: {} gamma_e {:.5}, error peak {:.5} Nm/rad, {:.2} s",
@@ -342,7 +357,22 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                         row.seconds
                     );
                 }
-            })?;
+            });
+            let rows = match rows {
+                Ok(rows) => rows,
+                Err(e @ SweepError::Tune(_, TuneError::NoStart(_))) => return failed(&e),
+                Err(e) => return Err(e.into()),
+            };
+            let points: Vec<SweepPoint> = rows
+                .iter()
+                .map(|r| SweepPoint {
+                    zd_ratio: r.zd_ratio,
+                    gamma_e: r.gamma_e,
+                    error_unweighted: r.error_unweighted,
+                })
+                .collect();
+            write_sweep(&out_dir, &points)
+                .with_context(|| format!("writing {}", out_dir.join(SWEEP_FILE).display()))?;
             print_stdout(&sea_synth::sweep::table_markdown(&rows))?;
             Ok(rows.iter().all(|r| r.feasible))
         }

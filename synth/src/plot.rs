@@ -1,6 +1,6 @@
 //! SVG plots of the paper's Fig. 5: the closed-loop frequency responses of the
 //! requirements (a)-(e) with their bounds, and the Bode plot of the rendered
-//! impedance (f).
+//! impedance (f); and, in [`sweep`], the figure of a sweep over stiffnesses.
 //!
 //! SVG only, no PNG: `plotters`' bitmap backend draws text only through a font
 //! rasterizer, either `ttf` (system fonts found through `font-kit`) or `ab_glyph`
@@ -23,6 +23,8 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::analysis::{Analysis, Fig5Curves, SpecResult};
 use crate::requirements::SpecKind;
+
+pub mod sweep;
 
 /// File names of the panels (a)-(f), in order.
 pub const PANEL_FILES: [&str; 6] = [
@@ -75,11 +77,11 @@ pub fn write_fig5(dir: &Path, curves: &Fig5Curves, a: &Analysis) -> io::Result<V
     let panels = panels(curves, a);
     let mut written = Vec::with_capacity(PANEL_FILES.len() + 1);
     for (file, panel) in PANEL_FILES.iter().zip(&panels) {
-        let svg = render(PANEL_SIZE, |root| panel.draw(root, &x, curves, a))?;
+        let svg = render("Fig. 5", PANEL_SIZE, |root| panel.draw(root, &x, curves, a))?;
         written.push(write(dir, file, &svg)?);
     }
     let (w, h) = PANEL_SIZE;
-    let svg = render((2 * w, 3 * h), |root| {
+    let svg = render("Fig. 5", (2 * w, 3 * h), |root| {
         for (area, panel) in root.split_evenly((3, 2)).iter().zip(&panels) {
             panel.draw(area, &x, curves, a)?;
         }
@@ -95,16 +97,20 @@ fn write(dir: &Path, file: &str, svg: &str) -> io::Result<PathBuf> {
     Ok(path)
 }
 
-/// Draws into an in-memory SVG, so that file errors come from `std::fs` with their
-/// own message rather than through `plotters`.
-fn render(size: (u32, u32), draw: impl FnOnce(&Area) -> DrawResult) -> io::Result<String> {
+/// Draws `what` into an in-memory SVG, so that file errors come from `std::fs` with
+/// their own message rather than through `plotters`.
+fn render(
+    what: &str,
+    size: (u32, u32),
+    draw: impl FnOnce(&Area) -> DrawResult,
+) -> io::Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         root.fill(&WHITE)
             .and_then(|()| draw(&root))
             .and_then(|()| root.present())
-            .map_err(|e| io::Error::other(format!("drawing Fig. 5: {e}")))?;
+            .map_err(|e| io::Error::other(format!("drawing {what}: {e}")))?;
     }
     Ok(svg)
 }

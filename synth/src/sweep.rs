@@ -7,10 +7,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use plotters::prelude::*;
-
 use crate::plant::SeaPlant;
-use crate::requirements::{PAPER_GAMMA_1, Requirements};
+use crate::requirements::Requirements;
 use crate::tune::{TuneError, TuneOptions, tune};
 
 /// Random starts per stiffness once the previous stiffness gives a warm start.
@@ -47,38 +45,71 @@ pub enum SweepError {
     /// An output could not be written.
     #[error("writing {0}: {1}")]
     Io(PathBuf, std::io::Error),
-    /// The plot could not be drawn.
-    #[error("drawing {0}: {1}")]
-    Plot(PathBuf, String),
 }
 
-/// Parses `START:END:STEP` (inclusive of END within rounding) into stiffness ratios.
+/// Most stiffnesses a sweep takes.
+pub const MAX_POINTS: usize = 1000;
+
+/// What [`parse_range`] accepts, for its messages.
+const ACCEPTED: &str = "give START:END:STEP with 0 <= START < END and 0 < STEP <= END - START, \
+     e.g. 0:1:0.05, or one stiffness as Z or Z:Z:STEP";
+
+/// Parses `START:END:STEP` into the stiffness ratios `START, START + STEP, ...` up to
+/// END (inclusive within rounding), or a single `Z` into `[Z]`.
+///
+/// Refused, with a message saying what is accepted: a value that is not a finite
+/// number, `START < 0`, `END < START`, `STEP <= 0`, and a STEP larger than a non-empty
+/// range (`0:0.05:1`, END and STEP swapped), which would silently give one stiffness:
+/// one stiffness comes only from `START == END`. More than [`MAX_POINTS`] is refused.
 pub fn parse_range(s: &str) -> Result<Vec<f64>, String> {
+    let num = |what: &str, t: &str| match t.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(format!("{what} `{t}` is not finite; {ACCEPTED}")),
+        Err(_) => Err(format!("{what} `{t}` is not a number; {ACCEPTED}")),
+    };
     let parts: Vec<&str> = s.split(':').collect();
-    let num = |t: &str| {
-        t.trim()
-            .parse::<f64>()
-            .map_err(|_| format!("`{t}` is not a number"))
-    };
     let (a, b, step) = match parts.as_slice() {
-        [a] => (num(a)?, num(a)?, 1.0),
-        [a, b, st] => (num(a)?, num(b)?, num(st)?),
-        _ => return Err("give START:END:STEP, e.g. 0:1:0.05".into()),
+        [z] => {
+            let z = num("Z", z)?;
+            (z, z, 1.0)
+        }
+        [a, b, st] => (num("START", a)?, num("END", b)?, num("STEP", st)?),
+        _ => {
+            return Err(format!(
+                "expected three values separated by `:`; {ACCEPTED}"
+            ));
+        }
     };
-    if !(a >= 0.0 && b >= a && step > 0.0 && a.is_finite() && b.is_finite()) {
-        return Err("need 0 <= START <= END and STEP > 0".into());
+    if a < 0.0 {
+        return Err(format!("START {a} is negative; {ACCEPTED}"));
     }
-    let n = ((b - a) / step + 1e-9).floor() as usize;
-    if n > 1000 {
-        return Err(format!("{} stiffnesses is too many", n + 1));
+    if b < a {
+        return Err(format!("END {b} is below START {a}; {ACCEPTED}"));
     }
-    Ok((0..=n)
+    if step <= 0.0 {
+        return Err(format!("STEP {step} is not positive; {ACCEPTED}"));
+    }
+    if b > a && step > b - a {
+        return Err(format!(
+            "STEP {step} is larger than the range {a}..{b}, which would give one stiffness \
+             (END and STEP swapped? {a}:{step}:{b}); {ACCEPTED}"
+        ));
+    }
+    let n = ((b - a) / step + 1e-9).floor();
+    if n >= MAX_POINTS as f64 {
+        return Err(format!(
+            "{} stiffnesses is too many (at most {MAX_POINTS}); {ACCEPTED}",
+            n + 1.0
+        ));
+    }
+    Ok((0..=n as usize)
         .map(|i| ((a + i as f64 * step) * 1e9).round() / 1e9)
         .collect())
 }
 
-/// Tunes each `(zd, requirements)` in order, writing `zd-X.XX.toml` into `out_dir`,
-/// then `sweep.csv`, `sweep.md` and `sweep.svg`. `report` is called after each.
+/// Tunes each `(zd, requirements)` in order, writing `zd-X.XX.toml` into `out_dir`
+/// (created if missing), then `sweep.csv` and `sweep.md`. `report` is called after each.
+/// The figure is drawn by the `plot` module (`plot::sweep::write_sweep`).
 pub fn sweep(
     plant: &SeaPlant,
     cases: &[(f64, Requirements)],
@@ -135,12 +166,6 @@ pub fn sweep(
     std::fs::write(&csv, table_csv(&rows)).map_err(|e| io(&csv, e))?;
     let md = out_dir.join("sweep.md");
     std::fs::write(&md, table_markdown(&rows)).map_err(|e| io(&md, e))?;
-    let svg = out_dir.join("sweep.svg");
-    std::fs::write(
-        &svg,
-        plot_svg(&rows).map_err(|e| SweepError::Plot(svg.clone(), e))?,
-    )
-    .map_err(|e| io(&svg, e))?;
     Ok(rows)
 }
 
@@ -179,91 +204,65 @@ pub fn table_markdown(rows: &[SweepRow]) -> String {
     s
 }
 
-/// gamma_1 reached and the unweighted error against Zd, with the paper's gamma_1.
-pub fn plot_svg(rows: &[SweepRow]) -> Result<String, String> {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let ymax = rows
-            .iter()
-            .flat_map(|r| [r.gamma_e, r.error_unweighted])
-            .chain(PAPER_GAMMA_1.iter().map(|p| p.1))
-            .filter(|v| v.is_finite())
-            .fold(0.0, f64::max)
-            * 1.1;
-        let xmax = rows.iter().map(|r| r.zd_ratio).fold(1.0, f64::max);
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                "Smallest error reached vs desired stiffness",
-                ("sans-serif", 22),
-            )
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..xmax, 0.0..ymax.max(1e-6))
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("Zd / Ks")
-            .y_desc("peak gain")
-            .draw()
-            .map_err(|e| e.to_string())?;
-        let series = |f: fn(&SweepRow) -> f64| -> Vec<(f64, f64)> {
-            rows.iter()
-                .map(|r| (r.zd_ratio, f(r)))
-                .filter(|p| p.1.is_finite())
-                .collect()
-        };
-        let g = series(|r| r.gamma_e);
-        let e = series(|r| r.error_unweighted);
-        chart
-            .draw_series(LineSeries::new(g.clone(), BLUE.stroke_width(2)))
-            .map_err(|e| e.to_string())?
-            .label("gamma_1 reached: max |W_e T_phi->e| on [0, 6 Hz]")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        chart
-            .draw_series(g.iter().map(|p| Circle::new(*p, 3, BLUE.filled())))
-            .map_err(|e| e.to_string())?;
-        chart
-            .draw_series(LineSeries::new(e.clone(), RED.stroke_width(2)))
-            .map_err(|e| e.to_string())?
-            .label("unweighted error peak max |T_phi->e|, Nm/rad")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
-        chart
-            .draw_series(e.iter().map(|p| Circle::new(*p, 3, RED.filled())))
-            .map_err(|e| e.to_string())?;
-        chart
-            .draw_series(
-                PAPER_GAMMA_1
-                    .iter()
-                    .map(|p| TriangleMarker::new(*p, 7, BLACK.filled())),
-            )
-            .map_err(|e| e.to_string())?
-            .label("paper's gamma_1 (hand-tuned)")
-            .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
-        chart
-            .configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.9))
-            .draw()
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
-    }
-    Ok(svg)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn ranges() {
-        assert_eq!(parse_range("0:1:0.05").unwrap().len(), 21);
-        assert_eq!(parse_range("0:1:0.05").unwrap()[20], 1.0);
+        let r = parse_range("0:1:0.05").unwrap();
+        assert_eq!(r.len(), 21);
+        assert_eq!(r[0], 0.0);
+        assert_eq!(r[1], 0.05);
+        assert_eq!(r[20], 1.0);
+        assert_eq!(
+            parse_range("0.2:0.5:0.1").unwrap(),
+            vec![0.2, 0.3, 0.4, 0.5]
+        );
+        // END need not be on the grid: the last point is the last one below it.
+        assert_eq!(parse_range("0:1:0.3").unwrap(), vec![0.0, 0.3, 0.6, 0.9]);
+        // A step equal to the range gives both ends.
+        assert_eq!(parse_range("0:1:1").unwrap(), vec![0.0, 1.0]);
+    }
+
+    #[test]
+    fn one_stiffness_only_from_start_equal_to_end() {
         assert_eq!(parse_range("0.6").unwrap(), vec![0.6]);
-        assert!(parse_range("1:0:0.1").is_err());
-        assert!(parse_range("0:1").is_err());
-        assert!(parse_range("0:1:x").unwrap_err().contains("`x`"));
+        assert_eq!(parse_range("0.6:0.6:0.1").unwrap(), vec![0.6]);
+        assert_eq!(parse_range(" 0 : 0 : 5 ").unwrap(), vec![0.0]);
+        // END and STEP swapped: one stiffness where 21 were meant.
+        let e = parse_range("0:0.05:1").unwrap_err();
+        assert!(e.contains("STEP 1 is larger than the range 0..0.05"), "{e}");
+        assert!(e.contains("0:1:0.05"), "{e}");
+        assert!(
+            parse_range("0:1:2")
+                .unwrap_err()
+                .contains("STEP 2 is larger")
+        );
+    }
+
+    #[test]
+    fn refusals_name_the_value_and_what_is_accepted() {
+        for (s, want) in [
+            ("1:0:0.1", "END 0 is below START 1"),
+            ("0:1:0", "STEP 0 is not positive"),
+            ("0:1:-0.1", "STEP -0.1 is not positive"),
+            ("-0.5:1:0.1", "START -0.5 is negative"),
+            ("-1", "-1 is negative"),
+            ("0:inf:0.1", "END `inf` is not finite"),
+            ("nan:1:0.1", "START `nan` is not finite"),
+            ("0:1:NaN", "STEP `NaN` is not finite"),
+            ("0:1:x", "STEP `x` is not a number"),
+            ("", "Z `` is not a number"),
+            ("0:1", "expected three values"),
+            ("0:1:0.1:2", "expected three values"),
+            ("0:1:0.0001", "10001 stiffnesses is too many"),
+        ] {
+            let e = parse_range(s).unwrap_err();
+            assert!(e.contains(want), "{s}: {e}");
+            assert!(e.contains(ACCEPTED), "{s}: {e}");
+        }
+        // The largest sweep accepted.
+        assert_eq!(parse_range("0:999:1").unwrap().len(), MAX_POINTS);
     }
 }
