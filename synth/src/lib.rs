@@ -2,8 +2,8 @@
 //! Yu, Zou & Sun (MSSP 2019), its frequency-band requirements, and the analysis of
 //! stiffness controllers `u = K1 y + K2 e` against them.
 //!
-//! Cargo features, all on by default: `plot` (the [`plot`] module, SVG figures),
-//! `tune` (the [`tune`] synthesis and the [`sweep`] over stiffnesses) and `cli` (the
+//! Cargo features, all on by default: `plot` (the `plot` module, SVG figures),
+//! `tune` (the `tune` synthesis and the `sweep` over stiffnesses) and `cli` (the
 //! `sea-synth` binary; implies the other two). Without them the crate is the numerics,
 //! the model, the requirements and the analysis, which is what the driver and the
 //! simulator use.
