@@ -1,4 +1,5 @@
-//! The `sea-synth` commands as a user runs them: analyze and the refusals of tune.
+//! The `sea-synth` commands as a user runs them: analyze, the refusals of tune and sweep,
+//! and the exit status (0 met, 1 a check failed, 2 an input it cannot use).
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -164,4 +165,142 @@ fn bad_requirements_and_options_are_one_line_and_exit_2() {
         );
     }
     assert!(!out.exists());
+}
+
+/// Exit status 2 and exactly one line on stderr containing every one of `want`.
+fn assert_refused(args: &[&str], want: &[&str]) {
+    let o = sea_synth(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    for w in want {
+        assert!(err.contains(w), "{args:?}: `{w}` not in: {err}");
+    }
+    assert!(o.stdout.is_empty(), "{args:?}");
+}
+
+#[test]
+fn usage_errors_are_clap_exit_2_and_help_is_0() {
+    // clap's own refusals: its message is several lines (usage, hint), the status is 2.
+    for (args, want) in [
+        (
+            &["analyze", "controllers/paper-pid.toml", "--no-such-flag"][..],
+            "--no-such-flag",
+        ),
+        (&["tune", "--zd", "0.6"][..], "--output"),
+        (
+            &["analyze", "controllers/paper-pid.toml", "--rate", "fast"][..],
+            "fast",
+        ),
+        (&["frobnicate"][..], "frobnicate"),
+    ] {
+        let o = sea_synth(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+    let o = sea_synth(&["--help"]);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("Exit status"));
+}
+
+#[test]
+fn missing_files_are_named_with_exit_2() {
+    let missing = "controllers/does-not-exist.toml";
+    assert_refused(&["analyze", missing], &[missing]);
+    assert_refused(
+        &["analyze", "controllers/paper-pid.toml", "--plant", missing],
+        &[missing],
+    );
+    assert_refused(
+        &[
+            "analyze",
+            "controllers/paper-pid.toml",
+            "--requirements",
+            missing,
+        ],
+        &[missing],
+    );
+    assert_refused(
+        &["tune", "--zd", "0.6", "--start", missing, "-o", "x.toml"],
+        &[missing],
+    );
+    assert_refused(
+        &["sweep", "--zd", "0:1:0.5", "--plant", missing],
+        &[missing],
+    );
+    assert!(!repo().join("x.toml").exists());
+}
+
+#[test]
+fn bad_values_name_the_flag_with_exit_2() {
+    // `--rate=-1000`: as `--rate -1000`, clap would take `-1000` for a flag.
+    for rate in ["--rate=0", "--rate=-1000", "--rate=nan", "--rate=inf"] {
+        assert_refused(
+            &["analyze", "controllers/paper-pid.toml", rate],
+            &["--rate", "give a positive number"],
+        );
+        assert_refused(
+            &["tune", "--zd", "0.6", rate, "-o", "x.toml"],
+            &["--rate", "give a positive number"],
+        );
+    }
+    assert_refused(
+        &["analyze", "controllers/paper-pid.toml", "--zd", "nan"],
+        &["--zd NaN", ">= 0"],
+    );
+    assert_refused(
+        &["tune", "--zd", "0.6", "--starts", "0", "-o", "x.toml"],
+        &["--starts 0"],
+    );
+    assert_refused(
+        &["tune", "--zd", "0.6", "--gamma-e", "0", "-o", "x.toml"],
+        &["--gamma-e 0", "positive"],
+    );
+    assert!(!repo().join("x.toml").exists());
+}
+
+#[test]
+fn sweep_refuses_a_range_it_cannot_use_before_tuning() {
+    let dir = scratch("sweep-range");
+    let out = dir.join("out");
+    for (range, want) in [
+        // END and STEP swapped: one stiffness where 21 were meant.
+        ("0:0.05:1", "STEP 1 is larger than the range 0..0.05"),
+        ("0:1:2", "STEP 2 is larger than the range 0..1"),
+        ("1:0:0.1", "END 0 is below START 1"),
+        ("0:1:0", "STEP 0 is not positive"),
+        ("0:inf:0.1", "END `inf` is not finite"),
+        ("0:nan:0.1", "END `nan` is not finite"),
+        ("0:1", "expected three values"),
+    ] {
+        assert_refused(
+            &[
+                "sweep",
+                "--zd",
+                range,
+                "--quiet",
+                "--out-dir",
+                out.to_str().unwrap(),
+            ],
+            &[
+                &format!("--zd {range}: "),
+                want,
+                "give START:END:STEP",
+                "e.g. 0:1:0.05",
+            ],
+        );
+    }
+    // Refused before anything is written.
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn failing_requirements_exit_1_in_json_too() {
+    let out = sea_synth(&["analyze", "controllers/paper-hinf-pid-0.6.toml", "--json"]);
+    assert_eq!(out.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], false);
+    assert_eq!(v["passive"], false);
 }
