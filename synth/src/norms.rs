@@ -437,6 +437,17 @@ mod tests {
     }
 
     #[test]
+    fn log_grid_spans_the_band_in_equal_ratios() {
+        let g = log_grid_rad_s(0.1, 1000.0, 5);
+        let two_pi = 2.0 * std::f64::consts::PI;
+        for (w, f) in g.iter().zip([0.1, 1.0, 10.0, 100.0, 1000.0]) {
+            assert!((w / (two_pi * f) - 1.0).abs() < 1e-12, "{w} vs {f} Hz");
+        }
+        assert_eq!(log_grid_rad_s(5.0, 50.0, 1).len(), 1);
+        assert!((log_grid_rad_s(5.0, 50.0, 1)[0] - two_pi * 5.0).abs() < 1e-12);
+    }
+
+    #[test]
     fn second_order_resonance_peak_is_closed_form() {
         // |wn^2/(s^2 + 2 zeta wn s + wn^2)| peaks at w = wn sqrt(1 - 2 zeta^2) with value
         // 1 / (2 zeta sqrt(1 - zeta^2)) (any control text, e.g. Ogata 5th ed. eq. 7-12).
