@@ -216,6 +216,17 @@ fn axis_pole_in_band(poles: &[Complex64], band: Band, sigma: &dyn Fn(f64) -> f64
         })
 }
 
+/// Logarithmic frequency grid, rad/s, `points` from `lo_hz` to `hi_hz`.
+pub fn log_grid_rad_s(lo_hz: f64, hi_hz: f64, points: usize) -> Vec<f64> {
+    let (l0, l1) = (lo_hz.ln(), hi_hz.ln());
+    (0..points)
+        .map(|k| {
+            2.0 * std::f64::consts::PI
+                * (l0 + (l1 - l0) * k as f64 / (points - 1).max(1) as f64).exp()
+        })
+        .collect()
+}
+
 /// Logarithmic grid over the band, spanning the poles' frequencies, with the band edges
 /// and the poles' natural frequencies and damped frequencies added.
 fn log_grid(band: Band, poles: &[Complex64], points: usize) -> Vec<f64> {
@@ -423,6 +434,17 @@ mod tests {
             .unwrap()
             .to_state_space()
             .unwrap()
+    }
+
+    #[test]
+    fn log_grid_spans_the_band_in_equal_ratios() {
+        let g = log_grid_rad_s(0.1, 1000.0, 5);
+        let two_pi = 2.0 * std::f64::consts::PI;
+        for (w, f) in g.iter().zip([0.1, 1.0, 10.0, 100.0, 1000.0]) {
+            assert!((w / (two_pi * f) - 1.0).abs() < 1e-12, "{w} vs {f} Hz");
+        }
+        assert_eq!(log_grid_rad_s(5.0, 50.0, 1).len(), 1);
+        assert!((log_grid_rad_s(5.0, 50.0, 1)[0] - two_pi * 5.0).abs() < 1e-12);
     }
 
     #[test]
