@@ -224,7 +224,7 @@ fn serve(mut stream: UnixStream, handle: &SimHandle, stop: &AtomicBool) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fault::{Injection, Trigger};
+    use crate::fault::{BusFault, NodeFault, Trigger};
     use crate::simulator::{SimConfig, Simulator};
     use sea_canopen::bus::MemoryBus;
     use std::io::{BufRead, BufReader};
@@ -285,13 +285,14 @@ mod tests {
             got.iter().map(|f| (f.injection, f.at)).collect::<Vec<_>>(),
             vec![
                 (
-                    Injection::Glitch {
+                    NodeFault::Glitch {
                         um: 5000,
                         cycles: 1
-                    },
+                    }
+                    .into(),
                     Trigger::Now
                 ),
-                (Injection::Slow { ms: 30 }, Trigger::Sync(4)),
+                (BusFault::Slow { ms: 30 }.into(), Trigger::Sync(4)),
             ]
         );
         drop(server);

@@ -1,6 +1,6 @@
 //! The handle encoder (CiA 406): the handle angle measured in micrometres of handle
 //! travel (0x6004, `x = phi_h r`), with the optional Gaussian noise and coarser
-//! resolution of `--noise` and `--quantization`.
+//! resolution of `--noise` and `--quantization`, and the injected glitch of its TPDO.
 
 use sea_rig::Rig;
 
@@ -41,6 +41,31 @@ impl Measurement {
     }
 }
 
+/// An injected glitch: the encoder's TPDO reports its position off by an offset for a
+/// number of SYNCs (the dictionary's 0x6004 and the hand are unchanged).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Glitch {
+    um: i32,
+    syncs: u32,
+}
+
+impl Glitch {
+    /// `um` off for the next `syncs` SYNCs.
+    pub fn new(um: i32, syncs: u32) -> Self {
+        Self { um, syncs }
+    }
+
+    /// The offset added to the reported position at this SYNC, um.
+    pub fn offset_um(&self) -> i32 {
+        if self.syncs > 0 { self.um } else { 0 }
+    }
+
+    /// Counts one SYNC off.
+    pub fn tick(&mut self) {
+        self.syncs = self.syncs.saturating_sub(1);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -60,5 +85,17 @@ mod tests {
         assert!((mean - 894.65).abs() < 0.2, "mean {mean}");
         // 5 um of noise plus the 1 um rounding (variance 1/12).
         assert!((sd - (25.0f64 + 1.0 / 12.0).sqrt()).abs() < 0.15, "sd {sd}");
+    }
+
+    #[test]
+    fn a_glitch_lasts_its_syncs() {
+        let mut g = Glitch::new(-200, 2);
+        assert_eq!(g.offset_um(), -200);
+        g.tick();
+        assert_eq!(g.offset_um(), -200);
+        g.tick();
+        assert_eq!(g.offset_um(), 0);
+        g.tick();
+        assert_eq!((g.offset_um(), Glitch::default().offset_um()), (0, 0));
     }
 }

@@ -1,7 +1,11 @@
 //! Fault injection: what can go wrong on the rig's bus and in its nodes, on demand, so
 //! that the driver's supervisor can be tested against each fault.
 //!
-//! An [`Injection`] is one fault; a [`ScheduledFault`] is one with a [`Trigger`] (at once,
+//! An [`Injection`] is one fault: a [`BusFault`] (what happens to the frames on the
+//! wire: drop, burst, delay, duplicate, corrupt, flood, slow), a [`NodeFault`] (what a
+//! node does: heartbeat, emcy, fault, leave, glitch), or `clear`. [`Faults`] keeps the
+//! lasting bus faults and applies them to the TPDOs; the simulator applies the node
+//! faults to its nodes. A [`ScheduledFault`] is an injection with a [`Trigger`] (at once,
 //! at the N-th SYNC, or at a motion time). Both parse from one text syntax, shared by
 //! `vcan-sim --fault SPEC` and the control socket ([`crate::control`]):
 //!
@@ -51,8 +55,8 @@ use sea_canopen::frame::Frame;
 use serde::Serialize;
 
 use crate::drive::error_register_bits;
+use crate::node::NodeRole;
 use crate::rng::SplitMix64;
-use crate::simulator::NodeRole;
 
 /// The syntax of a fault, for error messages and `--help`.
 pub const SYNTAX: &str = "drop RATE | burst N | delay NODE N | duplicate N | corrupt dlc|payload [N] | flood FRAMES [N] | heartbeat NODE on|off | emcy NODE CODE | fault CODE | leave [switch-on-disabled|quick-stop] | glitch UM [N] | slow MS | clear, then optionally @sync:N or @t:S; NODE is drive or encoder; words separated by ':' or spaces";
@@ -90,22 +94,35 @@ impl LeaveTo {
 }
 
 /// Something injected into a running simulator (through a
-/// [`crate::simulator::SimHandle`], `--fault` or the control socket).
+/// [`crate::simulator::SimHandle`], `--fault` or the control socket): a fault of the
+/// bus, a fault of a node, or the end of every lasting one.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Injection {
-    /// Send an EMCY from a node, changing nothing else.
-    Emcy {
-        /// The sender.
-        node: NodeRole,
-        /// The message.
-        emcy: Emcy,
-    },
-    /// The drive faults with this EMCY error code: it stops, enters Fault, sets its
-    /// error register 0x1001 and sends the EMCY.
-    DriveFault {
-        /// The EMCY error code (e.g. [`Emcy::OVERCURRENT`]).
-        code: u16,
-    },
+    /// What happens to the frames on the wire.
+    Bus(BusFault),
+    /// What a node does.
+    Node(NodeFault),
+    /// End every lasting fault: drop rate 0, no burst, delay, duplicate, corruption,
+    /// flood, glitch or slowness, both heartbeats on.
+    Clear,
+}
+
+impl From<BusFault> for Injection {
+    fn from(f: BusFault) -> Self {
+        Self::Bus(f)
+    }
+}
+
+impl From<NodeFault> for Injection {
+    fn from(f: NodeFault) -> Self {
+        Self::Node(f)
+    }
+}
+
+/// A fault of the bus: what happens to the TPDOs on their way to the driver (dropped,
+/// corrupted, duplicated, late) and the frames added to them. The nodes do not know.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BusFault {
     /// Drop each TPDO with probability `rate` (0 ends it).
     DropRate {
         /// Probability in 0..=1.
@@ -145,6 +162,31 @@ pub enum Injection {
         /// SYNCs.
         cycles: u32,
     },
+    /// Sleep `ms` before answering each SYNC, so that the TPDOs arrive late (0 ends it).
+    /// The drive's watchdogs do not count this time.
+    Slow {
+        /// Milliseconds.
+        ms: u32,
+    },
+}
+
+/// A fault of a node: something the drive or the encoder does (or stops doing) by
+/// itself.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NodeFault {
+    /// Send an EMCY from a node, changing nothing else.
+    Emcy {
+        /// The sender.
+        node: NodeRole,
+        /// The message.
+        emcy: Emcy,
+    },
+    /// The drive faults with this EMCY error code: it stops, enters Fault, sets its
+    /// error register 0x1001 and sends the EMCY.
+    DriveFault {
+        /// The EMCY error code (e.g. [`Emcy::OVERCURRENT`]).
+        code: u16,
+    },
     /// Stop (`on = false`) or resume a node's heartbeat; the node goes on otherwise.
     Heartbeat {
         /// Whose.
@@ -166,15 +208,6 @@ pub enum Injection {
         /// SYNCs.
         cycles: u32,
     },
-    /// Sleep `ms` before answering each SYNC, so that the TPDOs arrive late (0 ends it).
-    /// The drive's watchdogs do not count this time.
-    Slow {
-        /// Milliseconds.
-        ms: u32,
-    },
-    /// End every lasting fault: drop rate 0, no burst, delay, duplicate, corruption,
-    /// flood, glitch or slowness, both heartbeats on.
-    Clear,
 }
 
 /// When an injection acts.
@@ -249,32 +282,35 @@ impl Injection {
     fn from_words(w: &[&str]) -> Result<Self, String> {
         let arg = |i: usize| w.get(i).copied();
         let kind = arg(0).ok_or_else(|| format!("empty; write one of: {SYNTAX}"))?;
-        let (max_args, i) = match kind {
+        let (max_args, i): (usize, Injection) = match kind {
             "drop" => {
                 let rate: f64 = number("the drop rate", arg(1), "a number in 0..1")?;
                 if !(0.0..=1.0).contains(&rate) {
                     return Err(format!("the drop rate must be in 0..1, got {rate}"));
                 }
-                (2, Self::DropRate { rate })
+                (2, BusFault::DropRate { rate }.into())
             }
             "burst" | "drop-burst" => (
                 2,
-                Self::DropBurst {
+                BusFault::DropBurst {
                     cycles: cycles(arg(1), None)?,
-                },
+                }
+                .into(),
             ),
             "delay" => (
                 3,
-                Self::Delay {
+                BusFault::Delay {
                     node: node(arg(1))?,
                     cycles: number("the delay in SYNCs", arg(2), "a whole number >= 0")?,
-                },
+                }
+                .into(),
             ),
             "duplicate" => (
                 2,
-                Self::Duplicate {
+                BusFault::Duplicate {
                     cycles: cycles(arg(1), None)?,
-                },
+                }
+                .into(),
             ),
             "corrupt" => {
                 let kind = match arg(1) {
@@ -288,10 +324,11 @@ impl Injection {
                 };
                 (
                     3,
-                    Self::Corrupt {
+                    BusFault::Corrupt {
                         kind,
                         cycles: cycles(arg(2), Some(1))?,
-                    },
+                    }
+                    .into(),
                 )
             }
             "flood" => {
@@ -301,10 +338,11 @@ impl Injection {
                 }
                 (
                     3,
-                    Self::Flood {
+                    BusFault::Flood {
                         frames,
                         cycles: cycles(arg(2), Some(1))?,
-                    },
+                    }
+                    .into(),
                 )
             }
             "heartbeat" => {
@@ -316,7 +354,7 @@ impl Injection {
                         return Err(format!("heartbeat {{drive|encoder}} on|off, got {other:?}"));
                     }
                 };
-                (3, Self::Heartbeat { node, on })
+                (3, NodeFault::Heartbeat { node, on }.into())
             }
             "emcy" => {
                 let node = node(arg(1))?;
@@ -326,13 +364,14 @@ impl Injection {
                     register: error_register_bits(code),
                     vendor: [0; 5],
                 };
-                (3, Self::Emcy { node, emcy })
+                (3, NodeFault::Emcy { node, emcy }.into())
             }
             "fault" => (
                 2,
-                Self::DriveFault {
+                NodeFault::DriveFault {
                     code: code(arg(1))?,
-                },
+                }
+                .into(),
             ),
             "leave" | "leave-operation" => {
                 let to = match arg(1) {
@@ -344,22 +383,24 @@ impl Injection {
                         ));
                     }
                 };
-                (2, Self::LeaveOperation { to })
+                (2, NodeFault::LeaveOperation { to }.into())
             }
             "glitch" => (
                 3,
-                Self::Glitch {
+                NodeFault::Glitch {
                     um: number("the glitch", arg(1), "a whole number of um")?,
                     cycles: cycles(arg(2), Some(1))?,
-                },
+                }
+                .into(),
             ),
             "slow" => (
                 2,
-                Self::Slow {
+                BusFault::Slow {
                     ms: number("the delay before each SYNC", arg(1), "whole ms >= 0")?,
-                },
+                }
+                .into(),
             ),
-            "clear" => (1, Self::Clear),
+            "clear" => (1, Injection::Clear),
             "error-frame" | "error-frames" | "bus-off" | "error-passive" => {
                 return Err(
                     "error frames, error passive and bus-off cannot be injected: the bus interface sends data frames only, the in-memory bus has no error path, and a SocketCAN raw socket cannot transmit error frames (the CAN controller makes them; vcan has none). On the rig: disconnect the bus or remove its terminator"
@@ -451,21 +492,21 @@ impl FromStr for Injection {
     }
 }
 
-impl fmt::Display for NodeRole {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Self::Drive => "drive",
-            Self::Encoder => "encoder",
-        })
-    }
-}
-
 impl fmt::Display for Injection {
     /// The syntax it parses from.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Bus(b) => b.fmt(f),
+            Self::Node(n) => n.fmt(f),
+            Self::Clear => f.write_str("clear"),
+        }
+    }
+}
+
+impl fmt::Display for BusFault {
+    /// The syntax it parses from.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
-            Self::Emcy { node, emcy } => write!(f, "emcy:{node}:{:#06x}", emcy.code),
-            Self::DriveFault { code } => write!(f, "fault:{code:#06x}"),
             Self::DropRate { rate } => write!(f, "drop:{rate}"),
             Self::DropBurst { cycles } => write!(f, "burst:{cycles}"),
             Self::Delay { node, cycles } => write!(f, "delay:{node}:{cycles}"),
@@ -478,6 +519,17 @@ impl fmt::Display for Injection {
                 write!(f, "corrupt:{k}:{cycles}")
             }
             Self::Flood { frames, cycles } => write!(f, "flood:{frames}:{cycles}"),
+            Self::Slow { ms } => write!(f, "slow:{ms}"),
+        }
+    }
+}
+
+impl fmt::Display for NodeFault {
+    /// The syntax it parses from.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Self::Emcy { node, emcy } => write!(f, "emcy:{node}:{:#06x}", emcy.code),
+            Self::DriveFault { code } => write!(f, "fault:{code:#06x}"),
             Self::Heartbeat { node, on } => {
                 write!(f, "heartbeat:{node}:{}", if on { "on" } else { "off" })
             }
@@ -490,8 +542,6 @@ impl fmt::Display for Injection {
                 }
             ),
             Self::Glitch { um, cycles } => write!(f, "glitch:{um}:{cycles}"),
-            Self::Slow { ms } => write!(f, "slow:{ms}"),
-            Self::Clear => f.write_str("clear"),
         }
     }
 }
@@ -540,7 +590,8 @@ fn index(role: NodeRole) -> usize {
     }
 }
 
-/// The lasting faults of a running simulator and the scheduled ones still to come.
+/// The faults scheduled in a running simulator and still to come, and its lasting bus
+/// faults (the node faults are the simulator's to apply).
 #[derive(Debug, Clone)]
 pub struct Faults {
     rng: SplitMix64,
@@ -550,10 +601,8 @@ pub struct Faults {
     duplicate: u32,
     corrupt: Option<(Corruption, u32)>,
     flood: (u32, u32),
-    glitch: (i32, u32),
     delay: [u32; 2],
     held: [VecDeque<(u64, Frame)>; 2],
-    heartbeat_off: [bool; 2],
     slow: Duration,
     /// What they did.
     pub counts: FaultCounts,
@@ -571,10 +620,8 @@ impl Faults {
             duplicate: 0,
             corrupt: None,
             flood: (0, 0),
-            glitch: (0, 0),
             delay: [0; 2],
             held: [VecDeque::new(), VecDeque::new()],
-            heartbeat_off: [false; 2],
             slow: Duration::ZERO,
             counts: FaultCounts::default(),
         }
@@ -603,58 +650,40 @@ impl Faults {
         out
     }
 
-    /// Sets a lasting fault. `false` for the injections that act on a node rather than
-    /// on the frames ([`Injection::Emcy`], [`Injection::DriveFault`],
-    /// [`Injection::LeaveOperation`]): the simulator applies those.
-    pub fn set(&mut self, i: Injection) -> bool {
-        match i {
-            Injection::DropRate { rate } => self.drop_rate = rate,
-            Injection::DropBurst { cycles } => self.burst = cycles,
-            Injection::Delay { node, cycles } => self.delay[index(node)] = cycles,
-            Injection::Duplicate { cycles } => self.duplicate = cycles,
-            Injection::Corrupt { kind, cycles } => self.corrupt = Some((kind, cycles)),
-            Injection::Flood { frames, cycles } => self.flood = (frames, cycles),
-            Injection::Heartbeat { node, on } => self.heartbeat_off[index(node)] = !on,
-            Injection::Glitch { um, cycles } => self.glitch = (um, cycles),
-            Injection::Slow { ms } => self.slow = Duration::from_millis(ms.into()),
-            Injection::Clear => {
-                let (rng, scheduled, counts) = (
-                    self.rng.clone(),
-                    std::mem::take(&mut self.scheduled),
-                    std::mem::take(&mut self.counts),
-                );
-                let held = std::mem::take(&mut self.held);
-                *self = Self {
-                    rng,
-                    scheduled,
-                    counts,
-                    ..Self::new(0)
-                };
-                // What a delay held goes out at the next SYNC.
-                self.held = held;
-            }
-            Injection::Emcy { .. }
-            | Injection::DriveFault { .. }
-            | Injection::LeaveOperation { .. } => {
-                return false;
-            }
+    /// Sets a lasting bus fault.
+    pub fn set(&mut self, f: BusFault) {
+        match f {
+            BusFault::DropRate { rate } => self.drop_rate = rate,
+            BusFault::DropBurst { cycles } => self.burst = cycles,
+            BusFault::Delay { node, cycles } => self.delay[index(node)] = cycles,
+            BusFault::Duplicate { cycles } => self.duplicate = cycles,
+            BusFault::Corrupt { kind, cycles } => self.corrupt = Some((kind, cycles)),
+            BusFault::Flood { frames, cycles } => self.flood = (frames, cycles),
+            BusFault::Slow { ms } => self.slow = Duration::from_millis(ms.into()),
         }
-        true
     }
 
-    /// Whether `node`'s heartbeat is sent.
-    pub fn heartbeat_on(&self, node: NodeRole) -> bool {
-        !self.heartbeat_off[index(node)]
+    /// Ends every lasting bus fault; keeps the scheduled faults and the counts.
+    pub fn clear(&mut self) {
+        let (rng, scheduled, counts) = (
+            self.rng.clone(),
+            std::mem::take(&mut self.scheduled),
+            std::mem::take(&mut self.counts),
+        );
+        let held = std::mem::take(&mut self.held);
+        *self = Self {
+            rng,
+            scheduled,
+            counts,
+            ..Self::new(0)
+        };
+        // What a delay held goes out at the next SYNC.
+        self.held = held;
     }
 
     /// How long to sleep before answering a SYNC.
     pub fn slow(&self) -> Duration {
         self.slow
-    }
-
-    /// The offset added to the encoder's reported position at this SYNC, um.
-    pub fn glitch_um(&self) -> i32 {
-        if self.glitch.1 > 0 { self.glitch.0 } else { 0 }
     }
 
     fn corrupt_frame(&mut self, kind: Corruption, f: Frame) -> Frame {
@@ -722,12 +751,7 @@ impl Faults {
                 self.counts.flood_frames += 1;
             }
         }
-        for left in [
-            &mut self.burst,
-            &mut self.duplicate,
-            &mut self.flood.1,
-            &mut self.glitch.1,
-        ] {
+        for left in [&mut self.burst, &mut self.duplicate, &mut self.flood.1] {
             *left = left.saturating_sub(1);
         }
         if let Some((_, n)) = &mut self.corrupt {
@@ -753,87 +777,98 @@ mod tests {
 
     #[test]
     fn every_fault_parses_from_flags_and_commands() {
-        use Injection::*;
-        let cases = [
-            ("drop:0.01", DropRate { rate: 0.01 }),
-            ("burst:5", DropBurst { cycles: 5 }),
-            ("drop-burst 5", DropBurst { cycles: 5 }),
+        use BusFault::*;
+        use NodeFault::{DriveFault, Glitch, Heartbeat, LeaveOperation};
+        let cases: [(&str, Injection); 17] = [
+            ("drop:0.01", DropRate { rate: 0.01 }.into()),
+            ("burst:5", DropBurst { cycles: 5 }.into()),
+            ("drop-burst 5", DropBurst { cycles: 5 }.into()),
             (
                 "delay:encoder:3",
                 Delay {
                     node: NodeRole::Encoder,
                     cycles: 3,
-                },
+                }
+                .into(),
             ),
-            ("duplicate:2", Duplicate { cycles: 2 }),
+            ("duplicate:2", Duplicate { cycles: 2 }.into()),
             (
                 "corrupt:dlc",
                 Corrupt {
                     kind: Corruption::Dlc,
                     cycles: 1,
-                },
+                }
+                .into(),
             ),
             (
                 "corrupt payload 4",
                 Corrupt {
                     kind: Corruption::Payload,
                     cycles: 4,
-                },
+                }
+                .into(),
             ),
             (
                 "flood:50",
                 Flood {
                     frames: 50,
                     cycles: 1,
-                },
+                }
+                .into(),
             ),
             (
                 "heartbeat drive off",
                 Heartbeat {
                     node: NodeRole::Drive,
                     on: false,
-                },
+                }
+                .into(),
             ),
             (
                 "emcy drive 0x2310",
-                Emcy {
+                NodeFault::Emcy {
                     node: NodeRole::Drive,
-                    emcy: sea_canopen::emcy::Emcy {
+                    emcy: Emcy {
                         code: 0x2310,
                         register: 0x03,
                         vendor: [0; 5],
                     },
-                },
+                }
+                .into(),
             ),
-            ("fault:33296", DriveFault { code: 0x8210 }),
+            ("fault:33296", DriveFault { code: 0x8210 }.into()),
             (
                 "leave-operation",
                 LeaveOperation {
                     to: LeaveTo::SwitchOnDisabled,
-                },
+                }
+                .into(),
             ),
             (
                 "leave:quick-stop",
                 LeaveOperation {
                     to: LeaveTo::QuickStop,
-                },
+                }
+                .into(),
             ),
             (
                 "glitch 5000",
                 Glitch {
                     um: 5000,
                     cycles: 1,
-                },
+                }
+                .into(),
             ),
             (
                 "glitch:-200:3",
                 Glitch {
                     um: -200,
                     cycles: 3,
-                },
+                }
+                .into(),
             ),
-            ("slow 30", Slow { ms: 30 }),
-            ("clear", Clear),
+            ("slow 30", Slow { ms: 30 }.into()),
+            ("clear", Injection::Clear),
         ];
         for (s, want) in cases {
             assert_eq!(parse(s), now(want), "{s}");
@@ -891,9 +926,12 @@ mod tests {
         }
         assert_eq!(f.due(1, None), vec![Injection::Clear]);
         assert_eq!(f.due(2, None), vec![]);
-        assert_eq!(f.due(3, None), vec![Injection::DropBurst { cycles: 1 }]);
+        assert_eq!(
+            f.due(3, None),
+            vec![BusFault::DropBurst { cycles: 1 }.into()]
+        );
         assert_eq!(f.due(4, Some(0.499)), vec![]);
-        assert_eq!(f.due(5, Some(0.5)), vec![Injection::Slow { ms: 5 }]);
+        assert_eq!(f.due(5, Some(0.5)), vec![BusFault::Slow { ms: 5 }.into()]);
         assert_eq!(f.due(6, Some(1.0)), vec![]);
     }
 
@@ -920,7 +958,7 @@ mod tests {
     #[test]
     fn delay_sends_stale_frames_late_and_flushes_when_it_ends() {
         let mut f = Faults::new(1);
-        f.set(Injection::Delay {
+        f.set(BusFault::Delay {
             node: NodeRole::Encoder,
             cycles: 2,
         });
@@ -930,7 +968,7 @@ mod tests {
         assert_eq!(ids(&out[1]), vec![(0x181, 2), (0x281, 2)]);
         assert_eq!(ids(&out[2]), vec![(0x182, 1), (0x181, 3), (0x281, 3)]);
         assert_eq!(ids(&out[3]), vec![(0x182, 2), (0x181, 4), (0x281, 4)]);
-        f.set(Injection::Delay {
+        f.set(BusFault::Delay {
             node: NodeRole::Encoder,
             cycles: 0,
         });
@@ -946,7 +984,7 @@ mod tests {
     fn drop_rate_is_seeded_and_near_its_rate() {
         let count = |seed| {
             let mut f = Faults::new(seed);
-            f.set(Injection::DropRate { rate: 0.1 });
+            f.set(BusFault::DropRate { rate: 0.1 });
             let out = run(&mut f, 1, 3000);
             (f.counts.dropped, out)
         };
@@ -960,22 +998,15 @@ mod tests {
     #[test]
     fn windows_last_their_cycles_and_clear_ends_everything() {
         let mut f = Faults::new(1);
-        f.set(Injection::Duplicate { cycles: 1 });
-        f.set(Injection::Corrupt {
+        f.set(BusFault::Duplicate { cycles: 1 });
+        f.set(BusFault::Corrupt {
             kind: Corruption::Dlc,
             cycles: 2,
         });
-        f.set(Injection::Flood {
+        f.set(BusFault::Flood {
             frames: 3,
             cycles: 1,
         });
-        f.set(Injection::Glitch { um: 9, cycles: 1 });
-        f.set(Injection::Heartbeat {
-            node: NodeRole::Encoder,
-            on: false,
-        });
-        assert_eq!(f.glitch_um(), 9);
-        assert!(!f.heartbeat_on(NodeRole::Encoder) && f.heartbeat_on(NodeRole::Drive));
         let out = run(&mut f, 1, 3);
         assert_eq!(out[0].len(), 3 * 2 + 3);
         assert!(out[0][..6].iter().all(|f| f.data().len() == 3));
@@ -986,13 +1017,10 @@ mod tests {
             "corrupt: 2 SYNCs"
         );
         assert!(out[2].iter().all(|f| f.data().len() == 4));
-        assert_eq!(f.glitch_um(), 0);
-        f.set(Injection::Slow { ms: 7 });
-        f.set(Injection::DropRate { rate: 1.0 });
-        assert!(!f.set(Injection::DriveFault { code: 1 }));
-        f.set(Injection::Clear);
+        f.set(BusFault::Slow { ms: 7 });
+        f.set(BusFault::DropRate { rate: 1.0 });
+        f.clear();
         assert_eq!(run(&mut f, 4, 1)[0].len(), 3);
-        assert!(f.heartbeat_on(NodeRole::Encoder));
         assert_eq!(f.slow(), Duration::ZERO);
         assert_eq!(
             (

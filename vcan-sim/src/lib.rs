@@ -27,6 +27,9 @@ pub mod rng;
 pub mod simulator;
 pub mod watchdog;
 
-pub use fault::{Corruption, LeaveTo, ParseFaultError, ScheduledFault, Trigger};
+pub use fault::{
+    BusFault, Corruption, Injection, LeaveTo, NodeFault, ParseFaultError, ScheduledFault, Trigger,
+};
 pub use motion::{Disturbance, Motion, MotionError};
-pub use simulator::{Injection, NodeRole, SimConfig, SimError, SimHandle, SimSummary, Simulator};
+pub use node::NodeRole;
+pub use simulator::{SimConfig, SimError, SimHandle, SimSummary, Simulator};

@@ -2,6 +2,7 @@
 //! boot-up and heartbeat (0x700 + id), and the expedited SDO server (0x600 + id in,
 //! 0x580 + id out) over a [`Dictionary`].
 
+use std::fmt;
 use std::time::{Duration, Instant};
 
 use sea_canopen::cob;
@@ -11,6 +12,25 @@ use sea_canopen::od::{self, Address};
 use sea_canopen::sdo::{AbortCode, Request, Response};
 
 use crate::dictionary::Dictionary;
+
+/// Which simulated node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeRole {
+    /// The drive (CiA 402).
+    Drive,
+    /// The handle encoder (CiA 406).
+    Encoder,
+}
+
+impl fmt::Display for NodeRole {
+    /// `drive` or `encoder`, as in the fault syntax.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Drive => "drive",
+            Self::Encoder => "encoder",
+        })
+    }
+}
 
 /// What an NMT command asks of the application beyond the NMT state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,6 +56,9 @@ pub struct Node {
     pub od: Dictionary,
     /// When the next heartbeat is due (wall clock), `None` when 0x1017 is 0.
     heartbeat_due: Option<Instant>,
+    /// Whether an injected fault stopped the heartbeat; it stays scheduled, so that it
+    /// resumes on its period. NMT resets do not end it.
+    pub heartbeat_muted: bool,
 }
 
 impl Node {
@@ -46,6 +69,7 @@ impl Node {
             nmt: NmtState::BootUp,
             od,
             heartbeat_due: None,
+            heartbeat_muted: false,
         }
     }
 
@@ -89,8 +113,8 @@ impl Node {
         self.heartbeat_due = (ms > 0).then(|| now + Duration::from_millis(ms.into()));
     }
 
-    /// The heartbeat frame if one is due at `now` (and schedules the next, at an absolute
-    /// period from the last so that heartbeats do not drift).
+    /// The heartbeat frame if one is due at `now` and not muted (and schedules the next,
+    /// at an absolute period from the last so that heartbeats do not drift).
     pub fn heartbeat(&mut self, now: Instant) -> Option<Frame> {
         let due = self.heartbeat_due?;
         if now < due {
@@ -103,7 +127,7 @@ impl Node {
             next = now + period;
         }
         self.heartbeat_due = Some(next);
-        Some(self.nmt.heartbeat(self.id))
+        (!self.heartbeat_muted).then(|| self.nmt.heartbeat(self.id))
     }
 
     /// When the next heartbeat is due.
@@ -230,6 +254,15 @@ mod tests {
         let hb = n.heartbeat(t0 + Duration::from_millis(100)).unwrap();
         assert_eq!(hb.to_string(), "702#7F");
         assert_eq!(n.heartbeat_due(), Some(t0 + Duration::from_millis(200)));
+        n.heartbeat_muted = true;
+        assert_eq!(n.heartbeat(t0 + Duration::from_millis(200)), None, "muted");
+        assert_eq!(
+            n.heartbeat_due(),
+            Some(t0 + Duration::from_millis(300)),
+            "still on its period"
+        );
+        n.heartbeat_muted = false;
+        assert!(n.heartbeat(t0 + Duration::from_millis(300)).is_some());
     }
 
     #[test]

@@ -43,10 +43,10 @@ use serde::Serialize;
 
 use crate::dictionary::Dictionary;
 use crate::drive::{DriveApp, QUICK_STOP_S};
-use crate::encoder::Measurement;
-use crate::fault::{FaultCounts, Faults, ScheduledFault, Trigger};
+use crate::encoder::{Glitch, Measurement};
+use crate::fault::{FaultCounts, Faults, Injection, NodeFault, ScheduledFault, Trigger};
 use crate::motion::{Disturbance, Motion};
-use crate::node::{Node, Reset};
+use crate::node::{Node, NodeRole, Reset};
 use crate::physics::{DriveModel, Mechanics, PhysicsError, Sample};
 use crate::watchdog::{Trip, Watchdog};
 
@@ -108,17 +108,6 @@ pub enum SimError {
     Bus(#[from] BusError),
 }
 
-/// Which simulated node.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum NodeRole {
-    /// The drive (CiA 402).
-    Drive,
-    /// The handle encoder (CiA 406).
-    Encoder,
-}
-
-pub use crate::fault::Injection;
-
 /// Injects faults into a [`Simulator`] from another thread, before or while it runs.
 #[derive(Debug, Clone)]
 pub struct SimHandle {
@@ -126,19 +115,20 @@ pub struct SimHandle {
 }
 
 impl SimHandle {
-    /// Queues `i` for the simulator (acted on within one poll, 10 ms); `false` when the
-    /// simulator has ended.
-    pub fn inject(&self, i: Injection) -> bool {
-        self.schedule(ScheduledFault {
-            injection: i,
-            at: Trigger::Now,
-        })
+    /// Queues `i` (an [`Injection`], [`crate::fault::BusFault`] or [`NodeFault`]) for
+    /// the simulator (acted on within one poll, 10 ms); `false` when the simulator has
+    /// ended.
+    pub fn inject(&self, i: impl Into<Injection>) -> bool {
+        self.inject_at(i, Trigger::Now)
     }
 
     /// Queues `i` to act at `at` (a SYNC number or a motion time; see [`Trigger`]);
     /// `false` when the simulator has ended.
-    pub fn inject_at(&self, i: Injection, at: Trigger) -> bool {
-        self.schedule(ScheduledFault { injection: i, at })
+    pub fn inject_at(&self, i: impl Into<Injection>, at: Trigger) -> bool {
+        self.schedule(ScheduledFault {
+            injection: i.into(),
+            at,
+        })
     }
 
     /// Queues a parsed `--fault`; `false` when the simulator has ended.
@@ -251,6 +241,7 @@ pub struct Simulator {
     tx: mpsc::Sender<ScheduledFault>,
     rx: mpsc::Receiver<ScheduledFault>,
     faults: Faults,
+    glitch: Glitch,
     watchdog: Watchdog,
     /// When a fault reaction that no step ramps down ends on the wall clock.
     reaction_deadline: Option<Instant>,
@@ -312,6 +303,7 @@ impl Simulator {
             tx,
             rx,
             faults: Faults::new(config.seed),
+            glitch: Glitch::default(),
             watchdog: Watchdog::new(),
             reaction_deadline: None,
             stats: SimSummary {
@@ -377,15 +369,11 @@ impl Simulator {
             }
             self.fire_due();
             let now = Instant::now();
-            for (role, hb) in [
-                (NodeRole::Drive, self.drive.heartbeat(now)),
-                (NodeRole::Encoder, self.encoder.heartbeat(now)),
-            ] {
-                if let Some(hb) = hb
-                    && self.faults.heartbeat_on(role)
-                {
-                    self.send(hb);
-                }
+            for hb in [self.drive.heartbeat(now), self.encoder.heartbeat(now)]
+                .into_iter()
+                .flatten()
+            {
+                self.send(hb);
             }
             if self.config.free_run {
                 while now >= next_tick {
@@ -492,19 +480,37 @@ impl Simulator {
 
     fn apply(&mut self, i: Injection) {
         self.stats.faults.injections += 1;
-        if self.faults.set(i) {
-            return;
-        }
         match i {
-            Injection::Emcy { node, emcy } => self.send_emcy(node, emcy),
-            Injection::DriveFault { code } => {
+            Injection::Bus(f) => self.faults.set(f),
+            Injection::Node(f) => self.apply_node_fault(f),
+            Injection::Clear => {
+                self.faults.clear();
+                self.glitch = Glitch::default();
+                self.drive.heartbeat_muted = false;
+                self.encoder.heartbeat_muted = false;
+            }
+        }
+    }
+
+    fn apply_node_fault(&mut self, f: NodeFault) {
+        match f {
+            NodeFault::Emcy { node, emcy } => self.send_emcy(node, emcy),
+            NodeFault::DriveFault { code } => {
                 let e = self.app.fault(&mut self.drive.od, code);
                 self.send_emcy(NodeRole::Drive, e);
             }
-            Injection::LeaveOperation { to } => {
+            NodeFault::Heartbeat { node, on } => self.node_mut(node).heartbeat_muted = !on,
+            NodeFault::LeaveOperation { to } => {
                 self.app.leave_operation(&mut self.drive.od, to.state());
             }
-            _ => unreachable!("Faults::set takes the others"),
+            NodeFault::Glitch { um, cycles } => self.glitch = Glitch::new(um, cycles),
+        }
+    }
+
+    fn node_mut(&mut self, role: NodeRole) -> &mut Node {
+        match role {
+            NodeRole::Drive => &mut self.drive,
+            NodeRole::Encoder => &mut self.encoder,
         }
     }
 
@@ -615,11 +621,7 @@ impl Simulator {
             self.stats.sdo_aborts += 1;
         } else if let Some(Request::Download(a, _)) = Request::decode(request) {
             if a == od::PRODUCER_HEARTBEAT_MS {
-                let node = match role {
-                    NodeRole::Drive => &mut self.drive,
-                    NodeRole::Encoder => &mut self.encoder,
-                };
-                node.schedule_heartbeat(Instant::now());
+                self.node_mut(role).schedule_heartbeat(Instant::now());
             } else if a == od::CONSUMER_HEARTBEAT_1 && role == NodeRole::Drive {
                 self.watchdog.reset_consumer();
             }
@@ -734,13 +736,14 @@ impl Simulator {
             frames.push((
                 NodeRole::Encoder,
                 EncoderTpdo1 {
-                    position_um: um.wrapping_add(self.faults.glitch_um()),
+                    position_um: um.wrapping_add(self.glitch.offset_um()),
                 }
                 .frame(cob::tpdo1(rig.encoder_id)),
             ));
         }
         let mut out = Vec::with_capacity(frames.len());
         self.faults.tpdos(self.stats.syncs, &frames, &mut out);
+        self.glitch.tick();
         for f in out {
             self.send(f);
         }
@@ -750,7 +753,7 @@ impl Simulator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fault::{Corruption, FLOOD_IDS, LeaveTo};
+    use crate::fault::{BusFault, Corruption, FLOOD_IDS, LeaveTo};
     use sea_canopen::bus::{MemoryBus, MemoryEndpoint};
     use sea_canopen::cia402::Controlword;
     use sea_canopen::od::Address;
@@ -943,7 +946,7 @@ mod tests {
 
         /// Injects `i` so that it acts before the next frame sent; returns the frames
         /// sent meanwhile (an injected EMCY among them).
-        fn inject(&mut self, i: Injection) -> Vec<Frame> {
+        fn inject(&mut self, i: impl Into<Injection>) -> Vec<Frame> {
             assert!(self.handle.inject(i));
             // The injection is taken at the top of the simulator's loop: at the latest
             // after it handled the first fence's request, so before the second's.
@@ -1201,7 +1204,7 @@ mod tests {
         assert_ne!(s.drive1.position_inc, 0, "it had moved");
         assert_eq!(s.drive1.position_inc, m.sync().drive1.position_inc);
         assert_eq!(m.sync().drive2.velocity_rpm, 0);
-        assert!(m.handle.inject(Injection::DriveFault {
+        assert!(m.handle.inject(NodeFault::DriveFault {
             code: Emcy::OVERCURRENT
         }));
         let e = Emcy::decode(m.expect(0x081).data()).unwrap();
@@ -1413,20 +1416,20 @@ mod tests {
         m.bring_up();
         let all = vec![0x181, 0x281, 0x182];
         assert_eq!(ids(&m.sync_frames()), all);
-        m.inject(Injection::DropBurst { cycles: 2 });
+        m.inject(BusFault::DropBurst { cycles: 2 });
         assert_eq!(ids(&m.sync_frames()), Vec::<u16>::new());
         assert_eq!(ids(&m.sync_frames()), Vec::<u16>::new());
         assert_eq!(ids(&m.sync_frames()), all);
-        m.inject(Injection::DropRate { rate: 1.0 });
+        m.inject(BusFault::DropRate { rate: 1.0 });
         assert_eq!(ids(&m.sync_frames()), Vec::<u16>::new());
-        m.inject(Injection::DropRate { rate: 0.0 });
+        m.inject(BusFault::DropRate { rate: 0.0 });
         assert_eq!(ids(&m.sync_frames()), all);
-        m.inject(Injection::Duplicate { cycles: 1 });
+        m.inject(BusFault::Duplicate { cycles: 1 });
         assert_eq!(
             ids(&m.sync_frames()),
             vec![0x181, 0x181, 0x281, 0x281, 0x182, 0x182]
         );
-        m.inject(Injection::Corrupt {
+        m.inject(BusFault::Corrupt {
             kind: Corruption::Dlc,
             cycles: 1,
         });
@@ -1434,7 +1437,7 @@ mod tests {
         assert_eq!(ids(&f), all);
         let lens: Vec<usize> = f.iter().map(|f| f.data().len()).collect();
         assert_eq!(lens, vec![5, 3, 3], "one byte short");
-        m.inject(Injection::Corrupt {
+        m.inject(BusFault::Corrupt {
             kind: Corruption::Payload,
             cycles: 1,
         });
@@ -1444,7 +1447,7 @@ mod tests {
         let clean = m.sync();
         let corrupted = EncoderTpdo1::decode(f[2].data()).unwrap();
         assert_ne!(corrupted, clean.encoder, "random bytes");
-        m.inject(Injection::Flood {
+        m.inject(BusFault::Flood {
             frames: 40,
             cycles: 2,
         });
@@ -1490,7 +1493,7 @@ mod tests {
                 .map(|f| EncoderTpdo1::decode(f.data()).unwrap().position_um)
                 .collect()
         };
-        m.inject(Injection::Delay {
+        m.inject(BusFault::Delay {
             node: NodeRole::Encoder,
             cycles: 2,
         });
@@ -1500,13 +1503,13 @@ mod tests {
         assert_eq!(encoder(&m.sync_frames()), Vec::<i32>::new());
         assert_eq!(encoder(&m.sync_frames()), vec![want(1)]);
         assert_eq!(encoder(&m.sync_frames()), vec![want(2)]);
-        m.inject(Injection::Delay {
+        m.inject(BusFault::Delay {
             node: NodeRole::Encoder,
             cycles: 0,
         });
         // What was held goes out at once, then the fresh value.
         assert_eq!(encoder(&m.sync_frames()), vec![want(3), want(4), want(5)]);
-        m.inject(Injection::Glitch {
+        m.inject(NodeFault::Glitch {
             um: 5000,
             cycles: 2,
         });
@@ -1554,19 +1557,19 @@ mod tests {
         };
         let (d, e) = heartbeats(&mut m);
         assert!(d >= 1 && e >= 1, "{d} {e}");
-        m.inject(Injection::Heartbeat {
+        m.inject(NodeFault::Heartbeat {
             node: NodeRole::Drive,
             on: false,
         });
         let (d, e) = heartbeats(&mut m);
         assert!(d == 0 && e >= 1, "{d} {e}");
-        m.inject("heartbeat encoder off".parse().unwrap());
+        m.inject("heartbeat encoder off".parse::<Injection>().unwrap());
         assert_eq!(heartbeats(&mut m), (0, 0));
         m.inject(Injection::Clear);
         let (d, e) = heartbeats(&mut m);
         assert!(d >= 1 && e >= 1, "{d} {e}");
 
-        let f = m.inject("emcy encoder 0x5000".parse().unwrap());
+        let f = m.inject("emcy encoder 0x5000".parse::<Injection>().unwrap());
         assert_eq!(emcy_codes(&f, 0x082), vec![0x5000]);
         let e = f.iter().find(|f| f.id() == 0x082).unwrap();
         assert_eq!(Emcy::decode(e.data()).unwrap().register, 0x81);
@@ -1574,7 +1577,7 @@ mod tests {
         let target = m.rig.target_rpm(10.0);
         m.cycle(target);
         m.cycle(target);
-        m.inject(Injection::LeaveOperation {
+        m.inject(NodeFault::LeaveOperation {
             to: LeaveTo::QuickStop,
         });
         let s = m.cycle(target);
@@ -1582,7 +1585,7 @@ mod tests {
         m.rpdo(Controlword::DISABLE_VOLTAGE, 0);
         m.sync();
         m.bring_up();
-        m.inject("leave-operation".parse().unwrap());
+        m.inject("leave-operation".parse::<Injection>().unwrap());
         for _ in 0..3 {
             let s = m.cycle(target);
             assert_eq!(state_of(&s), State::SwitchOnDisabled, "stays out");
@@ -1603,7 +1606,7 @@ mod tests {
         m.rpdo_timeout(300);
         let target = m.rig.target_rpm(5.0);
         m.cycle(target);
-        m.inject(Injection::Slow { ms: 400 });
+        m.inject(BusFault::Slow { ms: 400 });
         for _ in 0..3 {
             let t = Instant::now();
             let s = m.cycle(target);
@@ -1614,7 +1617,7 @@ mod tests {
             );
             assert_eq!(state_of(&s), State::OperationEnabled);
         }
-        m.inject("slow 0".parse().unwrap());
+        m.inject("slow 0".parse::<Injection>().unwrap());
         let t = Instant::now();
         m.cycle(target);
         assert!(t.elapsed() < Duration::from_millis(400));
