@@ -18,7 +18,7 @@ use sea_driver::telemetry::{Event, FaultCause, LoopCommand, LoopState};
 use sea_rig::Rig;
 use sea_synth::controller::DiscreteController;
 use sea_synth::lti::{Domain, TransferFunction};
-use vcan_sim::{Injection, LeaveTo, NodeRole, SimConfig};
+use vcan_sim::{BusFault, LeaveTo, NodeFault, NodeRole, SimConfig};
 
 fn rig() -> Rig {
     // Patient heartbeat supervision (a loaded host stalls threads), except where tested.
@@ -113,7 +113,7 @@ fn missing_tpdos() {
             lockstep_wait: Duration::from_millis(500),
             ..lockstep()
         },
-        |s| assert!(s.sim.inject(Injection::DropBurst { cycles: 5 })),
+        |s| assert!(s.sim.inject(BusFault::DropBurst { cycles: 5 })),
         FaultCause::MissingTpdo { node: 1 },
     );
 }
@@ -129,7 +129,7 @@ fn a_heartbeat_timeout() {
         SimConfig::default(),
         lockstep(),
         |s| {
-            assert!(s.sim.inject(Injection::Heartbeat {
+            assert!(s.sim.inject(NodeFault::Heartbeat {
                 node: NodeRole::Encoder,
                 on: false
             }))
@@ -145,7 +145,7 @@ fn an_emcy() {
         SimConfig::default(),
         lockstep(),
         |s| {
-            assert!(s.sim.inject(Injection::Emcy {
+            assert!(s.sim.inject(NodeFault::Emcy {
                 node: NodeRole::Encoder,
                 emcy: Emcy {
                     code: 0x5000,
@@ -168,7 +168,7 @@ fn the_drive_leaving_operation_enabled() {
         SimConfig::default(),
         lockstep(),
         |s| {
-            assert!(s.sim.inject(Injection::LeaveOperation {
+            assert!(s.sim.inject(NodeFault::LeaveOperation {
                 to: LeaveTo::SwitchOnDisabled
             }))
         },
@@ -183,7 +183,7 @@ fn an_encoder_glitch() {
         SimConfig::default(),
         lockstep(),
         |s| {
-            assert!(s.sim.inject(Injection::Glitch {
+            assert!(s.sim.inject(NodeFault::Glitch {
                 um: 5000,
                 cycles: 1
             }))

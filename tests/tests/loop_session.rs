@@ -10,7 +10,7 @@ use sea_driver::control_loop::{LoopLaw, LoopOptions};
 use sea_driver::controller_check::load_checked;
 use sea_driver::telemetry::{Event, FaultCause, LoopCommand, LoopState, Sample};
 use sea_rig::Rig;
-use vcan_sim::{Injection, SimConfig};
+use vcan_sim::{NodeFault, SimConfig};
 
 fn drive_state(s: &Sample) -> Option<DriveState> {
     DriveState::from_statusword(s.statusword)
@@ -63,7 +63,7 @@ fn an_operator_session_with_faults_and_resets() {
     op.wait_for("running again", |s| s.state == LoopState::Running);
 
     // The drive faults by itself: the loop stops on its EMCY and stays stopped.
-    assert!(op.sim.inject(Injection::DriveFault { code: 0x2310 }));
+    assert!(op.sim.inject(NodeFault::DriveFault { code: 0x2310 }));
     let s = op.wait_for("drive fault", |s| drive_state(s) == Some(DriveState::Fault));
     assert_eq!((s.state, s.omega_d), (LoopState::Fault, 0.0));
     assert!(op.seen.iter().any(|e| matches!(
