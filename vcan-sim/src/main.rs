@@ -24,7 +24,8 @@ struct Args {
     #[arg(long, value_name = "IFACE", required_unless_present = "write_eds")]
     can: Option<String>,
     /// Hand motion: chirp:F0:F1:AMP[:DURATION_S], sine:HZ:RAD or file:PATH.csv
-    /// (CSV `t_s,phi_h_rad` with a header).
+    /// (CSV with a header naming the columns t_s and phi_h_rad, in any order, others
+    /// ignored: a `sea-driver --record` file replays).
     #[arg(long, default_value = "chirp:0:6:1.0")]
     motion: Motion,
     /// Gaussian noise on the handle encoder, standard deviation in um.

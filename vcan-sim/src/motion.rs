@@ -4,6 +4,18 @@
 //!
 //! Time `t` is the motion time of [`crate::simulator`]: zero at the first SYNC the drive
 //! spends in Operation enabled, counted in periods of the rig's rate.
+//!
+//! A motion file (`file:PATH`, [`Motion::from_csv`]) is CSV with a header line that
+//! names its columns; the motion is read from the columns `t_s` (time, s, strictly
+//! increasing) and `phi_h_rad` (handle angle, rad), in any position, and every other
+//! column is ignored. Lines starting with `#` and empty lines are skipped, and every
+//! other line has as many columns as the header. So both of these are motions:
+//!
+//! - the two columns `t_s,phi_h_rad` under that header (the form written by hand);
+//! - a recording of `sea-driver --record` (`cycle,t_s,phi_h_rad,phi_m_rad,...`, with its
+//!   `# end: ...` footer): the driver's handle angle replayed as the hand.
+//!
+//! A file without a header naming both columns is refused with the missing column.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -35,9 +47,9 @@ pub enum MotionError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// A line of the motion file is not `t_s,phi_h_rad`.
+    /// A line of the motion file cannot be read.
     #[error(
-        "{path}:{line}: {reason} (a motion file is CSV `t_s,phi_h_rad` with one header line and strictly increasing times)"
+        "{path}:{line}: {reason} (a motion file is CSV with a header line naming the columns t_s and phi_h_rad, in any order, and strictly increasing times)"
     )]
     File {
         /// The file.
@@ -47,7 +59,24 @@ pub enum MotionError {
         /// What is wrong.
         reason: String,
     },
+    /// The header of the motion file does not name a column the motion needs.
+    #[error(
+        "{path}: no column `{column}` in the header `{header}` (a motion file is CSV with a header line naming the columns t_s and phi_h_rad, in any order)"
+    )]
+    MissingColumn {
+        /// The file.
+        path: PathBuf,
+        /// The column missing: `t_s` or `phi_h_rad`.
+        column: &'static str,
+        /// The header line found.
+        header: String,
+    },
 }
+
+/// The column of a motion file with the time, s.
+const TIME_COLUMN: &str = "t_s";
+/// The column of a motion file with the handle angle, rad.
+const ANGLE_COLUMN: &str = "phi_h_rad";
 
 const MOTION_FORMS: &str = "chirp:F0_HZ:F1_HZ:AMP_RAD[:DURATION_S], chirp-repeat:F0_HZ:F1_HZ:AMP_RAD[:DURATION_S], sine:HZ:AMP_RAD or file:PATH.csv";
 const DISTURBANCE_FORMS: &str = "sine:HZ:AMP_RAD_S or step:T_S:RAD_S";
@@ -105,7 +134,8 @@ impl Motion {
         }
     }
 
-    /// Reads a motion file: CSV `t_s,phi_h_rad`, one header line.
+    /// Reads a motion file: CSV with a header naming the columns `t_s` and
+    /// `phi_h_rad` (see the module docs).
     pub fn from_csv(path: &Path) -> Result<Self, MotionError> {
         let text = std::fs::read_to_string(path).map_err(|source| MotionError::Read {
             path: path.to_path_buf(),
@@ -116,33 +146,56 @@ impl Motion {
             line,
             reason,
         };
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.trim()))
+            .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
+        let Some((header_line, header)) = lines.next() else {
+            return Err(err(1, "no header line".into()));
+        };
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let column = |name: &'static str| {
+            names
+                .iter()
+                .position(|&n| n == name)
+                .ok_or_else(|| MotionError::MissingColumn {
+                    path: path.to_path_buf(),
+                    column: name,
+                    header: header.to_string(),
+                })
+        };
+        let (t_col, phi_col) = (column(TIME_COLUMN)?, column(ANGLE_COLUMN)?);
         let (mut t_s, mut phi) = (Vec::new(), Vec::new());
-        for (i, line) in text.lines().enumerate().skip(1) {
-            let line = line.trim();
-            if line.is_empty() {
-                continue;
+        for (n, line) in lines {
+            let cols: Vec<&str> = line.split(',').map(str::trim).collect();
+            if cols.len() != names.len() {
+                return Err(err(
+                    n,
+                    format!(
+                        "`{line}` has {} columns, the header {}",
+                        cols.len(),
+                        names.len()
+                    ),
+                ));
             }
-            let mut cols = line.split(',').map(str::trim);
-            let (Some(a), Some(b), None) = (cols.next(), cols.next(), cols.next()) else {
-                return Err(err(i + 1, format!("`{line}` does not have two columns")));
-            };
             let num = |s: &str| -> Result<f64, MotionError> {
                 s.parse::<f64>()
                     .ok()
                     .filter(|v| v.is_finite())
-                    .ok_or_else(|| err(i + 1, format!("`{s}` is not a finite number")))
+                    .ok_or_else(|| err(n, format!("`{s}` is not a finite number")))
             };
-            let (t, p) = (num(a)?, num(b)?);
+            let (t, p) = (num(cols[t_col])?, num(cols[phi_col])?);
             if let Some(&last) = t_s.last()
                 && t <= last
             {
-                return Err(err(i + 1, format!("time {t} s does not follow {last} s")));
+                return Err(err(n, format!("time {t} s does not follow {last} s")));
             }
             t_s.push(t);
             phi.push(p);
         }
         if t_s.is_empty() {
-            return Err(err(1, "no samples after the header".into()));
+            return Err(err(header_line, "no samples after the header".into()));
         }
         Ok(Self::File(Arc::new(Recorded {
             path: path.to_path_buf(),
@@ -196,7 +249,8 @@ impl FromStr for Motion {
 
     /// `chirp:F0:F1:AMP[:DURATION_S]` (default duration 10 s), `chirp-repeat:...` (the
     /// same, started again at each end), `sine:HZ:RAD` or
-    /// `file:PATH` (CSV `t_s,phi_h_rad` with a header).
+    /// `file:PATH` (CSV with a header naming the columns `t_s` and `phi_h_rad`; see the
+    /// module docs).
     fn from_str(s: &str) -> Result<Self, MotionError> {
         if let Some(path) = s.strip_prefix("file:") {
             return Self::from_csv(Path::new(path));
@@ -419,7 +473,76 @@ mod tests {
         );
         std::fs::write(&bad, "t_s,phi_h_rad\n0;0\n").unwrap();
         let e = Motion::from_csv(&bad).unwrap_err().to_string();
-        assert!(e.contains("two columns"), "{e}");
+        assert!(
+            e.contains("bad.csv:2") && e.contains("has 1 columns, the header 2"),
+            "{e}"
+        );
+    }
+
+    /// Writes `text` to a file of its own in a directory of this test process.
+    fn motion_file(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("vcan-sim-motion-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn replays_a_driver_recording() {
+        // The header of `sea-driver --record` (driver/src/service/recorder.rs, HEADER),
+        // rows as its `csv_line` writes them, and its footer.
+        let header = "cycle,t_s,phi_h_rad,phi_m_rad,tau_h_nm,tau_d_nm,e_nm,omega_d_rad_s,phi_m_rate_rad_s,statusword,state,controller,flags,late_us,cycle_us,compute_us";
+        let mut text = format!("# recorded on the rig\n{header}\n");
+        for (k, phi) in [(1, 0.1), (2, 0.3), (3, -0.2)] {
+            text += &format!(
+                "{k},{:.6},{phi:.9},0.250000000,-0.012100000,0.0,0.0,1.5,0.0,0x0237,running,0,0,12.5,40.0,1.50\n",
+                f64::from(k) * 1e-3
+            );
+        }
+        text += "# end: 3 records, 0 lost\n";
+        let p = motion_file("recording.csv", &text);
+        let Motion::File(r) = Motion::from_csv(&p).unwrap() else {
+            panic!("not a recorded motion")
+        };
+        assert_eq!(r.t_s, [0.001, 0.002, 0.003]);
+        assert_eq!(r.phi_h_rad, [0.1, 0.3, -0.2]);
+    }
+
+    #[test]
+    fn picks_the_columns_by_name_in_any_order() {
+        let p = motion_file(
+            "reordered.csv",
+            "phi_h_rad, note ,t_s\n# a comment\n\n0.5,start,0\n1.5,end,2\n",
+        );
+        let m = Motion::from_csv(&p).unwrap();
+        assert_eq!([m.phi_h(0.0), m.phi_h(1.0), m.phi_h(3.0)], [0.5, 1.0, 1.5]);
+    }
+
+    #[test]
+    fn a_file_without_the_columns_names_the_file_and_the_column() {
+        for (name, text, missing) in [
+            (
+                "no-angle.csv",
+                "cycle,t_s,phi_m_rad\n1,0.001,0.2\n",
+                "`phi_h_rad`",
+            ),
+            ("no-header.csv", "0,0\n1,1\n", "`t_s`"),
+        ] {
+            let p = motion_file(name, text);
+            let e = Motion::from_csv(&p).unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains(missing), "{e}");
+            assert!(matches!(
+                Motion::from_csv(&p),
+                Err(MotionError::MissingColumn { .. })
+            ));
+        }
+        let p = motion_file("empty.csv", "# nothing\n\n");
+        let e = Motion::from_csv(&p).unwrap_err().to_string();
+        assert!(e.contains("empty.csv:1: no header line"), "{e}");
+        let p = motion_file("header-only.csv", "t_s,phi_h_rad\n");
+        let e = Motion::from_csv(&p).unwrap_err().to_string();
+        assert!(e.contains("no samples after the header"), "{e}");
     }
 
     #[test]
