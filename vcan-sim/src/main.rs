@@ -1,7 +1,7 @@
 //! `vcan-sim`: the simulated drive, handle encoder and physics of the SEA rig on a
 //! SocketCAN interface. See the `vcan_sim` library for the behaviour on the bus.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -73,34 +73,56 @@ struct Args {
     control: Option<PathBuf>,
 }
 
-fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("vcan-sim: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+/// Why `vcan-sim` did not succeed, which its exit code tells.
+enum Failure {
+    /// An input it cannot use (a rig file, an option's value): exit code 2, like the
+    /// flags and values clap refuses.
+    Input(anyhow::Error),
+    /// The run failed (the bus, the control socket, an output file): exit code 1.
+    Run(anyhow::Error),
 }
 
-fn run(args: Args) -> Result<()> {
+fn main() -> ExitCode {
+    let (e, code) = match run(Args::parse()) {
+        Ok(()) => return ExitCode::SUCCESS,
+        Err(Failure::Input(e)) => (e, 2),
+        Err(Failure::Run(e)) => (e, 1),
+    };
+    eprintln!("vcan-sim: {e:#}");
+    ExitCode::from(code)
+}
+
+/// Checks every input before the bus is opened, so that a bad one is refused (exit
+/// code 2) without a CAN interface.
+fn run(args: Args) -> Result<(), Failure> {
     let rig = match &args.rig {
-        Some(p) => Rig::from_file(p)?,
+        Some(p) => Rig::from_file(p).map_err(|e| Failure::Input(e.into()))?,
         None => Rig::default(),
     };
     if let Some(dir) = &args.write_eds {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        for (od, info) in [
-            (Dictionary::drive(&rig), eds::DRIVE),
-            (Dictionary::encoder(&rig), eds::ENCODER),
-        ] {
-            let p = dir.join(info.file_name);
-            std::fs::write(&p, eds::render(&od, &info))
-                .with_context(|| format!("writing {}", p.display()))?;
-            println!("wrote {}", p.display());
-        }
-        return Ok(());
+        return write_eds(&rig, dir).map_err(Failure::Run);
     }
+    let (iface, config) = inputs(&args, rig).map_err(Failure::Input)?;
+    simulate(&args, &iface, config).map_err(Failure::Run)
+}
+
+/// Writes the EDS files of the rig's nodes into `dir`.
+fn write_eds(rig: &Rig, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (od, info) in [
+        (Dictionary::drive(rig), eds::DRIVE),
+        (Dictionary::encoder(rig), eds::ENCODER),
+    ] {
+        let p = dir.join(info.file_name);
+        std::fs::write(&p, eds::render(&od, &info))
+            .with_context(|| format!("writing {}", p.display()))?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// The interface and the checked configuration of a simulation.
+fn inputs(args: &Args, rig: Rig) -> Result<(String, SimConfig)> {
     let iface = args.can.clone().expect("clap requires --can");
     if iface == "mem" {
         bail!(
@@ -122,7 +144,13 @@ fn run(args: Args) -> Result<()> {
         seed: args.seed,
         free_run: args.free_run,
     };
-    let bus = SocketCanBus::open(&iface)?;
+    config.check()?;
+    Ok((iface, config))
+}
+
+/// Runs the simulator on `iface` until a signal or the end of `--duration`.
+fn simulate(args: &Args, iface: &str, config: SimConfig) -> Result<()> {
+    let bus = SocketCanBus::open(iface)?;
     let startup = format!(
         "vcan-sim on {iface}: drive node {} (CiA 402), encoder node {} (CiA 406), SYNC {:#05x}, {} Hz {}, motion {}{}",
         config.rig.drive_id,

@@ -77,6 +77,35 @@ pub struct SimConfig {
     pub free_run: bool,
 }
 
+impl SimConfig {
+    /// Checks the options and the plant as [`Simulator::new`] does, without a bus: so
+    /// that a program refuses its input before it opens one.
+    pub fn check(&self) -> Result<(), SimError> {
+        self.mechanics().map(drop)
+    }
+
+    /// The mechanics of the checked options.
+    fn mechanics(&self) -> Result<Mechanics, SimError> {
+        let rig = &self.rig;
+        sea_rig::check_rate(rig.rate_hz).map_err(SimError::Config)?;
+        if rig.drive_id == rig.encoder_id {
+            return Err(SimError::Config(format!(
+                "the drive and the encoder both have node id {}; give them different ids in the rig file",
+                rig.drive_id
+            )));
+        }
+        check("the encoder noise (--noise)", "um", self.noise_um)?;
+        check(
+            "the quantization (--quantization)",
+            "um",
+            self.quantization_um,
+        )?;
+        check("the backlash (--backlash)", "rad", self.backlash_rad)?;
+        let model = DriveModel::new(&rig.plant)?;
+        Ok(Mechanics::new(&model, rig.dt_s(), self.backlash_rad)?)
+    }
+}
+
 impl Default for SimConfig {
     /// The paper's rig, chirp 0 to 6 Hz of 1 rad over 10 s, no noise, no backlash, no
     /// disturbance, seed 1, SYNC-locked.
@@ -272,23 +301,8 @@ fn check(name: &str, unit: &str, v: f64) -> Result<f64, SimError> {
 impl Simulator {
     /// A simulator on `bus`; checks the options and builds the drive model.
     pub fn new(bus: Box<dyn Bus>, config: SimConfig) -> Result<Self, SimError> {
+        let mech = config.mechanics()?;
         let rig = &config.rig;
-        sea_rig::check_rate(rig.rate_hz).map_err(SimError::Config)?;
-        if rig.drive_id == rig.encoder_id {
-            return Err(SimError::Config(format!(
-                "the drive and the encoder both have node id {}; give them different ids in the rig file",
-                rig.drive_id
-            )));
-        }
-        check("the encoder noise (--noise)", "um", config.noise_um)?;
-        check(
-            "the quantization (--quantization)",
-            "um",
-            config.quantization_um,
-        )?;
-        check("the backlash (--backlash)", "rad", config.backlash_rad)?;
-        let model = DriveModel::new(&rig.plant)?;
-        let mech = Mechanics::new(&model, rig.dt_s(), config.backlash_rad)?;
         let (tx, rx) = mpsc::channel();
         let drive = Node::new(rig.drive_id, Dictionary::drive(rig));
         let encoder = Node::new(rig.encoder_id, Dictionary::encoder(rig));
@@ -1254,6 +1268,15 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("--noise"), "{e}");
+        // The same checks without a bus.
+        let e = SimConfig {
+            backlash_rad: f64::NAN,
+            ..SimConfig::default()
+        }
+        .check()
+        .unwrap_err();
+        assert!(e.to_string().contains("--backlash"), "{e}");
+        SimConfig::default().check().unwrap();
         let (master, sim_end) = MemoryBus::pair();
         drop(master);
         let summary = Simulator::new(Box::new(sim_end), SimConfig::default())
