@@ -476,10 +476,7 @@ impl Simulator {
     }
 
     fn send_emcy(&mut self, role: NodeRole, e: Emcy) {
-        let cob = match role {
-            NodeRole::Drive => self.drive.emcy_cob(),
-            NodeRole::Encoder => self.encoder.emcy_cob(),
-        };
+        let cob = self.node_mut(role).emcy_cob();
         self.stats.emcys += 1;
         self.send(e.frame(cob));
     }
