@@ -19,6 +19,7 @@ pub mod plant;
 pub mod plot;
 pub mod report;
 pub mod requirements;
+pub mod rng;
 pub mod sampled;
 pub mod simulate;
 #[cfg(feature = "tune")]

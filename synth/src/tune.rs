@@ -12,7 +12,6 @@
 //! `SEA_TUNE_DEBUG=1` in the environment prints each start's result on stderr.
 
 pub mod problem;
-pub mod rng;
 pub mod sqp;
 pub mod structure;
 
@@ -25,8 +24,8 @@ use crate::analysis::{Analysis, AnalysisError, AnalysisOptions, analyze};
 use crate::controller::{Controller, Design};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
+use crate::rng::SplitMix64;
 use problem::Problem;
-use rng::SplitMix64;
 use sqp::{SqpOptions, minimize};
 use structure::Structure;
 

@@ -13,21 +13,18 @@
 //! sampled-data check (the loop's law is the same), to keep the valgrind run short.
 
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Instant;
 
 use sea_canopen::bus::MemoryBus;
 use sea_driver::bringup::{BringUpOptions, bring_up};
 use sea_driver::control_law::ControlLaw;
-use sea_driver::control_loop::{
-    ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
-};
+use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity};
 use sea_driver::metrics::Percentiles;
 use sea_driver::telemetry::{Event, LoopCommand};
 use sea_rig::Rig;
 use sea_synth::controller::Controller;
-use vcan_sim::{Motion, SimConfig, Simulator};
+use vcan_sim::{Motion, SimConfig, SimThread, Simulator};
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
@@ -48,24 +45,11 @@ fn main() -> anyhow::Result<()> {
             ..SimConfig::default()
         },
     )?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let stop_sim = stop.clone();
-    let sim = std::thread::Builder::new()
-        .name("simulator".into())
-        .spawn(move || sim.run(stop_sim))?;
+    // Thread order (main, simulator, control) is how bench/run-loop tells the files apart.
+    let sim = SimThread::spawn(sim, "simulator")?;
 
-    let (ch, ends) = LoopChannels::new(RingCapacity {
-        samples: 1 << 14,
-        events: 1024,
-        commands: 16,
-    });
-    let ServiceChannels {
-        samples: mut sample_rx,
-        events: mut event_rx,
-        mut commands,
-        counters,
-    } = ends;
-    commands
+    let (ch, mut ends) = LoopChannels::new(RingCapacity::default());
+    ends.commands
         .push(LoopCommand::Enable)
         .map_err(|_| anyhow::anyhow!("command ring full"))?;
     let opts = LoopOptions {
@@ -99,11 +83,11 @@ fn main() -> anyhow::Result<()> {
     // The loop's own work per cycle (last TPDO in to RPDO sent), from the samples.
     let mut compute_us: Vec<f64> = Vec::with_capacity(render as usize + 10_000);
     let mut drain = |samples_seen: &mut u64, faults: &mut u64| {
-        while let Ok(s) = sample_rx.pop() {
+        while let Ok(s) = ends.samples.pop() {
             *samples_seen += 1;
             compute_us.push(f64::from(s.compute_us));
         }
-        while let Ok(e) = event_rx.pop() {
+        while let Ok(e) = ends.events.pop() {
             *faults += u64::from(matches!(e, Event::Fault { .. }));
         }
     };
@@ -116,15 +100,13 @@ fn main() -> anyhow::Result<()> {
         .map_err(|_| anyhow::anyhow!("control thread panicked"))??;
     drain(&mut samples_seen, &mut faults);
     drop(bus);
-    stop.store(true, Ordering::Relaxed);
-    sim.join()
-        .map_err(|_| anyhow::anyhow!("simulator thread panicked"))??;
-    let cycles = counters.cycles.load(Ordering::Relaxed);
+    sim.stop()?;
+    let cycles = ends.counters.cycles.load(Ordering::Relaxed);
     let c = Percentiles::of(&mut compute_us);
     let s = wall.as_secs_f64();
     println!(
         "{{\"render_cycles\": {render}, \"cycles\": {cycles}, \"samples\": {samples_seen}, \"samples_lost\": {}, \"faults\": {faults}, \"wall_s\": {s:.6}, \"cycles_per_s\": {:.1}, \"us_per_cycle\": {:.3}, \"compute_us_p50\": {:.2}, \"compute_us_p99\": {:.2}}}",
-        counters.samples_lost.load(Ordering::Relaxed),
+        ends.counters.samples_lost.load(Ordering::Relaxed),
         cycles as f64 / s,
         1e6 * s / cycles as f64,
         c.p50,

@@ -10,8 +10,6 @@
 //! `cargo run --release -p sea-acceptance --example loop_timing -- [SECONDS]`
 
 use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
@@ -20,7 +18,7 @@ use sea_driver::metrics::Percentiles;
 use sea_driver::realtime::Schedule;
 use sea_driver::service::{self, ServiceConfig};
 use sea_rig::Rig;
-use vcan_sim::{Motion, SimConfig, Simulator};
+use vcan_sim::{Motion, SimConfig, SimThread, Simulator};
 
 fn bare(rate_hz: f64, seconds: f64) -> Percentiles {
     let mut s = Schedule::start((1e9 / rate_hz) as u64);
@@ -46,9 +44,7 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
             ..SimConfig::default()
         },
     )?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let stop2 = stop.clone();
-    let sim = std::thread::spawn(move || sim.run(stop2));
+    let sim = SimThread::spawn(sim, "vcan-sim")?;
     let cfg = ServiceConfig {
         rig,
         controllers: vec![k],
@@ -70,8 +66,7 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
         .build()?;
     let (_tx, rx) = tokio::sync::watch::channel(false);
     let r = rt.block_on(service::run(d, cfg, rx))?;
-    stop.store(true, Ordering::Relaxed);
-    let _ = sim.join();
+    let _ = sim.stop();
     Ok(r)
 }
 

@@ -2,8 +2,6 @@
 //! command from a test: what an operator does at the rig, with the simulator's fault
 //! injection at hand. The loop runs on its own thread exactly as in the driver.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -15,7 +13,7 @@ use sea_driver::control_loop::{
 };
 use sea_driver::telemetry::{Event, LoopCommand, Sample};
 use sea_rig::Rig;
-use vcan_sim::{SimConfig, SimHandle, SimSummary, Simulator};
+use vcan_sim::{SimConfig, SimHandle, SimSummary, SimThread, Simulator};
 
 /// How long a wait may take before the test fails.
 const PATIENCE: Duration = Duration::from_secs(20);
@@ -32,8 +30,7 @@ pub struct Session {
     pub last: Option<Sample>,
     /// The simulator's fault injection.
     pub sim: SimHandle,
-    stop: Arc<AtomicBool>,
-    sim_thread: Option<JoinHandle<Result<SimSummary, vcan_sim::SimError>>>,
+    sim_thread: Option<SimThread>,
     control: Option<JoinHandle<()>>,
 }
 
@@ -61,9 +58,7 @@ impl Session {
         )
         .expect("valid simulator options");
         let handle = sim.handle();
-        let stop = Arc::new(AtomicBool::new(false));
-        let stop_sim = stop.clone();
-        let sim_thread = std::thread::spawn(move || sim.run(stop_sim));
+        let sim_thread = SimThread::spawn(sim, "vcan-sim").expect("simulator thread");
         let (ch, ends) = LoopChannels::new(RingCapacity {
             commands: 64,
             ..RingCapacity::default()
@@ -91,7 +86,6 @@ impl Session {
             seen: Vec::new(),
             last: None,
             sim: handle,
-            stop,
             sim_thread: Some(sim_thread),
             control: Some(control),
         }
@@ -170,13 +164,11 @@ impl Session {
             .join()
             .expect("loop thread");
         self.drain();
-        self.stop.store(true, Ordering::Relaxed);
         let summary = self
             .sim_thread
             .take()
             .expect("once")
-            .join()
-            .expect("sim thread")
+            .stop()
             .expect("sim ran");
         (std::mem::take(&mut self.seen), summary)
     }
@@ -184,8 +176,7 @@ impl Session {
 
 impl Drop for Session {
     fn drop(&mut self) {
-        // A failed test still stops both threads.
+        // A failed test still stops both threads (the simulator as its handle drops).
         let _ = self.commands.push(LoopCommand::Shutdown);
-        self.stop.store(true, Ordering::Relaxed);
     }
 }

@@ -3,10 +3,8 @@
 //! run's metrics and end state against the scenario's bounds.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 
 use nalgebra::DVector;
 use sea_canopen::bus::{Bus, MemoryBus, SocketCanBus};
@@ -18,7 +16,7 @@ use sea_synth::closed_loop::{ClosedLoop, Input, Output};
 use sea_synth::controller::Controller;
 use sea_synth::sampled::SampledLoop;
 use sea_synth::simulate::{Chirp, simulate_chirp};
-use vcan_sim::{Motion, SimConfig, Simulator};
+use vcan_sim::{Motion, SimConfig, SimThread, Simulator};
 
 use crate::scenario::Scenario;
 
@@ -267,19 +265,9 @@ fn with_sim<B: Bus + 'static>(
     sim_cfg: SimConfig,
     cfg: ServiceConfig,
 ) -> anyhow::Result<RunReport> {
-    let sim = Simulator::new(sim_bus, sim_cfg)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let stop_sim = stop.clone();
-    let sim = std::thread::Builder::new()
-        .name("vcan-sim".into())
-        .spawn(move || sim.run(stop_sim))?;
+    let sim = SimThread::spawn(Simulator::new(sim_bus, sim_cfg)?, "vcan-sim")?;
     let report = drive(driver, cfg);
-    stop.store(true, Ordering::Relaxed);
-    match sim.join() {
-        Ok(Ok(_)) => {}
-        Ok(Err(e)) => bail!("the simulator failed: {e}"),
-        Err(_) => bail!("the simulator panicked"),
-    }
+    sim.stop().context("the simulator failed")?;
     report
 }
 

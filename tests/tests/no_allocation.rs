@@ -5,18 +5,15 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use sea_canopen::bus::MemoryBus;
 use sea_driver::bringup::{BringUpOptions, bring_up};
-use sea_driver::control_loop::{
-    ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
-};
+use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity};
 use sea_driver::controller_check::load_checked;
 use sea_driver::telemetry::{Event, LoopCommand};
 use sea_rig::Rig;
-use vcan_sim::{SimConfig, Simulator};
+use vcan_sim::{SimConfig, SimThread, Simulator};
 
 struct Counting;
 
@@ -70,22 +67,10 @@ fn the_control_thread_does_not_allocate_while_cycling() {
     let k = load_checked(&path, &rig, false).unwrap();
     let (mut driver_bus, sim_bus) = MemoryBus::pair();
     let sim = Simulator::new(Box::new(sim_bus), SimConfig::default()).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let stop_sim = stop.clone();
-    let sim = std::thread::spawn(move || sim.run(stop_sim));
+    let sim = SimThread::spawn(sim, "vcan-sim").unwrap();
 
-    let (ch, ends) = LoopChannels::new(RingCapacity {
-        samples: 1 << 14,
-        events: 1024,
-        commands: 16,
-    });
-    let ServiceChannels {
-        samples: mut sample_rx,
-        events: mut event_rx,
-        mut commands,
-        counters,
-    } = ends;
-    commands.push(LoopCommand::Enable).unwrap();
+    let (ch, mut ends) = LoopChannels::new(RingCapacity::default());
+    ends.commands.push(LoopCommand::Enable).unwrap();
     let opts = LoopOptions {
         lockstep: true,
         unpaced: true,
@@ -118,27 +103,26 @@ fn the_control_thread_does_not_allocate_while_cycling() {
     let mut n = 0u64;
     let mut ended = false;
     while !control.is_finished() {
-        while sample_rx.pop().is_ok() {
+        while ends.samples.pop().is_ok() {
             n += 1;
         }
-        while let Ok(e) = event_rx.pop() {
+        while let Ok(e) = ends.events.pop() {
             ended |= matches!(e, Event::Ended { .. });
         }
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
     let bus = control.join().unwrap();
-    while sample_rx.pop().is_ok() {
+    while ends.samples.pop().is_ok() {
         n += 1;
     }
-    while let Ok(e) = event_rx.pop() {
+    while let Ok(e) = ends.events.pop() {
         ended |= matches!(e, Event::Ended { .. });
     }
     drop(bus);
-    stop.store(true, Ordering::Relaxed);
-    sim.join().unwrap().unwrap();
+    sim.stop().unwrap();
     assert!(ended, "the loop ran to its end");
     assert!(n > 3000, "{n} samples");
-    assert_eq!(counters.samples_lost.load(Ordering::Relaxed), 0);
+    assert_eq!(ends.counters.samples_lost.load(Ordering::Relaxed), 0);
     assert_eq!(
         ALLOCATIONS.load(Ordering::Relaxed),
         0,

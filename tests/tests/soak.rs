@@ -14,7 +14,7 @@ use sea_driver::control_loop::LoopOptions;
 use sea_driver::controller_check::load_checked;
 use sea_driver::service::{self, RecordingEnd, ServiceConfig, sidecar_path};
 use sea_rig::Rig;
-use vcan_sim::{SimConfig, Simulator};
+use vcan_sim::{SimConfig, SimThread, Simulator};
 
 /// Resident set size of this process, kB.
 fn rss_kb() -> u64 {
@@ -49,9 +49,7 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
         },
     )
     .unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let stop_sim = stop.clone();
-    let sim = std::thread::spawn(move || sim.run(stop_sim));
+    let sim = SimThread::spawn(sim, "vcan-sim").unwrap();
     let record = std::env::temp_dir().join(format!("sea-soak-{}.csv", std::process::id()));
     let cfg = ServiceConfig {
         rig,
@@ -94,8 +92,7 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
     let report = rt.block_on(service::run(driver, cfg, stop_rx)).unwrap();
     done.store(true, Ordering::Relaxed);
     let (warm_kb, peak_kb) = sampler.join().unwrap();
-    stop.store(true, Ordering::Relaxed);
-    sim.join().unwrap().unwrap();
+    sim.stop().unwrap();
 
     assert!(report.faults.is_empty(), "{:?}", report.faults);
     assert_eq!(report.samples_lost, 0);

@@ -4,7 +4,7 @@
 
 use sea_rig::Rig;
 
-use crate::rng::SplitMix64;
+use sea_synth::rng::SplitMix64;
 
 /// The measurement chain of the handle encoder.
 #[derive(Debug, Clone)]

@@ -56,7 +56,7 @@ use serde::Serialize;
 
 use crate::drive::error_register_bits;
 use crate::node::NodeRole;
-use crate::rng::SplitMix64;
+use sea_synth::rng::SplitMix64;
 
 /// The syntax of a fault, for error messages and `--help`.
 pub const SYNTAX: &str = "drop RATE | burst N | delay NODE N | duplicate N | corrupt dlc|payload [N] | flood FRAMES [N] | heartbeat NODE on|off | emcy NODE CODE | fault CODE | leave [switch-on-disabled|quick-stop] | glitch UM [N] | slow MS | clear, then optionally @sync:N or @t:S; NODE is drive or encoder; words separated by ':' or spaces";

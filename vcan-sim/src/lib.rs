@@ -23,7 +23,7 @@ pub mod fault;
 pub mod motion;
 pub mod node;
 pub mod physics;
-pub mod rng;
+pub mod sim_thread;
 pub mod simulator;
 pub mod watchdog;
 
@@ -32,4 +32,5 @@ pub use fault::{
 };
 pub use motion::{Disturbance, Motion, MotionError};
 pub use node::NodeRole;
+pub use sim_thread::SimThread;
 pub use simulator::{SimConfig, SimError, SimHandle, SimSummary, Simulator};

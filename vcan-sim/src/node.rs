@@ -2,7 +2,6 @@
 //! boot-up and heartbeat (0x700 + id), and the expedited SDO server (0x600 + id in,
 //! 0x580 + id out) over a [`Dictionary`].
 
-use std::fmt;
 use std::time::{Duration, Instant};
 
 use sea_canopen::cob;
@@ -13,24 +12,7 @@ use sea_canopen::sdo::{AbortCode, Request, Response};
 
 use crate::dictionary::Dictionary;
 
-/// Which simulated node.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum NodeRole {
-    /// The drive (CiA 402).
-    Drive,
-    /// The handle encoder (CiA 406).
-    Encoder,
-}
-
-impl fmt::Display for NodeRole {
-    /// `drive` or `encoder`, as in the fault syntax.
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Self::Drive => "drive",
-            Self::Encoder => "encoder",
-        })
-    }
-}
+pub use sea_rig::NodeRole;
 
 /// What an NMT command asks of the application beyond the NMT state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

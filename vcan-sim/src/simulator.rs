@@ -135,6 +135,9 @@ pub enum SimError {
     /// Receiving from the bus failed.
     #[error(transparent)]
     Bus(#[from] BusError),
+    /// The simulator's thread panicked (see its message on stderr).
+    #[error("the simulator panicked")]
+    Panicked,
 }
 
 /// Injects faults into a [`Simulator`] from another thread, before or while it runs.

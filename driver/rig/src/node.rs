@@ -1,5 +1,6 @@
 //! The rig's two CANopen slaves, and data kept per slave.
 
+use std::fmt;
 use std::ops::{Index, IndexMut};
 
 /// Which of the rig's slaves.
@@ -15,12 +16,18 @@ impl NodeRole {
     /// Both, drive first.
     pub const ALL: [NodeRole; 2] = [NodeRole::Drive, NodeRole::Encoder];
 
-    /// `drive` or `encoder`, as in logs and the dashboard.
+    /// `drive` or `encoder`, as in logs, the dashboard and the simulator's fault syntax.
     pub fn name(self) -> &'static str {
         match self {
             NodeRole::Drive => "drive",
             NodeRole::Encoder => "encoder",
         }
+    }
+}
+
+impl fmt::Display for NodeRole {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
     }
 }
 

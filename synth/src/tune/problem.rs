@@ -671,7 +671,7 @@ mod tests {
 
     /// A seeded start with small gains (stable for the open-loop stable plant).
     fn small_random_start(st: Structure) -> Vec<f64> {
-        let mut r = crate::tune::rng::SplitMix64::new(5);
+        let mut r = crate::rng::SplitMix64::new(5);
         let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
         let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
         st.start(&poles, &draws, 0.01)

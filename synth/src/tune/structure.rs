@@ -441,7 +441,7 @@ mod tests {
     use crate::lti::FrequencyResponse;
 
     fn theta_for(st: Structure, seed: u64) -> Vec<f64> {
-        let mut r = crate::tune::rng::SplitMix64::new(seed);
+        let mut r = crate::rng::SplitMix64::new(seed);
         let poles: Vec<f64> = (0..st.start_poles())
             .map(|_| 0.1 + 3.0 * r.next_f64())
             .collect();

@@ -1,12 +1,13 @@
-//! A small deterministic random number generator for the encoder noise: SplitMix64
-//! (Steele, Lea & Flood, 2014) and Box-Muller Gaussian samples. The same seed gives the
-//! same noise on every platform, so noisy runs are reproducible.
+//! The workspace's one seedable random source: SplitMix64 (Steele, Lea & Flood 2014),
+//! with uniform and Box-Muller Gaussian samples. The same seed gives the same sequence
+//! on every platform, so the synthesis starts and the simulator's sensor noise are
+//! reproducible; nothing here needs more than that.
 
 /// SplitMix64: a 64-bit state advanced by a Weyl sequence and mixed.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SplitMix64 {
     state: u64,
-    /// A second Box-Muller sample kept for the next call.
+    /// The second Box-Muller sample, kept for the next [`SplitMix64::gaussian`].
     spare: Option<u64>,
 }
 
@@ -28,7 +29,12 @@ impl SplitMix64 {
         z ^ (z >> 31)
     }
 
-    /// A uniform sample in the open interval (0, 1) (53 bits, never 0: safe for `ln`).
+    /// Uniform in `[0, 1)` (53 bits).
+    pub fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Uniform in the open interval `(0, 1)` (53 bits, never 0: safe for `ln`).
     pub fn uniform(&mut self) -> f64 {
         ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
     }
@@ -50,13 +56,16 @@ impl SplitMix64 {
 mod tests {
     use super::*;
 
-    /// The first outputs of SplitMix64 seeded with 0, as in the reference C code
-    /// (`splitmix64.c` of Vigna's xoshiro page).
+    /// First outputs of the reference C implementation (`splitmix64.c` of Vigna's
+    /// xoshiro page, prng.di.unimi.it) for seeds 0 and 1234567.
     #[test]
     fn matches_the_reference_sequence() {
         let mut r = SplitMix64::new(0);
         assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
         assert_eq!(r.next_u64(), 0x6E78_9E6A_A1B9_65F4);
+        let mut r = SplitMix64::new(1_234_567);
+        assert_eq!(r.next_u64(), 6_457_827_717_110_365_317);
+        assert_eq!(r.next_u64(), 3_203_168_211_198_807_973);
     }
 
     #[test]
