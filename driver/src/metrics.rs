@@ -9,24 +9,28 @@
 //! `r = omega_d - s`: the share of the command above the band where the requirements
 //! treat content as noise (eq. 11, 20 Hz and up) against the share that tracks the hand.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Cut-off between the command's signal and its noise for the SNR, Hz: the lower edge
 /// of the noise band of eq. (11).
 pub const SNR_CUTOFF_HZ: f64 = 20.0;
 
 /// Table 2 metrics of one run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Table2 {
     /// Samples the metrics cover (cycles rendering the stiffness).
     pub samples: usize,
     /// `max |e|`, Nm.
+    #[serde(deserialize_with = "crate::protocol::field::f64")]
     pub max_abs_e_nm: f64,
     /// `sum e^2`, (Nm)^2.
+    #[serde(deserialize_with = "crate::protocol::field::f64")]
     pub sse_nm2: f64,
     /// `max |omega_d|`, rad/s.
+    #[serde(deserialize_with = "crate::protocol::field::f64")]
     pub max_abs_omega_d_rad_s: f64,
     /// SNR of `omega_d`, dB (see the module documentation).
+    #[serde(deserialize_with = "crate::protocol::field::f64")]
     pub snr_omega_d_db: f64,
 }
 

@@ -1,11 +1,18 @@
 //! What crosses between the control thread and the rest: per-cycle [`Sample`]s and
 //! [`Event`]s out, [`LoopCommand`]s in. All `Copy`, carried by lock-free SPSC rings.
+//! They are also the socket protocol's (`crate::protocol`): serialized by the driver,
+//! deserialized by its clients.
 
-use serde::Serialize;
+use std::collections::BTreeSet;
+use std::sync::Mutex;
+
+use serde::{Deserialize, Deserializer, Serialize};
 
 use sea_canopen::cia402;
 use sea_canopen::emcy::Emcy;
 use sea_canopen::nmt::NmtState;
+
+use crate::protocol::field;
 
 /// Sample flag: the cycle woke after its deadline.
 pub const FLAG_LATE: u8 = 1 << 0;
@@ -19,25 +26,33 @@ pub const FLAG_MISSING_ENCODER: u8 = 1 << 3;
 pub const FLAG_SATURATED: u8 = 1 << 4;
 
 /// One control cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
     /// Cycle number since the loop started.
     pub cycle: u64,
     /// Loop time, s (`cycle / rate`).
+    #[serde(deserialize_with = "field::f64")]
     pub t_s: f64,
     /// Handle angle `phi_h`, rad.
+    #[serde(deserialize_with = "field::f64")]
     pub phi_h: f64,
     /// Winch angle `phi_m`, rad.
+    #[serde(deserialize_with = "field::f64")]
     pub phi_m: f64,
     /// Spring torque `tau_h = Ks (phi_m - phi_h)`, Nm.
+    #[serde(deserialize_with = "field::f64")]
     pub tau_h: f64,
     /// Desired torque `tau_d = -Zd phi_h`, Nm.
+    #[serde(deserialize_with = "field::f64")]
     pub tau_d: f64,
     /// Error `e = tau_d - tau_h`, Nm.
+    #[serde(deserialize_with = "field::f64")]
     pub e: f64,
     /// Commanded winch velocity `omega_d` (after saturation), rad/s.
+    #[serde(deserialize_with = "field::f64")]
     pub omega_d: f64,
     /// Winch rate `d phi_m/dt` from the drive's velocity actual value, rad/s.
+    #[serde(deserialize_with = "field::f64")]
     pub phi_m_rate: f64,
     /// The drive's statusword.
     pub statusword: u16,
@@ -48,15 +63,18 @@ pub struct Sample {
     /// `FLAG_*` bits.
     pub flags: u8,
     /// How late the cycle woke, us.
+    #[serde(deserialize_with = "field::f32")]
     pub late_us: f32,
     /// Time from wake-up to RPDO sent, us (waiting for the TPDOs included).
+    #[serde(deserialize_with = "field::f32")]
     pub cycle_us: f32,
     /// Time from the last TPDO in to RPDO sent, us: the loop's own work per cycle.
+    #[serde(deserialize_with = "field::f32")]
     pub compute_us: f32,
 }
 
 /// The control loop's own state (the operator's view of the actuator).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LoopState {
     /// Cycling, drive not enabled; waiting for an enable command.
@@ -77,8 +95,21 @@ pub enum LoopState {
     Fault,
 }
 
+impl LoopState {
+    /// The "at rest" rule: the motor is not rendering a stiffness nor being stepped
+    /// through a transition (idle, holding, quick stop, fault), so the loop may switch
+    /// controllers without a jump in `omega_d`; the loop refuses a switch in any other
+    /// state, and the dashboard tells the operator which way it will go.
+    pub fn at_rest(self) -> bool {
+        matches!(
+            self,
+            Self::Idle | Self::Holding | Self::QuickStop | Self::Fault
+        )
+    }
+}
+
 /// Why the loop stopped the actuator.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultCause {
     /// A node's TPDO missed this many consecutive cycles.
@@ -126,7 +157,7 @@ pub enum FaultCause {
 }
 
 /// A command to the control thread.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LoopCommand {
     /// Enable the drive and start rendering.
@@ -143,8 +174,13 @@ pub enum LoopCommand {
     Shutdown,
 }
 
+/// One of the loop's fixed texts in an [`Event`]. An alias rather than `&'static str`
+/// written out: serde's derive would borrow a `&str` field from the input, which a
+/// `'static` one cannot be; [`static_text`] reads it instead.
+pub type Text = &'static str;
+
 /// Something that happened in the loop, for the log and the dashboard.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum Event {
     /// The loop changed state.
@@ -156,13 +192,15 @@ pub enum Event {
         /// New state.
         to: LoopState,
         /// Why.
-        cause: &'static str,
+        #[serde(deserialize_with = "static_text")]
+        cause: Text,
     },
     /// The drive's CiA 402 state changed.
     Drive {
         /// Cycle.
         cycle: u64,
         /// New state (None: a statusword no state matches).
+        #[serde(deserialize_with = "field::option")]
         state: Option<cia402::State>,
         /// The statusword.
         statusword: u16,
@@ -187,7 +225,8 @@ pub enum Event {
         /// Error register.
         register: u8,
         /// What the code means.
-        meaning: &'static str,
+        #[serde(deserialize_with = "static_text")]
+        meaning: Text,
     },
     /// A fault stopped the actuator.
     Fault {
@@ -210,7 +249,8 @@ pub enum Event {
         /// The command.
         command: LoopCommand,
         /// Why it was refused (`None`: accepted).
-        refused: Option<&'static str>,
+        #[serde(deserialize_with = "static_text_opt")]
+        refused: Option<Text>,
     },
     /// Something the loop could not do on its own initiative (the drive did not
     /// enable, went to fault while enabling).
@@ -218,13 +258,15 @@ pub enum Event {
         /// Cycle.
         cycle: u64,
         /// What.
-        what: &'static str,
+        #[serde(deserialize_with = "static_text")]
+        what: Text,
     },
     /// The loop ended (after shutdown): the drive is disabled.
     Ended {
         /// Cycle.
         cycle: u64,
         /// The drive's final CiA 402 state.
+        #[serde(deserialize_with = "field::option")]
         drive: Option<cia402::State>,
     },
 }
@@ -240,4 +282,40 @@ impl Event {
             meaning: e.description(),
         }
     }
+}
+
+/// Most distinct texts a client keeps from the driver's events (see [`static_text`]).
+const MAX_TEXTS: usize = 4096;
+
+/// The texts read back so far, each leaked once.
+static TEXTS: Mutex<BTreeSet<&'static str>> = Mutex::new(BTreeSet::new());
+
+/// Reads one of an [`Event`]'s texts (a state change's cause, a refusal, a warning, an
+/// EMCY's meaning). They are `&'static str` so that an event stays `Copy` and the
+/// control thread never allocates; a client reading them back interns each distinct
+/// text once. A driver has a fixed set of them: past [`MAX_TEXTS`] distinct ones the
+/// line is refused as a decode error rather than memory growing without bound.
+fn static_text<'de, D: Deserializer<'de>>(d: D) -> Result<Text, D::Error> {
+    let s = String::deserialize(d)?;
+    let mut texts = TEXTS
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some(&t) = texts.get(s.as_str()) {
+        return Ok(t);
+    }
+    if texts.len() >= MAX_TEXTS {
+        return Err(serde::de::Error::custom(format_args!(
+            "more than {MAX_TEXTS} distinct event texts: not a sea-driver"
+        )));
+    }
+    let t: Text = Box::leak(s.into_boxed_str());
+    texts.insert(t);
+    Ok(t)
+}
+
+/// [`static_text`] for an optional text (`null`: none).
+fn static_text_opt<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Text>, D::Error> {
+    #[derive(Deserialize)]
+    struct Present(#[serde(deserialize_with = "static_text")] Text);
+    Ok(Option::<Present>::deserialize(d)?.map(|t| t.0))
 }
