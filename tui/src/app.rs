@@ -8,9 +8,13 @@ use std::time::{Duration, Instant};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use sea_canopen::cia402;
 
+use sea_driver::protocol::{
+    ClientCommand, ControllerInfo, PROTOCOL_VERSION, ServerMessage, Status,
+};
+use sea_driver::telemetry::{Event, LoopState, Sample};
+
 use crate::client::ClientEvent;
 use crate::history::{History, WINDOWS_S};
-use crate::wire::{Command, Hello, LoopState, Sample, ServerMessage, Status};
 
 /// Lines of driver events and dashboard messages kept for the log panel.
 const LOG_LINES: usize = 200;
@@ -66,6 +70,17 @@ pub struct EstopTiming {
     pub seen_t_s: Option<f64>,
 }
 
+/// What the driver's hello said that the panels use.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriverInfo {
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// Saturation of `omega_d`, rad/s.
+    pub omega_max_rad_s: f64,
+    /// The loaded controllers, by index.
+    pub controllers: Vec<ControllerInfo>,
+}
+
 /// The dashboard.
 #[derive(Debug)]
 pub struct App {
@@ -76,7 +91,12 @@ pub struct App {
     /// The link.
     pub connection: Connection,
     /// The driver's hello.
-    pub hello: Option<Hello>,
+    pub hello: Option<DriverInfo>,
+    /// The driver speaks this other protocol version: nothing is decoded and no
+    /// command that acts is sent.
+    pub incompatible: Option<u32>,
+    /// Why the driver's last unreadable line could not be read (until a reconnection).
+    pub unreadable: Option<String>,
     /// The driver's last status.
     pub status: Option<Status>,
     /// The newest sample.
@@ -104,7 +124,7 @@ pub struct App {
     /// No message from the driver for a while.
     pub stale: bool,
     selection_touched: bool,
-    pending: BTreeMap<u64, Command>,
+    pending: BTreeMap<u64, ClientCommand>,
     next_id: u64,
     outbox: Vec<String>,
     quit: bool,
@@ -119,6 +139,8 @@ impl App {
             view_only,
             connection: Connection::Connecting { attempt: 0 },
             hello: None,
+            incompatible: None,
+            unreadable: None,
             status: None,
             last: None,
             history: History::default(),
@@ -154,6 +176,18 @@ impl App {
     /// Connected to the driver.
     pub fn connected(&self) -> bool {
         self.connection == Connection::Connected
+    }
+
+    /// The line that says this dashboard cannot work with the driver (another protocol
+    /// version, or lines it cannot read), shown in place of the message line.
+    pub fn protocol_problem(&self) -> Option<String> {
+        match (self.incompatible, &self.unreadable) {
+            (Some(v), _) => Some(format!(
+                "driver speaks protocol {v}, this sea-tui speaks {PROTOCOL_VERSION}: upgrade the older one; commands are disabled"
+            )),
+            (None, Some(why)) => Some(why.clone()),
+            (None, None) => None,
+        }
     }
 
     /// The loop's state: from the newest sample (every cycle), else the status.
@@ -204,6 +238,9 @@ impl App {
             }
             ClientEvent::Connected => {
                 self.connection = Connection::Connected;
+                // A new connection says hello again: what the last one said is void.
+                self.incompatible = None;
+                self.unreadable = None;
                 self.pending.clear();
                 self.last_rx = Some(Instant::now());
                 self.note(Level::Info, format!("connected to {}", self.source));
@@ -215,13 +252,24 @@ impl App {
                 for (_, c) in std::mem::take(&mut self.pending) {
                     self.note(
                         Level::Warn,
-                        format!("{}: no reply (disconnected)", c.name()),
+                        format!("{}: no reply (disconnected)", command_name(c)),
                     );
                 }
                 self.connection = Connection::Disconnected { reason, attempt };
             }
-            ClientEvent::Malformed(e) => {
-                self.note(Level::Warn, format!("unreadable line from the driver: {e}"));
+            ClientEvent::Malformed(why) => {
+                // A driver whose messages no longer match sends such lines many times a
+                // second: logged once, and shown until the next connection.
+                if self.unreadable.as_ref() != Some(&why) {
+                    self.log_line(Level::Error, why.clone());
+                    self.unreadable = Some(why);
+                }
+            }
+            ClientEvent::Incompatible { driver } => {
+                self.incompatible = Some(driver);
+                if let Some(line) = self.protocol_problem() {
+                    self.note(Level::Error, line);
+                }
             }
             ClientEvent::Message(m) => {
                 self.last_rx = Some(Instant::now());
@@ -233,20 +281,30 @@ impl App {
     /// A message from the driver.
     pub fn on_message(&mut self, m: ServerMessage) {
         match m {
-            ServerMessage::Hello(h) => {
-                let lockstep = if h.lockstep { ", lockstep" } else { "" };
+            ServerMessage::Hello {
+                rate_hz,
+                omega_max_rad_s,
+                controllers,
+                lockstep,
+                ..
+            } => {
+                // The version was checked by the client: this hello is this protocol's.
+                let lockstep = if lockstep { ", lockstep" } else { "" };
                 self.note(
                     Level::Info,
                     format!(
-                        "driver at {} Hz with {} controller(s){lockstep}",
-                        h.rate_hz,
-                        h.controllers.len()
+                        "driver at {rate_hz} Hz with {} controller(s){lockstep}",
+                        controllers.len()
                     ),
                 );
-                if self.selected >= h.controllers.len() {
+                if self.selected >= controllers.len() {
                     self.selected = 0;
                 }
-                self.hello = Some(h);
+                self.hello = Some(DriverInfo {
+                    rate_hz,
+                    omega_max_rad_s,
+                    controllers,
+                });
             }
             ServerMessage::Samples { samples } => {
                 for s in &samples {
@@ -263,54 +321,56 @@ impl App {
                 self.status = Some(*st);
             }
             ServerMessage::Event { event, text } => {
-                let level = match event.event.as_str() {
-                    "fault" | "emcy" => Level::Error,
-                    "warning" => Level::Warn,
+                let level = match event {
+                    Event::Fault { .. } | Event::Emcy { .. } => Level::Error,
+                    Event::Warning { .. } => Level::Warn,
                     _ => Level::Info,
                 };
-                if event.event == "fault" {
-                    self.faults.push(text.clone());
-                }
-                if event.event == "controller_switched"
-                    && let Some(i) = event.index
-                {
-                    self.selected = usize::from(i);
-                    self.selection_touched = false;
+                match event {
+                    Event::Fault { .. } => self.faults.push(text.clone()),
+                    Event::ControllerSwitched { index, .. } => {
+                        self.selected = usize::from(index);
+                        self.selection_touched = false;
+                    }
+                    _ => {}
                 }
                 self.log_line(level, text);
             }
-            ServerMessage::Reply(r) => {
-                let Some(cmd) = r.id.and_then(|id| self.pending.remove(&id)) else {
-                    if r.id == Some(0) {
-                        let text = if r.ok {
+            ServerMessage::Reply { id, ok, error } => {
+                let Some(cmd) = id.and_then(|id| self.pending.remove(&id)) else {
+                    if id == Some(0) {
+                        let text = if ok {
                             "view mode: the driver refuses this connection's commands".to_string()
                         } else {
-                            format!("view mode refused: {}", r.error.unwrap_or_default())
+                            format!("view mode refused: {}", error.unwrap_or_default())
                         };
                         self.note(Level::Info, text);
                     }
                     return;
                 };
-                if r.ok {
+                if ok {
                     let text = match cmd {
-                        Command::Controller(i) => {
-                            format!("controller {} in use (switched at rest)", i + 1)
+                        ClientCommand::Controller { index, .. } => {
+                            let n = u16::from(index) + 1;
+                            format!("controller {n} in use (switched at rest)")
                         }
-                        c => format!("{}: accepted", c.name()),
+                        c => format!("{}: accepted", command_name(c)),
                     };
                     self.note(Level::Info, text);
                 } else {
-                    let why = r.error.unwrap_or_else(|| "no reason given".into());
+                    let why = error.unwrap_or_else(|| "no reason given".into());
                     let hint = match cmd {
-                        Command::Controller(_) => {
+                        ClientCommand::Controller { .. } => {
                             " (the driver switches only at rest: idle, holding, quick stop or fault; press Space to stop first)"
                         }
-                        Command::Enable => " (after a fault or an e-stop press c to reset first)",
+                        ClientCommand::Enable { .. } => {
+                            " (after a fault or an e-stop press c to reset first)"
+                        }
                         _ => "",
                     };
                     self.note(
                         Level::Error,
-                        format!("{} refused by the driver: {why}{hint}", cmd.name()),
+                        format!("{} refused by the driver: {why}{hint}", command_name(cmd)),
                     );
                 }
             }
@@ -321,7 +381,6 @@ impl App {
                     format!("the dashboard fell behind: the driver dropped {messages} message(s)"),
                 );
             }
-            ServerMessage::Unknown => {}
         }
     }
 
@@ -361,18 +420,20 @@ impl App {
         let ctrl = k.modifiers.contains(KeyModifiers::CONTROL);
         match k.code {
             // From any screen, first.
-            KeyCode::Char('e') | KeyCode::Char('E') if !ctrl => self.command(Command::Estop),
+            KeyCode::Char('e') | KeyCode::Char('E') if !ctrl => {
+                self.command(ClientCommand::Estop { id: None });
+            }
             KeyCode::Char('c') if ctrl => self.quit = true,
             KeyCode::Char('q') | KeyCode::Char('Q') => self.quit = true,
             KeyCode::Char('?') | KeyCode::F(1) => self.help = !self.help,
             KeyCode::Esc if self.help => self.help = false,
             _ if self.help => {}
             KeyCode::Enter => self.enter(),
-            KeyCode::Char(' ') => self.command(Command::Stop),
-            KeyCode::Char('c') => self.command(Command::Reset),
+            KeyCode::Char(' ') => self.command(ClientCommand::Stop { id: None }),
+            KeyCode::Char('c') => self.command(ClientCommand::Reset { id: None }),
             KeyCode::Char('r') | KeyCode::Char('R') => {
                 let on = self.status.as_ref().is_none_or(|s| s.recording.is_none());
-                self.command(Command::Record(on));
+                self.command(ClientCommand::Record { id: None, on });
             }
             KeyCode::Char('p') | KeyCode::Char('P') => {
                 self.paused = !self.paused;
@@ -394,10 +455,10 @@ impl App {
     fn enter(&mut self) {
         match self.active_controller() {
             Some(a) if self.hello.is_some() && self.selected != a => {
-                let i = u8::try_from(self.selected).unwrap_or(u8::MAX);
-                self.command(Command::Controller(i));
+                let index = u8::try_from(self.selected).unwrap_or(u8::MAX);
+                self.command(ClientCommand::Controller { id: None, index });
             }
-            _ => self.command(Command::Enable),
+            _ => self.command(ClientCommand::Enable { id: None }),
         }
     }
 
@@ -440,27 +501,40 @@ impl App {
         self.note(Level::Info, text);
     }
 
-    /// Queues `c`, unless this dashboard may not send it now (told on the message line).
-    fn command(&mut self, c: Command) {
+    /// Queues `c` with the next id, unless this dashboard may not send it now (told on
+    /// the message line).
+    fn command(&mut self, c: ClientCommand) {
         if self.view_only && c.acts() {
             self.note(
                 Level::Error,
-                format!("read-only (--view): {} not sent", c.name()),
+                format!("read-only (--view): {} not sent", command_name(c)),
+            );
+            return;
+        }
+        if self.incompatible.is_some() && c.acts() {
+            self.note(
+                Level::Error,
+                format!(
+                    "protocol mismatch with the driver: {} not sent",
+                    command_name(c)
+                ),
             );
             return;
         }
         if !self.connected() {
             self.note(
                 Level::Error,
-                format!("not connected to the driver: {} not sent", c.name()),
+                format!("not connected to the driver: {} not sent", command_name(c)),
             );
             return;
         }
         let id = self.next_id;
         self.next_id += 1;
+        let c = c.with_id(id);
         self.pending.insert(id, c);
-        self.outbox.push(c.to_line(id));
-        if c == Command::Estop {
+        self.outbox
+            .push(serde_json::to_string(&c).expect("a command serializes"));
+        if matches!(c, ClientCommand::Estop { .. }) {
             let sent = self.last.map_or(f64::NAN, |s| s.t_s);
             self.estop = Some(EstopTiming {
                 sent_t_s: sent,
@@ -468,7 +542,7 @@ impl App {
             });
             self.note(Level::Warn, format!("E-STOP sent at t={sent:.3}s"));
         } else {
-            self.note(Level::Info, format!("sent: {}", c.name()));
+            self.note(Level::Info, format!("sent: {}", command_name(c)));
         }
     }
 
@@ -489,10 +563,27 @@ impl App {
     }
 }
 
+/// A command as the operator's messages name it.
+fn command_name(c: ClientCommand) -> String {
+    match c {
+        ClientCommand::Enable { .. } => "enable".into(),
+        ClientCommand::Stop { .. } => "stop".into(),
+        ClientCommand::Estop { .. } => "emergency stop".into(),
+        ClientCommand::Reset { .. } => "reset".into(),
+        ClientCommand::Controller { index, .. } => {
+            format!("switch to controller {}", u16::from(index) + 1)
+        }
+        ClientCommand::Record { on: true, .. } => "recording on".into(),
+        ClientCommand::Record { on: false, .. } => "recording off".into(),
+        ClientCommand::View { .. } => "view".into(),
+        ClientCommand::Status { .. } => "status".into(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::{ControllerInfo, EventBody, Reply};
+    use crate::fixtures::{controller, hello, sample, status};
 
     fn key(c: KeyCode) -> KeyEvent {
         KeyEvent::new(c, KeyModifiers::NONE)
@@ -501,30 +592,12 @@ mod tests {
     fn connected() -> App {
         let mut a = App::new("test", false);
         a.on_client(ClientEvent::Connected);
-        a.on_message(ServerMessage::Hello(Hello {
-            version: 1,
-            rate_hz: 1000.0,
-            ks_nm_per_rad: 0.0484,
-            omega_max_rad_s: 44.0,
-            controllers: (0..3)
-                .map(|i| ControllerInfo {
-                    name: format!("k{i}"),
-                    zd_ratio: 0.3 * i as f64,
-                    ..ControllerInfo::default()
-                })
+        a.on_message(hello(
+            (0..3)
+                .map(|i| controller(&format!("k{i}"), 0.3 * f64::from(i), 0.5, 0.016))
                 .collect(),
-            lockstep: true,
-        }));
+        ));
         a
-    }
-
-    fn sample(t: f64, state: LoopState, statusword: u16) -> Sample {
-        Sample {
-            t_s: t,
-            state,
-            statusword,
-            ..Sample::default()
-        }
     }
 
     fn sent(a: &mut App) -> Vec<serde_json::Value> {
@@ -561,11 +634,11 @@ mod tests {
         );
         // Refused: the dashboard says why and what to do.
         let id = s[0]["id"].as_u64();
-        a.on_message(ServerMessage::Reply(Reply {
+        a.on_message(ServerMessage::Reply {
             id,
             ok: false,
             error: Some("switching only at rest".into()),
-        }));
+        });
         let m = a.message.clone().unwrap();
         assert_eq!(m.level, Level::Error);
         assert!(
@@ -675,19 +748,20 @@ mod tests {
     fn faults_come_from_events_and_status() {
         let mut a = connected();
         a.on_message(ServerMessage::Event {
-            event: EventBody {
-                event: "fault".into(),
+            event: Event::Fault {
                 cycle: 10,
-                ..EventBody::default()
+                cause: sea_driver::telemetry::FaultCause::HeartbeatTimeout { node: 2 },
             },
             text: "t=0.010s FAULT: heartbeat of node 2 timed out; motor stopped".into(),
         });
         assert_eq!(a.faults.len(), 1);
-        a.on_message(ServerMessage::Status(Box::new(Status {
-            faults: vec!["t=0.010s FAULT: heartbeat of node 2 timed out; motor stopped".into()],
-            controller: 1,
-            ..Status::default()
-        })));
+        let mut st = status(
+            LoopState::Fault,
+            "fault",
+            vec!["t=0.010s FAULT: heartbeat of node 2 timed out; motor stopped".into()],
+        );
+        st.controller = 1;
+        a.on_message(ServerMessage::Status(Box::new(st)));
         assert_eq!(a.faults.len(), 1);
         assert_eq!(a.selected, 1, "selection follows the controller in use");
         assert_eq!(a.log.back().unwrap().level, Level::Error);

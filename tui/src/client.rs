@@ -1,7 +1,9 @@
 //! The socket client: connects to the driver, reads its JSON lines into
 //! [`ServerMessage`]s for the dashboard, writes the dashboard's commands, and when the
 //! driver goes away says so and reconnects. Runs on a tokio runtime; the dashboard's
-//! thread gets [`ClientEvent`]s on a std channel.
+//! thread gets [`ClientEvent`]s on a std channel. A driver whose hello announces
+//! another protocol version is reported as [`ClientEvent::Incompatible`] and its lines
+//! are not decoded (they would be read with the wrong meaning).
 
 use std::path::PathBuf;
 use std::sync::mpsc;
@@ -12,7 +14,7 @@ use tokio::net::UnixStream;
 use tokio::runtime::Handle;
 use tokio::sync::mpsc as tmpsc;
 
-use crate::wire::{Command, ServerMessage};
+use sea_driver::protocol::{ClientCommand, PROTOCOL_VERSION, ServerMessage};
 
 /// What the client tells the dashboard.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,8 +28,14 @@ pub enum ClientEvent {
     Connected,
     /// A message from the driver.
     Message(ServerMessage),
-    /// A line that is not a message this dashboard can read.
+    /// A line that is not a message this dashboard can read: which kind, and why.
     Malformed(String),
+    /// The driver's hello announced this protocol version, not
+    /// [`PROTOCOL_VERSION`]: nothing more is decoded on this connection.
+    Incompatible {
+        /// The driver's version.
+        driver: u32,
+    },
     /// Not connected: the connection failed or was lost; retrying.
     Disconnected {
         /// Why.
@@ -128,7 +136,8 @@ async fn session(
 ) -> std::io::Result<End> {
     let (r, mut w) = stream.into_split();
     if view {
-        let mut l = Command::View.to_line(0);
+        let mut l = serde_json::to_string(&ClientCommand::View { id: Some(0) })
+            .expect("a command serializes");
         l.push('\n');
         w.write_all(l.as_bytes()).await?;
     }
@@ -136,14 +145,25 @@ async fn session(
         return Ok(End::AppGone);
     }
     let mut input = BufReader::with_capacity(1 << 16, r).lines();
+    let mut first = true;
+    let mut incompatible = false;
     loop {
         tokio::select! {
             // `next_line` is cancel-safe: a command does not lose a partial line.
             l = input.next_line() => {
                 let Some(l) = l? else { return Ok(End::Closed) };
-                let ev = match ServerMessage::parse(&l) {
-                    Ok(m) => ClientEvent::Message(m),
-                    Err(e) => ClientEvent::Malformed(e.to_string()),
+                // The driver says hello first; only that line is probed for its version.
+                let ev = match std::mem::take(&mut first)
+                    .then(|| ServerMessage::hello_version(&l))
+                    .flatten()
+                {
+                    Some(v) if v != PROTOCOL_VERSION => {
+                        incompatible = true;
+                        ClientEvent::Incompatible { driver: v }
+                    }
+                    // Still read, so that the driver does not see this client lagging.
+                    _ if incompatible => continue,
+                    _ => decode(&l),
                 };
                 if events.send(ev).is_err() {
                     return Ok(End::AppGone);
@@ -156,6 +176,25 @@ async fn session(
             }
         }
     }
+}
+
+/// One line from the driver, or what is wrong with it.
+fn decode(line: &str) -> ClientEvent {
+    let e = match serde_json::from_str(line) {
+        Ok(m) => return ClientEvent::Message(m),
+        Err(e) => e.to_string(),
+    };
+    // Without the column the same defect reads the same on every line, and is shown once.
+    let why = e
+        .rsplit_once(" at line ")
+        .map_or(e.as_str(), |(why, _)| why);
+    let kind = serde_json::from_str::<serde_json::Value>(line)
+        .ok()
+        .and_then(|v| Some(v.get("type")?.as_str()?.to_owned()));
+    ClientEvent::Malformed(match kind {
+        Some(k) => format!("cannot read the driver's `{k}` message: {why}"),
+        None => format!("cannot read a line from the driver: {why}"),
+    })
 }
 
 #[cfg(test)]
@@ -180,17 +219,31 @@ mod tests {
         // No driver yet: connecting.
         assert!(matches!(next(), ClientEvent::Connecting { attempt: 1 }));
 
-        // A fake driver: says hello, answers the first line it reads, then hangs up.
-        let serve = |listener: UnixListener| async move {
-            let (s, _) = listener.accept().await.unwrap();
-            let (r, mut w) = s.into_split();
-            w.write_all(b"{\"type\":\"hello\",\"version\":1,\"rate_hz\":1000.0}\nnot json\n")
-                .await
-                .unwrap();
-            let mut r = BufReader::new(r).lines();
-            let first = r.next_line().await.unwrap().unwrap();
-            let second = r.next_line().await.unwrap().unwrap();
-            (first, second)
+        // A fake driver: says hello, sends a status with a renamed field and a line that
+        // is not JSON, reads two lines, then hangs up.
+        let hello = serde_json::to_string(&ServerMessage::Hello {
+            version: PROTOCOL_VERSION,
+            rate_hz: 1000.0,
+            ks_nm_per_rad: 0.0484,
+            omega_max_rad_s: 44.0,
+            controllers: Vec::new(),
+            lockstep: false,
+        })
+        .unwrap();
+        let serve = move |listener: UnixListener| {
+            let hello = hello.clone();
+            async move {
+                let (s, _) = listener.accept().await.unwrap();
+                let (r, mut w) = s.into_split();
+                let lines = format!(
+                    "{hello}\n{{\"type\":\"reply\",\"id\":3,\"ok\":true,\"why\":null}}\nnot json\n"
+                );
+                w.write_all(lines.as_bytes()).await.unwrap();
+                let mut r = BufReader::new(r).lines();
+                let first = r.next_line().await.unwrap().unwrap();
+                let second = r.next_line().await.unwrap().unwrap();
+                (first, second)
+            }
         };
         let listener = rt.block_on(async { UnixListener::bind(&path) }).unwrap();
         let server = rt.spawn(serve(listener));
@@ -203,12 +256,21 @@ mod tests {
                 }
             }
         }
-        let ClientEvent::Message(ServerMessage::Hello(h)) = next() else {
+        let ClientEvent::Message(ServerMessage::Hello { rate_hz, .. }) = next() else {
             panic!("no hello")
         };
-        assert_eq!(h.rate_hz, 1000.0);
-        assert!(matches!(next(), ClientEvent::Malformed(_)));
-        client.send(Command::Stop.to_line(5));
+        assert_eq!(rate_hz, 1000.0);
+        assert_eq!(
+            next(),
+            ClientEvent::Malformed(
+                "cannot read the driver's `reply` message: missing field `error`".into()
+            )
+        );
+        assert_eq!(
+            next(),
+            ClientEvent::Malformed("cannot read a line from the driver: expected ident".into())
+        );
+        client.send(serde_json::to_string(&ClientCommand::Stop { id: Some(5) }).unwrap());
         let (first, second) = rt.block_on(server).unwrap();
         assert_eq!(first, r#"{"cmd":"view","id":0}"#, "view goes first");
         assert_eq!(second, r#"{"cmd":"stop","id":5}"#);

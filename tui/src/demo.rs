@@ -250,7 +250,8 @@ impl Drop for Demo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::{Command, ServerMessage};
+    use sea_driver::protocol::{ClientCommand, PROTOCOL_VERSION, ServerMessage};
+    use sea_driver::telemetry::LoopState;
     use std::io::{BufRead, BufReader, Write};
     use std::os::unix::net::UnixStream;
     use std::time::{Duration, Instant};
@@ -287,26 +288,40 @@ mod tests {
         let mut r = BufReader::new(stream);
         let mut line = String::new();
         r.read_line(&mut line).unwrap();
-        let ServerMessage::Hello(h) = ServerMessage::parse(&line).unwrap() else {
+        let Ok(ServerMessage::Hello {
+            version,
+            controllers,
+            lockstep,
+            ..
+        }) = serde_json::from_str(&line)
+        else {
             panic!("no hello: {line}")
         };
-        assert_eq!(h.controllers.len(), SHIPPED.len());
-        assert!(h.lockstep);
-        assert!(h.controllers.iter().all(|c| c.design_bounds.is_some()));
-        writeln!(w, "{}", Command::Enable.to_line(1)).unwrap();
+        assert_eq!(
+            version, PROTOCOL_VERSION,
+            "the driver speaks the dashboard's protocol"
+        );
+        assert_eq!(controllers.len(), SHIPPED.len());
+        assert!(lockstep);
+        assert!(controllers.iter().all(|c| c.design_bounds.is_some()));
+        let enable = ClientCommand::Enable { id: Some(1) };
+        writeln!(w, "{}", serde_json::to_string(&enable).unwrap()).unwrap();
         let (mut ok, mut running) = (false, false);
         while !(ok && running) {
             line.clear();
             r.read_line(&mut line).unwrap();
-            match ServerMessage::parse(&line).unwrap() {
-                ServerMessage::Reply(rep) if rep.id == Some(1) => {
-                    assert!(rep.ok, "{rep:?}");
+            // Every line the driver sends decodes as the protocol's types.
+            match serde_json::from_str(&line).unwrap_or_else(|e| panic!("{line}: {e}")) {
+                ServerMessage::Reply {
+                    id: Some(1),
+                    ok: accepted,
+                    error,
+                } => {
+                    assert!(accepted, "{error:?}");
                     ok = true;
                 }
                 ServerMessage::Samples { samples } => {
-                    running |= samples
-                        .iter()
-                        .any(|s| s.state == crate::wire::LoopState::Running);
+                    running |= samples.iter().any(|s| s.state == LoopState::Running);
                 }
                 _ => {}
             }

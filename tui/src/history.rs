@@ -5,7 +5,7 @@
 use std::cell::RefCell;
 use std::collections::VecDeque;
 
-use crate::wire::Sample;
+use sea_driver::telemetry::Sample;
 
 /// The signals the charts draw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -265,9 +265,8 @@ mod tests {
 
     fn sample(t: f64, e: f64) -> Sample {
         Sample {
-            t_s: t,
             e,
-            ..Sample::default()
+            ..crate::fixtures::sample(t, sea_driver::telemetry::LoopState::Running, 0x0237)
         }
     }
 

@@ -12,8 +12,9 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::Paragraph;
 
+use sea_driver::telemetry::LoopState;
+
 use crate::app::{App, Connection, Level};
-use crate::wire::LoopState;
 
 /// Draws the whole screen.
 pub fn render(f: &mut Frame, app: &App) {
@@ -55,9 +56,23 @@ fn state_style(s: Option<LoopState>) -> Style {
         }
         Some(LoopState::Holding) => (Color::Black, Color::Cyan),
         Some(LoopState::QuickStop | LoopState::Fault) => (Color::White, Color::Red),
-        Some(LoopState::Idle | LoopState::Unknown) | None => (Color::Black, Color::Gray),
+        Some(LoopState::Idle) | None => (Color::Black, Color::Gray),
     };
     Style::new().fg(fg).bg(bg).add_modifier(Modifier::BOLD)
+}
+
+/// Upper-case label of a loop state for the operator.
+fn state_label(s: LoopState) -> &'static str {
+    match s {
+        LoopState::Idle => "IDLE",
+        LoopState::Enabling => "ENABLING",
+        LoopState::Running => "RUNNING",
+        LoopState::Ramping => "RAMPING",
+        LoopState::Holding => "HOLDING",
+        LoopState::QuickStop => "QUICK STOP",
+        LoopState::Disabling => "DISABLING",
+        LoopState::Fault => "FAULT",
+    }
 }
 
 /// Style of the drive's CiA 402 state text.
@@ -117,7 +132,7 @@ fn header_line(app: &App) -> Line<'static> {
     spans.push(Span::styled(" │ ", dim));
     let st = app.loop_state();
     spans.push(Span::styled(
-        format!(" {} ", st.map_or("NO DATA", LoopState::label)),
+        format!(" {} ", st.map_or("NO DATA", state_label)),
         state_style(st),
     ));
     spans.push(Span::styled(" │ ", dim));
@@ -133,6 +148,12 @@ fn header_line(app: &App) -> Line<'static> {
 }
 
 fn message_line(app: &App) -> Line<'static> {
+    if let Some(problem) = app.protocol_problem() {
+        return Line::from(Span::styled(
+            format!(" {problem}"),
+            level_style(Level::Error),
+        ));
+    }
     match &app.message {
         Some(m) => Line::from(Span::styled(format!(" {}", m.text), level_style(m.level))),
         None => Line::from(Span::styled(

@@ -8,9 +8,10 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Paragraph};
 
-use super::{drive_style, level_style, state_style};
+use sea_driver::protocol::ControllerInfo;
+
+use super::{drive_style, level_style, state_label, state_style};
 use crate::app::App;
-use crate::wire::{ControllerInfo, LoopState};
 
 /// Draws the column into `area`.
 pub(super) fn render(f: &mut Frame, area: Rect, app: &App) {
@@ -169,7 +170,7 @@ fn status_lines(app: &App, w: usize) -> Vec<Row> {
     let mut l = kv("loop", String::new(), Style::new());
     l.pop();
     l.push(Span::styled(
-        format!(" {} ", ls.map_or("–", LoopState::label)),
+        format!(" {} ", ls.map_or("–", state_label)),
         state_style(ls),
     ));
     out.push(Line::from(l));
@@ -215,7 +216,7 @@ fn status_lines(app: &App, w: usize) -> Vec<Row> {
         && app.selected != a
         && let Some(c) = h.controllers.get(app.selected)
     {
-        let at_rest = ls.is_some_and(LoopState::at_rest);
+        let at_rest = ls.is_some_and(|s| s.at_rest());
         let how = if at_rest {
             "Enter switches"
         } else {
@@ -339,7 +340,7 @@ fn controller_lines(out: &mut Rows, c: &ControllerInfo, rate: f64, w: usize) {
     ))];
     l.push(Span::styled(pass, style));
     out.push(Line::from(l));
-    let margin = c.design_bounds.and_then(|b| b.min_env_damping);
+    let margin = c.design_bounds.as_ref().map(|b| b.min_env_damping);
     out.opt(Line::from(clip(
         &format!(
             " b_def {} N s/m (max {})",
@@ -348,14 +349,15 @@ fn controller_lines(out: &mut Rows, c: &ControllerInfo, rate: f64, w: usize) {
         ),
         w,
     )));
-    if let Some(b) = c.design_bounds {
+    if let Some(b) = &c.design_bounds {
+        // gamma_4 and gamma_6 are off unless a design sets them.
         let g = |name: &str, v: Option<f64>| v.map(|v| format!("{name} {}", short(v)));
         let parts: Vec<String> = [
-            g("g1", b.gamma_1),
-            g("g2", b.gamma_2),
-            g("g3", b.gamma_3),
+            g("g1", Some(b.gamma_1)),
+            g("g2", Some(b.gamma_2)),
+            g("g3", Some(b.gamma_3)),
             g("g4", b.gamma_4),
-            g("g5", b.gamma_5),
+            g("g5", Some(b.gamma_5)),
             g("g6", b.gamma_6),
         ]
         .into_iter()

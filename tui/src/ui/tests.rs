@@ -8,95 +8,21 @@ use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use super::render;
 use crate::app::App;
 use crate::client::ClientEvent;
-use crate::wire::{
-    Bounds, ControllerInfo, EventBody, Hello, LoopState, Metrics, NodeStatus, Percentiles, Sample,
-    ServerMessage, Status, Timing,
-};
+use crate::fixtures::{controller, hello, status};
+use sea_driver::protocol::ServerMessage;
+use sea_driver::telemetry::{Event, FaultCause, LoopState, Sample};
 
-fn controller(name: &str, zd: f64, b_def: f64, gamma_1: f64) -> ControllerInfo {
-    ControllerInfo {
-        name: name.into(),
-        path: format!("controllers/{name}.toml"),
-        zd_ratio: zd,
-        design_peaks: None,
-        design_bounds: Some(Bounds {
-            gamma_1: Some(gamma_1),
-            gamma_2: Some(44.0),
-            gamma_3: Some(0.03),
-            gamma_4: None,
-            gamma_5: Some(0.3),
-            gamma_6: None,
-            min_env_damping: Some(1.0),
-        }),
-        b_def_n_s_per_m: b_def,
-        passive_at_rate: b_def <= 1.0,
-    }
-}
-
-fn hello() -> Hello {
-    Hello {
-        version: 1,
-        rate_hz: 1000.0,
-        ks_nm_per_rad: 0.0484,
-        omega_max_rad_s: 44.0,
-        controllers: vec![
-            controller(
-                "paper H-infinity, 3rd order, Zd = 0.6 Ks",
-                0.6,
-                0.574,
-                0.016,
-            ),
-            controller("tuned order:3, Zd = 0 Ks", 0.0, 0.2, 0.054),
-            controller("tuned order:3, Zd = 0.3 Ks", 0.3, 0.15, 0.029),
-        ],
-        lockstep: true,
-    }
-}
-
-fn status(state: LoopState, drive: &str, faults: Vec<String>) -> Status {
-    let p = |p50, p99| Percentiles {
-        p50,
-        p99,
-        p999: p99 * 2.0,
-        max: p99 * 3.0,
-    };
-    Status {
-        state,
-        drive_state: Some(drive.into()),
-        controller: 0,
-        nodes: vec![
-            NodeStatus {
-                id: 1,
-                role: "drive".into(),
-                nmt: Some("Operational".into()),
-                heartbeat_age_ms: Some(42.0),
-            },
-            NodeStatus {
-                id: 2,
-                role: "encoder".into(),
-                nmt: Some("Operational".into()),
-                heartbeat_age_ms: Some(17.0),
-            },
-        ],
-        timing: Timing {
-            late_us: p(55.0, 310.0),
-            cycle_us: p(40.0, 180.0),
-            late_cycles: 3,
-            missing_cycles: 0,
-        },
-        bus_load_percent: 47.5,
-        metrics: Metrics {
-            samples: 9000,
-            max_abs_e_nm: 0.0077,
-            sse_nm2: 0.07743,
-            max_abs_omega_d_rad_s: 17.33,
-            snr_omega_d_db: f64::NAN,
-        },
-        recording: Some("/tmp/run.csv".into()),
-        records: 9000,
-        samples_lost: 0,
-        faults,
-    }
+fn shipped_hello() -> ServerMessage {
+    hello(vec![
+        controller(
+            "paper H-infinity, 3rd order, Zd = 0.6 Ks",
+            0.6,
+            0.574,
+            0.016,
+        ),
+        controller("tuned order:3, Zd = 0 Ks", 0.0, 0.2, 0.054),
+        controller("tuned order:3, Zd = 0.3 Ks", 0.3, 0.15, 0.029),
+    ])
 }
 
 /// 12 s of a chirp-like motion at 1 kHz with a one-sample error spike at 9.5 s.
@@ -124,6 +50,7 @@ fn samples(state: LoopState, statusword: u16) -> Vec<Sample> {
                 flags: 0,
                 late_us: 10.0,
                 cycle_us: 40.0,
+                compute_us: 2.0,
             }
         })
         .collect()
@@ -132,18 +59,18 @@ fn samples(state: LoopState, statusword: u16) -> Vec<Sample> {
 fn running() -> App {
     let mut a = App::new("demo", false);
     a.on_client(ClientEvent::Connected);
-    a.on_message(ServerMessage::Hello(hello()));
+    a.on_message(shipped_hello());
     a.on_message(ServerMessage::Status(Box::new(status(
         LoopState::Running,
         "operation enabled",
         Vec::new(),
     ))));
     a.on_message(ServerMessage::Event {
-        event: EventBody {
-            event: "state".into(),
+        event: Event::State {
             cycle: 2000,
-            to: Some(LoopState::Running),
-            index: None,
+            from: LoopState::Enabling,
+            to: LoopState::Running,
+            cause: "drive enabled",
         },
         text: "t=2.000s loop Enabling -> Running (drive enabled)".into(),
     });
@@ -157,10 +84,9 @@ fn faulted() -> App {
     let mut a = running();
     let fault = "t=11.999s FAULT: heartbeat of node 2 timed out; motor stopped".to_string();
     a.on_message(ServerMessage::Event {
-        event: EventBody {
-            event: "fault".into(),
+        event: Event::Fault {
             cycle: 11_999,
-            ..EventBody::default()
+            cause: FaultCause::HeartbeatTimeout { node: 2 },
         },
         text: fault.clone(),
     });
