@@ -1,12 +1,17 @@
 //! `sea-tui [--socket PATH] [--view]` and `sea-tui --demo [--motion M] [--controller K.toml ...]`.
+//!
+//! Exit status: 0 after a normal quit, 1 when the run failed (the terminal, the demo),
+//! 2 for an input it cannot use (a bad flag, value or file), with one line on stderr
+//! naming it.
 
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::Parser;
 
-use sea_tui::demo::{DEFAULT_MOTION, Demo, DemoOptions};
+use sea_tui::demo::{DEFAULT_MOTION, Demo, DemoError, DemoOptions};
 use sea_tui::session::{self, SessionOptions};
 use vcan_sim::Motion;
 
@@ -41,15 +46,81 @@ struct Args {
     #[arg(long, requires = "demo")]
     headless: bool,
     /// Redraws per second.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = parse_fps)]
     fps: f64,
     /// Write the frame timing (JSON) to this file at exit.
     #[arg(long, value_name = "FILE.json")]
     stats: Option<PathBuf>,
 }
 
-fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
+/// Why `sea-tui` did not finish normally; each kind has its exit status.
+enum Failure {
+    /// An input it cannot use (flag, value, file): exit 2.
+    Input(anyhow::Error),
+    /// The run itself failed: exit 1.
+    Run(anyhow::Error),
+}
+
+impl<E: Into<anyhow::Error>> From<E> for Failure {
+    fn from(e: E) -> Self {
+        Self::Run(e.into())
+    }
+}
+
+/// `--fps`: a positive, finite rate.
+fn parse_fps(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!(
+            "`{s}` is not a positive number of redraws per second"
+        )),
+    }
+}
+
+fn main() -> ExitCode {
+    let args = match Args::try_parse() {
+        Ok(a) => a,
+        Err(e) if !e.use_stderr() => {
+            // --help, --version.
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            // clap's first paragraph names the flag and the value; the rest is advice.
+            let text = e.render().to_string();
+            let what: Vec<&str> = text
+                .lines()
+                .map(str::trim)
+                .take_while(|l| !l.is_empty())
+                .collect();
+            eprintln!("sea-tui: {}", what.join(" ").trim_start_matches("error: "));
+            return ExitCode::from(2);
+        }
+    };
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(e)) => {
+            eprintln!("sea-tui: {e:#}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Run(e)) => {
+            eprintln!("sea-tui: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), Failure> {
+    // Opened first, so that an unusable path is refused before anything runs.
+    let stats_file = args
+        .stats
+        .as_ref()
+        .map(|p| {
+            std::fs::File::create(p)
+                .with_context(|| format!("--stats: cannot write {}", p.display()))
+        })
+        .transpose()
+        .map_err(Failure::Input)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
@@ -60,49 +131,58 @@ fn main() -> anyhow::Result<()> {
         let socket = args.socket.clone().unwrap_or_else(|| {
             std::env::temp_dir().join(format!("sea-tui-demo-{}.sock", std::process::id()))
         });
-        Some(
-            Demo::start(DemoOptions {
-                controllers: args.controllers.clone(),
-                motion: args.motion.clone(),
-                socket,
-                record: args.record.clone(),
-                allow_nonpassive: args.allow_nonpassive,
-            })
-            .context("cannot start the demo")?,
-        )
+        let started = Demo::start(DemoOptions {
+            controllers: args.controllers.clone(),
+            motion: args.motion.clone(),
+            socket,
+            record: args.record.clone(),
+            allow_nonpassive: args.allow_nonpassive,
+        });
+        Some(match started {
+            Ok(d) => d,
+            // A controller file that cannot be read, or is refused.
+            Err(e @ DemoError::Controller(_)) => return Err(Failure::Input(e.into())),
+            Err(e) => {
+                return Err(anyhow::Error::new(e)
+                    .context("cannot start the demo")
+                    .into());
+            }
+        })
     } else {
         None
     };
-    if args.headless {
-        let Some(d) = demo.as_ref() else {
-            bail!("--headless runs the demo: give --demo too");
-        };
-        eprintln!("sea-tui: demo driver serving {}", d.socket().display());
-        while !stop.load(Ordering::SeqCst) && !d.finished() {
-            std::thread::sleep(std::time::Duration::from_millis(50));
-        }
-    } else {
-        let (socket, source) = match &demo {
-            Some(d) => (d.socket().to_path_buf(), "demo".to_string()),
-            None => {
-                let s = args
-                    .socket
-                    .clone()
-                    .unwrap_or_else(sea_driver::service::default_socket_path);
-                let label = s.display().to_string();
-                (s, label)
+    match &demo {
+        // clap holds --headless to --demo.
+        Some(d) if args.headless => {
+            eprintln!("sea-tui: demo driver serving {}", d.socket().display());
+            while !stop.load(Ordering::SeqCst) && !d.finished() {
+                std::thread::sleep(std::time::Duration::from_millis(50));
             }
-        };
-        let opts = SessionOptions {
-            socket,
-            source,
-            view_only: args.view,
-            fps: args.fps,
-        };
-        let stats = session::run(&opts, rt.handle(), &stop).context("terminal")?;
-        if let Some(p) = &args.stats {
-            let json = serde_json::to_string_pretty(&stats)?;
-            std::fs::write(p, json).with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        _ => {
+            let (socket, source) = match &demo {
+                Some(d) => (d.socket().to_path_buf(), "demo".to_string()),
+                None => {
+                    let s = args
+                        .socket
+                        .clone()
+                        .unwrap_or_else(sea_driver::service::default_socket_path);
+                    let label = s.display().to_string();
+                    (s, label)
+                }
+            };
+            let opts = SessionOptions {
+                socket,
+                source,
+                view_only: args.view,
+                fps: args.fps,
+            };
+            let stats =
+                session::run(&opts, rt.handle(), &stop).context("cannot run on this terminal")?;
+            if let (Some(f), Some(p)) = (stats_file, &args.stats) {
+                serde_json::to_writer_pretty(f, &stats)
+                    .with_context(|| format!("cannot write {}", p.display()))?;
+            }
         }
     }
     if let Some(d) = demo {
