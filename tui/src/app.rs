@@ -766,4 +766,19 @@ mod tests {
         assert_eq!(a.selected, 1, "selection follows the controller in use");
         assert_eq!(a.log.back().unwrap().level, Level::Error);
     }
+
+    #[test]
+    fn an_unreadable_driver_is_one_line_until_the_next_connection() {
+        let mut a = connected();
+        let before = a.log.len();
+        let why = "cannot read the driver's `samples` message: missing field `tau_h`";
+        for _ in 0..50 {
+            a.on_client(ClientEvent::Malformed(why.into()));
+        }
+        assert_eq!(a.log.len(), before + 1, "logged once");
+        a.note(Level::Info, "sent: stop".into());
+        assert_eq!(a.protocol_problem().as_deref(), Some(why), "still shown");
+        a.on_client(ClientEvent::Connected);
+        assert_eq!(a.protocol_problem(), None);
+    }
 }
