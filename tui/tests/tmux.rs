@@ -123,12 +123,13 @@ fn demo_in_tmux_shows_live_values_estops_within_100ms_and_quits() {
     });
     tmux.keys(&[&format!("{BIN} --demo"), "Enter"]);
 
-    // Connected, streaming: the drive waits for the operator.
+    // Connected, streaming: the drive waits for the operator. The nodes' first
+    // heartbeats come some 100 ms of loop time after the dashboard connects.
     let (first, _) = tmux.wait_for("the live dashboard", Duration::from_secs(60), |p| {
         p.contains("● live")
             && p.contains("switch on disabled")
             && p.contains("IDLE")
-            && p.contains("n2 encoder")
+            && p.contains("n2 encoder Operational")
     });
     for label in [
         "sea-tui",
