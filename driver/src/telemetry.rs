@@ -176,7 +176,7 @@ pub enum LoopCommand {
 
 /// One of the loop's fixed texts in an [`Event`]. An alias rather than `&'static str`
 /// written out: serde's derive would borrow a `&str` field from the input, which a
-/// `'static` one cannot be; [`static_text`] reads it instead.
+/// `'static` one cannot be; a client interns the texts it reads instead.
 pub type Text = &'static str;
 
 /// Something that happened in the loop, for the log and the dashboard.

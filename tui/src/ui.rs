@@ -176,7 +176,8 @@ fn keys_line(app: &App, width: u16) -> Line<'static> {
         spans.push(Span::raw(what));
     };
     key("e", " E-STOP ", e);
-    if !app.view_only {
+    // Keys that would be refused are not offered.
+    if !app.view_only && app.incompatible.is_none() {
         key(
             "Enter",
             if wide { " enable/switch " } else { " enable " },

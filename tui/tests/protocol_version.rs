@@ -126,6 +126,10 @@ fn another_protocol_version_is_shown_and_no_command_is_sent() {
         "driver speaks protocol {theirs}, this sea-tui speaks {PROTOCOL_VERSION}: upgrade the older one; commands are disabled"
     );
     assert!(o.screen.contains(&line), "missing `{line}`:\n{}", o.screen);
+    assert!(
+        !o.screen.contains("enable/switch"),
+        "refused keys not offered"
+    );
     assert_eq!(o.app.incompatible, Some(theirs));
     assert!(
         o.received.is_empty(),
@@ -151,6 +155,7 @@ fn another_protocol_version_is_shown_and_no_command_is_sent() {
 fn the_same_keys_reach_a_driver_of_this_version() {
     let o = against_a_driver_of(PROTOCOL_VERSION);
     assert!(!o.screen.contains("speaks protocol"), "{}", o.screen);
+    assert!(o.screen.contains("enable/switch"), "{}", o.screen);
     let sent: Vec<ClientCommand> = o
         .received
         .iter()
