@@ -24,7 +24,8 @@ use crate::control_loop::{
 use crate::controller_check::CheckedController;
 use crate::metrics::{Histogram, Percentiles, Table2, Table2Accumulator};
 use crate::protocol::{
-    ClientCommand, ControllerInfo, NodeStatus, ServerMessage, Status, TimingStatus,
+    ClientCommand, ControllerInfo, NodeStatus, PROTOCOL_VERSION, ServerMessage, Status,
+    TimingStatus,
 };
 use crate::realtime;
 use crate::telemetry::{
@@ -414,7 +415,7 @@ fn serve_clients(
         })?;
         let rig = &cfg.rig;
         let hello = ServerMessage::Hello {
-            version: 1,
+            version: PROTOCOL_VERSION,
             rate_hz: rig.rate_hz,
             ks_nm_per_rad: rig.plant.ks_nm_per_rad,
             omega_max_rad_s: rig.plant.omega_max_rad_s,

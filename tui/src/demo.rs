@@ -4,8 +4,6 @@
 //! cycle's TPDOs without a wall-clock deadline), so host stalls do not fault the demo.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 
 use sea_canopen::bus::MemoryBus;
@@ -14,7 +12,7 @@ use sea_driver::controller_check::{self, CheckedController, ControllerRefused};
 use sea_driver::service::{self, RunReport, ServiceConfig, ServiceError};
 use sea_rig::Rig;
 use tokio::sync::watch;
-use vcan_sim::{Motion, SimConfig, SimError, Simulator};
+use vcan_sim::{Motion, SimConfig, SimError, SimThread, Simulator};
 
 /// The shipped controllers the demo loads without `--controller`: the paper's 0.6 Ks
 /// H-infinity controller first, the tuned order-3 controllers at the paper's four
@@ -94,8 +92,7 @@ pub struct DemoOptions {
 pub struct Demo {
     shutdown: watch::Sender<bool>,
     driver: Option<JoinHandle<Result<RunReport, ServiceError>>>,
-    sim_stop: Arc<AtomicBool>,
-    sim: Option<JoinHandle<Result<vcan_sim::SimSummary, SimError>>>,
+    sim: Option<SimThread>,
     socket: PathBuf,
     scratch: Option<PathBuf>,
 }
@@ -176,12 +173,8 @@ impl Demo {
         };
         let (driver_bus, sim_bus) = MemoryBus::pair();
         let sim = Simulator::new(Box::new(sim_bus), sim_cfg)?;
-        let sim_stop = Arc::new(AtomicBool::new(false));
-        let stop = sim_stop.clone();
-        let sim = std::thread::Builder::new()
-            .name("demo-vcan-sim".into())
-            .spawn(move || sim.run(stop))
-            .map_err(|_| DemoError::Thread("simulator"))?;
+        let sim =
+            SimThread::spawn(sim, "demo-vcan-sim").map_err(|_| DemoError::Thread("simulator"))?;
         let (shutdown, rx) = watch::channel(false);
         let driver = std::thread::Builder::new()
             .name("demo-sea-driver".into())
@@ -200,7 +193,6 @@ impl Demo {
         Ok(Self {
             shutdown,
             driver: Some(driver),
-            sim_stop,
             sim: Some(sim),
             socket: opts.socket,
             scratch: opts.controllers.is_empty().then_some(scratch),
@@ -226,9 +218,8 @@ impl Demo {
             .take()
             .map(|h| h.join().map_err(|_| DemoError::Thread("driver")))
             .transpose()?;
-        self.sim_stop.store(true, Ordering::Relaxed);
-        if let Some(h) = self.sim.take() {
-            h.join().map_err(|_| DemoError::Thread("simulator"))??;
+        if let Some(sim) = self.sim.take() {
+            sim.stop()?;
         }
         match report {
             Some(r) => Ok(r?),
@@ -239,8 +230,8 @@ impl Demo {
 
 impl Drop for Demo {
     fn drop(&mut self) {
+        // The simulator stops as its handle drops.
         let _ = self.shutdown.send(true);
-        self.sim_stop.store(true, Ordering::Relaxed);
         if let Some(d) = &self.scratch {
             let _ = std::fs::remove_dir_all(d);
         }
@@ -250,7 +241,8 @@ impl Drop for Demo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::{Command, ServerMessage};
+    use sea_driver::protocol::{ClientCommand, PROTOCOL_VERSION, ServerMessage};
+    use sea_driver::telemetry::LoopState;
     use std::io::{BufRead, BufReader, Write};
     use std::os::unix::net::UnixStream;
     use std::time::{Duration, Instant};
@@ -287,26 +279,40 @@ mod tests {
         let mut r = BufReader::new(stream);
         let mut line = String::new();
         r.read_line(&mut line).unwrap();
-        let ServerMessage::Hello(h) = ServerMessage::parse(&line).unwrap() else {
+        let Ok(ServerMessage::Hello {
+            version,
+            controllers,
+            lockstep,
+            ..
+        }) = serde_json::from_str(&line)
+        else {
             panic!("no hello: {line}")
         };
-        assert_eq!(h.controllers.len(), SHIPPED.len());
-        assert!(h.lockstep);
-        assert!(h.controllers.iter().all(|c| c.design_bounds.is_some()));
-        writeln!(w, "{}", Command::Enable.to_line(1)).unwrap();
+        assert_eq!(
+            version, PROTOCOL_VERSION,
+            "the driver speaks the dashboard's protocol"
+        );
+        assert_eq!(controllers.len(), SHIPPED.len());
+        assert!(lockstep);
+        assert!(controllers.iter().all(|c| c.design_bounds.is_some()));
+        let enable = ClientCommand::Enable { id: Some(1) };
+        writeln!(w, "{}", serde_json::to_string(&enable).unwrap()).unwrap();
         let (mut ok, mut running) = (false, false);
         while !(ok && running) {
             line.clear();
             r.read_line(&mut line).unwrap();
-            match ServerMessage::parse(&line).unwrap() {
-                ServerMessage::Reply(rep) if rep.id == Some(1) => {
-                    assert!(rep.ok, "{rep:?}");
+            // Every line the driver sends decodes as the protocol's types.
+            match serde_json::from_str(&line).unwrap_or_else(|e| panic!("{line}: {e}")) {
+                ServerMessage::Reply {
+                    id: Some(1),
+                    ok: accepted,
+                    error,
+                } => {
+                    assert!(accepted, "{error:?}");
                     ok = true;
                 }
                 ServerMessage::Samples { samples } => {
-                    running |= samples
-                        .iter()
-                        .any(|s| s.state == crate::wire::LoopState::Running);
+                    running |= samples.iter().any(|s| s.state == LoopState::Running);
                 }
                 _ => {}
             }

@@ -108,7 +108,8 @@ async fn client(
             msg = rx.recv() => match msg {
                 Ok(line) => if send(&mut w, &line).await.is_err() { return },
                 Err(broadcast::error::RecvError::Lagged(n)) => {
-                    let note = format!(r#"{{"type":"lagged","messages":{n}}}"#);
+                    let lagged = ServerMessage::Lagged { messages: n };
+                    let note = serde_json::to_string(&lagged).expect("serializable");
                     if send(&mut w, &note).await.is_err() { return }
                 }
                 Err(broadcast::error::RecvError::Closed) => return,
