@@ -191,25 +191,29 @@ impl From<Percentiles> for PercentilesJson {
     }
 }
 
+/// The `hello` message: what a client must know of the driver before anything else.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Hello {
+    /// Protocol version ([`PROTOCOL_VERSION`]).
+    pub version: u32,
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// `Ks`, Nm/rad.
+    pub ks_nm_per_rad: f64,
+    /// `omega_d` saturation, rad/s.
+    pub omega_max_rad_s: f64,
+    /// Loaded controllers.
+    pub controllers: Vec<ControllerInfo>,
+    /// Lockstep (simulation) timing.
+    pub lockstep: bool,
+}
+
 /// A message from the driver.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ServerMessage {
     /// Sent once on connect.
-    Hello {
-        /// Protocol version ([`PROTOCOL_VERSION`]).
-        version: u32,
-        /// Loop rate, Hz.
-        rate_hz: f64,
-        /// `Ks`, Nm/rad.
-        ks_nm_per_rad: f64,
-        /// `omega_d` saturation, rad/s.
-        omega_max_rad_s: f64,
-        /// Loaded controllers.
-        controllers: Vec<ControllerInfo>,
-        /// Lockstep (simulation) timing.
-        lockstep: bool,
-    },
+    Hello(Hello),
     /// Every cycle's sample since the last batch.
     Samples {
         /// The samples.
@@ -390,7 +394,7 @@ mod tests {
             text: format!("t=0.100s {event:?}"),
         };
         vec![
-            ServerMessage::Hello {
+            ServerMessage::Hello(Hello {
                 version: PROTOCOL_VERSION,
                 rate_hz: 1000.0,
                 ks_nm_per_rad: 0.0484,
@@ -406,7 +410,7 @@ mod tests {
                     },
                 ],
                 lockstep: true,
-            },
+            }),
             ServerMessage::Samples {
                 samples: vec![
                     sample(100, LoopState::Running),

@@ -24,7 +24,7 @@ use crate::control_loop::{
 use crate::controller_check::CheckedController;
 use crate::metrics::{Histogram, Percentiles, Table2, Table2Accumulator};
 use crate::protocol::{
-    ClientCommand, ControllerInfo, NodeStatus, PROTOCOL_VERSION, ServerMessage, Status,
+    ClientCommand, ControllerInfo, Hello, NodeStatus, PROTOCOL_VERSION, ServerMessage, Status,
     TimingStatus,
 };
 use crate::realtime;
@@ -414,14 +414,14 @@ fn serve_clients(
             source,
         })?;
         let rig = &cfg.rig;
-        let hello = ServerMessage::Hello {
+        let hello = ServerMessage::Hello(Hello {
             version: PROTOCOL_VERSION,
             rate_hz: rig.rate_hz,
             ks_nm_per_rad: rig.plant.ks_nm_per_rad,
             omega_max_rad_s: rig.plant.omega_max_rad_s,
             controllers: cfg.controllers.iter().map(controller_info).collect(),
             lockstep: cfg.loop_opts.lockstep,
-        };
+        });
         let hello = Arc::new(serde_json::to_string(&hello).expect("serializable"));
         tokio::spawn(socket::serve(listener, hello, out_tx.clone(), cmd_tx));
         if cfg.log {

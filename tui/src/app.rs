@@ -8,9 +8,7 @@ use std::time::{Duration, Instant};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use sea_canopen::cia402;
 
-use sea_driver::protocol::{
-    ClientCommand, ControllerInfo, PROTOCOL_VERSION, ServerMessage, Status,
-};
+use sea_driver::protocol::{ClientCommand, Hello, PROTOCOL_VERSION, ServerMessage, Status};
 use sea_driver::telemetry::{Event, LoopState, Sample};
 
 use crate::client::ClientEvent;
@@ -70,17 +68,6 @@ pub struct EstopTiming {
     pub seen_t_s: Option<f64>,
 }
 
-/// What the driver's hello said that the panels use.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DriverInfo {
-    /// Loop rate, Hz.
-    pub rate_hz: f64,
-    /// Saturation of `omega_d`, rad/s.
-    pub omega_max_rad_s: f64,
-    /// The loaded controllers, by index.
-    pub controllers: Vec<ControllerInfo>,
-}
-
 /// The dashboard.
 #[derive(Debug)]
 pub struct App {
@@ -91,7 +78,7 @@ pub struct App {
     /// The link.
     pub connection: Connection,
     /// The driver's hello.
-    pub hello: Option<DriverInfo>,
+    pub hello: Option<Hello>,
     /// The driver speaks this other protocol version: nothing is decoded and no
     /// command that acts is sent.
     pub incompatible: Option<u32>,
@@ -281,30 +268,21 @@ impl App {
     /// A message from the driver.
     pub fn on_message(&mut self, m: ServerMessage) {
         match m {
-            ServerMessage::Hello {
-                rate_hz,
-                omega_max_rad_s,
-                controllers,
-                lockstep,
-                ..
-            } => {
+            ServerMessage::Hello(hello) => {
                 // The version was checked by the client: this hello is this protocol's.
-                let lockstep = if lockstep { ", lockstep" } else { "" };
+                let lockstep = if hello.lockstep { ", lockstep" } else { "" };
                 self.note(
                     Level::Info,
                     format!(
-                        "driver at {rate_hz} Hz with {} controller(s){lockstep}",
-                        controllers.len()
+                        "driver at {} Hz with {} controller(s){lockstep}",
+                        hello.rate_hz,
+                        hello.controllers.len()
                     ),
                 );
-                if self.selected >= controllers.len() {
+                if self.selected >= hello.controllers.len() {
                     self.selected = 0;
                 }
-                self.hello = Some(DriverInfo {
-                    rate_hz,
-                    omega_max_rad_s,
-                    controllers,
-                });
+                self.hello = Some(hello);
             }
             ServerMessage::Samples { samples } => {
                 for s in &samples {

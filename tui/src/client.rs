@@ -200,6 +200,7 @@ fn decode(line: &str) -> ClientEvent {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sea_driver::protocol::Hello;
     use tokio::net::UnixListener;
 
     #[test]
@@ -221,14 +222,14 @@ mod tests {
 
         // A fake driver: says hello, sends a status with a renamed field and a line that
         // is not JSON, reads two lines, then hangs up.
-        let hello = serde_json::to_string(&ServerMessage::Hello {
+        let hello = serde_json::to_string(&ServerMessage::Hello(Hello {
             version: PROTOCOL_VERSION,
             rate_hz: 1000.0,
             ks_nm_per_rad: 0.0484,
             omega_max_rad_s: 44.0,
             controllers: Vec::new(),
             lockstep: false,
-        })
+        }))
         .unwrap();
         let serve = move |listener: UnixListener| {
             let hello = hello.clone();
@@ -256,7 +257,7 @@ mod tests {
                 }
             }
         }
-        let ClientEvent::Message(ServerMessage::Hello { rate_hz, .. }) = next() else {
+        let ClientEvent::Message(ServerMessage::Hello(Hello { rate_hz, .. })) = next() else {
             panic!("no hello")
         };
         assert_eq!(rate_hz, 1000.0);

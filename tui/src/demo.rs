@@ -241,7 +241,7 @@ impl Drop for Demo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sea_driver::protocol::{ClientCommand, PROTOCOL_VERSION, ServerMessage};
+    use sea_driver::protocol::{ClientCommand, Hello, PROTOCOL_VERSION, ServerMessage};
     use sea_driver::telemetry::LoopState;
     use std::io::{BufRead, BufReader, Write};
     use std::os::unix::net::UnixStream;
@@ -279,12 +279,12 @@ mod tests {
         let mut r = BufReader::new(stream);
         let mut line = String::new();
         r.read_line(&mut line).unwrap();
-        let Ok(ServerMessage::Hello {
+        let Ok(ServerMessage::Hello(Hello {
             version,
             controllers,
             lockstep,
             ..
-        }) = serde_json::from_str(&line)
+        })) = serde_json::from_str(&line)
         else {
             panic!("no hello: {line}")
         };

@@ -2,7 +2,7 @@
 
 use sea_driver::metrics::Table2;
 use sea_driver::protocol::{
-    ControllerInfo, NodeStatus, PROTOCOL_VERSION, PercentilesJson, ServerMessage, Status,
+    ControllerInfo, Hello, NodeStatus, PROTOCOL_VERSION, PercentilesJson, ServerMessage, Status,
     TimingStatus,
 };
 use sea_driver::telemetry::{LoopState, Sample};
@@ -26,14 +26,14 @@ pub fn controller(name: &str, zd: f64, b_def: f64, gamma_1: f64) -> ControllerIn
 
 /// The hello of a 1 kHz lockstep driver with these controllers.
 pub fn hello(controllers: Vec<ControllerInfo>) -> ServerMessage {
-    ServerMessage::Hello {
+    ServerMessage::Hello(Hello {
         version: PROTOCOL_VERSION,
         rate_hz: 1000.0,
         ks_nm_per_rad: 0.0484,
         omega_max_rad_s: 44.0,
         controllers,
         lockstep: true,
-    }
+    })
 }
 
 /// A status with both nodes operational, recording, and these faults.

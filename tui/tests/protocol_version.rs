@@ -8,7 +8,7 @@ use std::time::Duration;
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use sea_driver::protocol::{ClientCommand, PROTOCOL_VERSION, ServerMessage};
+use sea_driver::protocol::{ClientCommand, Hello, PROTOCOL_VERSION, ServerMessage};
 use sea_tui::app::App;
 use sea_tui::client::{Client, ClientEvent};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -48,14 +48,14 @@ fn against_a_driver_of(version: u32) -> Outcome {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("d.sock");
     let _ = std::fs::remove_file(&path);
-    let hello = serde_json::to_string(&ServerMessage::Hello {
+    let hello = serde_json::to_string(&ServerMessage::Hello(Hello {
         version,
         rate_hz: 1000.0,
         ks_nm_per_rad: 0.0484,
         omega_max_rad_s: 44.0,
         controllers: Vec::new(),
         lockstep: true,
-    })
+    }))
     .unwrap();
     let reply = serde_json::to_string(&ServerMessage::Lagged { messages: 3 }).unwrap();
     let listener = rt.block_on(async { UnixListener::bind(&path) }).unwrap();
