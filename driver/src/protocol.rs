@@ -79,6 +79,17 @@ pub enum ClientCommand {
 impl ClientCommand {
     /// The echoed id.
     pub fn id(&self) -> Option<u64> {
+        let mut copy = *self;
+        *copy.id_slot()
+    }
+
+    /// The command carrying `new` as its id.
+    pub fn with_id(mut self, new: u64) -> Self {
+        *self.id_slot() = Some(new);
+        self
+    }
+
+    fn id_slot(&mut self) -> &mut Option<u64> {
         match self {
             Self::Enable { id }
             | Self::Stop { id }
@@ -87,23 +98,8 @@ impl ClientCommand {
             | Self::Controller { id, .. }
             | Self::Record { id, .. }
             | Self::View { id }
-            | Self::Status { id } => *id,
+            | Self::Status { id } => id,
         }
-    }
-
-    /// The command carrying `new` as its id.
-    pub fn with_id(mut self, new: u64) -> Self {
-        match &mut self {
-            Self::Enable { id }
-            | Self::Stop { id }
-            | Self::Estop { id }
-            | Self::Reset { id }
-            | Self::Controller { id, .. }
-            | Self::Record { id, .. }
-            | Self::View { id }
-            | Self::Status { id } => *id = Some(new),
-        }
-        self
     }
 
     /// Whether the command changes the actuator or the run (refused to viewers).
