@@ -25,6 +25,11 @@
 //! max_abs_tau_h_nm = 0.15        # |tau_h| beyond: a cable may go slack
 //! handle_travel_m = 0.025        # either side of zero
 //! max_handle_speed_m_s = 1.0     # a faster encoder step is a glitch
+//! [quick_stop]
+//! deceleration_rpm_s = 500000    # 0x6085, written at start-up: motor rpm per second
+//! standstill_rpm = 20            # |velocity actual 0x606C| at or below this is at rest ...
+//! standstill_ms = 10             # ... for this long: then disable voltage
+//! timeout_margin_ms = 200        # beyond the ramp's own time: then disable voltage anyway
 //! ```
 #![deny(missing_docs)]
 
@@ -81,6 +86,8 @@ pub struct Rig {
     pub drive_heartbeat_consumer_ms: u16,
     /// Safety limits of the mechanics.
     pub limits: Limits,
+    /// How a quick stop ends (CiA 402 Quick stop active until standstill).
+    pub quick_stop: QuickStop,
 }
 
 /// What the mechanics allow; beyond, the supervisor stops the actuator.
@@ -127,6 +134,7 @@ impl Default for Rig {
             drive_rpdo_timeout_ms: 20,
             drive_heartbeat_consumer_ms: 150,
             limits: Limits::default(),
+            quick_stop: QuickStop::default(),
         }
     }
 }
@@ -141,6 +149,7 @@ struct RigFile {
     encoder: Option<EncoderTable>,
     bus: Option<BusTable>,
     limits: Option<LimitsTable>,
+    quick_stop: Option<QuickStopTable>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -350,6 +359,9 @@ impl Rig {
                 }
             }
         }
+        if let Some(q) = f.quick_stop {
+            rig.quick_stop = q.apply(rig.quick_stop, &err)?;
+        }
         Ok(rig)
     }
 
@@ -430,6 +442,94 @@ impl Rig {
     }
 }
 
+/// How the master ends a quick stop (rig file `[quick_stop]`): it holds the controlword
+/// Quick stop while the drive is in CiA 402 Quick stop active and ramps down at 0x6085,
+/// until the drive is at standstill (velocity actual 0x606C within `standstill_rpm` for
+/// `standstill_ms`, the master's counterpart of the drive's velocity threshold
+/// 0x606F/0x6070, or the statusword's target reached, bit 10) or the timeout, and only
+/// then sends Disable voltage. Times are ms; the loop converts them to cycles at the
+/// rig's rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuickStop {
+    /// Quick stop deceleration 0x6085 written to the drive at start-up, motor rpm/s
+    /// (CiA 402 gives 0x6085 in the drive's acceleration unit, velocity unit per second;
+    /// this rig's velocity unit is motor rpm, as in 0x606C and 0x60FF).
+    pub deceleration_rpm_s: u32,
+    /// Largest |velocity actual 0x606C| counted as standstill, motor rpm.
+    pub standstill_rpm: u32,
+    /// How long the velocity must stay within `standstill_rpm`, ms.
+    pub standstill_ms: u32,
+    /// Added to the ramp's own time (speed at the start of the stop / deceleration) and
+    /// `standstill_ms`: past that the master disables voltage even without standstill,
+    /// ms. Covers the drive's velocity loop settling after its ramp (the paper's `V(s)`
+    /// settles in about 0.1 s) and a few cycles of bus latency.
+    pub timeout_margin_ms: u32,
+}
+
+impl Default for QuickStop {
+    /// 500,000 rpm/s: full speed (44 rad/s at the winch, 5,882 motor rpm) to rest in
+    /// 11.8 ms; at rest within 20 rpm (0.15 rad/s at the winch) for 10 ms; 200 ms margin.
+    fn default() -> Self {
+        Self {
+            deceleration_rpm_s: 500_000,
+            standstill_rpm: 20,
+            standstill_ms: 10,
+            timeout_margin_ms: 200,
+        }
+    }
+}
+
+impl QuickStop {
+    /// The time the drive's ramp takes from `speed_rpm` (motor rpm) to zero, ms.
+    pub fn ramp_ms(&self, speed_rpm: f64) -> f64 {
+        1000.0 * speed_rpm.abs() / f64::from(self.deceleration_rpm_s.max(1))
+    }
+
+    /// After this long in a quick stop begun at `speed_rpm` (motor rpm) the master
+    /// disables voltage even if the drive never reported standstill, ms: the ramp's time
+    /// plus the standstill time plus the margin.
+    pub fn timeout_ms(&self, speed_rpm: f64) -> f64 {
+        self.ramp_ms(speed_rpm) + f64::from(self.standstill_ms) + f64::from(self.timeout_margin_ms)
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct QuickStopTable {
+    deceleration_rpm_s: Option<u32>,
+    standstill_rpm: Option<u32>,
+    standstill_ms: Option<u32>,
+    timeout_margin_ms: Option<u32>,
+}
+
+impl QuickStopTable {
+    fn apply(
+        self,
+        mut q: QuickStop,
+        err: &dyn Fn(&str, String) -> FileError,
+    ) -> Result<QuickStop, FileError> {
+        if let Some(d) = self.deceleration_rpm_s {
+            if d == 0 {
+                return Err(err(
+                    "deceleration_rpm_s",
+                    "`deceleration_rpm_s` must be > 0 rpm/s: a quick stop must ramp down".into(),
+                ));
+            }
+            q.deceleration_rpm_s = d;
+        }
+        if let Some(v) = self.standstill_rpm {
+            q.standstill_rpm = v;
+        }
+        if let Some(t) = self.standstill_ms {
+            q.standstill_ms = t;
+        }
+        if let Some(t) = self.timeout_margin_ms {
+            q.timeout_margin_ms = t;
+        }
+        Ok(q)
+    }
+}
+
 /// Checks a control rate: 10 Hz..10 kHz (beyond, a CAN bus cannot carry the PDOs).
 pub fn check_rate(r: f64) -> Result<f64, String> {
     if r.is_finite() && (10.0..=10_000.0).contains(&r) {
@@ -494,5 +594,31 @@ mod tests {
                 .to_string()
                 .contains("10..=10000 Hz")
         );
+    }
+    #[test]
+    fn the_quick_stop_table_sets_the_stop_and_refuses_no_ramp() {
+        let p = write(
+            "qs.toml",
+            "[quick_stop]\ndeceleration_rpm_s = 100000\nstandstill_rpm = 5\nstandstill_ms = 20\ntimeout_margin_ms = 50\n",
+        );
+        let q = Rig::from_file(&p).unwrap().quick_stop;
+        assert_eq!(
+            q,
+            QuickStop {
+                deceleration_rpm_s: 100_000,
+                standstill_rpm: 5,
+                standstill_ms: 20,
+                timeout_margin_ms: 50,
+            }
+        );
+        // 5,000 rpm at 100,000 rpm/s: a 50 ms ramp, then 20 ms at rest, 50 ms margin.
+        assert!((q.ramp_ms(-5000.0) - 50.0).abs() < 1e-12);
+        assert!((q.timeout_ms(5000.0) - 120.0).abs() < 1e-12);
+        let p = write("qs0.toml", "[quick_stop]\ndeceleration_rpm_s = 0\n");
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("qs0.toml:2") && e.contains("must be > 0"), "{e}");
+        let p = write("qsx.toml", "[quick_stop]\nstandstill_s = 1\n");
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("unknown field `standstill_s`"), "{e}");
     }
 }
