@@ -8,7 +8,7 @@ use sea_canopen::bus::{Bus, BusError, Incoming};
 use sea_canopen::frame::Frame;
 use sea_canopen::nmt::{NmtCommand, NmtState};
 use sea_canopen::od;
-use sea_canopen::sdo::{SdoClient, SdoError, Value};
+use sea_canopen::sdo::{AbortCode, SdoClient, SdoError, Value};
 use sea_rig::Rig;
 
 /// Identity object 0x1018 of a node.
@@ -188,6 +188,27 @@ pub fn bring_up(
         });
     }
     log("drive mode 0x6060 = 9 (cyclic synchronous velocity), confirmed by 0x6061".into());
+    // The quick stop ramp (CiA 402 0x6085): the loop's quick-stop timeout assumes it.
+    let decel = rig.quick_stop.deceleration_rpm_s;
+    match sdo.write(
+        bus,
+        rig.drive_id,
+        od::QUICK_STOP_DECELERATION,
+        Value::u32(decel),
+        other,
+    ) {
+        Ok(()) => log(format!(
+            "drive quick stop deceleration 0x6085 = {decel} rpm/s"
+        )),
+        Err(SdoError::Abort { code, .. })
+            if code == AbortCode::NO_OBJECT || code == AbortCode::NO_SUBINDEX =>
+        {
+            log(format!(
+                "drive has no 0x6085: its own quick stop ramp applies; the loop's quick-stop timeout assumes {decel} rpm/s"
+            ))
+        }
+        Err(e) => return Err(e.into()),
+    }
     // The drive's own watchdogs: it stops by itself if this driver dies.
     let slow = |ms: u16| {
         if opts.lockstep {

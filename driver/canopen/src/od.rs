@@ -41,6 +41,8 @@ pub const MODES_OF_OPERATION_DISPLAY: Address = at(0x6061, 0);
 pub const POSITION_ACTUAL: Address = at(0x6064, 0);
 /// 0x606C velocity actual value, rpm (i32).
 pub const VELOCITY_ACTUAL: Address = at(0x606C, 0);
+/// 0x6085 quick stop deceleration, in the drive's acceleration unit (here motor rpm/s) (u32).
+pub const QUICK_STOP_DECELERATION: Address = at(0x6085, 0);
 /// 0x60FF target velocity, rpm (i32).
 pub const TARGET_VELOCITY: Address = at(0x60FF, 0);
 /// 0x6004 (CiA 406) position value of the encoder, micrometres (i32).
