@@ -452,6 +452,14 @@ impl Dictionary {
             true,
             0,
         );
+        b.var(
+            od::QUICK_STOP_DECELERATION,
+            "Quick stop deceleration",
+            U32,
+            Rw,
+            false,
+            rig.quick_stop.deceleration_rpm_s.into(),
+        );
         b.var(od::TARGET_VELOCITY, "Target velocity", I32, Rw, true, 0);
         b.var(
             od::RPDO_TIMEOUT_MS,

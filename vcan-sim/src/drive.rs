@@ -16,9 +16,46 @@ use sea_rig::Rig;
 
 use crate::dictionary::Dictionary;
 
-/// A quick stop brings the command from full speed (`omega_max`) to zero within this
-/// time, s (a linear ramp, then held at zero until disable voltage).
+/// A fault reaction that no SYNC steps (SYNC-locked without SYNCs) is ended after this
+/// much wall clock, s: the quick stop ramp at 0x6085's default takes 11.8 ms from full
+/// speed.
 pub const QUICK_STOP_S: f64 = 0.010;
+
+/// 0x605A quick stop option code (CiA 402, INTEGER16). The dictionary has it once the
+/// standard bring-up's objects are in (`sea_canopen::od`); without it the drive acts on
+/// CiA 402's default, [`DEFAULT_QUICK_STOP_OPTION`].
+const QUICK_STOP_OPTION_CODE: Address = Address {
+    index: 0x605A,
+    sub: 0,
+};
+
+/// CiA 402's default quick stop option code: 2, slow down on the quick stop ramp
+/// (0x6085) and transit into Switch on disabled.
+pub const DEFAULT_QUICK_STOP_OPTION: i64 = 2;
+
+/// The drive's own standstill window, motor rpm: within it, with the ramp at zero, the
+/// drive has halted (its velocity window, as 0x606D would set).
+pub const HALT_WINDOW_RPM: i32 = 10;
+
+/// How long the velocity must stay in [`HALT_WINDOW_RPM`] to count as halted, ms (as
+/// 0x606E would set).
+pub const HALT_WINDOW_MS: f64 = 5.0;
+
+/// Statusword bit 10, target reached: in Quick stop active, the drive has halted.
+pub const STATUSWORD_TARGET_REACHED: u16 = 1 << 10;
+
+/// What the drive does once a quick stop has brought the motor to rest, by its quick
+/// stop option code 0x605A (CiA 402): 5 to 8 stay in Quick stop active; 1 to 4 transit
+/// into Switch on disabled; 0 ("disable drive function") has already done so when the
+/// quick stop began. The ramp is always 0x6085's here: the simulator has no slow down
+/// ramp (0x6084, codes 1 and 5) nor current or voltage limit (3, 4, 7, 8) of its own.
+/// Other values are manufacturer-specific: treated as the default.
+pub fn state_after_halt(option_code: i64) -> State {
+    match option_code {
+        5..=8 => State::QuickStopActive,
+        _ => State::SwitchOnDisabled,
+    }
+}
 
 /// Error register 0x1001 bits (CiA 301): generic error, and the class of the code.
 pub fn error_register_bits(code: u16) -> u8 {
@@ -42,22 +79,29 @@ pub struct DriveApp {
     controlword: u16,
     /// The last RPDO1 received since the previous SYNC.
     pending: Option<DriveRpdo1>,
-    /// The command held over the current period, rad/s (`omega_d + d`).
+    /// The velocity reference of the current period, rad/s: the target in Operation
+    /// enabled, the ramp in Quick stop active and Fault reaction active.
+    reference: f64,
+    /// The command held over the current period, rad/s (`reference + d`).
     command: f64,
-    /// Largest decrease of the command per period in quick stop, rad/s.
-    quick_stop_step: f64,
+    /// Consecutive periods within the halt window in Quick stop active.
+    halt_periods: u32,
+    /// Halted in Quick stop active: target reached (statusword bit 10).
+    halted: bool,
 }
 
 impl DriveApp {
     /// A drive that has just booted: Not ready to switch on, which it leaves by itself
     /// for Switch on disabled once its boot-up is sent (see [`DriveApp::booted`]).
-    pub fn new(rig: &Rig) -> Self {
+    pub fn new(_rig: &Rig) -> Self {
         Self {
             state: State::NotReadyToSwitchOn,
             controlword: 0,
             pending: None,
+            reference: 0.0,
             command: 0.0,
-            quick_stop_step: rig.plant.omega_max_rad_s * rig.dt_s() / QUICK_STOP_S,
+            halt_periods: 0,
+            halted: false,
         }
     }
 
@@ -69,9 +113,53 @@ impl DriveApp {
         self.publish(od);
     }
 
-    /// The statusword 0x6041.
+    /// The statusword 0x6041 (bit 10, target reached, in Quick stop active once halted).
     pub fn statusword(&self) -> u16 {
-        self.state.statusword_bits() | STATUSWORD_REMOTE
+        let reached = if self.state == State::QuickStopActive && self.halted {
+            STATUSWORD_TARGET_REACHED
+        } else {
+            0
+        };
+        self.state.statusword_bits() | STATUSWORD_REMOTE | reached
+    }
+
+    /// Whether the power stage drives the motor (Operation enabled, Quick stop active,
+    /// Fault reaction active); otherwise the motor coasts
+    /// ([`crate::physics::Mechanics::coast`]).
+    pub fn powered(&self) -> bool {
+        matches!(
+            self.state,
+            State::OperationEnabled | State::QuickStopActive | State::FaultReactionActive
+        )
+    }
+
+    /// The quick stop option code 0x605A in force.
+    fn quick_stop_option(od: &Dictionary) -> i64 {
+        od.get(QUICK_STOP_OPTION_CODE)
+            .unwrap_or(DEFAULT_QUICK_STOP_OPTION)
+    }
+
+    /// The quick stop ramp's decrease of the reference per period, rad/s at the winch:
+    /// 0x6085 (motor rpm/s) over one period.
+    fn quick_stop_step(od: &Dictionary, rig: &Rig) -> f64 {
+        let rpm_s = od
+            .get(od::QUICK_STOP_DECELERATION)
+            .unwrap_or(rig.quick_stop.deceleration_rpm_s.into())
+            .max(1) as f64;
+        rig.omega_d_rad_s(rpm_s * rig.dt_s()).abs()
+    }
+
+    /// The drive has just entered Quick stop active: the ramp starts from the current
+    /// reference, or, with option code 0 (disable drive function), the power stage goes
+    /// off at once and the motor coasts.
+    fn quick_stop_started(&mut self, od: &Dictionary) {
+        self.halt_periods = 0;
+        self.halted = false;
+        if Self::quick_stop_option(od) == 0 {
+            self.state = State::SwitchOnDisabled;
+            self.reference = 0.0;
+            self.command = 0.0;
+        }
     }
 
     /// The command held over the current period, rad/s.
@@ -89,6 +177,9 @@ impl DriveApp {
         let before = self.state;
         self.state = cia402::transition(self.state, cw, self.controlword);
         self.controlword = cw;
+        if before != State::QuickStopActive && self.state == State::QuickStopActive {
+            self.quick_stop_started(od);
+        }
         od.set(od::CONTROLWORD, cw.into());
         self.publish(od);
         (before == State::Fault && self.state != State::Fault).then(|| {
@@ -116,6 +207,9 @@ impl DriveApp {
                 return Err(AbortCode::INVALID_VALUE);
             }
             od.set(od::MODES_OF_OPERATION_DISPLAY, v);
+        } else if a == od::QUICK_STOP_DECELERATION && v <= 0 {
+            // A quick stop must ramp down.
+            return Err(AbortCode::INVALID_VALUE);
         } else if a == od::CONTROLWORD {
             *emcy = self.apply_controlword(od, v as u16);
         }
@@ -136,27 +230,55 @@ impl DriveApp {
     }
 
     /// Sets the command for the period starting now: in Operation enabled with mode 9,
-    /// the target 0x60FF as `omega_d` saturated at `omega_max`, plus the disturbance
-    /// `d`; in Quick stop active and Fault reaction active, a ramp to zero (the fault
-    /// reaction ends in Fault once the command is zero); otherwise zero.
+    /// the target 0x60FF as `omega_d` saturated at `omega_max`; in Quick stop active and
+    /// Fault reaction active, the reference ramps to zero at 0x6085 (the fault reaction
+    /// ends in Fault once it is zero: fault reaction option code 2, CiA 402's default);
+    /// the input disturbance `d` is added wherever the velocity loop runs. Unpowered,
+    /// zero (the motor coasts).
     pub fn next_command(&mut self, od: &Dictionary, rig: &Rig, d: f64) -> f64 {
         let csv = od.get(od::MODES_OF_OPERATION_DISPLAY) == Some(od::MODE_CSV.into());
-        self.command = match self.state {
+        self.reference = match self.state {
             State::OperationEnabled if csv => {
                 let target = od.get(od::TARGET_VELOCITY).unwrap_or(0) as f64;
                 let w = rig.plant.omega_max_rad_s;
-                rig.omega_d_rad_s(target).clamp(-w, w) + d
+                rig.omega_d_rad_s(target).clamp(-w, w)
             }
             State::QuickStopActive | State::FaultReactionActive => {
-                let step = self.quick_stop_step;
-                self.command - self.command.clamp(-step, step)
+                let step = Self::quick_stop_step(od, rig);
+                self.reference - self.reference.clamp(-step, step)
             }
             _ => 0.0,
         };
-        if self.state == State::FaultReactionActive && self.command == 0.0 {
+        if self.state == State::FaultReactionActive && self.reference == 0.0 {
             self.state = State::Fault;
         }
+        self.command = match self.state {
+            State::OperationEnabled if csv => self.reference + d,
+            State::QuickStopActive | State::FaultReactionActive => self.reference + d,
+            _ => 0.0,
+        };
         self.command
+    }
+
+    /// The motor's rate at this sample, rad/s at the winch: in Quick stop active with the
+    /// ramp at zero, [`HALT_WINDOW_MS`] within [`HALT_WINDOW_RPM`] is halted, which sets
+    /// target reached (bit 10) and, by 0x605A ([`state_after_halt`]), may end the quick
+    /// stop in Switch on disabled.
+    pub fn observe(&mut self, od: &mut Dictionary, rig: &Rig, phi_m_rate_rad_s: f64) {
+        if self.state != State::QuickStopActive {
+            self.halt_periods = 0;
+            self.halted = false;
+            return;
+        }
+        let in_window = self.reference == 0.0
+            && rig.motor_rpm(phi_m_rate_rad_s).unsigned_abs() <= HALT_WINDOW_RPM.unsigned_abs();
+        self.halt_periods = if in_window { self.halt_periods + 1 } else { 0 };
+        let need = (HALT_WINDOW_MS * 1e-3 * rig.rate_hz).ceil().max(1.0) as u32;
+        if self.halt_periods >= need && !self.halted {
+            self.halted = true;
+            self.state = state_after_halt(Self::quick_stop_option(od));
+            self.publish(od);
+        }
     }
 
     /// A communication fault (a watchdog of [`crate::watchdog`]) with EMCY code `code`:
@@ -174,6 +296,7 @@ impl DriveApp {
             }
             State::SwitchedOn => {
                 self.state = State::Fault;
+                self.reference = 0.0;
                 self.command = 0.0;
                 self.pending = None;
             }
@@ -199,6 +322,7 @@ impl DriveApp {
     pub fn end_fault_reaction(&mut self, od: &mut Dictionary) {
         if self.state == State::FaultReactionActive {
             self.state = State::Fault;
+            self.reference = 0.0;
             self.command = 0.0;
             self.publish(od);
         }
@@ -213,7 +337,10 @@ impl DriveApp {
             return false;
         }
         self.state = to;
-        if to != State::QuickStopActive {
+        if to == State::QuickStopActive {
+            self.quick_stop_started(od);
+        } else {
+            self.reference = 0.0;
             self.command = 0.0;
         }
         self.pending = None;
@@ -225,6 +352,7 @@ impl DriveApp {
     /// EMCY announcing it.
     pub fn fault(&mut self, od: &mut Dictionary, code: u16) -> Emcy {
         self.state = State::Fault;
+        self.reference = 0.0;
         self.command = 0.0;
         self.pending = None;
         let register = error_register_bits(code);
@@ -243,6 +371,7 @@ impl DriveApp {
     pub fn connection_lost(&mut self, od: &mut Dictionary) {
         if self.state == State::OperationEnabled {
             self.state = State::QuickStopActive;
+            self.quick_stop_started(od);
             self.publish(od);
         }
         self.pending = None;
@@ -290,24 +419,111 @@ mod tests {
         assert_eq!(app.next_command(&od, &rig, 0.0), 0.0);
     }
 
+    /// Periods of the quick stop ramp from `omega_rad_s` at the dictionary's 0x6085.
+    fn ramp_periods(od: &Dictionary, rig: &Rig, omega_rad_s: f64) -> usize {
+        (omega_rad_s / DriveApp::quick_stop_step(od, rig)).ceil() as usize
+    }
+
     #[test]
-    fn quick_stop_ramps_to_zero_within_10_ms_and_holds() {
+    fn quick_stop_ramps_at_0x6085_then_reports_target_reached() {
         let rig = Rig::default();
         let (mut app, mut od) = enabled(&rig);
-        od.set(od::TARGET_VELOCITY, rig.target_rpm(44.0).into());
+        // 100,000 motor rpm/s: 44 rad/s at the winch (5,882 rpm) takes 58.8 ms.
+        od.set(od::QUICK_STOP_DECELERATION, 100_000);
+        let full = rig.plant.omega_max_rad_s;
+        od.set(od::TARGET_VELOCITY, rig.target_rpm(full).into());
         app.next_command(&od, &rig, 0.0);
         app.apply_controlword(&mut od, Controlword::QUICK_STOP);
         assert_eq!(app.state, State::QuickStopActive);
-        let periods = (QUICK_STOP_S * rig.rate_hz).round() as usize;
-        let mut u = f64::NAN;
-        for _ in 0..periods {
-            u = app.next_command(&od, &rig, 0.0);
+        let periods = ramp_periods(&od, &rig, rig.omega_d_rad_s(rig.target_rpm(full).into()));
+        assert_eq!(periods, 59);
+        let step = rig.omega_d_rad_s(100.0).abs();
+        let mut prev = app.command();
+        for k in 0..periods {
+            let u = app.next_command(&od, &rig, 0.0);
+            assert!(
+                (prev - u - step).abs() < 1e-9 || (k == periods - 1 && u == 0.0),
+                "period {k}: {prev} -> {u}"
+            );
+            assert_eq!(
+                app.statusword() & STATUSWORD_TARGET_REACHED,
+                0,
+                "still ramping"
+            );
+            prev = u;
         }
-        assert!(u.abs() < 1e-9, "{u} after {periods} periods");
+        assert_eq!(app.command(), 0.0);
+        // Target reached (bit 10) only once the motor itself is within the halt window
+        // for its time; a motor still turning at 20 rpm is not halted.
+        let window = (HALT_WINDOW_MS * 1e-3 * rig.rate_hz).ceil() as usize;
+        for _ in 0..3 * window {
+            app.observe(&mut od, &rig, rig.phi_m_rate_rad_s(20.0));
+        }
+        assert_eq!(app.statusword() & STATUSWORD_TARGET_REACHED, 0);
         app.apply_controlword(&mut od, Controlword::ENABLE_OPERATION);
         assert_eq!(app.state, State::QuickStopActive, "until disable voltage");
-        app.apply_controlword(&mut od, Controlword::DISABLE_VOLTAGE);
+        for k in 0..window {
+            assert_eq!(app.state, State::QuickStopActive, "halted early, at {k}");
+            app.observe(&mut od, &rig, rig.phi_m_rate_rad_s(3.0));
+        }
+        // Without 0x605A the drive acts on CiA 402's default, code 2: at rest it
+        // transits into Switch on disabled by itself.
         assert_eq!(app.state, State::SwitchOnDisabled);
+        assert!(!app.powered());
+    }
+
+    #[test]
+    fn the_quick_stop_option_code_decides_where_a_halted_drive_goes() {
+        assert_eq!(
+            state_after_halt(DEFAULT_QUICK_STOP_OPTION),
+            State::SwitchOnDisabled
+        );
+        for code in 1..=4 {
+            assert_eq!(state_after_halt(code), State::SwitchOnDisabled, "{code}");
+        }
+        for code in 5..=8 {
+            assert_eq!(state_after_halt(code), State::QuickStopActive, "{code}");
+        }
+        // A drive that stays in Quick stop active reports target reached.
+        let rig = Rig::default();
+        let (mut app, mut od) = enabled(&rig);
+        app.apply_controlword(&mut od, Controlword::QUICK_STOP);
+        app.halted = true;
+        assert_eq!(
+            app.statusword() & 0x046F,
+            STATUSWORD_TARGET_REACHED | State::QuickStopActive.statusword_bits() & 0x6F
+        );
+        assert_eq!(
+            State::from_statusword(app.statusword()),
+            Some(State::QuickStopActive)
+        );
+    }
+
+    #[test]
+    fn the_power_stage_and_the_deceleration_objects() {
+        let rig = Rig::default();
+        let (mut app, mut od) = enabled(&rig);
+        assert!(app.powered());
+        let mut emcy = None;
+        assert_eq!(
+            app.on_write(&mut od, od::QUICK_STOP_DECELERATION, 0, &mut emcy),
+            Err(AbortCode::INVALID_VALUE)
+        );
+        assert_eq!(
+            od.get(od::QUICK_STOP_DECELERATION),
+            Some(rig.quick_stop.deceleration_rpm_s.into())
+        );
+        app.apply_controlword(&mut od, Controlword::QUICK_STOP);
+        assert!(app.powered(), "a quick stop ramps with the power on");
+        app.apply_controlword(&mut od, Controlword::DISABLE_VOLTAGE);
+        assert!(!app.powered(), "transition 12: power off");
+        // A disturbance acts while the velocity loop runs: the ramp ends at d, not 0.
+        let (mut app, mut od) = enabled(&rig);
+        app.apply_controlword(&mut od, Controlword::QUICK_STOP);
+        for _ in 0..100 {
+            app.next_command(&od, &rig, 0.5);
+        }
+        assert_eq!(app.command(), 0.5);
     }
 
     #[test]
@@ -339,8 +555,9 @@ mod tests {
             None
         );
         assert_eq!(app.state, State::FaultReactionActive, "ignores commands");
-        // The ramp takes 10 periods from full speed (11 with rounding).
-        let periods = (QUICK_STOP_S * rig.rate_hz).round() as usize;
+        // The ramp at 0x6085's default takes 12 periods from full speed.
+        let periods = ramp_periods(&od, &rig, app.command().abs());
+        assert_eq!(periods, 12);
         let mut n = 0;
         while app.state == State::FaultReactionActive {
             let u = app.next_command(&od, &rig, 0.0);

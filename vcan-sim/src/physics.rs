@@ -22,6 +22,12 @@
 //! `Ks (phi_m - phi_h)` is the spring torque and its controller sees the gap as the
 //! paper's rig does ("it can be detected by the position encoder"): short oscillations
 //! of the command at each reversal.
+//!
+//! With the power stage off (CiA 402 Switch on disabled, Ready to switch on, Switched
+//! on, Fault) nothing drives the motor: it coasts on the plant's own friction
+//! ([`Mechanics::coast`]), a first-order decay of the winch rate with the time
+//! constant of [`DriveModel::coast_time_constant_s`], instead of following `V(s)` to a
+//! zero command.
 
 use nalgebra::{DMatrix, DVector};
 use sea_synth::lti::{Discretization, Domain, StateSpace, TransferFunction, poly_mul};
@@ -80,6 +86,46 @@ impl DriveModel {
     /// `V(0)`, winch rad/s per rad/s of command at steady state.
     pub fn dc_gain(&self) -> f64 {
         self.v.num.last().copied().unwrap_or(0.0) / self.v.den.last().copied().unwrap_or(1.0)
+    }
+
+    /// The time constant with which the unpowered motor coasts down, s: `J / b` of the
+    /// mechanics inside the paper's velocity loop.
+    ///
+    /// Assumption (the paper identifies only the closed loop): `V(s)` is a PI velocity
+    /// controller `Kp + Ki/s` around a torque-driven motor `1/(J s + b)`, read through a
+    /// sensor gain `k`: `V(s) = k (Kp s + Ki) / (J s^2 + (b + Kp) s + Ki)`. With `V`
+    /// written `(n1 s + n0) / (s^2 + a1 s + a0)`, `k = V(0) = n0/a0`, `Kp/J = n1/k` and
+    /// `b/J = a1 - n1/k`. For the paper's `G1`: `a1 = 81.40`, `n1/k = 2.21`, so
+    /// `b/J = 79.2 /s` and the motor coasts with `J/b = 12.6 ms`. The viscous term `b`
+    /// the fit gives may include back-EMF damping (a voltage-driven inner loop), which
+    /// open windings do not have: a real motor coasts at least this long. A `V` of
+    /// another shape falls back to the slowest time constant of its poles.
+    pub fn coast_time_constant_s(&self) -> f64 {
+        let (num, den) = (&self.v.num, &self.v.den);
+        if den.len() == 3 && num.len() <= 2 {
+            let (lead, a1, a0) = (den[0], den[1] / den[0], den[2] / den[0]);
+            let n0 = num[num.len() - 1] / lead;
+            let n1 = if num.len() == 2 { num[0] / lead } else { 0.0 };
+            let k = n0 / a0;
+            let b_over_j = a1 - n1 / k;
+            if k.is_finite() && b_over_j.is_finite() && b_over_j > 0.0 {
+                return 1.0 / b_over_j;
+            }
+        }
+        let monic: Vec<f64> = den.iter().map(|c| c / den[0]).collect();
+        let n = monic.len() - 1;
+        let mut a = DMatrix::zeros(n.max(1), n.max(1));
+        for j in 0..n {
+            a[(0, j)] = -monic[j + 1];
+        }
+        for i in 1..n {
+            a[(i, i - 1)] = 1.0;
+        }
+        a.complex_eigenvalues()
+            .iter()
+            .filter(|z| z.re < 0.0)
+            .map(|z| -1.0 / z.re)
+            .fold(0.0, f64::max)
     }
 
     /// `V(s)/s` as a continuous state space with outputs `[phi_m, d phi_m/dt]`.
@@ -155,6 +201,17 @@ pub struct Mechanics {
     /// Winch rate over the last step, rad/s.
     winch_rate: f64,
     dt_s: f64,
+    /// The time constant of the unpowered motor's coasting, s.
+    coast_tau_s: f64,
+    /// Set while the power stage is off: the motor's angle and rate, coasting.
+    coasting: Option<Coast>,
+}
+
+/// The motor coasting with the power stage off.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Coast {
+    angle_rad: f64,
+    rate_rad_s: f64,
 }
 
 /// The mechanics at one sample instant.
@@ -187,13 +244,62 @@ impl Mechanics {
             winch_rad: 0.0,
             winch_rate: 0.0,
             dt_s,
+            coast_tau_s: model.coast_time_constant_s(),
+            coasting: None,
         })
     }
 
-    /// Advances one period with the command `u` (rad/s, `omega_d + d`) held over it.
+    /// Advances one period with the command `u` (rad/s, `omega_d + d`) held over it by
+    /// the powered velocity loop. After coasting, the loop takes over the motor as it
+    /// is: the state is the least-norm one with the coasting angle and rate as outputs.
     pub fn step(&mut self, u: f64) {
+        if let Some(c) = self.coasting.take() {
+            self.x = self.state_with(c.angle_rad, c.rate_rad_s);
+        }
         self.x = &self.phi * &self.x + &self.gamma * u;
         self.u_last = u;
+        self.follow_winch();
+    }
+
+    /// Advances one period with the power stage off: the motor coasts on its own
+    /// friction, `d omega/dt = -omega / tau` (`tau` of
+    /// [`DriveModel::coast_time_constant_s`]), integrated exactly over the period.
+    pub fn coast(&mut self) {
+        let c = self.coasting.unwrap_or(Coast {
+            angle_rad: self.motor_angle(),
+            rate_rad_s: self.motor_rate(),
+        });
+        let decay = (-self.dt_s / self.coast_tau_s).exp();
+        self.coasting = Some(Coast {
+            angle_rad: c.angle_rad + c.rate_rad_s * self.coast_tau_s * (1.0 - decay),
+            rate_rad_s: c.rate_rad_s * decay,
+        });
+        self.u_last = 0.0;
+        self.follow_winch();
+    }
+
+    /// The least-norm state whose outputs are `[angle, rate]` (with no input).
+    fn state_with(&self, angle_rad: f64, rate_rad_s: f64) -> DVector<f64> {
+        let y = DVector::from_column_slice(&[angle_rad, rate_rad_s]);
+        let cct = &self.c * self.c.transpose();
+        match cct.try_inverse() {
+            Some(inv) => self.c.transpose() * (inv * y),
+            None => DVector::zeros(self.x.len()),
+        }
+    }
+
+    /// Whether the motor is coasting (the last step was unpowered).
+    pub fn coasting(&self) -> bool {
+        self.coasting.is_some()
+    }
+
+    /// The coasting time constant, s.
+    pub fn coast_time_constant_s(&self) -> f64 {
+        self.coast_tau_s
+    }
+
+    /// The winch after the motor has moved: through the backlash's dead band.
+    fn follow_winch(&mut self) {
         let motor = self.motor_angle();
         let before = self.winch_rad;
         let half = self.backlash_rad / 2.0;
@@ -213,11 +319,17 @@ impl Mechanics {
     }
 
     fn motor_angle(&self) -> f64 {
-        (self.c.row(0) * &self.x)[(0, 0)]
+        match self.coasting {
+            Some(c) => c.angle_rad,
+            None => (self.c.row(0) * &self.x)[(0, 0)],
+        }
     }
 
     fn motor_rate(&self) -> f64 {
-        (self.c.row(1) * &self.x)[(0, 0)] + self.d[1] * self.u_last
+        match self.coasting {
+            Some(c) => c.rate_rad_s,
+            None => (self.c.row(1) * &self.x)[(0, 0)] + self.d[1] * self.u_last,
+        }
     }
 
     /// The state at the current sample instant.
@@ -393,5 +505,64 @@ mod tests {
             (s.phi_m_rad - s.motor_rad - gap / 2.0).abs() < 1e-12,
             "{s:?}"
         );
+    }
+    #[test]
+    fn the_coast_time_constant_is_the_motors_own_inside_the_velocity_loop() {
+        let model = DriveModel::new(&SeaPlant::default()).unwrap();
+        let tau = model.coast_time_constant_s();
+        // V(s) = (n1 s + n0)/(s^2 + a1 s + a0): b/J = a1 - n1/V(0).
+        let (n1, n0) = (model.v.num[0], model.v.num[1]);
+        let (a1, a0) = (model.v.den[1], model.v.den[2]);
+        assert!((a1 - 81.40).abs() < 0.01, "a1 = {a1}");
+        assert!((tau - 1.0 / (a1 - n1 * a0 / n0)).abs() < 1e-15);
+        assert!((tau - 0.01263).abs() < 5e-5, "tau = {tau} s");
+    }
+
+    #[test]
+    fn power_off_coasts_on_friction_instead_of_braking() {
+        let model = DriveModel::new(&SeaPlant::default()).unwrap();
+        let dt = 1e-3;
+        let mut coasting = Mechanics::new(&model, dt, 0.0).unwrap();
+        for _ in 0..1000 {
+            coasting.step(20.0);
+        }
+        let mut braked = coasting.clone();
+        let start = coasting.sample();
+        let w0 = start.phi_m_rate_rad_s;
+        assert!((w0 - 20.0 * model.dc_gain()).abs() < 1e-6);
+        let tau = coasting.coast_time_constant_s();
+        for k in 1..=40 {
+            coasting.coast();
+            braked.step(0.0);
+            let t = k as f64 * dt;
+            let s = coasting.sample();
+            let want_w = w0 * (-t / tau).exp();
+            let want_phi = start.phi_m_rad + w0 * tau * (1.0 - (-t / tau).exp());
+            assert!((s.phi_m_rate_rad_s - want_w).abs() < 1e-9, "k={k}: {s:?}");
+            assert!((s.phi_m_rad - want_phi).abs() < 1e-9, "k={k}: {s:?}");
+        }
+        assert!(coasting.coasting());
+        // 40 ms after power-off the coasting motor still turns at 4 % of its speed, the
+        // same direction; the powered loop commanded to zero has braked through zero
+        // (V's poles are underdamped): the simulator can tell the two apart.
+        let (c, b) = (coasting.sample(), braked.sample());
+        assert!(c.phi_m_rate_rad_s * w0 > 0.0 && c.phi_m_rate_rad_s.abs() > 0.03 * w0.abs());
+        assert!(c.phi_m_rate_rad_s.abs() < 0.05 * w0.abs(), "{c:?}");
+        assert!(
+            (c.phi_m_rate_rad_s - b.phi_m_rate_rad_s).abs() > 0.02 * w0.abs(),
+            "{b:?}"
+        );
+        // Power on again: the loop takes the motor over where it is, without a jump.
+        coasting.step(0.0);
+        assert!(!coasting.coasting());
+        let on = coasting.sample();
+        assert!(
+            (on.phi_m_rad - c.phi_m_rad).abs() < 2.0 * c.phi_m_rate_rad_s.abs() * dt + 1e-9,
+            "{c:?} -> {on:?}"
+        );
+        for _ in 0..2000 {
+            coasting.step(0.0);
+        }
+        assert!(coasting.sample().phi_m_rate_rad_s.abs() < 1e-9);
     }
 }

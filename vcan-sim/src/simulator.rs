@@ -677,7 +677,12 @@ impl Simulator {
 
     /// One period: mechanics, RPDO latch, next command, sample (see the module docs).
     fn step(&mut self) {
-        self.mech.step(self.app.command());
+        // The power stage drives the motor, or it coasts (CiA 402 power off).
+        if self.app.powered() {
+            self.mech.step(self.app.command());
+        } else {
+            self.mech.coast();
+        }
         self.stats.steps += 1;
         if self.reaction_deadline.is_some() {
             // The steps ramp it down; the wall clock ends it only when they stop.
@@ -691,12 +696,15 @@ impl Simulator {
             self.motion_start = Some(self.stats.steps);
         }
         let t = self.motion_time();
-        let d = match (&self.config.disturbance, self.app.state) {
-            (Some(d), State::OperationEnabled) => d.value(t),
-            _ => 0.0,
-        };
+        // The drive adds the disturbance wherever its velocity loop runs.
+        let d = self.config.disturbance.as_ref().map_or(0.0, |d| d.value(t));
         self.app.next_command(&self.drive.od, &self.config.rig, d);
         self.sample = self.mech.sample();
+        self.app.observe(
+            &mut self.drive.od,
+            &self.config.rig,
+            self.sample.phi_m_rate_rad_s,
+        );
         let phi_h = self.config.motion.phi_h(t);
         let ks = self.config.rig.plant.ks_nm_per_rad;
         let tau = ks * (self.sample.phi_m_rad - phi_h);
