@@ -189,9 +189,11 @@ enum Phase {
     Running,
     Ramping(Ramp),
     Holding,
-    QuickStop,
+    /// Emergency stop, or the end of a run: quick stop held until standstill.
+    QuickStop(StopHold),
     Disabling,
-    Fault,
+    /// A fault: quick stop held until standstill, then disable voltage until a reset.
+    Fault(StopHold),
 }
 
 impl Phase {
@@ -206,12 +208,59 @@ impl Phase {
             Phase::Running => LoopState::Running,
             Phase::Ramping(_) => LoopState::Ramping,
             Phase::Holding => LoopState::Holding,
-            Phase::QuickStop => LoopState::QuickStop,
+            Phase::QuickStop(_) => LoopState::QuickStop,
             Phase::Disabling => LoopState::Disabling,
-            Phase::Fault => LoopState::Fault,
+            Phase::Fault(_) => LoopState::Fault,
         }
     }
 }
+
+/// A quick stop held until the drive is at rest: the controlword Quick stop while the
+/// drive is in CiA 402 Quick stop active and ramps down at 0x6085, and Disable voltage
+/// (transition 12, power off) only once it is at standstill, its power stage is off
+/// already, or the deadline has passed. Removing the power mid-ramp would let the motor
+/// coast with the hand on the handle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct StopHold {
+    /// Consecutive cycles in Quick stop active with a fresh velocity actual 0x606C within
+    /// the rig's `standstill_rpm`.
+    standstill_cycles: u32,
+    /// The last cycle of holding without standstill: the rig's quick-stop timeout from
+    /// the speed at the start of the stop and 0x6085, in cycles.
+    deadline_cycle: u64,
+    /// How the hold ended (`None`: still holding).
+    ended: Option<StopEnd>,
+    /// A reset came while holding: it takes effect when the hold ends.
+    reset_pending: bool,
+}
+
+/// Why a quick-stop hold ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopEnd {
+    /// Velocity actual within `standstill_rpm` for `standstill_ms`, in Quick stop active.
+    Standstill,
+    /// Statusword bit 10 (target reached) in Quick stop active.
+    TargetReached,
+    /// The drive had already switched its power stage off (Switch on disabled by its
+    /// quick stop option code 0x605A, Fault, ...): nothing left to hold.
+    PowerOff,
+    /// No standstill by the deadline: power off regardless.
+    TimedOut,
+}
+
+impl StopEnd {
+    fn cause(self) -> &'static str {
+        match self {
+            StopEnd::Standstill => "quick stop at standstill (velocity actual): disable voltage",
+            StopEnd::TargetReached => "quick stop at standstill (target reached): disable voltage",
+            StopEnd::PowerOff => "quick stop: the drive's power stage is off",
+            StopEnd::TimedOut => "quick stop timed out: disable voltage",
+        }
+    }
+}
+
+/// Statusword bit 10: target reached (in Quick stop active: the drive has halted).
+const STATUSWORD_TARGET_REACHED: u16 = 1 << 10;
 
 /// A linear ramp of `omega_d` to zero over a whole number of cycles.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -614,8 +663,9 @@ impl<B: Bus> ControlLoop<B> {
             (LoopCommand::Stop, _) => {}
             (LoopCommand::EmergencyStop, Fault | Disabling | QuickStop) => {}
             (LoopCommand::EmergencyStop, _) => {
+                let hold = self.stop_hold();
                 self.omega_d = 0.0;
-                self.go(Phase::QuickStop, "emergency stop");
+                self.go(Phase::QuickStop(hold), "emergency stop");
             }
             (LoopCommand::SetController(i), state) if state.at_rest() => {
                 if usize::from(i) >= self.laws.len() {
@@ -631,23 +681,26 @@ impl<B: Bus> ControlLoop<B> {
             (LoopCommand::SetController(_), _) => {
                 return Err("controllers switch only at rest: stop first");
             }
-            (LoopCommand::Reset, Fault | QuickStop | Idle) => {
-                // A drive in its own Fault state is reset by a rising edge of bit 7.
-                let in_fault = matches!(
-                    self.drive,
-                    Some(DriveState::Fault | DriveState::FaultReactionActive)
-                );
-                let fault_reset_cycles = if in_fault { 3 } else { 0 };
-                self.go(Phase::Idle { fault_reset_cycles }, "operator reset");
-            }
+            (LoopCommand::Reset, Fault | QuickStop | Idle) => match &mut self.phase {
+                // Still stopping: the reset waits for the hold's end (power stays on
+                // until standstill), then takes effect.
+                Phase::QuickStop(h) | Phase::Fault(h) if h.ended.is_none() => {
+                    h.reset_pending = true;
+                }
+                _ => self.reset(),
+            },
             (LoopCommand::Reset, _) => {}
             (LoopCommand::Shutdown, state) => {
                 self.shutting_down = true;
                 match state {
                     Running => self.start_ramp(),
-                    Ramping | QuickStop | Disabling => {}
-                    Holding => self.go(Phase::QuickStop, "shutdown"),
-                    Idle | Enabling | Fault => self.go(Phase::Disabling, "shutdown"),
+                    // A quick stop or fault ends in Disabling once its hold has ended.
+                    Ramping | QuickStop | Disabling | Fault => {}
+                    Holding => {
+                        let hold = self.stop_hold();
+                        self.go(Phase::QuickStop(hold), "shutdown");
+                    }
+                    Idle | Enabling => self.go(Phase::Disabling, "shutdown"),
                 }
             }
         }
@@ -722,7 +775,8 @@ impl<B: Bus> ControlLoop<B> {
                 self.phase = Phase::Ramping(ramp);
                 if done {
                     if self.shutting_down {
-                        self.go(Phase::QuickStop, "ramp done, shutting down");
+                        let hold = self.stop_hold();
+                        self.go(Phase::QuickStop(hold), "ramp done, shutting down");
                     } else {
                         self.go(Phase::Holding, "ramp done");
                     }
@@ -733,45 +787,111 @@ impl<B: Bus> ControlLoop<B> {
                 self.omega_d = 0.0;
                 Controlword::ENABLE_OPERATION
             }
-            Phase::QuickStop => {
+            Phase::QuickStop(hold) | Phase::Fault(hold) => {
+                // omega_d = 0 at once, quick stop until standstill, then disable voltage.
                 self.omega_d = 0.0;
-                let stopped = matches!(
-                    self.drive,
-                    Some(DriveState::QuickStopActive | DriveState::SwitchOnDisabled)
-                );
-                if self.shutting_down && (stopped || self.in_phase > self.opts.state_change_cycles)
-                {
-                    self.go(Phase::Disabling, "quick stop done");
+                let hold = self.advance_hold(hold);
+                self.phase = match self.phase {
+                    Phase::Fault(_) => Phase::Fault(hold),
+                    _ => Phase::QuickStop(hold),
+                };
+                match hold.ended {
+                    None => Controlword::QUICK_STOP,
+                    Some(end) => {
+                        if self.shutting_down {
+                            self.go(Phase::Disabling, end.cause());
+                        } else if hold.reset_pending {
+                            self.reset();
+                        }
+                        Controlword::DISABLE_VOLTAGE
+                    }
                 }
-                Controlword::QUICK_STOP
             }
             Phase::Disabling => {
                 self.omega_d = 0.0;
                 Controlword::DISABLE_VOLTAGE
             }
-            Phase::Fault => {
-                // omega_d = 0 at once, quick stop, then disable voltage.
-                self.omega_d = 0.0;
-                if self.shutting_down {
-                    self.go(Phase::Disabling, "shutdown");
-                }
-                let stopped = matches!(
-                    self.drive,
-                    Some(
-                        DriveState::QuickStopActive
-                            | DriveState::SwitchOnDisabled
-                            | DriveState::Fault
-                            | DriveState::NotReadyToSwitchOn
-                    )
-                );
-                if stopped || self.in_phase > 20 {
-                    Controlword::DISABLE_VOLTAGE
-                } else {
-                    Controlword::QUICK_STOP
-                }
-            }
         };
         (cw, saturated)
+    }
+
+    /// A quick-stop hold starting now. Its deadline is the rig's quick-stop timeout for
+    /// the speed at the start of the stop: the larger of the velocity actual and the
+    /// target last commanded (where the drive's ramp starts), at most twice the motor's
+    /// velocity limit (a larger reading is not a speed the ramp starts from).
+    fn stop_hold(&self) -> StopHold {
+        let limit_rpm = f64::from(self.rig.target_rpm(2.0 * self.rig.plant.omega_max_rad_s)).abs();
+        let speed_rpm = f64::from(self.inputs.velocity_rpm.unsigned_abs())
+            .max(f64::from(self.rig.target_rpm(self.omega_d)).abs())
+            .min(limit_rpm);
+        let timeout_ms = self.rig.quick_stop.timeout_ms(speed_rpm);
+        StopHold {
+            standstill_cycles: 0,
+            deadline_cycle: self.cycle + self.cycles_of_ms(timeout_ms),
+            ended: None,
+            reset_pending: false,
+        }
+    }
+
+    /// A time of the rig file in whole cycles at the loop's rate (rounded up).
+    fn cycles_of_ms(&self, ms: f64) -> u64 {
+        (ms * 1e-3 * self.rig.rate_hz).ceil() as u64
+    }
+
+    /// One cycle of a quick-stop hold: counts standstill in Quick stop active (fresh
+    /// 0x606C within `standstill_rpm` for `standstill_ms`, or target reached, bit 10),
+    /// sees a drive whose power stage is already off, and ends at the deadline.
+    fn advance_hold(&mut self, mut h: StopHold) -> StopHold {
+        if h.ended.is_some() {
+            return h;
+        }
+        let q = self.rig.quick_stop;
+        let fresh_status = self.watch.missing[0] == 0;
+        let fresh_velocity = self.watch.missing[1] == 0;
+        let end = match self.drive {
+            Some(DriveState::QuickStopActive) => {
+                let within = self.inputs.velocity_rpm.unsigned_abs() <= q.standstill_rpm;
+                h.standstill_cycles = if fresh_velocity && within {
+                    h.standstill_cycles + 1
+                } else {
+                    0
+                };
+                let need = self.cycles_of_ms(f64::from(q.standstill_ms)).max(1);
+                if fresh_status && self.inputs.statusword & STATUSWORD_TARGET_REACHED != 0 {
+                    Some(StopEnd::TargetReached)
+                } else if u64::from(h.standstill_cycles) >= need {
+                    Some(StopEnd::Standstill)
+                } else {
+                    None
+                }
+            }
+            Some(
+                DriveState::SwitchOnDisabled
+                | DriveState::NotReadyToSwitchOn
+                | DriveState::ReadyToSwitchOn
+                | DriveState::SwitchedOn
+                | DriveState::Fault,
+            ) => Some(StopEnd::PowerOff),
+            // Not in Quick stop active yet, in its own fault reaction ramp, or unknown.
+            _ => None,
+        };
+        let end = end.or_else(|| (self.cycle >= h.deadline_cycle).then_some(StopEnd::TimedOut));
+        if end == Some(StopEnd::TimedOut) {
+            self.warn("the drive did not report standstill within the quick-stop timeout: voltage disabled with the motor possibly turning");
+        }
+        h.ended = end;
+        h
+    }
+
+    /// The operator's reset: to Idle, with a fault-reset pulse for a drive in CiA 402
+    /// Fault (bit 7 acts on its rising edge).
+    fn reset(&mut self) {
+        let in_fault = matches!(
+            self.drive,
+            Some(DriveState::Fault | DriveState::FaultReactionActive)
+        );
+        let fault_reset_cycles = if in_fault { 3 } else { 0 };
+        self.go(Phase::Idle { fault_reset_cycles }, "operator reset");
     }
 
     /// Spring torque, desired torque and error from the latest inputs.
@@ -830,15 +950,24 @@ impl<B: Bus> ControlLoop<B> {
     }
 
     fn fault(&mut self, cause: FaultCause) {
-        if matches!(self.phase, Phase::Fault | Phase::Disabling) {
+        if matches!(self.phase, Phase::Fault(_) | Phase::Disabling) {
             return;
         }
+        // A quick stop under way goes on (its deadline and standstill count); a reset
+        // asked during it is void: this fault needs its own.
+        let hold = match self.phase {
+            Phase::QuickStop(h) => StopHold {
+                reset_pending: false,
+                ..h
+            },
+            _ => self.stop_hold(),
+        };
         self.omega_d = 0.0;
         self.event(Event::Fault {
             cycle: self.cycle,
             cause,
         });
-        self.go(Phase::Fault, "fault");
+        self.go(Phase::Fault(hold), "fault");
         // A scripted run (a duration) cannot go on after a fault: end it, disabled.
         if self.opts.render_cycles.is_some() {
             self.shutting_down = true;
