@@ -91,7 +91,8 @@ impl Session {
         }
     }
 
-    fn drain(&mut self) {
+    /// Takes the samples and events the loop has published so far.
+    pub fn drain(&mut self) {
         while let Ok(s) = self.samples.pop() {
             self.last = Some(s);
         }
@@ -102,8 +103,19 @@ impl Session {
 
     /// Sends `cmd`; returns the loop's verdict (`None`: accepted, else why refused).
     pub fn command(&mut self, cmd: LoopCommand) -> Option<&'static str> {
+        self.drain();
         let before = self.seen.len();
+        self.push(cmd);
+        self.answer(cmd, before)
+    }
+
+    /// Queues `cmd` without waiting for the loop (it takes it at its next cycle).
+    pub fn push(&mut self, cmd: LoopCommand) {
         self.commands.push(cmd).expect("command ring has room");
+    }
+
+    /// Waits for the loop's verdict on `cmd` among the events after the first `before`.
+    pub fn answer(&mut self, cmd: LoopCommand, before: usize) -> Option<&'static str> {
         let deadline = Instant::now() + PATIENCE;
         loop {
             self.drain();
