@@ -471,3 +471,50 @@ fn a_drive_that_never_comes_to_rest_is_powered_off_at_the_timeout_and_coasts() {
     );
     s.finish();
 }
+
+/// The loop's own standstill rule, not the drive's: with a threshold of 150 rpm for
+/// 2 ms (looser and shorter than the simulated drive's own halt window, 10 rpm for
+/// 5 ms) the loop sees standstill first and disables voltage itself, after the velocity
+/// actual has been within the threshold for the standstill time.
+#[test]
+fn the_loops_standstill_threshold_ends_the_hold() {
+    let mut rig = rig();
+    rig.quick_stop.standstill_rpm = 150;
+    rig.quick_stop.standstill_ms = 2;
+    let (mut s, tap) = start(&rig, SimConfig::default(), unpaced());
+    assert_eq!(s.command(LoopCommand::Enable), None);
+    at_full_chirp_speed(&tap, &rig, FULL_CHIRP_RPM);
+    s.drain();
+    let before = s.seen.len();
+    s.push(LoopCommand::EmergencyStop);
+    tap.holding.store(false, Ordering::SeqCst);
+    assert_eq!(s.answer(LoopCommand::EmergencyStop, before), None);
+    s.wait_for("disabled", |x| {
+        DriveState::from_statusword(x.statusword) == Some(DriveState::SwitchOnDisabled)
+    });
+    let cycles = tap.cycles.lock().unwrap().clone();
+    let stop = find_stop(&cycles, 9000);
+    assert!(stop.by_master, "{stop:?}");
+    quick_stop_held_until(&cycles, &stop);
+    let disable = stop.off - 1;
+    // The two cycles before the Disable voltage within 150 rpm, the one before not (the
+    // loop disabled as soon as its rule held), and the power off within it too.
+    for k in disable - 1..=stop.off {
+        assert!(
+            cycles[k].velocity_rpm.unsigned_abs() <= 150,
+            "cycle {k}: {:?}",
+            cycles[k]
+        );
+    }
+    assert!(
+        cycles[disable - 2].velocity_rpm.unsigned_abs() > 150,
+        "{:?}",
+        &cycles[disable - 3..=stop.off]
+    );
+    println!(
+        "loop's rule: power off at {} rpm after {} cycles",
+        cycles[stop.off].velocity_rpm,
+        stop.off - stop.start
+    );
+    s.finish();
+}

@@ -472,6 +472,44 @@ mod tests {
         assert!(!app.powered());
     }
 
+    /// With the paper's velocity loop, a quick stop from the velocity limit at 0x6085's
+    /// default comes to rest (the drive's halt window) well within the master's default
+    /// quick-stop timeout: the margin covers the loop's settling after the ramp.
+    #[test]
+    fn a_quick_stop_from_full_speed_halts_within_the_masters_timeout() {
+        use crate::physics::{DriveModel, Mechanics};
+        let rig = Rig::default();
+        let (mut app, mut od) = enabled(&rig);
+        let model = DriveModel::new(&rig.plant).unwrap();
+        let mut mech = Mechanics::new(&model, rig.dt_s(), 0.0).unwrap();
+        let full = rig.plant.omega_max_rad_s;
+        od.set(od::TARGET_VELOCITY, rig.target_rpm(full).into());
+        for _ in 0..1000 {
+            mech.step(app.command());
+            app.next_command(&od, &rig, 0.0);
+        }
+        let v0 = rig.motor_rpm(mech.sample().phi_m_rate_rad_s);
+        assert!(v0.unsigned_abs() > 5800, "{v0} rpm");
+        app.apply_controlword(&mut od, Controlword::QUICK_STOP);
+        let mut periods = 0;
+        while app.state == State::QuickStopActive {
+            mech.step(app.command());
+            app.next_command(&od, &rig, 0.0);
+            app.observe(&mut od, &rig, mech.sample().phi_m_rate_rad_s);
+            periods += 1;
+            assert!(periods < 1000, "never halted");
+        }
+        let timeout_ms = rig.quick_stop.timeout_ms(f64::from(v0));
+        let halted_ms = periods as f64 * rig.dt_s() * 1e3;
+        println!("from {v0} rpm: halted after {halted_ms} ms; timeout {timeout_ms} ms");
+        assert_eq!(app.state, State::SwitchOnDisabled);
+        assert!(
+            halted_ms < 0.75 * timeout_ms,
+            "halted after {halted_ms} ms, timeout {timeout_ms} ms"
+        );
+        assert!(rig.motor_rpm(mech.sample().phi_m_rate_rad_s).abs() <= HALT_WINDOW_RPM);
+    }
+
     #[test]
     fn the_quick_stop_option_code_decides_where_a_halted_drive_goes() {
         assert_eq!(
