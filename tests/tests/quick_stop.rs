@@ -518,3 +518,64 @@ fn the_loops_standstill_threshold_ends_the_hold() {
     );
     s.finish();
 }
+
+/// A reset sent while the quick stop is still ramping does not cut it short: it is
+/// accepted, and takes the loop to Idle (Disable voltage) only at standstill.
+#[test]
+fn a_reset_during_the_hold_waits_for_standstill() {
+    let rig = rig();
+    let (mut s, tap) = start(&rig, SimConfig::default(), unpaced());
+    assert_eq!(s.command(LoopCommand::Enable), None);
+    at_full_chirp_speed(&tap, &rig, FULL_CHIRP_RPM);
+    s.drain();
+    let before = s.seen.len();
+    // Both land on the same cycle: the reset comes in the first cycle of the ramp.
+    s.push(LoopCommand::EmergencyStop);
+    s.push(LoopCommand::Reset);
+    tap.holding.store(false, Ordering::SeqCst);
+    assert_eq!(s.answer(LoopCommand::EmergencyStop, before), None);
+    assert_eq!(s.answer(LoopCommand::Reset, before), None);
+    s.wait_for("idle", |x| x.state == LoopState::Idle);
+    let cycles = tap.cycles.lock().unwrap().clone();
+    let stop = find_stop(&cycles, 9000);
+    quick_stop_held_until(&cycles, &stop);
+    assert!(stop.off - stop.start > 10, "{stop:?}");
+    let v_off = cycles[stop.off].velocity_rpm;
+    assert!(
+        v_off.unsigned_abs() <= rig.quick_stop.standstill_rpm,
+        "{v_off} rpm"
+    );
+    // The reset's Idle came with the end of the hold, not before.
+    let idle_at = s
+        .seen
+        .iter()
+        .find_map(|e| match e {
+            Event::State {
+                to: LoopState::Idle,
+                cycle,
+                ..
+            } => Some(*cycle),
+            _ => None,
+        })
+        .unwrap();
+    let stop_at = s
+        .seen
+        .iter()
+        .find_map(|e| match e {
+            Event::State {
+                to: LoopState::QuickStop,
+                cycle,
+                ..
+            } => Some(*cycle),
+            _ => None,
+        })
+        .unwrap();
+    assert!(
+        idle_at - stop_at >= (stop.off - 1 - stop.start) as u64,
+        "idle at {idle_at}, stop at {stop_at}: {stop:?}"
+    );
+    // And the drive enables again from there.
+    assert_eq!(s.command(LoopCommand::Enable), None);
+    s.wait_for("running again", |x| x.state == LoopState::Running);
+    s.finish();
+}

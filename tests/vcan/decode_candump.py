@@ -187,6 +187,7 @@ def main():
     ap.add_argument("--record", required=True, help="sea-driver --record CSV of the same run")
     ap.add_argument("--zd", type=float, default=0.6, help="desired stiffness Zd/Ks of the controller")
     ap.add_argument("--after-marker", type=lambda s: int(s, 16), default=None, help="ignore frames up to this COB-ID")
+    ap.add_argument("--standstill-rpm", type=int, default=20, help="the rig's [quick_stop] standstill_rpm")
     ap.add_argument("--end-marker", type=lambda s: int(s, 16), default=None, help="ignore frames from this COB-ID on")
     a = ap.parse_args()
 
@@ -212,6 +213,16 @@ def main():
             pos += 1
     check(pos == len(want), "controlwords pass 0x0006, 0x0007, 0x000F, then 0x0002: " + " ".join(f"{c:#06x}" for c in seq))
     check(bool(seq) and seq[-1] == 0x0000, "the last controlword is 0x0000 (disable voltage)")
+    # The quick stop ends at standstill: the first disable voltage after the last
+    # 0x0002 is sent only with the velocity actual (TPDO2) of its cycle at rest.
+    qs = [i for i, c in enumerate(cycles) if "rpdo" in c and u16(c["rpdo"], 0) == 0x0002]
+    if qs:
+        off = next((i for i in range(qs[-1], len(cycles)) if "rpdo" in cycles[i] and u16(cycles[i]["rpdo"], 0) == 0x0000), None)
+        v = i32(cycles[off]["tpdo2"], 0) if off is not None and "tpdo2" in cycles[off] else None
+        check(
+            v is not None and abs(v) <= a.standstill_rpm,
+            f"disable voltage after the quick stop with the motor at rest: {v} rpm (<= {a.standstill_rpm})",
+        )
     last_sw = next((u16(c["tpdo1"], 0) for c in reversed(cycles) if "tpdo1" in c), None)
     check(
         last_sw is not None and last_sw & 0x4F == 0x40,
