@@ -499,12 +499,13 @@ fn the_loops_standstill_threshold_ends_the_hold() {
     let disable = stop.off - 1;
     // The two cycles before the Disable voltage within 150 rpm, the one before not (the
     // loop disabled as soon as its rule held), and the power off within it too.
-    for k in disable - 1..=stop.off {
-        assert!(
-            cycles[k].velocity_rpm.unsigned_abs() <= 150,
-            "cycle {k}: {:?}",
-            cycles[k]
-        );
+    for (k, c) in cycles
+        .iter()
+        .enumerate()
+        .take(stop.off + 1)
+        .skip(disable - 1)
+    {
+        assert!(c.velocity_rpm.unsigned_abs() <= 150, "cycle {k}: {c:?}");
     }
     assert!(
         cycles[disable - 2].velocity_rpm.unsigned_abs() > 150,
