@@ -46,8 +46,60 @@ pub const TARGET_VELOCITY: Address = at(0x60FF, 0);
 /// 0x6004 (CiA 406) position value of the encoder, micrometres (i32).
 pub const ENCODER_POSITION: Address = at(0x6004, 0);
 
+/// 0x6007 abort connection option code (CiA 402-2, INTEGER16): what the drive does when
+/// it loses its master (heartbeat, RPDO deadline); 3 = quick stop command.
+pub const ABORT_CONNECTION_OPTION: Address = at(0x6007, 0);
+/// 0x605A quick stop option code (CiA 402-2, INTEGER16): how a quick stop ends; 2 = slow
+/// down on the quick stop ramp, then Switch on disabled.
+pub const QUICK_STOP_OPTION: Address = at(0x605A, 0);
+
+/// CiA 402-2 0x6007 value 3: on a lost connection, execute a quick stop.
+pub const ABORT_CONNECTION_QUICK_STOP: i16 = 3;
+/// CiA 402-2 0x605A value 2: slow down on the quick stop ramp (0x6085), then transit to
+/// Switch on disabled.
+pub const QUICK_STOP_RAMP_THEN_DISABLED: i16 = 2;
+
+/// The communication parameter record of RPDO `n` (1-based; CiA 301 0x1400 + n - 1).
+pub const fn rpdo_communication(n: u16) -> u16 {
+    0x1400 + n - 1
+}
+/// The mapping parameter record of RPDO `n` (1-based; CiA 301 0x1600 + n - 1).
+pub const fn rpdo_mapping(n: u16) -> u16 {
+    0x1600 + n - 1
+}
+/// The communication parameter record of TPDO `n` (1-based; CiA 301 0x1800 + n - 1).
+pub const fn tpdo_communication(n: u16) -> u16 {
+    0x1800 + n - 1
+}
+/// The mapping parameter record of TPDO `n` (1-based; CiA 301 0x1A00 + n - 1).
+pub const fn tpdo_mapping(n: u16) -> u16 {
+    0x1A00 + n - 1
+}
+/// Sub-index 1 of a PDO communication record: the COB-ID (u32; bit 31 set: the PDO is
+/// not valid, i.e. disabled).
+pub const PDO_COB_ID: u8 = 1;
+/// Sub-index 2 of a PDO communication record: the transmission type (u8; 1: synchronous,
+/// every SYNC).
+pub const PDO_TRANSMISSION_TYPE: u8 = 2;
+/// Sub-index 5 of a PDO communication record: the event timer, ms (u16; 0: off). For an
+/// RPDO (CiA 301 7.5.2.35) it is the deadline: no RPDO within it is an RPDO timeout.
+pub const PDO_EVENT_TIMER: u8 = 5;
+/// Bit 31 of a PDO COB-ID entry: the PDO does not exist / is not valid.
+pub const PDO_COB_ID_INVALID: u32 = 1 << 31;
+/// PDO transmission type 1: synchronous, every SYNC.
+pub const TRANSMISSION_SYNC: u8 = 1;
+/// 0x1400:05 RPDO1 event timer, ms (u16): the drive's deadline for RPDO1.
+pub const RPDO1_EVENT_TIMER_MS: Address = at(0x1400, PDO_EVENT_TIMER);
+
+/// An address in a PDO record.
+pub const fn pdo_entry(index: u16, sub: u8) -> Address {
+    at(index, sub)
+}
+
 /// 0x2000:00 RPDO timeout of the simulated drive, ms (u16; 0: off). Manufacturer-specific:
-/// on another drive this index means something else or does not exist.
+/// on another drive this index means something else or does not exist, so the driver
+/// never writes it by itself: only a rig file's `[[drive.sdo]]` entry does (the
+/// simulator's `vcan-sim/rig.toml`).
 pub const RPDO_TIMEOUT_MS: Address = at(0x2000, 0);
 
 /// CiA 402 mode 9: cyclic synchronous velocity.
