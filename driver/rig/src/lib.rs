@@ -10,11 +10,24 @@
 //! increments_per_rev = 2000      # motor encoder increments per motor revolution
 //! direction = -1                 # +1 or -1: winch angle phi_m per positive motor turn
 //! heartbeat_ms = 100
-//! rpdo_timeout_ms = 20           # the drive stops by itself without RPDO1 (0x2000:00)
+//! rpdo_timeout_ms = 20           # the drive stops by itself without RPDO1 (0x1400:05)
 //! heartbeat_consumer_ms = 150    # ... or without the master's heartbeat (0x1016:01)
+//! required = []                  # optional objects the drive must have (see below)
+//! [drive.pdo]                    # mapping entries: index << 16 | sub-index << 8 | bits
+//! tpdo1 = [0x60410010, 0x60640020]   # statusword, position actual value
+//! tpdo2 = [0x606C0020]               # velocity actual value
+//! rpdo1 = [0x60400010, 0x60FF0020]   # controlword, target velocity
+//! [[drive.sdo]]                  # vendor objects, written in order and read back; none
+//! index = 0x2000                 #   by default (this one is the simulator's RPDO timeout)
+//! subindex = 0
+//! size = 2                       # bytes: 1, 2 or 4
+//! value = 20
+//! deadline_ms = true             # a deadline in ms: lockstep runs write at least 5000
 //! [encoder]
 //! node_id = 2
 //! heartbeat_ms = 100
+//! [encoder.pdo]
+//! tpdo1 = [0x60040020]           # position value
 //! [bus]
 //! sync_cob_id = 0x080
 //! bitrate = 1000000
@@ -26,10 +39,21 @@
 //! handle_travel_m = 0.025        # either side of zero
 //! max_handle_speed_m_s = 1.0     # a faster encoder step is a glitch
 //! ```
+//!
+//! The PDO layout keys may for now only name the layout the driver's PDO codecs decode
+//! (`sea_canopen::pdo`, the defaults above); another is refused at load, naming the key.
+//!
+//! The communication-loss objects the driver writes at start-up are optional: a drive
+//! without one (SDO abort 0x06020000 or 0x06090011) is logged and start-up goes on.
+//! `required` lists those that must be there (start-up then refuses a drive without
+//! them): `consumer_heartbeat` (0x1016:01), `abort_connection_option` (0x6007),
+//! `quick_stop_option` (0x605A), `rpdo_event_timer` (0x1400:05).
 #![deny(missing_docs)]
 
 use std::path::{Path, PathBuf};
 
+use sea_canopen::od::Address;
+use sea_canopen::pdo::{self, Mapped};
 use serde::Deserialize;
 
 mod node;
@@ -72,15 +96,94 @@ pub struct Rig {
     pub master_id: u8,
     /// Period of the master's heartbeat, ms.
     pub master_heartbeat_ms: u16,
-    /// The drive's RPDO timeout (manufacturer object 0x2000:00 of the simulated drive,
-    /// written at start-up), ms: without RPDO1 for this long the drive stops by itself.
-    /// 0: not configured.
+    /// The drive's RPDO deadline, ms, written at start-up to RPDO1's event timer
+    /// 0x1400:05 (CiA 301): without RPDO1 for this long the drive stops by itself. 0: not
+    /// configured.
     pub drive_rpdo_timeout_ms: u16,
     /// The drive's consumer heartbeat time for the master (0x1016:01), ms. 0: not
     /// configured.
     pub drive_heartbeat_consumer_ms: u16,
     /// Safety limits of the mechanics.
     pub limits: Limits,
+    /// The PDO layout configured at start-up.
+    pub pdo: PdoLayout,
+    /// Vendor-specific SDO writes to the drive at start-up, in order (`[[drive.sdo]]`).
+    pub drive_sdo: Vec<VendorSdo>,
+    /// The optional communication-loss objects this drive must have.
+    pub required: Vec<LossObject>,
+}
+
+/// The PDO mappings written at start-up (CiA 301 0x1600 / 0x1A00 records).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PdoLayout {
+    /// Drive TPDO1 (0x1A00).
+    pub drive_tpdo1: Vec<Mapped>,
+    /// Drive TPDO2 (0x1A01).
+    pub drive_tpdo2: Vec<Mapped>,
+    /// Drive RPDO1 (0x1600).
+    pub drive_rpdo1: Vec<Mapped>,
+    /// Encoder TPDO1 (0x1A00).
+    pub encoder_tpdo1: Vec<Mapped>,
+}
+
+impl Default for PdoLayout {
+    /// The layout of `sea_canopen::pdo`'s codecs.
+    fn default() -> Self {
+        Self {
+            drive_tpdo1: pdo::DRIVE_TPDO1_MAPPING.to_vec(),
+            drive_tpdo2: pdo::DRIVE_TPDO2_MAPPING.to_vec(),
+            drive_rpdo1: pdo::DRIVE_RPDO1_MAPPING.to_vec(),
+            encoder_tpdo1: pdo::ENCODER_TPDO1_MAPPING.to_vec(),
+        }
+    }
+}
+
+/// One `[[drive.sdo]]` entry: an expedited SDO download to the drive, read back after.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VendorSdo {
+    /// Object index and sub-index.
+    pub addr: Address,
+    /// Size in bytes: 1, 2 or 4.
+    pub size: u8,
+    /// The value, as its `size` little-endian bytes (a negative value in the file is
+    /// written in two's complement).
+    pub value: u32,
+    /// The value is a deadline in ms: lockstep runs write at least
+    /// `LOCKSTEP_RPDO_TIMEOUT_MS` (the driver's) instead.
+    pub deadline_ms: bool,
+}
+
+/// An optional communication-loss object the driver writes at start-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LossObject {
+    /// 0x1016:01 consumer heartbeat time for the master (CiA 301).
+    ConsumerHeartbeat,
+    /// 0x6007 abort connection option code (CiA 402).
+    AbortConnectionOption,
+    /// 0x605A quick stop option code (CiA 402).
+    QuickStopOption,
+    /// 0x1400:05 RPDO1 event timer, the RPDO deadline (CiA 301).
+    RpdoEventTimer,
+}
+
+impl LossObject {
+    /// All four, in the order they are written.
+    pub const ALL: [LossObject; 4] = [
+        Self::ConsumerHeartbeat,
+        Self::AbortConnectionOption,
+        Self::QuickStopOption,
+        Self::RpdoEventTimer,
+    ];
+
+    /// The name in the rig file's `required`.
+    pub fn key(self) -> &'static str {
+        match self {
+            Self::ConsumerHeartbeat => "consumer_heartbeat",
+            Self::AbortConnectionOption => "abort_connection_option",
+            Self::QuickStopOption => "quick_stop_option",
+            Self::RpdoEventTimer => "rpdo_event_timer",
+        }
+    }
 }
 
 /// What the mechanics allow; beyond, the supervisor stops the actuator.
@@ -127,6 +230,9 @@ impl Default for Rig {
             drive_rpdo_timeout_ms: 20,
             drive_heartbeat_consumer_ms: 150,
             limits: Limits::default(),
+            pdo: PdoLayout::default(),
+            drive_sdo: Vec::new(),
+            required: Vec::new(),
         }
     }
 }
@@ -160,6 +266,34 @@ struct DriveTable {
     heartbeat_ms: Option<u16>,
     rpdo_timeout_ms: Option<u16>,
     heartbeat_consumer_ms: Option<u16>,
+    required: Option<Vec<String>>,
+    pdo: Option<DrivePdoTable>,
+    sdo: Option<Vec<SdoTable>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DrivePdoTable {
+    tpdo1: Option<Vec<u32>>,
+    tpdo2: Option<Vec<u32>>,
+    rpdo1: Option<Vec<u32>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EncoderPdoTable {
+    tpdo1: Option<Vec<u32>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SdoTable {
+    index: u16,
+    subindex: u8,
+    size: u8,
+    value: i64,
+    #[serde(default)]
+    deadline_ms: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -167,6 +301,7 @@ struct DriveTable {
 struct EncoderTable {
     node_id: Option<u8>,
     heartbeat_ms: Option<u16>,
+    pdo: Option<EncoderPdoTable>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -249,6 +384,51 @@ impl Rig {
             if let Some(t) = d.heartbeat_consumer_ms {
                 rig.drive_heartbeat_consumer_ms = t;
             }
+            for name in d.required.unwrap_or_default() {
+                let Some(o) = LossObject::ALL.into_iter().find(|o| o.key() == name) else {
+                    let names: Vec<_> = LossObject::ALL.iter().map(|o| o.key()).collect();
+                    return Err(err(
+                        "required",
+                        format!(
+                            "`[drive] required` names `{name}`, which is none of {}",
+                            names.join(", ")
+                        ),
+                    ));
+                };
+                if !rig.required.contains(&o) {
+                    rig.required.push(o);
+                }
+            }
+            if let Some(p) = d.pdo {
+                for (key, v, slot, want) in [
+                    (
+                        "tpdo1",
+                        p.tpdo1,
+                        &mut rig.pdo.drive_tpdo1,
+                        &pdo::DRIVE_TPDO1_MAPPING[..],
+                    ),
+                    (
+                        "tpdo2",
+                        p.tpdo2,
+                        &mut rig.pdo.drive_tpdo2,
+                        &pdo::DRIVE_TPDO2_MAPPING[..],
+                    ),
+                    (
+                        "rpdo1",
+                        p.rpdo1,
+                        &mut rig.pdo.drive_rpdo1,
+                        &pdo::DRIVE_RPDO1_MAPPING[..],
+                    ),
+                ] {
+                    if let Some(v) = v {
+                        *slot = layout("drive.pdo", key, &v, want).map_err(|m| err(key, m))?;
+                    }
+                }
+            }
+            for (i, e) in d.sdo.unwrap_or_default().into_iter().enumerate() {
+                rig.drive_sdo
+                    .push(vendor_sdo(i, &e).map_err(|m| err("index", m))?);
+            }
         }
         if let Some(e) = f.encoder {
             if let Some(id) = e.node_id {
@@ -256,6 +436,15 @@ impl Rig {
             }
             if let Some(h) = e.heartbeat_ms {
                 rig.encoder_heartbeat_ms = heartbeat(h)?;
+            }
+            if let Some(v) = e.pdo.and_then(|p| p.tpdo1) {
+                rig.pdo.encoder_tpdo1 = layout(
+                    "encoder.pdo",
+                    "tpdo1",
+                    &v,
+                    &pdo::ENCODER_TPDO1_MAPPING,
+                )
+                .map_err(|m| err("tpdo1", m))?;
             }
         }
         if rig.drive_heartbeat_consumer_ms != 0
@@ -430,6 +619,74 @@ impl Rig {
     }
 }
 
+/// A PDO layout key's mapping entries, which must be the layout `want` the codecs decode.
+fn layout(table: &str, key: &str, v: &[u32], want: &[Mapped]) -> Result<Vec<Mapped>, String> {
+    let got: Vec<Mapped> = v.iter().map(|&e| Mapped::from_value(e)).collect();
+    if got == want {
+        return Ok(got);
+    }
+    let list = |m: &[Mapped]| {
+        m.iter()
+            .map(|e| format!("{:#010x}", e.value()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    Err(format!(
+        "`[{table}] {key}` = [{}] is a layout the driver's PDO codecs cannot decode: it decodes only [{}] ({})",
+        list(&got),
+        list(want),
+        want.iter()
+            .map(Mapped::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    ))
+}
+
+/// Checks the `n`th (0-based) `[[drive.sdo]]` entry.
+fn vendor_sdo(n: usize, e: &SdoTable) -> Result<VendorSdo, String> {
+    let what = format!(
+        "`[[drive.sdo]]` entry {} ({:#06x}:{:02x})",
+        n + 1,
+        e.index,
+        e.subindex
+    );
+    if !matches!(e.size, 1 | 2 | 4) {
+        return Err(format!(
+            "{what}: `size` must be 1, 2 or 4 bytes (an expedited SDO), got {}",
+            e.size
+        ));
+    }
+    if e.index < 0x1000 || (0x1400..=0x1BFF).contains(&e.index) {
+        return Err(format!(
+            "{what}: `index` {:#06x} is not an object the rig file may write (below 0x1000: data types; 0x1400..0x1BFF: PDO parameters, set by the `pdo` keys)",
+            e.index
+        ));
+    }
+    if e.deadline_ms && e.size == 1 {
+        return Err(format!(
+            "{what}: a `deadline_ms` entry needs `size` 2 or 4: lockstep runs write 5000 ms"
+        ));
+    }
+    let bits = 8 * u32::from(e.size);
+    let (min, max) = (-(1i64 << (bits - 1)), (1i64 << bits) - 1);
+    if !(min..=max).contains(&e.value) {
+        return Err(format!(
+            "{what}: `value` {} does not fit in {} bytes ({min}..={max})",
+            e.value, e.size
+        ));
+    }
+    let mask = if bits == 32 { u32::MAX } else { (1u32 << bits) - 1 };
+    Ok(VendorSdo {
+        addr: Address {
+            index: e.index,
+            sub: e.subindex,
+        },
+        size: e.size,
+        value: (e.value as u32) & mask,
+        deadline_ms: e.deadline_ms,
+    })
+}
+
 /// Checks a control rate: 10 Hz..10 kHz (beyond, a CAN bus cannot carry the PDOs).
 pub fn check_rate(r: f64) -> Result<f64, String> {
     if r.is_finite() && (10.0..=10_000.0).contains(&r) {
@@ -494,5 +751,107 @@ mod tests {
                 .to_string()
                 .contains("10..=10000 Hz")
         );
+    }
+
+    #[test]
+    fn pdo_layout_keys_take_only_what_the_codecs_decode() {
+        let p = write(
+            "pdo-ok.toml",
+            "[drive.pdo]\ntpdo1 = [0x60410010, 0x60640020]\nrpdo1 = [0x60400010, 0x60FF0020]\n[encoder.pdo]\ntpdo1 = [0x60040020]\n",
+        );
+        assert_eq!(Rig::from_file(&p).unwrap().pdo, PdoLayout::default());
+        let p = write(
+            "pdo-bad.toml",
+            "[drive]\nnode_id = 1\n[drive.pdo]\ntpdo2 = [0x606C0010]\n",
+        );
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("pdo-bad.toml:4")
+                && e.contains("`[drive.pdo] tpdo2` = [0x606c0010]")
+                && e.contains("cannot decode")
+                && e.contains("0x606c:00 (32 bits)"),
+            "{e}"
+        );
+        let p = write("pdo-enc.toml", "[encoder.pdo]\ntpdo1 = []\n");
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("`[encoder.pdo] tpdo1` = []"), "{e}");
+        let p = write("pdo-key.toml", "[drive.pdo]\ntpdo3 = [1]\n");
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("unknown field `tpdo3`"), "{e}");
+    }
+
+    #[test]
+    fn vendor_sdos_and_required_objects_are_parsed_and_checked() {
+        let rig = Rig::default();
+        assert!(rig.drive_sdo.is_empty() && rig.required.is_empty());
+        let p = write(
+            "sdo-ok.toml",
+            "[drive]\nrequired = [\"rpdo_event_timer\", \"quick_stop_option\"]\n\
+             [[drive.sdo]]\nindex = 0x2000\nsubindex = 0\nsize = 2\nvalue = 20\ndeadline_ms = true\n\
+             [[drive.sdo]]\nindex = 0x2001\nsubindex = 3\nsize = 1\nvalue = -1\n",
+        );
+        let rig = Rig::from_file(&p).unwrap();
+        assert_eq!(
+            rig.required,
+            vec![LossObject::RpdoEventTimer, LossObject::QuickStopOption]
+        );
+        assert_eq!(
+            rig.drive_sdo,
+            vec![
+                VendorSdo {
+                    addr: Address {
+                        index: 0x2000,
+                        sub: 0
+                    },
+                    size: 2,
+                    value: 20,
+                    deadline_ms: true
+                },
+                VendorSdo {
+                    addr: Address {
+                        index: 0x2001,
+                        sub: 3
+                    },
+                    size: 1,
+                    value: 0xFF,
+                    deadline_ms: false
+                },
+            ]
+        );
+        for (name, text, want) in [
+            (
+                "req.toml",
+                "[drive]\nrequired = [\"rpdo_timer\"]\n",
+                "`[drive] required` names `rpdo_timer`, which is none of consumer_heartbeat",
+            ),
+            (
+                "size.toml",
+                "[[drive.sdo]]\nindex = 0x2000\nsubindex = 0\nsize = 3\nvalue = 1\n",
+                "entry 1 (0x2000:00): `size` must be 1, 2 or 4",
+            ),
+            (
+                "fit.toml",
+                "[[drive.sdo]]\nindex = 0x2000\nsubindex = 0\nsize = 1\nvalue = 256\n",
+                "`value` 256 does not fit in 1 bytes",
+            ),
+            (
+                "pdoidx.toml",
+                "[[drive.sdo]]\nindex = 0x1A00\nsubindex = 0\nsize = 1\nvalue = 0\n",
+                "PDO parameters, set by the `pdo` keys",
+            ),
+            (
+                "dl.toml",
+                "[[drive.sdo]]\nindex = 0x2000\nsubindex = 0\nsize = 1\nvalue = 20\ndeadline_ms = true\n",
+                "a `deadline_ms` entry needs `size` 2 or 4",
+            ),
+            (
+                "missing.toml",
+                "[[drive.sdo]]\nindex = 0x2000\nsize = 2\nvalue = 20\n",
+                "missing field `subindex`",
+            ),
+        ] {
+            let e = Rig::from_file(&write(name, text)).unwrap_err().to_string();
+            assert!(e.contains(want), "{name}: {e}");
+        }
     }
 }
