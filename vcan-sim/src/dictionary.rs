@@ -11,6 +11,7 @@ use std::collections::BTreeMap;
 
 use sea_canopen::cob;
 use sea_canopen::od::{self, Address};
+use sea_canopen::pdo::Mapped;
 use sea_canopen::sdo::{AbortCode, Value};
 use sea_rig::Rig;
 
@@ -27,10 +28,52 @@ pub const DRIVE_DEVICE_TYPE: u32 = 0x0002_0192;
 /// Device type 0x1000 of the encoder: CiA 406, additional information 8 (absolute linear
 /// encoder).
 pub const ENCODER_DEVICE_TYPE: u32 = 0x0008_0196;
-/// The default of the simulated drive's RPDO timeout 0x2000:00, ms.
-pub const DEFAULT_RPDO_TIMEOUT_MS: u16 = 20;
+/// The default of the simulated drive's RPDO timeout 0x2000:00, ms: off, as the
+/// default of the standard RPDO deadline 0x1400:05; a master sets either (the
+/// simulator's rig file `vcan-sim/rig.toml` sets 0x2000 to 20 ms).
+pub const DEFAULT_RPDO_TIMEOUT_MS: u16 = 0;
 /// PDO transmission type 1: synchronous, every SYNC (0x1400:02, 0x180x:02).
-pub const TRANSMISSION_SYNC: i64 = 1;
+pub const TRANSMISSION_SYNC: i64 = od::TRANSMISSION_SYNC as i64;
+/// The mapping entries each PDO mapping record has (sub-indices 1..=8: eight objects of
+/// 8 bits fill the 8 bytes of a PDO; CiA 301 allows up to 64).
+pub const MAPPING_ENTRIES: u8 = 8;
+/// The default of 0x6007 abort connection option code: 1, fault signal (CiA 402-2):
+/// the drive's watchdogs end in Fault unless the master asks for another reaction.
+pub const DEFAULT_ABORT_CONNECTION_OPTION: i64 = 1;
+/// The default of 0x605A quick stop option code: 6, slow down on the quick stop ramp and
+/// stay in Quick stop active (CiA 402-2) until the master disables the voltage.
+pub const DEFAULT_QUICK_STOP_OPTION: i64 = 6;
+
+const MAPPED_NAMES: [&str; MAPPING_ENTRIES as usize] = [
+    "Mapped object 1",
+    "Mapped object 2",
+    "Mapped object 3",
+    "Mapped object 4",
+    "Mapped object 5",
+    "Mapped object 6",
+    "Mapped object 7",
+    "Mapped object 8",
+];
+
+/// Which way a PDO goes, seen from the device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PdoDirection {
+    /// Received (0x1400.. / 0x1600..): mapped objects are written.
+    Rpdo,
+    /// Transmitted (0x1800.. / 0x1A00..): mapped objects are read.
+    Tpdo,
+}
+
+/// What a PDO parameter index is (CiA 301 7.5.2.35..38).
+fn pdo_record(index: u16) -> Option<(PdoDirection, bool)> {
+    match index {
+        0x1400..=0x15FF => Some((PdoDirection::Rpdo, false)),
+        0x1600..=0x17FF => Some((PdoDirection::Rpdo, true)),
+        0x1800..=0x19FF => Some((PdoDirection::Tpdo, false)),
+        0x1A00..=0x1BFF => Some((PdoDirection::Tpdo, true)),
+        _ => None,
+    }
+}
 
 /// A CiA 301 basic data type (the codes of the EDS `DataType` key).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -280,6 +323,107 @@ impl Builder {
         });
     }
 
+    /// A record with explicit sub-indices (gaps allowed) and a given sub-index 0.
+    fn record_at(
+        &mut self,
+        index: u16,
+        name: &'static str,
+        sub0: (&'static str, Access, i64),
+        subs: Vec<(u8, &'static str, DataType, Access, i64, bool)>,
+    ) {
+        let mut entries = vec![Entry {
+            addr: at(index, 0),
+            name: sub0.0,
+            data_type: DataType::U8,
+            access: sub0.1,
+            pdo_mappable: false,
+            default: sub0.2,
+            node_relative: false,
+        }];
+        for (sub, sub_name, t, access, default, node_relative) in subs {
+            entries.push(Entry {
+                addr: at(index, sub),
+                name: sub_name,
+                data_type: t,
+                access,
+                pdo_mappable: false,
+                default: if node_relative {
+                    default + i64::from(self.node_id)
+                } else {
+                    default
+                },
+                node_relative,
+            });
+        }
+        self.objects.push(Object {
+            index,
+            name,
+            kind: ObjectKind::Record,
+            entries,
+        });
+    }
+
+    /// A PDO's communication record (COB-ID, transmission type; an RPDO also its event
+    /// timer, sub-index 5) and mapping record (count and [`MAPPING_ENTRIES`] entries),
+    /// all writable by the CiA 301 rules of [`Dictionary::check_pdo_write`].
+    fn pdo(
+        &mut self,
+        dir: PdoDirection,
+        n: u16,
+        cob_base: u16,
+        mapping: &[(Address, DataType)],
+        names: (&'static str, &'static str),
+    ) {
+        use Access::*;
+        use DataType::*;
+        let (comm, map) = match dir {
+            PdoDirection::Rpdo => (od::rpdo_communication(n), od::rpdo_mapping(n)),
+            PdoDirection::Tpdo => (od::tpdo_communication(n), od::tpdo_mapping(n)),
+        };
+        let mut subs = vec![
+            (
+                od::PDO_COB_ID,
+                "COB-ID",
+                U32,
+                Rw,
+                i64::from(cob_base),
+                true,
+            ),
+            (
+                od::PDO_TRANSMISSION_TYPE,
+                "Transmission type",
+                U8,
+                Rw,
+                TRANSMISSION_SYNC,
+                false,
+            ),
+        ];
+        if dir == PdoDirection::Rpdo {
+            subs.push((od::PDO_EVENT_TIMER, "Event timer", U16, Rw, 0, false));
+        }
+        let highest = i64::from(subs.last().expect("two or three").0);
+        self.record_at(
+            comm,
+            names.0,
+            ("Highest sub-index supported", Const, highest),
+            subs,
+        );
+        let subs = MAPPED_NAMES
+            .iter()
+            .enumerate()
+            .map(|(i, name)| {
+                let v = mapping.get(i).map_or(0, |(a, t)| mapping_value(*a, *t));
+                (i as u8 + 1, *name, U32, Rw, v, false)
+            })
+            .collect();
+        self.record_at(
+            map,
+            names.1,
+            ("Number of mapped objects", Rw, mapping.len() as i64),
+            subs,
+        );
+    }
+
     fn communication(&mut self, device_type: u32, product: u32) {
         use Access::*;
         use DataType::*;
@@ -314,32 +458,6 @@ impl Builder {
             ],
         );
     }
-
-    fn tpdo(&mut self, n: u16, cob_base: u16, mapping: &[(Address, DataType)]) {
-        use Access::Ro;
-        use DataType::*;
-        let (comm_name, map_name) = match n {
-            0 => ("TPDO1 communication parameter", "TPDO1 mapping parameter"),
-            _ => ("TPDO2 communication parameter", "TPDO2 mapping parameter"),
-        };
-        self.compound(
-            0x1800 + n,
-            comm_name,
-            ObjectKind::Record,
-            Ro,
-            vec![
-                ("COB-ID used by TPDO", U32, Ro, cob_base.into(), true),
-                ("Transmission type", U8, Ro, TRANSMISSION_SYNC, false),
-            ],
-        );
-        let names = ["Mapped object 1", "Mapped object 2"];
-        let subs = mapping
-            .iter()
-            .zip(names)
-            .map(|((a, t), name)| (name, U32, Ro, mapping_value(*a, *t), false))
-            .collect();
-        self.compound(0x1A00 + n, map_name, ObjectKind::Record, Ro, subs);
-    }
 }
 
 /// A PDO mapping entry: index << 16 | sub-index << 8 | length in bits.
@@ -362,9 +480,12 @@ impl Dictionary {
         }
     }
 
-    /// The drive's dictionary (CiA 301 communication objects, CiA 402 objects of
-    /// cyclic synchronous velocity, the PDO mapping of `sea_canopen::pdo`, and
-    /// the manufacturer object 0x2000:00 "RPDO timeout" of [`crate::watchdog`]).
+    /// The drive's dictionary (CiA 301 communication objects with the consumer heartbeat
+    /// 0x1016:01; RPDO1, TPDO1 and TPDO2 with dynamic mapping, by default the layout of
+    /// `sea_canopen::pdo`, and RPDO1's event timer 0x1400:05 as its deadline; CiA 402
+    /// objects of cyclic synchronous velocity, abort connection option code 0x6007 and
+    /// quick stop option code 0x605A; the manufacturer object 0x2000:00 "RPDO timeout"
+    /// of [`crate::watchdog`]).
     pub fn drive(rig: &Rig) -> Self {
         use Access::*;
         use DataType::*;
@@ -380,44 +501,43 @@ impl Dictionary {
             Const,
             vec![("Consumer heartbeat time 1", U32, Rw, 0, false)],
         );
-        b.compound(
-            0x1400,
-            "RPDO1 communication parameter",
-            ObjectKind::Record,
-            Ro,
-            vec![
-                ("COB-ID used by RPDO", U32, Ro, cob::rpdo1(0).into(), true),
-                ("Transmission type", U8, Ro, TRANSMISSION_SYNC, false),
-            ],
+        b.pdo(
+            PdoDirection::Rpdo,
+            1,
+            cob::rpdo1(0),
+            &[(od::CONTROLWORD, U16), (od::TARGET_VELOCITY, I32)],
+            ("RPDO1 communication parameter", "RPDO1 mapping parameter"),
         );
-        b.compound(
-            0x1600,
-            "RPDO1 mapping parameter",
-            ObjectKind::Record,
-            Ro,
-            vec![
-                (
-                    "Mapped object 1",
-                    U32,
-                    Ro,
-                    mapping_value(od::CONTROLWORD, U16),
-                    false,
-                ),
-                (
-                    "Mapped object 2",
-                    U32,
-                    Ro,
-                    mapping_value(od::TARGET_VELOCITY, I32),
-                    false,
-                ),
-            ],
-        );
-        b.tpdo(
-            0,
+        b.pdo(
+            PdoDirection::Tpdo,
+            1,
             cob::tpdo1(0),
             &[(od::STATUSWORD, U16), (od::POSITION_ACTUAL, I32)],
+            ("TPDO1 communication parameter", "TPDO1 mapping parameter"),
         );
-        b.tpdo(1, cob::tpdo2(0), &[(od::VELOCITY_ACTUAL, I32)]);
+        b.pdo(
+            PdoDirection::Tpdo,
+            2,
+            cob::tpdo2(0),
+            &[(od::VELOCITY_ACTUAL, I32)],
+            ("TPDO2 communication parameter", "TPDO2 mapping parameter"),
+        );
+        b.var(
+            od::ABORT_CONNECTION_OPTION,
+            "Abort connection option code",
+            I16,
+            Rw,
+            false,
+            DEFAULT_ABORT_CONNECTION_OPTION,
+        );
+        b.var(
+            od::QUICK_STOP_OPTION,
+            "Quick stop option code",
+            I16,
+            Rw,
+            false,
+            DEFAULT_QUICK_STOP_OPTION,
+        );
         b.var(od::CONTROLWORD, "Controlword", U16, Rw, true, 0);
         b.var(od::STATUSWORD, "Statusword", U16, Ro, true, 0);
         b.var(
@@ -465,14 +585,20 @@ impl Dictionary {
     }
 
     /// The handle encoder's dictionary (CiA 301 communication objects, CiA 406 position
-    /// value, its TPDO1).
+    /// value, its TPDO1 with dynamic mapping).
     pub fn encoder(rig: &Rig) -> Self {
         let mut b = Builder {
             node_id: rig.encoder_id,
             objects: Vec::new(),
         };
         b.communication(ENCODER_DEVICE_TYPE, ENCODER_PRODUCT);
-        b.tpdo(0, cob::tpdo1(0), &[(od::ENCODER_POSITION, DataType::I32)]);
+        b.pdo(
+            PdoDirection::Tpdo,
+            1,
+            cob::tpdo1(0),
+            &[(od::ENCODER_POSITION, DataType::I32)],
+            ("TPDO1 communication parameter", "TPDO1 mapping parameter"),
+        );
         b.var(
             od::ENCODER_POSITION,
             "Position value",
@@ -548,6 +674,161 @@ impl Dictionary {
             return Err(AbortCode::LENGTH_MISMATCH);
         }
         Ok(e.data_type.decode(v.bytes()))
+    }
+
+    /// The CiA 301 / CiA 402 rules a write that passed [`Dictionary::check_write`] must
+    /// also meet, as a standard device applies them:
+    ///
+    /// - PDO COB-ID (0x14xx:01, 0x18xx:01): while the PDO is valid (bit 31 clear) its
+    ///   CAN-ID cannot change; 29-bit identifiers and CAN-IDs above 0x7FF are refused
+    ///   (0x06090030 value range).
+    /// - Transmission type (0x14xx:02, 0x18xx:02): this device does only 1, synchronous
+    ///   every SYNC (others 0x06090030).
+    /// - Mapping (CiA 301 7.4.8.10 / .11, the sequence "disable the PDO, count 0, entries,
+    ///   count, enable"): the count and the entries only while the PDO is not valid, the
+    ///   entries only while the count is 0 (both 0x08000022 device state); an entry must
+    ///   name an existing, mappable object of its length, readable for a TPDO and
+    ///   writable for an RPDO (0x06020000 / 0x06090011, else 0x06040041); a count above
+    ///   [`MAPPING_ENTRIES`] is 0x06090030, one whose entries are not all valid 0x06040041,
+    ///   one whose objects exceed 64 bits 0x06040042.
+    /// - 0x6007 abort connection option: 0..=3 (the negative, manufacturer-specific values
+    ///   are none of this device's: 0x06090030); 0x605A quick stop option: 0..=8.
+    pub fn check_rules(&self, a: Address, v: i64) -> Result<(), AbortCode> {
+        if a == od::ABORT_CONNECTION_OPTION {
+            return if (0..=3).contains(&v) {
+                Ok(())
+            } else {
+                Err(AbortCode::INVALID_VALUE)
+            };
+        }
+        if a == od::QUICK_STOP_OPTION {
+            return if (0..=8).contains(&v) {
+                Ok(())
+            } else {
+                Err(AbortCode::INVALID_VALUE)
+            };
+        }
+        let Some((dir, is_mapping)) = pdo_record(a.index) else {
+            return Ok(());
+        };
+        let comm = if is_mapping { a.index - 0x200 } else { a.index };
+        let cob = self.get(at(comm, od::PDO_COB_ID)).unwrap_or(0) as u32;
+        let valid = cob & od::PDO_COB_ID_INVALID == 0;
+        if !is_mapping {
+            return match a.sub {
+                od::PDO_COB_ID => {
+                    let new = v as u32;
+                    if new & (1 << 29) != 0 || new & 0x1FFF_F800 != 0 {
+                        Err(AbortCode::INVALID_VALUE)
+                    } else if valid
+                        && new & od::PDO_COB_ID_INVALID == 0
+                        && new & 0x7FF != cob & 0x7FF
+                    {
+                        Err(AbortCode::INVALID_VALUE)
+                    } else {
+                        Ok(())
+                    }
+                }
+                od::PDO_TRANSMISSION_TYPE if v != TRANSMISSION_SYNC => {
+                    Err(AbortCode::INVALID_VALUE)
+                }
+                _ => Ok(()),
+            };
+        }
+        if valid {
+            return Err(AbortCode::DEVICE_STATE);
+        }
+        if a.sub == 0 {
+            if v > i64::from(MAPPING_ENTRIES) {
+                return Err(AbortCode::INVALID_VALUE);
+            }
+            let mut bits = 0u32;
+            for sub in 1..=v as u8 {
+                let e = self.get(at(a.index, sub)).unwrap_or(0) as u32;
+                self.check_mapped(dir, e)
+                    .map_err(|_| AbortCode::CANNOT_MAP)?;
+                bits += e & 0xFF;
+            }
+            return if bits > 64 {
+                Err(AbortCode::MAPPING_TOO_LONG)
+            } else {
+                Ok(())
+            };
+        }
+        if self.get(at(a.index, 0)).unwrap_or(0) != 0 {
+            return Err(AbortCode::DEVICE_STATE);
+        }
+        if v == 0 {
+            // Clearing an entry is always allowed.
+            return Ok(());
+        }
+        self.check_mapped(dir, v as u32)
+    }
+
+    /// Whether mapping entry `e` names an object a PDO of `dir` can carry.
+    fn check_mapped(&self, dir: PdoDirection, e: u32) -> Result<(), AbortCode> {
+        let m = Mapped::from_value(e);
+        let entry = self.entry(m.addr)?;
+        let usable = match dir {
+            PdoDirection::Rpdo => entry.access == Access::Rw,
+            PdoDirection::Tpdo => true,
+        };
+        if entry.pdo_mappable && usable && usize::from(m.bits) == 8 * entry.data_type.size() {
+            Ok(())
+        } else {
+            Err(AbortCode::CANNOT_MAP)
+        }
+    }
+
+    /// The COB-ID of the PDO whose communication record is `comm`, `None` while the PDO
+    /// is not valid (bit 31 of sub-index 1).
+    pub fn pdo_cob_id(&self, comm: u16) -> Option<u16> {
+        let v = self.get(at(comm, od::PDO_COB_ID))? as u32;
+        (v & od::PDO_COB_ID_INVALID == 0).then_some((v & 0x7FF) as u16)
+    }
+
+    /// The objects mapped by mapping record `map` (its count of entries).
+    pub fn pdo_mapping(&self, map: u16) -> impl Iterator<Item = Mapped> + '_ {
+        let n = self.get(at(map, 0)).unwrap_or(0) as u8;
+        (1..=n).map(move |sub| Mapped::from_value(self.get(at(map, sub)).unwrap_or(0) as u32))
+    }
+
+    /// A TPDO's payload: the objects of mapping record `map`, little-endian, each
+    /// through `value` (the device's current value by default: an injected glitch
+    /// changes one). Returns the bytes and their number.
+    pub fn tpdo_payload(
+        &self,
+        map: u16,
+        mut value: impl FnMut(Address, i64) -> i64,
+    ) -> ([u8; 8], usize) {
+        let mut out = [0u8; 8];
+        let mut len = 0;
+        for m in self.pdo_mapping(map) {
+            let n = usize::from(m.bits / 8);
+            if len + n > out.len() {
+                break; // refused at mapping time; never reached
+            }
+            let v = value(m.addr, self.get(m.addr).unwrap_or(0));
+            out[len..len + n].copy_from_slice(&v.to_le_bytes()[..n]);
+            len += n;
+        }
+        (out, len)
+    }
+
+    /// An RPDO's payload taken apart by mapping record `map`: each mapped object with
+    /// its value (sign-extended by its type); `None` when the length is not the
+    /// mapping's (CiA 301: such a PDO is not processed).
+    pub fn rpdo_values(&self, map: u16, data: &[u8]) -> Option<Vec<(Address, i64)>> {
+        let mut at_byte = 0;
+        let mut out = Vec::with_capacity(2);
+        for m in self.pdo_mapping(map) {
+            let n = usize::from(m.bits / 8);
+            let b = data.get(at_byte..at_byte + n)?;
+            let t = self.entry(m.addr).ok()?.data_type;
+            out.push((m.addr, t.decode(b)));
+            at_byte += n;
+        }
+        (at_byte == data.len()).then_some(out)
     }
 
     /// Stores a value checked by [`Dictionary::check_write`].

@@ -140,6 +140,7 @@ impl DriveApp {
     /// `d`; in Quick stop active and Fault reaction active, a ramp to zero (the fault
     /// reaction ends in Fault once the command is zero); otherwise zero.
     pub fn next_command(&mut self, od: &Dictionary, rig: &Rig, d: f64) -> f64 {
+        let was_at_rest = self.command == 0.0;
         let csv = od.get(od::MODES_OF_OPERATION_DISPLAY) == Some(od::MODE_CSV.into());
         self.command = match self.state {
             State::OperationEnabled if csv => {
@@ -156,7 +157,59 @@ impl DriveApp {
         if self.state == State::FaultReactionActive && self.command == 0.0 {
             self.state = State::Fault;
         }
+        self.end_quick_stop(od, was_at_rest);
         self.command
+    }
+
+    /// How a quick stop ends, by the quick stop option code 0x605A (CiA 402): 0 disable
+    /// drive function (Switch on disabled at once, the power stage off); 1..=4 slow down,
+    /// then Switch on disabled once at rest (this device ramps at its quick-stop ramp
+    /// for all four, and reports Quick stop active for the period it comes to rest);
+    /// 5..=8 slow down and stay in Quick stop active until the master disables the
+    /// voltage (the default, 6).
+    fn end_quick_stop(&mut self, od: &Dictionary, was_at_rest: bool) {
+        if self.state != State::QuickStopActive {
+            return;
+        }
+        let option = od.get(od::QUICK_STOP_OPTION).unwrap_or(6);
+        if option == 0 || ((1..=4).contains(&option) && was_at_rest && self.command == 0.0) {
+            self.state = State::SwitchOnDisabled;
+            self.command = 0.0;
+        }
+    }
+
+    /// A lost connection (a watchdog of [`crate::watchdog`] tripped) with EMCY code
+    /// `code`, handled by the abort connection option code 0x6007 (CiA 402): 1 (the
+    /// default) fault signal, [`DriveApp::fault_reaction`]; 2 disable voltage (Switch on
+    /// disabled from any powered state); 3 quick stop (from Operation enabled, then as
+    /// 0x605A says); 0 no action. Returns the EMCY, which is due in every case.
+    pub fn connection_abort(&mut self, od: &mut Dictionary, code: u16) -> Emcy {
+        match od.get(od::ABORT_CONNECTION_OPTION).unwrap_or(1) {
+            1 => return self.fault_reaction(od, code),
+            2 if matches!(
+                self.state,
+                State::OperationEnabled
+                    | State::QuickStopActive
+                    | State::SwitchedOn
+                    | State::ReadyToSwitchOn
+            ) =>
+            {
+                self.state = State::SwitchOnDisabled;
+                self.command = 0.0;
+                self.pending = None;
+            }
+            3 if self.state == State::OperationEnabled => {
+                self.state = State::QuickStopActive;
+                self.pending = None;
+            }
+            _ => {}
+        }
+        self.publish(od);
+        Emcy {
+            code,
+            register: error_register_bits(code),
+            vendor: [0; 5],
+        }
     }
 
     /// A communication fault (a watchdog of [`crate::watchdog`]) with EMCY code `code`:

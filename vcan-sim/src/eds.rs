@@ -72,7 +72,7 @@ pub fn render(od: &Dictionary, info: &FileInfo) -> String {
          RevisionNumber={revision:#010X}\nOrderCode=\n\
          BaudRate_10=1\nBaudRate_20=1\nBaudRate_50=1\nBaudRate_125=1\nBaudRate_250=1\n\
          BaudRate_500=1\nBaudRate_800=1\nBaudRate_1000=1\n\
-         SimpleBootUpMaster=0\nSimpleBootUpSlave=1\nGranularity=0\n\
+         SimpleBootUpMaster=0\nSimpleBootUpSlave=1\nGranularity=8\n\
          DynamicChannelsSupported=0\nCompactPDO=0\nGroupMessaging=0\n\
          NrOfRXPDO={}\nNrOfTXPDO={}\nLSS_Supported=0\n\n\
          [DummyUsage]\nDummy0001=0\nDummy0002=0\nDummy0003=0\nDummy0004=0\n\
@@ -261,9 +261,31 @@ pub fn parse(text: &str, node_id: u8) -> Result<Vec<EdsEntry>, EdsError> {
                     .get("subnumber")
                     .and_then(|v| number(v))
                     .ok_or_else(|| err(*oline, format!("[{name}] has no SubNumber")))?;
-                (0..count as u8)
-                    .map(|s| (format!("{name}sub{s:x}"), s))
-                    .collect()
+                // CiA 306: SubNumber counts the sub-indices that exist, which need not
+                // be consecutive (a PDO communication record has 0, 1, 2 and 5).
+                let prefix = format!("{name}sub");
+                let subs: Vec<(String, u8)> = sections
+                    .keys()
+                    .filter_map(|sec| {
+                        let sub = sec.strip_prefix(&prefix)?;
+                        Some((sec.clone(), u8::from_str_radix(sub, 16).ok()?))
+                    })
+                    .collect();
+                if subs.len() as i64 != count || !subs.iter().any(|(_, s)| *s == 0) {
+                    return Err(err(
+                        *oline,
+                        format!(
+                            "[{name}] has SubNumber={count} but {} [{prefix}N] sections{}",
+                            subs.len(),
+                            if subs.iter().any(|(_, s)| *s == 0) {
+                                ""
+                            } else {
+                                ", none of them sub-index 0"
+                            }
+                        ),
+                    ));
+                }
+                subs
             };
             for (sec, sub) in subs {
                 let (sline, keys) = sections
@@ -397,5 +419,15 @@ mod tests {
         let unlisted = text.replace("[6004]", "[6005]");
         let e = parse(&unlisted, 2).unwrap_err();
         assert!(e.reason.contains("0x6004 has no section"), "{e}");
+        let short = text.replace("[1A00sub8]", "[1A00sub9]").replace(
+            "[1A00]\nParameterName=TPDO1 mapping parameter\nObjectType=0x9\nSubNumber=9",
+            "[1A00]\nParameterName=TPDO1 mapping parameter\nObjectType=0x9\nSubNumber=8",
+        );
+        let e = parse(&short, 2).unwrap_err();
+        assert!(
+            e.reason
+                .contains("[1a00] has SubNumber=8 but 9 [1a00subN] sections"),
+            "{e}"
+        );
     }
 }

@@ -123,8 +123,9 @@ impl Node {
     }
 
     /// Serves an SDO request payload. Reads are answered from the dictionary; a write
-    /// that passes the dictionary's checks is handed to `apply` (the device's own
-    /// checks and side effects), then stored. Returns the response frame, or `None` when
+    /// that passes the dictionary's checks (entry, access, size, then the CiA 301 / 402
+    /// rules of [`Dictionary::check_rules`]: PDO parameters and mapping, option codes)
+    /// is handed to `apply` (the device's own checks and side effects), then stored. Returns the response frame, or `None` when
     /// no response is due: the node is stopped (CiA 301: no SDO in Stopped) or the
     /// client aborted.
     pub fn sdo(
@@ -157,6 +158,7 @@ impl Node {
                 match self
                     .od
                     .check_write(a, &v, size_indicated)
+                    .and_then(|value| self.od.check_rules(a, value).map(|()| value))
                     .and_then(|value| apply(&mut self.od, a, value).map(|()| value))
                 {
                     Ok(value) => {

@@ -36,7 +36,7 @@ use sea_canopen::emcy::Emcy;
 use sea_canopen::frame::Frame;
 use sea_canopen::nmt::{NmtCommand, NmtState};
 use sea_canopen::od;
-use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
+use sea_canopen::pdo::DriveRpdo1;
 use sea_canopen::sdo::Request;
 use sea_rig::Rig;
 use serde::Serialize;
@@ -549,7 +549,7 @@ impl Simulator {
         }
         let e = self
             .app
-            .fault_reaction(&mut self.drive.od, trip.emcy_code());
+            .connection_abort(&mut self.drive.od, trip.emcy_code());
         if self.app.state == State::FaultReactionActive {
             self.reaction_deadline = Some(now + Duration::from_secs_f64(QUICK_STOP_S));
         }
@@ -586,9 +586,9 @@ impl Simulator {
         {
             self.watchdog
                 .on_heartbeat(node as u8, Instant::now(), &self.drive.od);
-        } else if id == cob::rpdo1(rig.drive_id) {
+        } else if self.drive.od.pdo_cob_id(od::rpdo_communication(1)) == Some(id) {
             if self.drive.operational() {
-                match DriveRpdo1::decode(f.data()) {
+                match self.rpdo1(f.data()) {
                     Some(r) => {
                         self.stats.rpdos += 1;
                         self.watchdog.on_rpdo(Instant::now(), self.app.state);
@@ -619,6 +619,24 @@ impl Simulator {
             let resp = self.encoder.sdo(f.data(), |_, _, _| Ok(()));
             self.after_sdo(NodeRole::Encoder, f.data(), resp);
         }
+    }
+
+    /// RPDO1's payload taken apart by its mapping 0x1600: the controlword and target
+    /// velocity it carries (an object it does not map keeps the drive's current value);
+    /// `None` for a payload of another length than the mapping's.
+    fn rpdo1(&self, data: &[u8]) -> Option<DriveRpdo1> {
+        let od = &self.drive.od;
+        let values = od.rpdo_values(od::rpdo_mapping(1), data)?;
+        let get = |a| {
+            values
+                .iter()
+                .find(|(m, _)| *m == a)
+                .map_or(od.get(a).unwrap_or(0), |(_, v)| *v)
+        };
+        Some(DriveRpdo1 {
+            controlword: get(od::CONTROLWORD) as u16,
+            target_rpm: get(od::TARGET_VELOCITY) as i32,
+        })
     }
 
     fn after_sdo(
@@ -722,38 +740,33 @@ impl Simulator {
         );
     }
 
-    /// The TPDOs of a SYNC, through the injected faults ([`Faults::tpdos`]).
+    /// The TPDOs of a SYNC, through the injected faults ([`Faults::tpdos`]): each valid
+    /// TPDO (drive TPDO1, TPDO2, encoder TPDO1) on the COB-ID of its 0x18xx:01 with the
+    /// objects its 0x1Axx mapping names.
     fn send_tpdos(&mut self) {
-        let rig = &self.config.rig;
         let mut frames = Vec::with_capacity(3);
-        if self.drive.operational() {
-            let od = &self.drive.od;
-            let get = |a| od.get(a).unwrap_or(0);
-            frames.push((
-                NodeRole::Drive,
-                DriveTpdo1 {
-                    statusword: get(od::STATUSWORD) as u16,
-                    position_inc: get(od::POSITION_ACTUAL) as i32,
-                }
-                .frame(cob::tpdo1(rig.drive_id)),
-            ));
-            frames.push((
-                NodeRole::Drive,
-                DriveTpdo2 {
-                    velocity_rpm: get(od::VELOCITY_ACTUAL) as i32,
-                }
-                .frame(cob::tpdo2(rig.drive_id)),
-            ));
-        }
-        if self.encoder.operational() {
-            let um = self.encoder.od.get(od::ENCODER_POSITION).unwrap_or(0) as i32;
-            frames.push((
-                NodeRole::Encoder,
-                EncoderTpdo1 {
-                    position_um: um.wrapping_add(self.glitch.offset_um()),
-                }
-                .frame(cob::tpdo1(rig.encoder_id)),
-            ));
+        let glitch = self.glitch.offset_um();
+        let nodes = [
+            (NodeRole::Drive, &self.drive, &[1u16, 2][..]),
+            (NodeRole::Encoder, &self.encoder, &[1u16][..]),
+        ];
+        for (role, node, tpdos) in nodes {
+            if !node.operational() {
+                continue;
+            }
+            for &n in tpdos {
+                let Some(cob) = node.od.pdo_cob_id(od::tpdo_communication(n)) else {
+                    continue;
+                };
+                let (data, len) = node.od.tpdo_payload(od::tpdo_mapping(n), |a, v| {
+                    if role == NodeRole::Encoder && a == od::ENCODER_POSITION {
+                        i64::from((v as i32).wrapping_add(glitch))
+                    } else {
+                        v
+                    }
+                });
+                frames.push((role, Frame::new(cob, &data[..len]).expect("checked COB-ID")));
+            }
         }
         let mut out = Vec::with_capacity(frames.len());
         self.faults.tpdos(self.stats.syncs, &frames, &mut out);
@@ -772,6 +785,7 @@ mod tests {
     use sea_canopen::cia402::Controlword;
     use sea_canopen::od::Address;
     use sea_canopen::od::RPDO_TIMEOUT_MS;
+    use sea_canopen::pdo::{DriveTpdo1, DriveTpdo2, EncoderTpdo1};
     use sea_canopen::sdo::{AbortCode, SdoClient, SdoError, Value};
     use std::thread::JoinHandle;
 

@@ -1,8 +1,11 @@
 //! The drive's own communication watchdogs, as real drives have them, so that a master
 //! that dies mid-run cannot leave the motor running:
 //!
-//! - RPDO timeout, manufacturer object 0x2000:00 "RPDO timeout" (UNSIGNED16, rw, ms,
-//!   default [`DEFAULT_RPDO_TIMEOUT_MS`](crate::dictionary::DEFAULT_RPDO_TIMEOUT_MS), 0 = off). Armed by the first RPDO1 received in
+//! - RPDO timeout: RPDO1's event timer 0x1400:05 (CiA 301: for an RPDO, the time within
+//!   which the next one must come; UNSIGNED16, ms, default 0 = off), and the
+//!   manufacturer object 0x2000:00 "RPDO timeout" (UNSIGNED16, rw, ms, default
+//!   [`DEFAULT_RPDO_TIMEOUT_MS`](crate::dictionary::DEFAULT_RPDO_TIMEOUT_MS) = off), which
+//!   only the simulator's rig file writes; the shorter of the two that are set counts. Armed by the first RPDO1 received in
 //!   Operation enabled (so a slow start-up never trips it), disarmed when the drive
 //!   leaves Operation enabled. It trips when no RPDO1 has arrived for the timeout on the
 //!   wall clock (the primary check: a dead master sends no SYNC either), or, when the
@@ -19,10 +22,11 @@
 //! taken first, so a slow guest does not fault a live master. The simulator's own
 //! injected slowness (`slow`) is not counted either ([`Watchdog::postpone`]).
 //!
-//! What a trip does is the drive's business ([`crate::drive::DriveApp::fault_reaction`]):
-//! in Operation enabled or Quick stop active, the fault reaction (quick-stop ramp, then
-//! Fault) and the EMCY; in the other states the EMCY only (CiA 402 abort connection
-//! option "fault" acts in Operation enabled; the power stage is off elsewhere).
+//! What a trip does is the drive's business ([`crate::drive::DriveApp::connection_abort`]),
+//! by its abort connection option code 0x6007 (CiA 402): 1 (the default) the fault
+//! reaction (quick-stop ramp, then Fault), 2 disable voltage, 3 quick stop (ending as
+//! 0x605A says), 0 nothing; always the EMCY. With the power stage off (not in Operation
+//! enabled or Quick stop active) only the EMCY.
 
 use std::time::{Duration, Instant};
 
@@ -37,7 +41,7 @@ use crate::dictionary::Dictionary;
 /// Which watchdog tripped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Trip {
-    /// No RPDO1 within 0x2000:00.
+    /// No RPDO1 within 0x1400:05 / 0x2000:00.
     Rpdo,
     /// The heartbeat of the node in 0x1016:01 is late.
     Heartbeat,
@@ -61,10 +65,15 @@ pub fn consumer_heartbeat(od: &Dictionary) -> Option<(u8, Duration)> {
     (ms > 0 && (1..=127).contains(&node)).then(|| (node, Duration::from_millis(ms)))
 }
 
-/// The RPDO timeout 0x2000:00, `None` when off.
+/// The RPDO deadline: the shorter of RPDO1's event timer 0x1400:05 (CiA 301) and the
+/// manufacturer object 0x2000:00, each 0 = off; `None` when both are off.
 pub fn rpdo_timeout(od: &Dictionary) -> Option<Duration> {
-    let ms = od.get(od::RPDO_TIMEOUT_MS).unwrap_or(0) as u64;
-    (ms > 0).then(|| Duration::from_millis(ms))
+    [od::RPDO1_EVENT_TIMER_MS, od::RPDO_TIMEOUT_MS]
+        .into_iter()
+        .map(|a| od.get(a).unwrap_or(0) as u64)
+        .filter(|&ms| ms > 0)
+        .min()
+        .map(Duration::from_millis)
 }
 
 /// The state of both watchdogs.
@@ -207,8 +216,11 @@ mod tests {
 
     const OE: State = State::OperationEnabled;
 
+    /// The drive's dictionary with RPDO1's event timer at 20 ms.
     fn od() -> Dictionary {
-        Dictionary::drive(&Rig::default())
+        let mut od = Dictionary::drive(&Rig::default());
+        od.set(od::RPDO1_EVENT_TIMER_MS, 20);
+        od
     }
 
     fn ms(n: u64) -> Duration {
@@ -216,13 +228,22 @@ mod tests {
     }
 
     #[test]
-    fn the_rpdo_timeout_is_a_dictionary_entry_of_20_ms() {
-        let od = od();
+    fn the_rpdo_deadline_is_the_shorter_of_0x1400_05_and_0x2000() {
+        let mut od = Dictionary::drive(&Rig::default());
         assert_eq!(
             od.read(od::RPDO_TIMEOUT_MS),
             Ok(Value::u16(DEFAULT_RPDO_TIMEOUT_MS))
         );
+        assert_eq!(od.read(od::RPDO1_EVENT_TIMER_MS), Ok(Value::u16(0)));
+        assert_eq!(rpdo_timeout(&od), None, "both off by default");
+        od.set(od::RPDO_TIMEOUT_MS, 30);
+        assert_eq!(rpdo_timeout(&od), Some(ms(30)), "the vendor object alone");
+        od.set(od::RPDO1_EVENT_TIMER_MS, 20);
         assert_eq!(rpdo_timeout(&od), Some(ms(20)));
+        od.set(od::RPDO_TIMEOUT_MS, 5);
+        assert_eq!(rpdo_timeout(&od), Some(ms(5)));
+        od.set(od::RPDO_TIMEOUT_MS, 0);
+        assert_eq!(rpdo_timeout(&od), Some(ms(20)), "the event timer alone");
     }
 
     #[test]
@@ -270,7 +291,7 @@ mod tests {
         }
         assert_eq!(w.on_sync(OE, &od, 2000.0), Some(Trip::Rpdo));
         assert!(!w.rpdo_armed());
-        od.set(od::RPDO_TIMEOUT_MS, 0);
+        od.set(od::RPDO1_EVENT_TIMER_MS, 0);
         w.on_rpdo(t0, OE);
         for _ in 0..1000 {
             assert_eq!(w.on_sync(OE, &od, 1000.0), None);

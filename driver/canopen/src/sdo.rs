@@ -23,6 +23,11 @@ impl AbortCode {
     pub const WRITE_ONLY: Self = Self(0x0601_0001);
     /// Attempt to write a read-only object.
     pub const READ_ONLY: Self = Self(0x0601_0002);
+    /// Object cannot be mapped to the PDO (CiA 301 PDO mapping, step 3).
+    pub const CANNOT_MAP: Self = Self(0x0604_0041);
+    /// The number and length of the objects to be mapped would exceed the PDO length
+    /// (CiA 301 PDO mapping, step 4).
+    pub const MAPPING_TOO_LONG: Self = Self(0x0604_0042);
     /// Object does not exist in the object dictionary.
     pub const NO_OBJECT: Self = Self(0x0602_0000);
     /// Data type does not match, length of service parameter does not match.
@@ -48,6 +53,7 @@ impl AbortCode {
             0x0601_0002 => "attempt to write a read-only object",
             0x0602_0000 => "object does not exist in the object dictionary",
             0x0604_0041 => "object cannot be mapped to the PDO",
+            0x0604_0042 => "the number and length of the objects to be mapped would exceed the PDO length",
             0x0604_0043 => "general parameter incompatibility",
             0x0606_0000 => "access failed due to a hardware error",
             0x0607_0010 => "data type does not match, length of service parameter does not match",
