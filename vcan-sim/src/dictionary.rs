@@ -381,14 +381,7 @@ impl Builder {
             PdoDirection::Tpdo => (od::tpdo_communication(n), od::tpdo_mapping(n)),
         };
         let mut subs = vec![
-            (
-                od::PDO_COB_ID,
-                "COB-ID",
-                U32,
-                Rw,
-                i64::from(cob_base),
-                true,
-            ),
+            (od::PDO_COB_ID, "COB-ID", U32, Rw, i64::from(cob_base), true),
             (
                 od::PDO_TRANSMISSION_TYPE,
                 "Transmission type",
@@ -718,12 +711,12 @@ impl Dictionary {
             return match a.sub {
                 od::PDO_COB_ID => {
                     let new = v as u32;
-                    if new & (1 << 29) != 0 || new & 0x1FFF_F800 != 0 {
-                        Err(AbortCode::INVALID_VALUE)
-                    } else if valid
-                        && new & od::PDO_COB_ID_INVALID == 0
-                        && new & 0x7FF != cob & 0x7FF
-                    {
+                    // Bit 29 (and bits 11..28): a 29-bit CAN-ID, which this device does
+                    // not do; a valid PDO's CAN-ID cannot change.
+                    let extended = new & 0x3FFF_F800 != 0;
+                    let moved =
+                        valid && new & od::PDO_COB_ID_INVALID == 0 && new & 0x7FF != cob & 0x7FF;
+                    if extended || moved {
                         Err(AbortCode::INVALID_VALUE)
                     } else {
                         Ok(())

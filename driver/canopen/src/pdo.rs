@@ -200,7 +200,10 @@ mod tests {
     fn mapping_entries_are_index_sub_bits() {
         assert_eq!(DRIVE_TPDO1_MAPPING[1].value(), 0x6064_0020);
         assert_eq!(Mapped::from_value(0x6041_0010), DRIVE_TPDO1_MAPPING[0]);
-        assert_eq!(Mapped::new(0x1018, 4, 32).to_string(), "0x1018:04 (32 bits)");
+        assert_eq!(
+            Mapped::new(0x1018, 4, 32).to_string(),
+            "0x1018:04 (32 bits)"
+        );
         // The layouts' lengths are the codecs' payloads.
         let bytes = |m: &[Mapped]| m.iter().map(|e| usize::from(e.bits) / 8).sum::<usize>();
         assert_eq!(bytes(&DRIVE_TPDO1_MAPPING), DriveTpdo1::LEN);

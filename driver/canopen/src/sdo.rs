@@ -53,7 +53,9 @@ impl AbortCode {
             0x0601_0002 => "attempt to write a read-only object",
             0x0602_0000 => "object does not exist in the object dictionary",
             0x0604_0041 => "object cannot be mapped to the PDO",
-            0x0604_0042 => "the number and length of the objects to be mapped would exceed the PDO length",
+            0x0604_0042 => {
+                "the number and length of the objects to be mapped would exceed the PDO length"
+            }
             0x0604_0043 => "general parameter incompatibility",
             0x0606_0000 => "access failed due to a hardware error",
             0x0607_0010 => "data type does not match, length of service parameter does not match",

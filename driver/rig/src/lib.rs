@@ -438,13 +438,9 @@ impl Rig {
                 rig.encoder_heartbeat_ms = heartbeat(h)?;
             }
             if let Some(v) = e.pdo.and_then(|p| p.tpdo1) {
-                rig.pdo.encoder_tpdo1 = layout(
-                    "encoder.pdo",
-                    "tpdo1",
-                    &v,
-                    &pdo::ENCODER_TPDO1_MAPPING,
-                )
-                .map_err(|m| err("tpdo1", m))?;
+                rig.pdo.encoder_tpdo1 =
+                    layout("encoder.pdo", "tpdo1", &v, &pdo::ENCODER_TPDO1_MAPPING)
+                        .map_err(|m| err("tpdo1", m))?;
             }
         }
         if rig.drive_heartbeat_consumer_ms != 0
@@ -675,7 +671,11 @@ fn vendor_sdo(n: usize, e: &SdoTable) -> Result<VendorSdo, String> {
             e.value, e.size
         ));
     }
-    let mask = if bits == 32 { u32::MAX } else { (1u32 << bits) - 1 };
+    let mask = if bits == 32 {
+        u32::MAX
+    } else {
+        (1u32 << bits) - 1
+    };
     Ok(VendorSdo {
         addr: Address {
             index: e.index,
