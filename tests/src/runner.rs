@@ -139,7 +139,12 @@ fn prepare(
     target: &Target,
     opts: &RunOptions,
 ) -> anyhow::Result<(ServiceConfig, SimConfig, Option<(f64, f64)>)> {
-    let mut rig = Rig::default();
+    // Against the simulator, its own rig file (the paper's rig plus the simulated drive's
+    // vendor RPDO timeout 0x2000); on the real rig, the paper's rig.
+    let mut rig = match target {
+        Target::Rig(_) => Rig::default(),
+        _ => vcan_sim::rig(),
+    };
     if !matches!(target, Target::Rig(_)) {
         // A loaded host stalls threads for hundreds of ms: the simulated nodes'
         // heartbeats stay supervised, with 3 s of patience instead of 300 ms.

@@ -24,7 +24,7 @@ fn rig() -> Rig {
     // Patient heartbeat supervision (a loaded host stalls threads), except where tested.
     Rig {
         heartbeat_timeout_periods: 30,
-        ..Rig::default()
+        ..vcan_sim::rig()
     }
 }
 
@@ -323,6 +323,8 @@ fn a_streak_of_late_cycles() {
     let rig = Rig {
         drive_rpdo_timeout_ms: 2000,
         drive_heartbeat_consumer_ms: 2000,
+        // Nor the simulated drive's vendor RPDO timeout (0x2000, 20 ms).
+        drive_sdo: Vec::new(),
         ..rig()
     };
     let laws = paper_law(&rig);

@@ -21,7 +21,7 @@ fn an_operator_session_with_faults_and_resets() {
     // Heartbeats supervised with 3 s of patience: a loaded host stalls threads.
     let rig = Rig {
         heartbeat_timeout_periods: 30,
-        ..Rig::default()
+        ..vcan_sim::rig()
     };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers");
     let laws: Vec<LoopLaw> = ["paper-hinf-0.6.toml", "tuned-order3-0.3.toml"]

@@ -36,7 +36,7 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
     // Heartbeats supervised with 3 s of patience: a loaded host stalls threads.
     let rig = Rig {
         heartbeat_timeout_periods: 30,
-        ..Rig::default()
+        ..vcan_sim::rig()
     };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let k = load_checked(&root.join("controllers/paper-hinf-0.6.toml"), &rig, false).unwrap();

@@ -42,8 +42,14 @@ SHM=$(mktemp -d /dev/shm/sea-acceptance.XXXXXX)
 # default 3 x 100 ms a scheduling hiccup of the slow guest (gaps of 240 ms are common)
 # faults the run. The rig keeps the 100 ms heartbeats (the decoder checks 0x1017 = 100)
 # and only allows 30 periods without one.
+# The simulator's own rig file comes first: it adds the simulated drive's vendor RPDO
+# timeout 0x2000 (`[[drive.sdo]]`), which the driver writes only because a rig file asks.
 GUEST_RIG=$WORK/rig-guest.toml
-printf '# slow qemu guest: tolerate long heartbeat gaps\n[bus]\nheartbeat_timeout_periods = 30\n' >"$GUEST_RIG"
+{
+	printf '# slow qemu guest: tolerate long heartbeat gaps\n'
+	cat vcan-sim/rig.toml
+	printf '[bus]\nheartbeat_timeout_periods = 30\n'
+} >"$GUEST_RIG"
 
 BG=() # background processes still running (killed on exit)
 cleanup() {
@@ -292,8 +298,10 @@ check_canopen_peer() {
 
 # --- 6. the driver dies: the drive stops by itself ------------------------------------
 # SIGKILL leaves the driver no chance to stop the motor: the drive must, by its RPDO
-# timeout (0x2000). A lockstep run writes 5 s there (the guest's stalls must not trip
-# it); the 20 ms of real time is tested on the in-memory bus (vcan-sim's watchdog tests).
+# deadline (0x1400:05, and the simulator's vendor 0x2000) or its consumer heartbeat,
+# reacting as the driver configured it: 0x6007 = 3 quick stop, 0x605A = 2 then Switch on
+# disabled. A lockstep run writes 5 s there (the guest's stalls must not trip it); the
+# 20 ms of real time is tested on the in-memory bus (vcan-sim's watchdog tests).
 check_driver_killed() {
 	local rc=0 t_kill t_emcy
 	start_candump "$SHM/kill.log" || return 1
@@ -322,8 +330,8 @@ check_driver_killed() {
 	code=$(awk '$3 ~ /^081#(5082|3081)/ { print "0x" substr($3, 7, 2) substr($3, 5, 2); exit }' "$WORK/kill.log")
 	if [[ -z $t_emcy ]]; then
 		fail "driver killed: no EMCY 0x8250/0x8130 from the drive ($(tail -n 3 "$WORK/sim-kill.out"))"
-	elif ! grep -Eiq "drive.*fault" "$WORK/sim-kill.out"; then
-		fail "driver killed: EMCY seen but the drive did not end in fault: $(tail -n 5 "$WORK/sim-kill.out")"
+	elif ! grep -Eiq "drive (switch on disabled|fault)" "$WORK/sim-kill.out"; then
+		fail "driver killed: EMCY seen but the drive did not end stopped (switch on disabled after its quick stop, or fault): $(tail -n 5 "$WORK/sim-kill.out")"
 	else
 		pass "driver killed (SIGKILL): the drive stopped by itself, EMCY $code $(awk -v a="$t_kill" -v b="$t_emcy" 'BEGIN { printf "%.0f", (b - a) * 1000 }') ms after the last RPDO (watchdogs at 5000 ms in lockstep)"
 	fi

@@ -893,4 +893,120 @@ mod tests {
         assert_eq!(d.read(at(0x1A00, 1)), Ok(Value::u32(0x6004_0020)));
         assert_eq!(d.read(od::CONTROLWORD), Err(AbortCode::NO_OBJECT));
     }
+
+    /// Writes as the SDO server does: the entry checks, then the CiA 301 rules.
+    fn write(d: &mut Dictionary, a: Address, v: i64) -> Result<(), AbortCode> {
+        let t = d.entry(a)?.data_type;
+        let v = d.check_write(a, &t.encode(v), true)?;
+        d.check_rules(a, v)?;
+        d.store(a, v);
+        Ok(())
+    }
+
+    #[test]
+    fn pdo_mapping_follows_the_cia_301_sequence_and_its_abort_codes() {
+        let mut d = Dictionary::drive(&Rig::default());
+        let (count, e1, e2) = (at(0x1A01, 0), at(0x1A01, 1), at(0x1A01, 2));
+        let comm = at(0x1801, 1);
+        // While the PDO is valid its mapping cannot change, nor its CAN-ID.
+        assert_eq!(write(&mut d, count, 0), Err(AbortCode::DEVICE_STATE));
+        assert_eq!(write(&mut d, e1, 0x6041_0010), Err(AbortCode::DEVICE_STATE));
+        assert_eq!(write(&mut d, comm, 0x291), Err(AbortCode::INVALID_VALUE));
+        assert_eq!(write(&mut d, comm, 0x281), Ok(()), "the same CAN-ID");
+        assert_eq!(write(&mut d, comm, 0x4000_0281), Ok(()), "bit 30: no RTR");
+        assert_eq!(
+            write(&mut d, comm, 0x2000_0281),
+            Err(AbortCode::INVALID_VALUE),
+            "29-bit"
+        );
+        // 1. disable; entries only with the count at 0.
+        write(&mut d, comm, 0x8000_0281).unwrap();
+        assert_eq!(
+            write(&mut d, e1, 0x6041_0010),
+            Err(AbortCode::DEVICE_STATE),
+            "count is 1"
+        );
+        // 2. count 0; 3. entries, each checked.
+        write(&mut d, count, 0).unwrap();
+        assert_eq!(write(&mut d, e1, 0x2100_0010), Err(AbortCode::NO_OBJECT));
+        assert_eq!(write(&mut d, e1, 0x6041_0710), Err(AbortCode::NO_SUBINDEX));
+        assert_eq!(
+            write(&mut d, e1, 0x6060_0008),
+            Err(AbortCode::CANNOT_MAP),
+            "not mappable"
+        );
+        assert_eq!(
+            write(&mut d, e1, 0x6041_0020),
+            Err(AbortCode::CANNOT_MAP),
+            "16 bits, not 32"
+        );
+        write(&mut d, e1, 0x6041_0010).unwrap();
+        write(&mut d, e2, 0x6064_0020).unwrap();
+        for s in 3..=MAPPING_ENTRIES {
+            write(&mut d, at(0x1A01, s), 0x6064_0020).unwrap();
+        }
+        // 4. the count: within the record, within 64 bits.
+        assert_eq!(write(&mut d, count, 9), Err(AbortCode::INVALID_VALUE));
+        assert_eq!(
+            write(&mut d, count, 3),
+            Err(AbortCode::MAPPING_TOO_LONG),
+            "80 bits"
+        );
+        write(&mut d, count, 2).unwrap();
+        // Transmission type: only 1 (synchronous).
+        assert_eq!(
+            write(&mut d, at(0x1801, 2), 254),
+            Err(AbortCode::INVALID_VALUE)
+        );
+        write(&mut d, at(0x1801, 2), 1).unwrap();
+        // 5. enable, on a new CAN-ID (allowed together with the valid bit).
+        write(&mut d, comm, 0x291).unwrap();
+        assert_eq!(d.pdo_cob_id(0x1801), Some(0x291));
+        let (data, len) = d.tpdo_payload(0x1A01, |_, v| v);
+        assert_eq!(len, 6);
+        assert_eq!(&data[..6], &[0, 0, 0, 0, 0, 0]);
+        // A count whose entries are not all valid is refused.
+        write(&mut d, comm, 0x8000_0291).unwrap();
+        write(&mut d, count, 0).unwrap();
+        write(&mut d, e1, 0).unwrap();
+        assert_eq!(write(&mut d, count, 1), Err(AbortCode::CANNOT_MAP));
+        assert_eq!(d.pdo_cob_id(0x1801), None, "disabled");
+        // An RPDO maps only writable objects.
+        write(&mut d, at(0x1400, 1), 0x8000_0201).unwrap();
+        write(&mut d, at(0x1600, 0), 0).unwrap();
+        assert_eq!(
+            write(&mut d, at(0x1600, 1), 0x6041_0010),
+            Err(AbortCode::CANNOT_MAP)
+        );
+        write(&mut d, at(0x1600, 1), 0x60FF_0020).unwrap();
+        write(&mut d, at(0x1600, 2), 0x6040_0010).unwrap();
+        write(&mut d, at(0x1600, 0), 2).unwrap();
+        let v = d
+            .rpdo_values(0x1600, &[0xFF, 0xFF, 0xFF, 0xFF, 0x0F, 0x00])
+            .unwrap();
+        assert_eq!(v, vec![(od::TARGET_VELOCITY, -1), (od::CONTROLWORD, 0x0F)]);
+        assert_eq!(
+            d.rpdo_values(0x1600, &[0; 4]),
+            None,
+            "a short RPDO is not processed"
+        );
+        // The option codes take the values this drive knows.
+        assert_eq!(
+            write(&mut d, od::ABORT_CONNECTION_OPTION, -1),
+            Err(AbortCode::INVALID_VALUE)
+        );
+        write(&mut d, od::ABORT_CONNECTION_OPTION, 3).unwrap();
+        assert_eq!(
+            write(&mut d, od::QUICK_STOP_OPTION, 9),
+            Err(AbortCode::INVALID_VALUE)
+        );
+        write(&mut d, od::QUICK_STOP_OPTION, 2).unwrap();
+        // A communication reset restores the predefined connection set.
+        d.reset(0x1000..=0x1FFF);
+        assert_eq!(d.pdo_cob_id(0x1400), Some(0x201));
+        assert_eq!(
+            d.pdo_mapping(0x1600).collect::<Vec<_>>(),
+            sea_canopen::pdo::DRIVE_RPDO1_MAPPING
+        );
+    }
 }

@@ -247,11 +247,18 @@ impl DriveApp {
         }
     }
 
-    /// Ends a fault reaction at once (command zero, Fault): when no period is stepped
+    /// Ends a fault reaction at once (command zero, Fault), and a quick stop whose
+    /// option code 0x605A ends in Switch on disabled (0..=4): when no period is stepped
     /// to ramp it down (SYNC-locked without SYNCs), after [`QUICK_STOP_S`] of wall clock.
     pub fn end_fault_reaction(&mut self, od: &mut Dictionary) {
         if self.state == State::FaultReactionActive {
             self.state = State::Fault;
+            self.command = 0.0;
+            self.publish(od);
+        } else if self.state == State::QuickStopActive
+            && (0..=4).contains(&od.get(od::QUICK_STOP_OPTION).unwrap_or(6))
+        {
+            self.state = State::SwitchOnDisabled;
             self.command = 0.0;
             self.publish(od);
         }
@@ -436,5 +443,60 @@ mod tests {
         assert!(app.leave_operation(&mut od, State::QuickStopActive));
         let v = app.next_command(&od, &rig, 0.0);
         assert!(v.abs() < u.abs() && v != 0.0, "ramping: {u} -> {v}");
+    }
+
+    #[test]
+    fn the_option_codes_choose_the_reaction_to_a_lost_master() {
+        let rig = Rig::default();
+        let run = |abort: i64, quick: i64| {
+            let (mut app, mut od) = enabled(&rig);
+            od.set(od::ABORT_CONNECTION_OPTION, abort);
+            od.set(od::QUICK_STOP_OPTION, quick);
+            od.set(od::TARGET_VELOCITY, rig.target_rpm(44.0).into());
+            app.next_command(&od, &rig, 0.0);
+            let e = app.connection_abort(&mut od, Emcy::RPDO_TIMEOUT);
+            assert_eq!(e.code, 0x8250, "the EMCY is due whatever the option");
+            let mut states = vec![app.state];
+            for _ in 0..20 {
+                app.next_command(&od, &rig, 0.0);
+                states.push(app.state);
+            }
+            states
+        };
+        use State::*;
+        let s = run(1, 6);
+        assert_eq!(
+            (s[0], *s.last().unwrap()),
+            (FaultReactionActive, Fault),
+            "default: fault"
+        );
+        let s = run(2, 6);
+        assert!(
+            s.iter().all(|&x| x == SwitchOnDisabled),
+            "disable voltage: {s:?}"
+        );
+        let s = run(3, 6);
+        assert!(
+            s.iter().all(|&x| x == QuickStopActive),
+            "quick stop, held: {s:?}"
+        );
+        let s = run(3, 2);
+        let end = s.iter().position(|&x| x == SwitchOnDisabled).unwrap();
+        assert!(
+            end >= 10 && s[..end].iter().all(|&x| x == QuickStopActive),
+            "ramp first: {s:?}"
+        );
+        assert!(s[end..].iter().all(|&x| x == SwitchOnDisabled), "{s:?}");
+        let s = run(3, 0);
+        assert_eq!(
+            &s[..2],
+            &[QuickStopActive, SwitchOnDisabled],
+            "0: off at once"
+        );
+        let s = run(0, 2);
+        assert!(
+            s.iter().all(|&x| x == OperationEnabled),
+            "0: no action: {s:?}"
+        );
     }
 }

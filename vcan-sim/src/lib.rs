@@ -9,8 +9,9 @@
 //! `V(s) = G1(s) (s + p) / Ks`, stepped by an exact zero-order hold once per SYNC, and the
 //! spring torque `tau_h = Ks (phi_m - phi_h)` against a hand that is a motion source.
 //!
-//! Like real drives, the simulated drive watches its master ([`watchdog`]: RPDO timeout
-//! 0x2000:00, consumer heartbeat 0x1016:01), and faults can be injected on the bus and in
+//! Like real drives, the simulated drive watches its master ([`watchdog`]: RPDO deadline
+//! 0x1400:05 and its manufacturer-specific RPDO timeout 0x2000:00, consumer heartbeat
+//! 0x1016:01, the reaction chosen by 0x6007 and 0x605A), and faults can be injected on the bus and in
 //! the nodes ([`fault`]: `--fault`, [`SimHandle::inject`], the [`control`] socket).
 #![deny(missing_docs)]
 
@@ -34,3 +35,52 @@ pub use motion::{Disturbance, Motion, MotionError};
 pub use node::NodeRole;
 pub use sim_thread::SimThread;
 pub use simulator::{SimConfig, SimError, SimHandle, SimSummary, Simulator};
+
+/// The simulator's own rig file, `vcan-sim/rig.toml`: the paper's rig plus the
+/// `[[drive.sdo]]` entry of the simulated drive's manufacturer-specific RPDO timeout
+/// 0x2000:00.
+pub const RIG_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/rig.toml");
+
+/// The rig of [`RIG_FILE`], for tests that run the driver against this simulator.
+///
+/// # Panics
+/// When the file is unreadable: it is part of this crate's sources.
+pub fn rig() -> sea_rig::Rig {
+    sea_rig::Rig::from_file(std::path::Path::new(RIG_FILE))
+        .unwrap_or_else(|e| panic!("the simulator's rig file: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use sea_canopen::od;
+    use sea_canopen::sdo::Value;
+
+    use crate::dictionary::Dictionary;
+    use crate::node::Node;
+
+    #[test]
+    fn the_rig_file_writes_the_drive_s_vendor_rpdo_timeout_which_the_drive_takes() {
+        let rig = super::rig();
+        assert_eq!(rig.drive_sdo.len(), 1);
+        let e = rig.drive_sdo[0];
+        assert_eq!(
+            (e.addr, e.size, e.value, e.deadline_ms),
+            (od::RPDO_TIMEOUT_MS, 2, 20, true)
+        );
+        // Otherwise the paper's rig: the layout and standard objects of the default.
+        assert_eq!(
+            sea_rig::Rig {
+                drive_sdo: Vec::new(),
+                ..rig.clone()
+            },
+            sea_rig::Rig::default()
+        );
+        // The simulated drive takes the write as the SDO server serves it.
+        let mut n = Node::new(rig.drive_id, Dictionary::drive(&rig));
+        n.boot(std::time::Instant::now());
+        let req = sea_canopen::sdo::Request::Download(e.addr, Value::u16(e.value as u16)).frame(1);
+        let (_, abort) = n.sdo(req.data(), |_, _, _| Ok(())).unwrap();
+        assert_eq!(abort, None);
+        assert_eq!(n.od.get(od::RPDO_TIMEOUT_MS), Some(20));
+    }
+}

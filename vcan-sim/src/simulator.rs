@@ -550,7 +550,10 @@ impl Simulator {
         let e = self
             .app
             .connection_abort(&mut self.drive.od, trip.emcy_code());
-        if self.app.state == State::FaultReactionActive {
+        if matches!(
+            self.app.state,
+            State::FaultReactionActive | State::QuickStopActive
+        ) {
             self.reaction_deadline = Some(now + Duration::from_secs_f64(QUICK_STOP_S));
         }
         self.send_emcy(NodeRole::Drive, e);
@@ -699,8 +702,11 @@ impl Simulator {
         self.stats.steps += 1;
         if self.reaction_deadline.is_some() {
             // The steps ramp it down; the wall clock ends it only when they stop.
-            self.reaction_deadline = (self.app.state == State::FaultReactionActive)
-                .then(|| Instant::now() + Duration::from_secs_f64(QUICK_STOP_S));
+            self.reaction_deadline = matches!(
+                self.app.state,
+                State::FaultReactionActive | State::QuickStopActive
+            )
+            .then(|| Instant::now() + Duration::from_secs_f64(QUICK_STOP_S));
         }
         if let Some(e) = self.app.latch(&mut self.drive.od) {
             self.send_emcy(NodeRole::Drive, e);
@@ -1691,5 +1697,98 @@ mod tests {
         let summary = m.finish();
         assert_eq!(summary.rpdo_timeouts, 1);
         assert!(summary.steps > summary.syncs + 500, "{summary}");
+    }
+
+    fn at(index: u16, sub: u8) -> Address {
+        Address { index, sub }
+    }
+
+    #[test]
+    fn the_pdos_follow_their_configured_cob_ids_and_mappings() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        // Drive TPDO2 disabled; TPDO1 remapped to the statusword alone on 0x191.
+        m.write(1, at(0x1801, 1), Value::u32(0x8000_0281)).unwrap();
+        m.write(1, at(0x1800, 1), Value::u32(0x8000_0181)).unwrap();
+        m.write(1, at(0x1A00, 0), Value::u8(0)).unwrap();
+        m.write(1, at(0x1A00, 1), Value::u32(0x6041_0010)).unwrap();
+        m.write(1, at(0x1A00, 0), Value::u8(1)).unwrap();
+        m.write(1, at(0x1800, 1), Value::u32(0x191)).unwrap();
+        // RPDO1 on 0x301, target velocity first.
+        m.write(1, at(0x1400, 1), Value::u32(0x8000_0201)).unwrap();
+        m.write(1, at(0x1600, 0), Value::u8(0)).unwrap();
+        m.write(1, at(0x1600, 1), Value::u32(0x60FF_0020)).unwrap();
+        m.write(1, at(0x1600, 2), Value::u32(0x6040_0010)).unwrap();
+        m.write(1, at(0x1600, 0), Value::u8(2)).unwrap();
+        m.write(1, at(0x1400, 1), Value::u32(0x301)).unwrap();
+        let frames = m.sync_frames();
+        let got: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
+        assert!(got.contains(&"191#3702".to_string()), "{got:?}");
+        assert!(
+            !ids(&frames).contains(&0x281) && !ids(&frames).contains(&0x181),
+            "{got:?}"
+        );
+        assert!(
+            ids(&frames).contains(&0x182),
+            "the encoder is unchanged: {got:?}"
+        );
+        // The new RPDO1 is the drive's, in its order; the old COB-ID is not (sent last,
+        // it would win the latch).
+        m.send(Frame::from_array(0x301, [0x10, 0, 0, 0, 0x0F, 0]));
+        m.send(Frame::from_array(0x201, [0x0F, 0, 0x99, 0, 0, 0]));
+        let _ = m.sync_frames();
+        assert_eq!(m.read(1, od::TARGET_VELOCITY), Ok(Value::i32(16)));
+        assert_eq!(m.read(1, od::CONTROLWORD), Ok(Value::u16(0x0F)));
+        m.finish();
+    }
+
+    #[test]
+    fn a_lost_master_is_handled_by_0x6007_and_0x605a() {
+        // 0x6007 = 3 (quick stop), 0x605A = 2 (then Switch on disabled): the RPDO
+        // deadline 0x1400:05 trips, EMCY, the ramp, then Switch on disabled, not Fault.
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        m.write(1, od::ABORT_CONNECTION_OPTION, Value::u16(3))
+            .unwrap();
+        m.write(1, od::QUICK_STOP_OPTION, Value::u16(2)).unwrap();
+        m.write(1, od::RPDO1_EVENT_TIMER_MS, Value::u16(100))
+            .unwrap();
+        let target = m.rig.target_rpm(20.0);
+        for _ in 0..20 {
+            assert_eq!(state_of(&m.cycle(target)), State::OperationEnabled);
+        }
+        // No RPDO from here; SYNCs go on (a master whose loop stalled): the deadline in
+        // periods trips at 100 periods.
+        let mut states = Vec::new();
+        for _ in 0..130 {
+            states.push(state_of(&m.sync()));
+        }
+        let qs = states
+            .iter()
+            .position(|s| *s == State::QuickStopActive)
+            .expect("a quick stop");
+        assert!(
+            (99..=101).contains(&qs),
+            "quick stop at period {qs}: {states:?}"
+        );
+        assert_eq!(states.last(), Some(&State::SwitchOnDisabled), "{states:?}");
+        assert!(!states.contains(&State::Fault), "{states:?}");
+        assert_eq!(emcy_codes(&m.seen, 0x081), vec![Emcy::RPDO_TIMEOUT]);
+        // A dead master sends no SYNC either: the quick stop ends on the wall clock.
+        m.seen.clear();
+        let mut s = m.sync();
+        while state_of(&s) != State::OperationEnabled {
+            m.rpdo(state_of(&s).next_towards_enabled().unwrap(), 0);
+            s = m.sync();
+        }
+        m.cycle(target);
+        let e = Emcy::decode(m.expect(0x081).data()).unwrap();
+        assert_eq!(e.code, Emcy::RPDO_TIMEOUT);
+        std::thread::sleep(Duration::from_millis(30));
+        let sw = m.read(1, od::STATUSWORD).unwrap().as_u32() as u16;
+        assert_eq!(State::from_statusword(sw), Some(State::SwitchOnDisabled));
+        let summary = m.finish();
+        assert_eq!(summary.rpdo_timeouts, 2);
+        assert_eq!(summary.drive_state, State::SwitchOnDisabled);
     }
 }
