@@ -50,8 +50,14 @@ fn an_operator_session_with_faults_and_resets() {
 
     // Emergency stop: quick stop at once; enabling is refused until a reset.
     assert_eq!(op.command(LoopCommand::EmergencyStop), None);
+    // The drive ramps in Quick stop active, then (quick stop option 0x605A = 2, written
+    // at start-up) goes to Switch on disabled by itself once at rest.
     let s = op.wait_for("quick stop", |s| {
-        drive_state(s) == Some(DriveState::QuickStopActive)
+        s.state == LoopState::QuickStop
+            && matches!(
+                drive_state(s),
+                Some(DriveState::QuickStopActive | DriveState::SwitchOnDisabled)
+            )
     });
     assert_eq!((s.state, s.omega_d), (LoopState::QuickStop, 0.0));
     assert!(op.command(LoopCommand::Enable).is_some());
