@@ -192,8 +192,12 @@ fn demo_in_tmux_shows_live_values_estops_within_100ms_and_quits() {
 
     // Emergency stop.
     tmux.keys(&["e"]);
+    // The drive ramps in Quick stop active, then goes to Switch on disabled by itself
+    // once at rest (quick stop option 0x605A = 2, written at start-up): the pane may show
+    // either.
     let (stopped, wall) = tmux.wait_for("quick stop", Duration::from_secs(10), |p| {
-        p.contains("quick stop active") && p.contains("QUICK STOP")
+        (p.contains("quick stop active") || p.contains("switch on disabled"))
+            && p.contains("QUICK STOP")
     });
     eprintln!("e-stop shown on the pane {wall:?} (wall clock) after the key");
     assert!(stopped.contains("E-STOP sent at t="), "{stopped}");
