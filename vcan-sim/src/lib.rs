@@ -41,12 +41,13 @@ pub use simulator::{SimConfig, SimError, SimHandle, SimSummary, Simulator};
 /// 0x2000:00.
 pub const RIG_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/rig.toml");
 
-/// The rig of [`RIG_FILE`], for tests that run the driver against this simulator.
+/// The rig of [`RIG_FILE`] (built in: it works where the sources are not), for tests and
+/// runners that run the driver against this simulator.
 ///
 /// # Panics
-/// When the file is unreadable: it is part of this crate's sources.
+/// When the file does not parse: it is part of this crate's sources, and its test says so.
 pub fn rig() -> sea_rig::Rig {
-    sea_rig::Rig::from_file(std::path::Path::new(RIG_FILE))
+    sea_rig::Rig::from_text(std::path::Path::new(RIG_FILE), include_str!("../rig.toml"))
         .unwrap_or_else(|e| panic!("the simulator's rig file: {e}"))
 }
 
@@ -61,6 +62,8 @@ mod tests {
     #[test]
     fn the_rig_file_writes_the_drive_s_vendor_rpdo_timeout_which_the_drive_takes() {
         let rig = super::rig();
+        let on_disk = sea_rig::Rig::from_file(std::path::Path::new(super::RIG_FILE)).unwrap();
+        assert_eq!(rig, on_disk, "the built-in copy is the file");
         assert_eq!(rig.drive_sdo.len(), 1);
         let e = rig.drive_sdo[0];
         assert_eq!(

@@ -317,7 +317,16 @@ struct BusTable {
 impl Rig {
     /// Reads a rig file; a relative `plant` path is relative to the rig file.
     pub fn from_file(path: &Path) -> Result<Self, FileError> {
-        let (f, text): (RigFile, _) = toml_file::read(path)?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| FileError::new(path, format!("cannot read file: {e}")))?;
+        Self::from_text(path, &text)
+    }
+
+    /// Reads the text of a rig file; `path` names it in errors and anchors a relative
+    /// `plant` path.
+    pub fn from_text(path: &Path, text: &str) -> Result<Self, FileError> {
+        let f: RigFile = toml_file::parse(path, text)?;
+        let text = text.to_string();
         let err = |key: &str, msg: String| FileError::at_key(path, &text, key, msg);
         let mut rig = Self::default();
         if let Some(p) = f.plant {
