@@ -453,7 +453,9 @@ fn configure_pdo(
             }
         }
     }
-    let ok = found_cob == Ok(enabled)
+    // Bit 30 of a COB-ID entry (RTR not allowed) is the device's to set: not compared.
+    let cob_matches = found_cob.is_ok_and(|c| c & !(1 << 30) == enabled);
+    let ok = cob_matches
         && found_tt == Ok(u32::from(od::TRANSMISSION_SYNC))
         && count.is_ok()
         && found == p.mapping;
