@@ -742,8 +742,12 @@ impl<B: Bus> ControlLoop<B> {
                 if self.shutting_down && (stopped || self.in_phase > self.opts.state_change_cycles)
                 {
                     self.go(Phase::Disabling, "quick stop done");
+                    // Disable voltage now: a drive whose quick stop option (0x605A = 2)
+                    // ended in Switch on disabled by itself ends the run this cycle.
+                    Controlword::DISABLE_VOLTAGE
+                } else {
+                    Controlword::QUICK_STOP
                 }
-                Controlword::QUICK_STOP
             }
             Phase::Disabling => {
                 self.omega_d = 0.0;
