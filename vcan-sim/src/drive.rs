@@ -14,24 +14,12 @@ use sea_canopen::pdo::DriveRpdo1;
 use sea_canopen::sdo::AbortCode;
 use sea_rig::Rig;
 
-use crate::dictionary::Dictionary;
+use crate::dictionary::{DEFAULT_QUICK_STOP_OPTION, Dictionary};
 
 /// A fault reaction that no SYNC steps (SYNC-locked without SYNCs) is ended after this
 /// much wall clock, s: the quick stop ramp at 0x6085's default takes 11.8 ms from full
 /// speed.
 pub const QUICK_STOP_S: f64 = 0.010;
-
-/// 0x605A quick stop option code (CiA 402, INTEGER16). The dictionary has it once the
-/// standard bring-up's objects are in (`sea_canopen::od`); without it the drive acts on
-/// CiA 402's default, [`DEFAULT_QUICK_STOP_OPTION`].
-const QUICK_STOP_OPTION_CODE: Address = Address {
-    index: 0x605A,
-    sub: 0,
-};
-
-/// CiA 402's default quick stop option code: 2, slow down on the quick stop ramp
-/// (0x6085) and transit into Switch on disabled.
-pub const DEFAULT_QUICK_STOP_OPTION: i64 = 2;
 
 /// The drive's own standstill window, motor rpm: within it, with the ramp at zero, the
 /// drive has halted (its velocity window, as 0x606D would set).
@@ -135,7 +123,7 @@ impl DriveApp {
 
     /// The quick stop option code 0x605A in force.
     fn quick_stop_option(od: &Dictionary) -> i64 {
-        od.get(QUICK_STOP_OPTION_CODE)
+        od.get(od::QUICK_STOP_OPTION)
             .unwrap_or(DEFAULT_QUICK_STOP_OPTION)
     }
 
@@ -281,6 +269,41 @@ impl DriveApp {
         }
     }
 
+    /// A lost connection (a watchdog of [`crate::watchdog`] tripped) with EMCY code
+    /// `code`, handled by the abort connection option code 0x6007 (CiA 402): 1 (the
+    /// default) fault signal, [`DriveApp::fault_reaction`]; 2 disable voltage (Switch on
+    /// disabled from any powered state); 3 quick stop (from Operation enabled, then as
+    /// 0x605A says); 0 no action. Returns the EMCY, which is due in every case.
+    pub fn connection_abort(&mut self, od: &mut Dictionary, code: u16) -> Emcy {
+        match od.get(od::ABORT_CONNECTION_OPTION).unwrap_or(1) {
+            1 => return self.fault_reaction(od, code),
+            2 if matches!(
+                self.state,
+                State::OperationEnabled
+                    | State::QuickStopActive
+                    | State::SwitchedOn
+                    | State::ReadyToSwitchOn
+            ) =>
+            {
+                self.state = State::SwitchOnDisabled;
+                self.command = 0.0;
+                self.pending = None;
+            }
+            3 if self.state == State::OperationEnabled => {
+                self.state = State::QuickStopActive;
+                self.pending = None;
+                self.quick_stop_started(od);
+            }
+            _ => {}
+        }
+        self.publish(od);
+        Emcy {
+            code,
+            register: error_register_bits(code),
+            vendor: [0; 5],
+        }
+    }
+
     /// A communication fault (a watchdog of [`crate::watchdog`]) with EMCY code `code`:
     /// in Operation enabled or Quick stop active the fault reaction starts (the quick
     /// stop ramp of [`QUICK_STOP_S`], then Fault), in Switched on the drive enters Fault
@@ -317,12 +340,19 @@ impl DriveApp {
         }
     }
 
-    /// Ends a fault reaction at once (command zero, Fault): when no period is stepped
+    /// Ends a fault reaction at once (command zero, Fault), and a quick stop whose
+    /// option code 0x605A ends in Switch on disabled (0..=4): when no period is stepped
     /// to ramp it down (SYNC-locked without SYNCs), after [`QUICK_STOP_S`] of wall clock.
     pub fn end_fault_reaction(&mut self, od: &mut Dictionary) {
         if self.state == State::FaultReactionActive {
             self.state = State::Fault;
             self.reference = 0.0;
+            self.command = 0.0;
+            self.publish(od);
+        } else if self.state == State::QuickStopActive
+            && (0..=4).contains(&od.get(od::QUICK_STOP_OPTION).unwrap_or(6))
+        {
+            self.state = State::SwitchOnDisabled;
             self.command = 0.0;
             self.publish(od);
         }
@@ -638,5 +668,62 @@ mod tests {
         assert!(app.leave_operation(&mut od, State::QuickStopActive));
         let v = app.next_command(&od, &rig, 0.0);
         assert!(v.abs() < u.abs() && v != 0.0, "ramping: {u} -> {v}");
+    }
+
+    #[test]
+    fn the_option_codes_choose_the_reaction_to_a_lost_master() {
+        let rig = Rig::default();
+        let run = |abort: i64, quick: i64| {
+            let (mut app, mut od) = enabled(&rig);
+            od.set(od::ABORT_CONNECTION_OPTION, abort);
+            od.set(od::QUICK_STOP_OPTION, quick);
+            od.set(od::TARGET_VELOCITY, rig.target_rpm(44.0).into());
+            app.next_command(&od, &rig, 0.0);
+            let e = app.connection_abort(&mut od, Emcy::RPDO_TIMEOUT);
+            assert_eq!(e.code, 0x8250, "the EMCY is due whatever the option");
+            let mut states = vec![app.state];
+            for _ in 0..20 {
+                app.next_command(&od, &rig, 0.0);
+                // The motor follows the ramp exactly here: at rest once it is at zero.
+                let rate = app.command();
+                app.observe(&mut od, &rig, rate);
+                states.push(app.state);
+            }
+            states
+        };
+        use State::*;
+        let s = run(1, 6);
+        assert_eq!(
+            (s[0], *s.last().unwrap()),
+            (FaultReactionActive, Fault),
+            "default: fault"
+        );
+        let s = run(2, 6);
+        assert!(
+            s.iter().all(|&x| x == SwitchOnDisabled),
+            "disable voltage: {s:?}"
+        );
+        let s = run(3, 6);
+        assert!(
+            s.iter().all(|&x| x == QuickStopActive),
+            "quick stop, held: {s:?}"
+        );
+        let s = run(3, 2);
+        let end = s.iter().position(|&x| x == SwitchOnDisabled).unwrap();
+        assert!(
+            end >= 10 && s[..end].iter().all(|&x| x == QuickStopActive),
+            "ramp first: {s:?}"
+        );
+        assert!(s[end..].iter().all(|&x| x == SwitchOnDisabled), "{s:?}");
+        let s = run(3, 0);
+        assert!(
+            s.iter().all(|&x| x == SwitchOnDisabled),
+            "0: off at once: {s:?}"
+        );
+        let s = run(0, 2);
+        assert!(
+            s.iter().all(|&x| x == OperationEnabled),
+            "0: no action: {s:?}"
+        );
     }
 }

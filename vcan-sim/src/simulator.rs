@@ -36,7 +36,7 @@ use sea_canopen::emcy::Emcy;
 use sea_canopen::frame::Frame;
 use sea_canopen::nmt::{NmtCommand, NmtState};
 use sea_canopen::od;
-use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
+use sea_canopen::pdo::DriveRpdo1;
 use sea_canopen::sdo::Request;
 use sea_rig::Rig;
 use serde::Serialize;
@@ -549,8 +549,11 @@ impl Simulator {
         }
         let e = self
             .app
-            .fault_reaction(&mut self.drive.od, trip.emcy_code());
-        if self.app.state == State::FaultReactionActive {
+            .connection_abort(&mut self.drive.od, trip.emcy_code());
+        if matches!(
+            self.app.state,
+            State::FaultReactionActive | State::QuickStopActive
+        ) {
             self.reaction_deadline = Some(now + Duration::from_secs_f64(QUICK_STOP_S));
         }
         self.send_emcy(NodeRole::Drive, e);
@@ -586,9 +589,9 @@ impl Simulator {
         {
             self.watchdog
                 .on_heartbeat(node as u8, Instant::now(), &self.drive.od);
-        } else if id == cob::rpdo1(rig.drive_id) {
+        } else if self.drive.od.pdo_cob_id(od::rpdo_communication(1)) == Some(id) {
             if self.drive.operational() {
-                match DriveRpdo1::decode(f.data()) {
+                match self.rpdo1(f.data()) {
                     Some(r) => {
                         self.stats.rpdos += 1;
                         self.watchdog.on_rpdo(Instant::now(), self.app.state);
@@ -619,6 +622,24 @@ impl Simulator {
             let resp = self.encoder.sdo(f.data(), |_, _, _| Ok(()));
             self.after_sdo(NodeRole::Encoder, f.data(), resp);
         }
+    }
+
+    /// RPDO1's payload taken apart by its mapping 0x1600: the controlword and target
+    /// velocity it carries (an object it does not map keeps the drive's current value);
+    /// `None` for a payload of another length than the mapping's.
+    fn rpdo1(&self, data: &[u8]) -> Option<DriveRpdo1> {
+        let od = &self.drive.od;
+        let values = od.rpdo_values(od::rpdo_mapping(1), data)?;
+        let get = |a| {
+            values
+                .iter()
+                .find(|(m, _)| *m == a)
+                .map_or(od.get(a).unwrap_or(0), |(_, v)| *v)
+        };
+        Some(DriveRpdo1 {
+            controlword: get(od::CONTROLWORD) as u16,
+            target_rpm: get(od::TARGET_VELOCITY) as i32,
+        })
     }
 
     fn after_sdo(
@@ -686,8 +707,11 @@ impl Simulator {
         self.stats.steps += 1;
         if self.reaction_deadline.is_some() {
             // The steps ramp it down; the wall clock ends it only when they stop.
-            self.reaction_deadline = (self.app.state == State::FaultReactionActive)
-                .then(|| Instant::now() + Duration::from_secs_f64(QUICK_STOP_S));
+            self.reaction_deadline = matches!(
+                self.app.state,
+                State::FaultReactionActive | State::QuickStopActive
+            )
+            .then(|| Instant::now() + Duration::from_secs_f64(QUICK_STOP_S));
         }
         if let Some(e) = self.app.latch(&mut self.drive.od) {
             self.send_emcy(NodeRole::Drive, e);
@@ -730,38 +754,33 @@ impl Simulator {
         );
     }
 
-    /// The TPDOs of a SYNC, through the injected faults ([`Faults::tpdos`]).
+    /// The TPDOs of a SYNC, through the injected faults ([`Faults::tpdos`]): each valid
+    /// TPDO (drive TPDO1, TPDO2, encoder TPDO1) on the COB-ID of its 0x18xx:01 with the
+    /// objects its 0x1Axx mapping names.
     fn send_tpdos(&mut self) {
-        let rig = &self.config.rig;
         let mut frames = Vec::with_capacity(3);
-        if self.drive.operational() {
-            let od = &self.drive.od;
-            let get = |a| od.get(a).unwrap_or(0);
-            frames.push((
-                NodeRole::Drive,
-                DriveTpdo1 {
-                    statusword: get(od::STATUSWORD) as u16,
-                    position_inc: get(od::POSITION_ACTUAL) as i32,
-                }
-                .frame(cob::tpdo1(rig.drive_id)),
-            ));
-            frames.push((
-                NodeRole::Drive,
-                DriveTpdo2 {
-                    velocity_rpm: get(od::VELOCITY_ACTUAL) as i32,
-                }
-                .frame(cob::tpdo2(rig.drive_id)),
-            ));
-        }
-        if self.encoder.operational() {
-            let um = self.encoder.od.get(od::ENCODER_POSITION).unwrap_or(0) as i32;
-            frames.push((
-                NodeRole::Encoder,
-                EncoderTpdo1 {
-                    position_um: um.wrapping_add(self.glitch.offset_um()),
-                }
-                .frame(cob::tpdo1(rig.encoder_id)),
-            ));
+        let glitch = self.glitch.offset_um();
+        let nodes = [
+            (NodeRole::Drive, &self.drive, &[1u16, 2][..]),
+            (NodeRole::Encoder, &self.encoder, &[1u16][..]),
+        ];
+        for (role, node, tpdos) in nodes {
+            if !node.operational() {
+                continue;
+            }
+            for &n in tpdos {
+                let Some(cob) = node.od.pdo_cob_id(od::tpdo_communication(n)) else {
+                    continue;
+                };
+                let (data, len) = node.od.tpdo_payload(od::tpdo_mapping(n), |a, v| {
+                    if role == NodeRole::Encoder && a == od::ENCODER_POSITION {
+                        i64::from((v as i32).wrapping_add(glitch))
+                    } else {
+                        v
+                    }
+                });
+                frames.push((role, Frame::new(cob, &data[..len]).expect("checked COB-ID")));
+            }
         }
         let mut out = Vec::with_capacity(frames.len());
         self.faults.tpdos(self.stats.syncs, &frames, &mut out);
@@ -780,6 +799,7 @@ mod tests {
     use sea_canopen::cia402::Controlword;
     use sea_canopen::od::Address;
     use sea_canopen::od::RPDO_TIMEOUT_MS;
+    use sea_canopen::pdo::{DriveTpdo1, DriveTpdo2, EncoderTpdo1};
     use sea_canopen::sdo::{AbortCode, SdoClient, SdoError, Value};
     use std::thread::JoinHandle;
 
@@ -1685,5 +1705,99 @@ mod tests {
         let summary = m.finish();
         assert_eq!(summary.rpdo_timeouts, 1);
         assert!(summary.steps > summary.syncs + 500, "{summary}");
+    }
+
+    fn at(index: u16, sub: u8) -> Address {
+        Address { index, sub }
+    }
+
+    #[test]
+    fn the_pdos_follow_their_configured_cob_ids_and_mappings() {
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        // Drive TPDO2 disabled; TPDO1 remapped to the statusword alone on 0x191.
+        m.write(1, at(0x1801, 1), Value::u32(0x8000_0281)).unwrap();
+        m.write(1, at(0x1800, 1), Value::u32(0x8000_0181)).unwrap();
+        m.write(1, at(0x1A00, 0), Value::u8(0)).unwrap();
+        m.write(1, at(0x1A00, 1), Value::u32(0x6041_0010)).unwrap();
+        m.write(1, at(0x1A00, 0), Value::u8(1)).unwrap();
+        m.write(1, at(0x1800, 1), Value::u32(0x191)).unwrap();
+        // RPDO1 on 0x301, target velocity first.
+        m.write(1, at(0x1400, 1), Value::u32(0x8000_0201)).unwrap();
+        m.write(1, at(0x1600, 0), Value::u8(0)).unwrap();
+        m.write(1, at(0x1600, 1), Value::u32(0x60FF_0020)).unwrap();
+        m.write(1, at(0x1600, 2), Value::u32(0x6040_0010)).unwrap();
+        m.write(1, at(0x1600, 0), Value::u8(2)).unwrap();
+        m.write(1, at(0x1400, 1), Value::u32(0x301)).unwrap();
+        let frames = m.sync_frames();
+        let got: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
+        assert!(got.contains(&"191#3702".to_string()), "{got:?}");
+        assert!(
+            !ids(&frames).contains(&0x281) && !ids(&frames).contains(&0x181),
+            "{got:?}"
+        );
+        assert!(
+            ids(&frames).contains(&0x182),
+            "the encoder is unchanged: {got:?}"
+        );
+        // The new RPDO1 is the drive's, in its order; the old COB-ID is not (sent last,
+        // it would win the latch).
+        m.send(Frame::from_array(0x301, [0x10, 0, 0, 0, 0x0F, 0]));
+        m.send(Frame::from_array(0x201, [0x0F, 0, 0x99, 0, 0, 0]));
+        let _ = m.sync_frames();
+        assert_eq!(m.read(1, od::TARGET_VELOCITY), Ok(Value::i32(16)));
+        assert_eq!(m.read(1, od::CONTROLWORD), Ok(Value::u16(0x0F)));
+        m.finish();
+    }
+
+    #[test]
+    fn a_lost_master_is_handled_by_0x6007_and_0x605a() {
+        // 0x6007 = 3 (quick stop), 0x605A = 2 (then Switch on disabled): the RPDO
+        // deadline 0x1400:05 trips, EMCY, the ramp, then Switch on disabled, not Fault.
+        let mut m = Master::start(SimConfig::default());
+        m.bring_up();
+        m.write(1, od::ABORT_CONNECTION_OPTION, Value::u16(3))
+            .unwrap();
+        m.write(1, od::QUICK_STOP_OPTION, Value::u16(2)).unwrap();
+        m.write(1, od::RPDO1_EVENT_TIMER_MS, Value::u16(100))
+            .unwrap();
+        let target = m.rig.target_rpm(20.0);
+        for _ in 0..20 {
+            assert_eq!(state_of(&m.cycle(target)), State::OperationEnabled);
+        }
+        // No RPDO from here; SYNCs go on (a master whose loop stalled): the deadline in
+        // periods trips at 100 periods.
+        // (400: the ramp, then the motor settling into the drive's standstill window.)
+        let mut states = Vec::new();
+        for _ in 0..400 {
+            states.push(state_of(&m.sync()));
+        }
+        let qs = states
+            .iter()
+            .position(|s| *s == State::QuickStopActive)
+            .expect("a quick stop");
+        assert!(
+            (99..=101).contains(&qs),
+            "quick stop at period {qs}: {states:?}"
+        );
+        assert_eq!(states.last(), Some(&State::SwitchOnDisabled), "{states:?}");
+        assert!(!states.contains(&State::Fault), "{states:?}");
+        assert_eq!(emcy_codes(&m.seen, 0x081), vec![Emcy::RPDO_TIMEOUT]);
+        // A dead master sends no SYNC either: the quick stop ends on the wall clock.
+        m.seen.clear();
+        let mut s = m.sync();
+        while state_of(&s) != State::OperationEnabled {
+            m.rpdo(state_of(&s).next_towards_enabled().unwrap(), 0);
+            s = m.sync();
+        }
+        m.cycle(target);
+        let e = Emcy::decode(m.expect(0x081).data()).unwrap();
+        assert_eq!(e.code, Emcy::RPDO_TIMEOUT);
+        std::thread::sleep(Duration::from_millis(30));
+        let sw = m.read(1, od::STATUSWORD).unwrap().as_u32() as u16;
+        assert_eq!(State::from_statusword(sw), Some(State::SwitchOnDisabled));
+        let summary = m.finish();
+        assert_eq!(summary.rpdo_timeouts, 2);
+        assert_eq!(summary.drive_state, State::SwitchOnDisabled);
     }
 }
