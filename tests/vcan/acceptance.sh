@@ -10,6 +10,8 @@
 #   6. SIGKILL of the driver mid-run: the drive's own watchdog stops the motor
 #   7. a fault injected through vcan-sim's control socket: the driver stops and says why
 #   8. a short soak through the binaries: nothing lost, memory flat
+#   9. a drive and an encoder on python canopen (tests/vcan/canopen_drive.py, standard
+#      objects only): brought up, enabled, 1000+ cycles, disabled; then its heartbeat stops
 # Every check prints one PASS/FAIL line; the script exits 1 if any failed. Behaviour is
 # judged, never timing: the guest is 5-20x slower than the host.
 #
@@ -406,9 +408,110 @@ check_soak() {
 	fi
 }
 
+# --- 9. a standard drive on a third-party stack --------------------------------------
+# A CiA 402 drive and a CiA 406 encoder on python canopen (tests/vcan/canopen_drive.py,
+# its own EDS files in tests/vcan/py-eds/: standard objects only, no 0x2000, no RPDO
+# event timer 0x1400:05). sea-driver runs in lockstep: python in this guest answers a
+# SYNC in milliseconds, not within the 0.7 of a 1 ms period that real time allows, so
+# real time would end in a missing-TPDO fault that says nothing about the bring-up;
+# lockstep waits for each SYNC's TPDOs (the drive steps its motor one period per SYNC,
+# as vcan-sim does) and keeps the heartbeat, EMCY and state supervision on.
+# start_pydrive NAME: the peer in the background, returns once both nodes listen. Sets PYDRIVE.
+start_pydrive() {
+	local name=$1
+	rm -f "$SHM/$name.ready"
+	"$PY" tests/vcan/canopen_drive.py --channel vcan0 --motion sine:0.5:0.3 \
+		--ready-file "$SHM/$name.ready" --status "$WORK/$name.peer.json" >"$WORK/$name.peer.out" 2>&1 &
+	PYDRIVE=$!
+	BG+=("$PYDRIVE")
+	for _ in $(seq 1 600); do
+		[[ -e $SHM/$name.ready ]] && return 0
+		kill -0 "$PYDRIVE" 2>/dev/null || break
+		sleep 0.1
+	done
+	echo "canopen_drive.py did not start: $(tail -n 3 "$WORK/$name.peer.out")" >&2
+	return 1
+}
+
+check_python_drive() {
+	local rig=$WORK/rig-pydrive.toml rc=0
+	{
+		echo '# the python canopen drive: a standard CiA 402 drive, slow guest'
+		echo '[bus]'
+		echo 'heartbeat_timeout_periods = 30'
+		# A driver that still writes the simulator's vendor RPDO timeout 0x2000 at
+		# start-up (before the standard bring-up) does not when the rig sets it to 0;
+		# a standard drive has no such object.
+		if grep -q 'od::RPDO_TIMEOUT_MS' driver/src/bringup.rs; then
+			echo '[drive]'
+			echo 'rpdo_timeout_ms = 0'
+		fi
+	} >"$rig"
+	echo "acceptance: note: rig for the python drive: $(grep -v '^#' "$rig" | tr '\n' ' ')"
+
+	# Run 1: bring-up, enable, 1.5 s of loop time (1500 cycles), stop with the drive disabled.
+	start_candump "$SHM/pydrive1.log" || return 1
+	start_pydrive pydrive1 || return 1
+	run_driver pydrive1 --rig "$rig" --controller "$CONTROLLER" --enable --lockstep --duration 1.5 \
+		--record "$WORK/pydrive1.csv" --summary "$WORK/pydrive1.json" || rc=$?
+	stop "$PYDRIVE" || true
+	stop_candump "$SHM/pydrive1.log" || true
+	cp "$SHM/pydrive1.log" "$WORK/pydrive1.log"
+	if [[ $rc == 0 ]] && grep -q '"final_drive_state": "switch_on_disabled"' "$WORK/pydrive1.json"; then
+		pass "python canopen drive: sea-driver brought it up and ran, exit 0, drive switch on disabled at the end ($(grep -c '' "$WORK/pydrive1.csv") records)"
+	else
+		fail "python canopen drive: driver exited $rc: $(grep -m2 -i 'error\|fault' "$WORK/pydrive1.err" | tr '\n' ' ')$(tail -n 2 "$WORK/pydrive1.peer.out")"
+	fi
+	rc=0
+	"$PY" tests/vcan/check_drive_log.py "$WORK/pydrive1.log" --expect run --min-cycles 1000 |
+		tee "$WORK/pydrive1.check" || rc=$?
+	if [[ $rc == 0 ]]; then
+		pass "python canopen drive on the bus: $(grep -m1 'complete cycles' "$WORK/pydrive1.check" | sed 's/^drive-log: PASS: //')"
+	else
+		fail "python canopen drive on the bus: $(grep -c FAIL "$WORK/pydrive1.check") check(s) of the candump log failed"
+	fi
+
+	# Run 2: the drive's heartbeat stops mid-run (SIGUSR1 to the peer): the driver must
+	# fault on it and stop commanding (quick stop, disable; no more enable operation).
+	rc=0
+	start_candump "$SHM/pydrive2.log" || return 1
+	start_pydrive pydrive2 || return 1
+	run_driver pydrive2 --rig "$rig" --controller "$CONTROLLER" --enable --lockstep --duration 120 \
+		--record "$WORK/pydrive2.csv" --summary "$WORK/pydrive2.json" &
+	local driver=$!
+	BG+=("$driver")
+	# 300 cycles rendered, then silence the drive's heartbeat (its process data go on).
+	local n
+	for _ in $(seq 1 1200); do
+		n=$(grep -c ',running,' "$WORK/pydrive2.csv" 2>/dev/null) || true
+		((${n:-0} >= 300)) && break
+		kill -0 "$driver" 2>/dev/null || break
+		sleep 0.1
+	done
+	kill -USR1 "$PYDRIVE"
+	wait "$driver" || rc=$?
+	forget "$driver"
+	stop "$PYDRIVE" || true
+	stop_candump "$SHM/pydrive2.log" || true
+	cp "$SHM/pydrive2.log" "$WORK/pydrive2.log"
+	if [[ $rc == 1 ]] && grep -q "heartbeat of node 1 timed out" "$WORK/pydrive2.json"; then
+		pass "python canopen drive's heartbeat stopped: driver faulted on it (heartbeat of node 1 timed out), exit 1, drive $(sed -n 's/.*"final_drive_state": "\([a-z_]*\)".*/\1/p' "$WORK/pydrive2.json")"
+	else
+		fail "python canopen drive's heartbeat stopped: driver exited $rc (want 1), faults: $(grep -A3 '"faults"' "$WORK/pydrive2.json" 2>/dev/null | tr -s ' \n' ' ')"
+	fi
+	rc=0
+	"$PY" tests/vcan/check_drive_log.py "$WORK/pydrive2.log" --expect heartbeat-loss |
+		tee "$WORK/pydrive2.check" || rc=$?
+	if [[ $rc == 0 ]]; then
+		pass "python canopen drive's heartbeat stopped: on the bus the master stopped commanding (no enable operation after the quick stop)"
+	else
+		fail "python canopen drive's heartbeat stopped: $(grep -c FAIL "$WORK/pydrive2.check") check(s) of the candump log failed"
+	fi
+}
+
 for t in "1 check_scenarios" "2 check_decoded_run" "3 check_determinism" \
 	"4 check_refusals" "5 check_canopen_peer" "6 check_driver_killed" \
-	"7 check_injected_fault" "8 check_soak"; do
+	"7 check_injected_fault" "8 check_soak" "9 check_python_drive"; do
 	read -r n fn <<<"$t"
 	[[ -z ${SEA_VCAN_ONLY:-} || " $SEA_VCAN_ONLY " == *" $n "* ]] || continue
 	echo "== acceptance $n: $fn"
