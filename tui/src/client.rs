@@ -5,7 +5,7 @@
 //! another protocol version is reported as [`ClientEvent::Incompatible`] and its lines
 //! are not decoded (they would be read with the wrong meaning).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -69,6 +69,29 @@ impl Client {
     /// disconnected are dropped (the dashboard does not send then).
     pub fn send(&self, line: String) {
         let _ = self.lines.send(line);
+    }
+}
+
+/// The installed service's socket (`--socket` in `driver/sea-driver.service`).
+pub const SYSTEM_SOCKET: &str = "/run/sea-driver/sea-driver.sock";
+
+/// The socket to connect to without `--socket`: the per-user one (the driver's own
+/// default, where a driver started by hand serves) if it exists, else the installed
+/// service's [`SYSTEM_SOCKET`] if that exists, else the per-user one (nothing serves
+/// yet; the dashboard keeps trying it).
+pub fn default_socket() -> PathBuf {
+    choose_socket(
+        &sea_driver::service::default_socket_path(),
+        Path::new(SYSTEM_SOCKET),
+    )
+}
+
+/// [`default_socket`]'s rule between a per-user and a system socket path.
+pub fn choose_socket(per_user: &Path, system: &Path) -> PathBuf {
+    if !per_user.exists() && system.exists() {
+        system.to_path_buf()
+    } else {
+        per_user.to_path_buf()
     }
 }
 
@@ -202,6 +225,24 @@ mod tests {
     use super::*;
     use sea_driver::protocol::Hello;
     use tokio::net::UnixListener;
+
+    #[test]
+    fn the_per_user_socket_first_then_the_system_one() {
+        let dir = std::env::temp_dir().join(format!("sea-tui-choose-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (user, system) = (dir.join("user.sock"), dir.join("system.sock"));
+        let _ = std::fs::remove_file(&user);
+        let _ = std::fs::remove_file(&system);
+        // Neither: the per-user one, which a driver started by hand will serve.
+        assert_eq!(choose_socket(&user, &system), user);
+        // Only the service's: that one.
+        let _system = std::os::unix::net::UnixListener::bind(&system).unwrap();
+        assert_eq!(choose_socket(&user, &system), system);
+        // Both: the per-user one wins (a driver of this user's own).
+        let _user = std::os::unix::net::UnixListener::bind(&user).unwrap();
+        assert_eq!(choose_socket(&user, &system), user);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn talks_to_a_driver_and_reconnects_when_it_comes_back() {

@@ -20,7 +20,8 @@ use vcan_sim::Motion;
 #[command(name = "sea-tui", version)]
 struct Args {
     /// The driver's socket (default: the driver's default, $XDG_RUNTIME_DIR/sea-driver.sock
-    /// or /tmp/sea-driver-UID.sock; with --demo, a fresh temporary path).
+    /// or /tmp/sea-driver-UID.sock, if it exists, else the installed service's
+    /// /run/sea-driver/sea-driver.sock if that exists; with --demo, a fresh temporary path).
     #[arg(long)]
     socket: Option<PathBuf>,
     /// Read-only: the connection is made read-only and keys that act are refused.
@@ -166,7 +167,7 @@ fn run(args: &Args) -> Result<(), Failure> {
                     let s = args
                         .socket
                         .clone()
-                        .unwrap_or_else(sea_driver::service::default_socket_path);
+                        .unwrap_or_else(sea_tui::client::default_socket);
                     let label = s.display().to_string();
                     (s, label)
                 }
