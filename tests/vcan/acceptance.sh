@@ -449,6 +449,16 @@ check_python_drive() {
 	} >"$rig"
 	echo "acceptance: note: rig for the python drive: $(grep -v '^#' "$rig" | tr '\n' ' ')"
 
+	# The peer itself, against a python canopen master on python-can's virtual bus: a
+	# PDO layout other than its default, CiA 301's refusals, CiA 402, 0x1016.
+	"$PY" tests/vcan/canopen_drive_test.py | tee "$WORK/pydrive-selftest.out" || rc=$?
+	if [[ $rc == 0 ]]; then
+		pass "python canopen drive's self-test: $(grep -c PASS "$WORK/pydrive-selftest.out") checks (another PDO layout, CiA 301 aborts, CiA 402, consumer heartbeat)"
+	else
+		fail "python canopen drive's self-test: $(grep -c FAIL "$WORK/pydrive-selftest.out") check(s) failed"
+	fi
+	rc=0
+
 	# Run 1: bring-up, enable, 1.5 s of loop time (1500 cycles), stop with the drive disabled.
 	start_candump "$SHM/pydrive1.log" || return 1
 	start_pydrive pydrive1 || return 1
@@ -506,6 +516,31 @@ check_python_drive() {
 		pass "python canopen drive's heartbeat stopped: on the bus the master stopped commanding (no enable operation after the quick stop)"
 	else
 		fail "python canopen drive's heartbeat stopped: $(grep -c FAIL "$WORK/pydrive2.check") check(s) of the candump log failed"
+	fi
+
+	# Run 3: the master dies (SIGKILL): the drive's consumer heartbeat 0x1016 (5 s in
+	# lockstep) must trip, with EMCY 0x8130, and take it out of Operation enabled.
+	start_candump "$SHM/pydrive3.log" || return 1
+	start_pydrive pydrive3 || return 1
+	"$BIN/sea-driver" --can vcan0 --no-socket --rig "$rig" --controller "$CONTROLLER" --enable --lockstep \
+		--record "$WORK/pydrive3.csv" >"$WORK/pydrive3.out" 2>"$WORK/pydrive3.err" &
+	driver=$!
+	BG+=("$driver")
+	wait_for "$WORK/pydrive3.csv" ",running," "$driver" || true
+	kill -KILL "$driver"
+	wait "$driver" 2>/dev/null || true
+	forget "$driver"
+	wait_for "$SHM/pydrive3.log" " 081#3081" "$PYDRIVE" || true
+	wait_for "$WORK/pydrive3.peer.out" "heartbeat of node 127 overdue" "$PYDRIVE" || true
+	stop "$PYDRIVE" || true
+	stop_candump "$SHM/pydrive3.log" || true
+	cp "$SHM/pydrive3.log" "$WORK/pydrive3.log"
+	local left
+	left=$(sed -n 's/.*operation_enabled -> \([a-z_]*\) (heartbeat of node 127 overdue.*/\1/p' "$WORK/pydrive3.peer.out" | head -n 1)
+	if grep -q " 081#3081" "$WORK/pydrive3.log" && [[ -n $left ]]; then
+		pass "sea-driver killed: the python canopen drive's consumer heartbeat tripped, EMCY 0x8130, operation enabled -> $left"
+	else
+		fail "sea-driver killed: no EMCY 0x8130 / no reaction of the python drive: $(grep -i 'heartbeat\|EMCY' "$WORK/pydrive3.peer.out" | head -n 3 | tr '\n' ' ')"
 	fi
 }
 

@@ -28,8 +28,11 @@ file does, the standard way:
   velocity loop V(s) (second order, 12 Hz; a plain first-order lag is not what the
   shipped controllers were designed on, and the closed loop would be a different one),
   stepped exactly (zero-order hold) one period per SYNC; the position integrates.
-  Quick stop and the fault reaction ramp the target to 0 at 0x6085 (rpm/s); without
-  power the motor coasts down on friction (time constant 0.3 s).
+  Quick stop and the fault reaction ramp the target to 0 at 0x6085 (rpm/s), then
+  Quick stop active stays (0x605A 5-8) or goes to Switch on disabled (1-4), the fault
+  reaction ends in Fault; without power the motor coasts down on friction (time
+  constant 0.3 s). The motor steps on SYNC only: with no SYNC on the bus (a dead
+  master) a ramp waits, the state changes are immediate.
 - The encoder: a sine hand motion, one period per SYNC from the first SYNC on.
 - The consumer heartbeat 0x1016:01 (master node id in bits 16-23, time in ms in bits
   0-15): armed by the first heartbeat of that node; when it is overdue the drive sends
@@ -41,6 +44,7 @@ Test hooks: SIGUSR1 stops the drive's own heartbeat (its producer, 0x701), so th
 test can check what the master does when the drive goes silent; SIGUSR2 restarts it.
 SIGINT/SIGTERM end the peer, which then prints one summary line (and writes it as JSON
 to --status). --ready-file is written once both nodes are listening.
+canopen_drive_test.py checks this peer against a python canopen master.
 """
 
 import argparse
@@ -48,7 +52,6 @@ import json
 import math
 import os
 import signal
-import struct
 import sys
 import threading
 import time
@@ -64,6 +67,10 @@ STATUSWORD = {NOT_READY: 0x0000, SOD: 0x0040, RTSO: 0x0021, SO: 0x0033, OE: 0x00
 REMOTE = 0x0200
 TARGET_REACHED = 0x0400
 POWERED = (OE, QSA, FRA)
+# Quick stop option codes 0x605A that stay in Quick stop active at standstill (5-8);
+# 1-4 go on to Switch on disabled. Every ramp here is the 0x6085 one (the current and
+# voltage limits of 3, 4, 7, 8 are not modelled); 0 (no ramp) ramps as well.
+STAY_IN_QUICK_STOP = (5, 6, 7, 8)
 
 NMT_OPERATIONAL, NMT_PREOP = 5, 127
 EMCY_HEARTBEAT = 0x8130     # life guard / heartbeat error (CiA 301)
@@ -97,33 +104,31 @@ def zoh(dt):
     """Exact zero-order-hold step of the loop plus the position integrator.
 
     State [x1, x2, rev]: x1' = x2, x2' = -b x1 - a x2 + u (rpm), v = n0 x1 + n1 x2 (rpm),
-    rev' = v / 60 (motor revolutions). Returns (Phi, Gamma) as nested lists.
+    rev' = v / 60 (motor revolutions). Returns (Phi, Gamma, (n1, n0)) as lists: the
+    exponential of the augmented matrix [[A, B], [0, 0]] dt, by scaling and squaring
+    of its Taylor series (4x4, once at start; plain python, no numpy needed).
     """
-    import numpy as np
     n1, n0, a, b = velocity_loop()
-    m = np.zeros((4, 4))
-    m[0, 1] = 1.0
-    m[1, 0], m[1, 1], m[1, 3] = -b, -a, 1.0
-    m[2, 0], m[2, 1] = n0 / 60.0, n1 / 60.0
-    m *= dt
-    # expm by scaling and squaring of a Taylor series (4x4, well scaled: |m| < 1).
-    s = max(0, int(math.ceil(math.log2(max(np.abs(m).sum(axis=1).max(), 1e-9)))) + 4)
-    ms = m / 2.0**s
-    e, term = np.eye(4), np.eye(4)
+    m = [[0.0] * 4 for _ in range(4)]
+    m[0][1] = 1.0
+    m[1][0], m[1][1], m[1][3] = -b, -a, 1.0
+    m[2][0], m[2][1] = n0 / 60.0, n1 / 60.0
+    m = [[v * dt for v in row] for row in m]
+
+    def mul(p, q):
+        return [[sum(p[i][k] * q[k][j] for k in range(4)) for j in range(4)] for i in range(4)]
+
+    norm = max(sum(abs(v) for v in row) for row in m)
+    s = max(0, int(math.ceil(math.log2(max(norm, 1e-9)))) + 4)
+    ms = [[v / 2.0**s for v in row] for row in m]
+    eye = [[1.0 if i == j else 0.0 for j in range(4)] for i in range(4)]
+    e, term = [r[:] for r in eye], [r[:] for r in eye]
     for k in range(1, 20):
-        term = term @ ms / k
-        e = e + term
+        term = [[v / k for v in row] for row in mul(term, ms)]
+        e = [[e[i][j] + term[i][j] for j in range(4)] for i in range(4)]
     for _ in range(s):
-        e = e @ e
-    return e[:3, :3].tolist(), e[:3, 3].tolist(), (n1, n0)
-
-
-class PdoError(Exception):
-    """An SDO write to a PDO parameter that CiA 301 does not allow."""
-
-    def __init__(self, code):
-        super().__init__(f"{code:#010x}")
-        self.code = code
+        e = mul(e, e)
+    return [row[:3] for row in e[:3]], [row[3] for row in e[:3]], (n1, n0)
 
 
 class Peer:
@@ -206,7 +211,7 @@ class Peer:
             self.pending[(index, 0)] = value
         elif node is self.drive and index == 0x6007 and value not in (0, 1, 2, 3):
             raise self.canopen.SdoAbortedError(ABORT_RANGE)
-        elif node is self.drive and index == 0x605A and value not in (0, 1, 2, 5, 6):
+        elif node is self.drive and index == 0x605A and not 0 <= value <= 8:
             raise self.canopen.SdoAbortedError(ABORT_RANGE)
         elif node is self.drive and index == 0x1016:
             self.hb_last, self.hb_tripped = None, False
@@ -350,10 +355,10 @@ class Peer:
                 if self.mode != 9:
                     return  # no mode of operation set: stays
                 self.go(OE, why)
-            elif s == QSA and self.value(self.drive, 0x605A) in (5, 6):
+            elif s == QSA and self.value(self.drive, 0x605A) in STAY_IN_QUICK_STOP:
                 self.go(OE, why)
 
-    def fault(self, why, code, register):
+    def fault(self, why, register):
         self.fault_reason = why
         self.drive.data_store.setdefault(0x1001, {})[0] = bytes([register | ERR_GENERIC])
         if self.state in POWERED:
@@ -393,8 +398,8 @@ class Peer:
             if self.command_rpm == 0.0 and abs(self.velocity_rpm) < 1.0:
                 if self.state == FRA:
                     self.go(FAULT, "fault reaction ended at standstill")
-                elif self.value(self.drive, 0x605A) in (1, 2):
-                    self.go(SOD, "quick stop ended at standstill (0x605A 1/2)")
+                elif self.value(self.drive, 0x605A) not in STAY_IN_QUICK_STOP:
+                    self.go(SOD, "quick stop ended at standstill (0x605A 1-4)")
         else:
             self.command_rpm = 0.0
 
@@ -482,7 +487,7 @@ class Peer:
                     why = f"heartbeat of node {c[0]} overdue ({c[1]} ms)"
                     option = self.value(self.drive, 0x6007)
                     if option == 1:
-                        self.fault(why, EMCY_HEARTBEAT, ERR_COMMUNICATION)
+                        self.fault(why, ERR_COMMUNICATION)
                     elif option == 2:
                         self.go(SOD, why + ": disable voltage (0x6007 = 2)")
                     elif option == 3 and self.state == OE:
@@ -517,6 +522,59 @@ class Peer:
         }
 
 
+def start(a, interface, channel):
+    """A Peer with options `a` on a python-can bus, powered on: both nodes boot up and
+    are pre-operational, the heartbeat watchdog runs."""
+    import can
+    import canopen
+    peer = Peer(a, canopen)
+
+    class Listener(can.Listener):
+        def on_message_received(self, msg):
+            peer.on_message(msg)
+
+    peer.network.listeners.append(Listener())
+    peer.network.connect(interface=interface, channel=channel)
+    # The heartbeat producers are canopen's (NmtSlave, on python-can's send_periodic);
+    # python-can's socketcan bus does that through the kernel's CAN_BCM sockets, which
+    # the test guest's kernel lacks: use python-can's own thread-based cyclic task.
+    peer.network.bus._send_periodic_internal = types.MethodType(
+        can.BusABC._send_periodic_internal, peer.network.bus)
+    for node in peer.nodes:
+        peer.network.add_node(node)
+    # NMT after the LocalNodes' own handler (which only records the state).
+    peer.network.subscribe(0, peer.on_nmt)
+    threading.Thread(target=peer.watch_heartbeat, daemon=True).start()
+    # Power-on: boot-up, then pre-operational, as after a reset.
+    peer.on_nmt(0, bytes([0x81, 0]), None)
+    return peer
+
+
+def options(argv=None):
+    """The command line (also the defaults a test builds a Peer from)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--channel", default="vcan0")
+    ap.add_argument("--drive-id", type=int, default=1)
+    ap.add_argument("--encoder-id", type=int, default=2)
+    ap.add_argument("--rate", type=float, default=1000.0, help="Hz: the motor advances 1/rate per SYNC")
+    ap.add_argument("--sync-cob-id", type=lambda s: int(s, 0), default=0x080)
+    ap.add_argument("--increments-per-rev", type=float, default=2000.0)
+    ap.add_argument("--winch-radius-m", type=float, default=0.00725)
+    ap.add_argument("--motion", type=parse_motion, default=(0.5, 0.3), help="sine:HZ:RAD (hand angle)")
+    ap.add_argument("--eds-dir", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "py-eds"))
+    ap.add_argument("--status", help="write the summary as JSON here at the end")
+    ap.add_argument("--ready-file", help="write this file once both nodes listen")
+    a = ap.parse_args(argv)
+    for name in ("drive_id", "encoder_id"):
+        if not 1 <= getattr(a, name) <= 127:
+            ap.error(f"--{name.replace('_', '-')} must be a node id 1..127")
+    if a.drive_id == a.encoder_id:
+        ap.error("--drive-id and --encoder-id must differ")
+    if not (math.isfinite(a.rate) and a.rate > 0):
+        ap.error("--rate must be a positive number of Hz")
+    return a
+
+
 def parse_motion(text):
     try:
         kind, hz, rad = text.split(":")
@@ -531,27 +589,7 @@ def parse_motion(text):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--channel", default="vcan0")
-    ap.add_argument("--drive-id", type=int, default=1)
-    ap.add_argument("--encoder-id", type=int, default=2)
-    ap.add_argument("--rate", type=float, default=1000.0, help="Hz: the motor advances 1/rate per SYNC")
-    ap.add_argument("--sync-cob-id", type=lambda s: int(s, 0), default=0x080)
-    ap.add_argument("--increments-per-rev", type=float, default=2000.0)
-    ap.add_argument("--winch-radius-m", type=float, default=0.00725)
-    ap.add_argument("--motion", type=parse_motion, default=(0.5, 0.3), help="sine:HZ:RAD (hand angle)")
-    ap.add_argument("--eds-dir", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "py-eds"))
-    ap.add_argument("--status", help="write the summary as JSON here at the end")
-    ap.add_argument("--ready-file", help="write this file once both nodes listen")
-    a = ap.parse_args()
-    for name in ("drive_id", "encoder_id"):
-        if not 1 <= getattr(a, name) <= 127:
-            ap.error(f"--{name.replace('_', '-')} must be a node id 1..127")
-    if a.drive_id == a.encoder_id:
-        ap.error("--drive-id and --encoder-id must differ")
-    if not (math.isfinite(a.rate) and a.rate > 0):
-        ap.error("--rate must be a positive number of Hz")
-
+    a = options()
     try:
         import can
         import canopen
@@ -559,19 +597,7 @@ def main():
         print(f"canopen-drive: error: {e} (install with `python3 -m pip install canopen python-can`)", file=sys.stderr)
         return 2
 
-    peer = Peer(a, canopen)
-
-    class Listener(can.Listener):
-        def on_message_received(self, msg):
-            peer.on_message(msg)
-
-    peer.network.listeners.append(Listener())
-    peer.network.connect(interface="socketcan", channel=a.channel)
-    # The heartbeat producers are canopen's (NmtSlave, on python-can's send_periodic);
-    # python-can's socketcan bus does that through the kernel's CAN_BCM sockets, which
-    # the test guest's kernel lacks: use python-can's own thread-based cyclic task.
-    peer.network.bus._send_periodic_internal = types.MethodType(
-        can.BusABC._send_periodic_internal, peer.network.bus)
+    peer = start(a, "socketcan", a.channel)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -587,14 +613,6 @@ def main():
     signal.signal(signal.SIGUSR1, lambda *_: heartbeat(False))
     signal.signal(signal.SIGUSR2, lambda *_: heartbeat(True))
     try:
-        for node in peer.nodes:
-            peer.network.add_node(node)
-        # NMT after the LocalNodes' own handler (which only records the state).
-        peer.network.subscribe(0, peer.on_nmt)
-        watchdog = threading.Thread(target=peer.watch_heartbeat, daemon=True)
-        watchdog.start()
-        # Power-on: boot-up, then pre-operational, as after a reset.
-        peer.on_nmt(0, bytes([0x81, 0]), None)
         print(f"canopen-drive: drive node {a.drive_id}, encoder node {a.encoder_id} on {a.channel} "
               f"(python canopen {canopen.__version__}), listening", flush=True)
         if a.ready_file:
