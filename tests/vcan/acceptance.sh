@@ -468,7 +468,7 @@ check_python_drive() {
 	stop_candump "$SHM/pydrive1.log" || true
 	cp "$SHM/pydrive1.log" "$WORK/pydrive1.log"
 	if [[ $rc == 0 ]] && grep -q '"final_drive_state": "switch_on_disabled"' "$WORK/pydrive1.json"; then
-		pass "python canopen drive: sea-driver brought it up and ran, exit 0, drive switch on disabled at the end ($(grep -c '' "$WORK/pydrive1.csv") records)"
+		pass "python canopen drive: sea-driver brought it up and ran, exit 0, drive switch on disabled at the end ($(($(wc -l <"$WORK/pydrive1.csv") - 1)) records)"
 	else
 		fail "python canopen drive: driver exited $rc: $(grep -m2 -i 'error\|fault' "$WORK/pydrive1.err" | tr '\n' ' ')$(tail -n 2 "$WORK/pydrive1.peer.out")"
 	fi
