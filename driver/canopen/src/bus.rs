@@ -1,7 +1,8 @@
 //! The transport: a CAN bus endpoint the driver and the simulator send and receive on.
 //!
 //! Two implementations with the same semantics as the kernel's vcan: every frame sent
-//! on one endpoint reaches every other endpoint, in order, and not the sender itself.
+//! on one endpoint reaches every other endpoint, in order, and not the sender itself
+//! unless it asked for its own frames ([`Bus::set_receive_own`]).
 //! [`SocketCanBus`] is a raw SocketCAN socket (`vcan0`, `can0`); [`MemoryBus`] connects
 //! endpoints in one process (the embedded demo and the fast tests).
 
@@ -70,7 +71,7 @@ pub enum BusError {
     /// A send or receive failed.
     #[error("CAN {op} failed")]
     Io {
-        /// `send` or `receive`.
+        /// `send`, `receive` or `configure`.
         op: &'static str,
         /// The OS error.
         source: std::io::Error,
@@ -85,8 +86,22 @@ pub trait Bus: Send {
     /// Sends a frame. Never blocks for long: a full transmit queue is an error.
     fn send(&mut self, frame: &Frame) -> Result<(), BusError>;
 
-    /// Waits up to `timeout` for the next frame; `Ok(None)` when none came.
+    /// Waits up to `timeout` for the next frame; `Ok(None)` when none came. The wait is
+    /// to the microsecond (a 300 us timeout waits 300 us, not 0 or 1 ms), and a frame
+    /// that is skipped (not for CANopen) does not restart it.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, BusError>;
+
+    /// With `on`, `recv` also returns the frames this endpoint sends, each in its place
+    /// in the bus's one order of frames (SocketCAN `CAN_RAW_RECV_OWN_MSGS`: on a real
+    /// controller the echo comes when the frame has been sent on the wire). The control
+    /// loop uses it to tell what was received before its SYNC from what answers it: a
+    /// standard drive echoes nothing of the SYNC in its PDOs. Returns `Ok(false)` when
+    /// this bus cannot (the default, for wrappers that do not forward it); the loop
+    /// then falls back to draining the receive queue before it sends the SYNC.
+    fn set_receive_own(&mut self, on: bool) -> Result<bool, BusError> {
+        let _ = on;
+        Ok(false)
+    }
 
     /// A short name for logs (`vcan0`, `mem`).
     fn name(&self) -> &str;

@@ -4,6 +4,9 @@
 //! (`rtrb`), so sending and receiving take no lock and allocate nothing; a bus-wide
 //! sequence number restores the one global order of frames that a real bus has. A
 //! receiver that finds its rings empty parks its thread until a sender unparks it.
+//! An endpoint that asks for its own frames ([`Bus::set_receive_own`]) also gets them
+//! through a ring of its own, numbered in the same sequence: like SocketCAN's
+//! `CAN_RAW_RECV_OWN_MSGS`, each comes back in its place in the bus's order.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
@@ -43,6 +46,10 @@ pub struct MemoryEndpoint {
     tx: Vec<(Producer<Slot>, Arc<Inbox>)>,
     /// From every other endpoint.
     rx: Vec<Consumer<Slot>>,
+    /// This endpoint's own frames, when `receive_own`: made once with the endpoint, so
+    /// switching it on allocates nothing.
+    own: (Producer<Slot>, Consumer<Slot>),
+    receive_own: bool,
     inbox: Arc<Inbox>,
     name: String,
 }
@@ -57,6 +64,8 @@ impl MemoryBus {
                 seq: seq.clone(),
                 tx: Vec::new(),
                 rx: Vec::new(),
+                own: RingBuffer::new(RING_CAPACITY),
+                receive_own: false,
                 inbox: inboxes[i].clone(),
                 name: format!("mem{i}"),
             })
@@ -88,22 +97,33 @@ impl MemoryEndpoint {
         self.inbox.dropped.load(Ordering::Relaxed)
     }
 
-    /// The oldest waiting frame across all senders.
+    /// The oldest waiting frame across all senders (this endpoint's own ring is the
+    /// last index).
     fn pop_oldest(&mut self) -> Option<Frame> {
+        let own = self.rx.len();
         let i = self
             .rx
             .iter()
+            .chain(std::iter::once(&self.own.1))
             .enumerate()
             .filter_map(|(i, c)| c.peek().ok().map(|(s, _)| (*s, i)))
             .min()?
             .1;
-        self.rx[i].pop().ok().map(|(_, f)| f)
+        let ring = if i == own {
+            &mut self.own.1
+        } else {
+            &mut self.rx[i]
+        };
+        ring.pop().ok().map(|(_, f)| f)
     }
 }
 
 impl Bus for MemoryEndpoint {
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
         let seq = self.seq.fetch_add(1, Ordering::Relaxed);
+        if self.receive_own && self.own.0.push((seq, *frame)).is_err() {
+            self.inbox.dropped.fetch_add(1, Ordering::Relaxed);
+        }
         let mut delivered = false;
         for (p, inbox) in &mut self.tx {
             if p.is_abandoned() {
@@ -146,6 +166,15 @@ impl Bus for MemoryEndpoint {
             }
             std::thread::park_timeout(deadline - now);
         }
+    }
+
+    fn set_receive_own(&mut self, on: bool) -> Result<bool, BusError> {
+        self.receive_own = on;
+        if !on {
+            // Own frames not yet read are forgotten, as a socket option change would.
+            while self.own.1.pop().is_ok() {}
+        }
+        Ok(true)
     }
 
     fn name(&self) -> &str {
@@ -197,6 +226,36 @@ mod tests {
         std::thread::sleep(Duration::from_millis(20));
         a.send(&frame(0x123)).unwrap();
         assert_eq!(t.join().unwrap(), Some(0x123));
+    }
+
+    #[test]
+    fn own_frames_come_back_in_their_place_in_the_bus_order() {
+        let (mut a, mut b) = MemoryBus::pair();
+        b.send(&frame(0x181)).unwrap(); // before a asked: stays b's only
+        assert!(a.set_receive_own(true).unwrap());
+        a.send(&frame(0x80)).unwrap();
+        b.send(&frame(0x182)).unwrap();
+        a.send(&frame(0x201)).unwrap();
+        let got: Vec<_> = std::iter::from_fn(|| match a.recv(Duration::ZERO).unwrap() {
+            Some(Incoming::Frame(f)) => Some(f.id()),
+            _ => None,
+        })
+        .collect();
+        assert_eq!(got, [0x181, 0x80, 0x182, 0x201]);
+        // b does not hear its own, nor a twice.
+        assert_eq!(
+            (
+                recv_id(&mut b),
+                recv_id(&mut b),
+                b.recv(Duration::ZERO).unwrap()
+            ),
+            (Some(0x80), Some(0x201), None)
+        );
+        // Off again: a's own frames stop, and one not read is dropped.
+        a.send(&frame(0x80)).unwrap();
+        assert!(a.set_receive_own(false).unwrap());
+        a.send(&frame(0x80)).unwrap();
+        assert_eq!(a.recv(Duration::ZERO).unwrap(), None);
     }
 
     #[test]

@@ -1,8 +1,20 @@
 //! [`Bus`] over a raw SocketCAN socket.
+//!
+//! The receive waits with `ppoll(2)` and a nanosecond `timespec` (through nix's safe
+//! wrapper), not socketcan's `read_frame_timeout`: that one converts its `Duration` to
+//! whole milliseconds, so the control loop's 0.7-period wait at 1 kHz became a
+//! `poll(0)` and the loop went on with the previous cycle's inputs. The time left is
+//! recomputed from one deadline after each skipped frame, so frames that are not for
+//! CANopen (extended ids, remote frames) cannot stretch the wait. No allocation, no
+//! lock: one `PollFd` on the stack per wait.
 
 use std::io::ErrorKind;
-use std::time::Duration;
+use std::os::fd::AsFd;
+use std::time::{Duration, Instant};
 
+use nix::errno::Errno;
+use nix::poll::{PollFd, PollFlags, ppoll};
+use nix::sys::time::TimeSpec;
 use socketcan::{CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions, StandardId};
 
 use super::{Bus, BusError, Incoming};
@@ -29,6 +41,26 @@ impl SocketCanBus {
             iface: iface.to_string(),
         })
     }
+
+    /// Waits until a frame can be read or `deadline` has passed; `false` on timeout.
+    /// A signal restarts the wait with the time that is left.
+    fn wait_readable(&self, deadline: Instant) -> Result<bool, BusError> {
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let mut fds = [PollFd::new(self.socket.as_fd(), PollFlags::POLLIN)];
+            match ppoll(&mut fds, Some(TimeSpec::from_duration(left)), None) {
+                Ok(0) => return Ok(false),
+                Ok(_) => return Ok(true),
+                Err(Errno::EINTR) => continue,
+                Err(e) => {
+                    return Err(BusError::Io {
+                        op: "receive",
+                        source: e.into(),
+                    });
+                }
+            }
+        }
+    }
 }
 
 impl Bus for SocketCanBus {
@@ -41,13 +73,16 @@ impl Bus for SocketCanBus {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, BusError> {
+        let deadline = Instant::now() + timeout;
         loop {
-            let f = match self.socket.read_frame_timeout(timeout) {
+            if !self.wait_readable(deadline)? {
+                return Ok(None);
+            }
+            // Readable: this read does not block (the loop is the socket's one reader).
+            let f = match self.socket.read_frame() {
                 Ok(f) => f,
-                Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => {
-                    return Ok(None);
-                }
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) if e.kind() == ErrorKind::WouldBlock => continue,
                 Err(source) => {
                     return Err(BusError::Io {
                         op: "receive",
@@ -67,6 +102,20 @@ impl Bus for SocketCanBus {
                 CanFrame::Remote(_) => continue,
             }));
         }
+    }
+
+    fn set_receive_own(&mut self, on: bool) -> Result<bool, BusError> {
+        // Loopback is on by default (other sockets on this host see our frames); the
+        // own-messages option adds this socket to the receivers of its own frames.
+        let err = |source| BusError::Io {
+            op: "configure",
+            source,
+        };
+        if on {
+            self.socket.set_loopback(true).map_err(err)?;
+        }
+        self.socket.set_recv_own_msgs(on).map_err(err)?;
+        Ok(true)
     }
 
     fn name(&self) -> &str {
