@@ -18,8 +18,9 @@ use crate::control_law::ControlLaw;
 use crate::realtime::{Schedule, Wake, monotonic_ns};
 use crate::telemetry::{
     Event, FLAG_LATE, FLAG_MISSING_DRIVE, FLAG_MISSING_ENCODER, FLAG_MISSING_VELOCITY,
-    FLAG_SATURATED, FaultCause, LoopCommand, LoopState, Sample,
+    FLAG_SATURATED, FLAG_STALE, FLAGS_MISSING, FaultCause, LoopCommand, LoopState, Sample,
 };
+use sea_canopen::frame::Frame;
 use sea_canopen::bus::{Bus, Incoming};
 use sea_canopen::cia402::{Controlword, State as DriveState};
 use sea_canopen::cob;
@@ -27,6 +28,9 @@ use sea_canopen::emcy::Emcy;
 use sea_canopen::nmt::NmtState;
 use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
 use sea_rig::{NodeRole, PerNode, Rig};
+
+/// The missing flags of the three TPDOs.
+const ALL_TPDOS: u8 = FLAGS_MISSING;
 
 /// How the loop is timed and supervised.
 #[derive(Debug, Clone, Copy)]
@@ -42,10 +46,9 @@ pub struct LoopOptions {
     pub enable_at_start: bool,
     /// The bound on a lockstep wait.
     pub lockstep_wait: Duration,
-    /// In real time, the TPDOs must be in by this fraction of the period.
+    /// In real time, the TPDOs must be in by this fraction of the period. How long a
+    /// TPDO may stay missing before it is a fault is the rig's `missing_tpdo_ms`.
     pub tpdo_deadline_fraction: f64,
-    /// A node whose TPDO is missing this many cycles in a row is a fault.
-    pub missing_tpdo_limit: u32,
     /// This many late cycles in a row (woken more than half a period late) are a fault,
     /// in real time (lockstep does not judge the host's timing).
     pub late_streak_limit: u32,
@@ -68,7 +71,6 @@ impl Default for LoopOptions {
             enable_at_start: false,
             lockstep_wait: Duration::from_secs(2),
             tpdo_deadline_fraction: 0.7,
-            missing_tpdo_limit: 3,
             late_streak_limit: 10,
             ramp_s: 0.02,
             state_change_cycles: 500,
@@ -95,6 +97,9 @@ pub struct LoopCounters {
     pub events_lost: AtomicU64,
     /// Cycles run.
     pub cycles: AtomicU64,
+    /// TPDOs that answered an earlier SYNC (received before this cycle's SYNC came
+    /// back): too late for their own cycle, not used as this one's.
+    pub stale_tpdos: AtomicU64,
     /// `CLOCK_MONOTONIC` of the last heartbeat of each slave, ns (0: none yet).
     pub heartbeat_ns: PerNode<AtomicU64>,
 }
@@ -235,6 +240,8 @@ impl Ramp {
 struct Watch {
     /// Consecutive cycles each TPDO was missing (drive TPDO1, drive TPDO2, encoder).
     missing: [u32; 3],
+    /// SYNC time of the first cycle of each TPDO's current run of misses, ns.
+    missing_since_ns: [u64; 3],
     late_streak: u32,
     /// Positions of the previous cycle (motor increments, encoder um), when fresh.
     prev_positions: PerNode<Option<i32>>,
@@ -275,6 +282,15 @@ pub struct ControlLoop<B: Bus> {
     prev_controlword: u16,
     watch: Watch,
     next_master_heartbeat_ns: u64,
+    /// The bus returns the loop's own frames (`Bus::set_receive_own`): this cycle's
+    /// SYNC marks where its answers start. Without, the queue is drained before it.
+    sync_echo: bool,
+    /// SYNCs sent whose echo has not come back yet: while any, frames are older than
+    /// this cycle's SYNC (after a cycle that gave up before its echo, more than one).
+    syncs_in_flight: u32,
+    /// When this cycle's SYNC was sent, ns.
+    sync_ns: u64,
+    period_ns: u64,
 }
 
 impl<B: Bus> ControlLoop<B> {
@@ -283,6 +299,7 @@ impl<B: Bus> ControlLoop<B> {
     pub fn new(bus: B, rig: Rig, opts: LoopOptions, laws: Vec<LoopLaw>, ch: LoopChannels) -> Self {
         assert!(!laws.is_empty(), "at least one controller");
         let now = monotonic_ns();
+        let period_ns = (1e9 / rig.rate_hz).round() as u64;
         Self {
             bus,
             rig,
@@ -305,12 +322,17 @@ impl<B: Bus> ControlLoop<B> {
             prev_controlword: Controlword::DISABLE_VOLTAGE,
             watch: Watch {
                 missing: [0; 3],
+                missing_since_ns: [0; 3],
                 late_streak: 0,
                 prev_positions: PerNode::default(),
                 last_heartbeat_ns: PerNode::both(now),
                 nmt: PerNode::default(),
             },
             next_master_heartbeat_ns: now,
+            sync_echo: false,
+            syncs_in_flight: 0,
+            sync_ns: now,
+            period_ns,
         }
     }
 
@@ -318,7 +340,19 @@ impl<B: Bus> ControlLoop<B> {
     /// disabled (or the drive could not be reached). The loop is dropped by the caller,
     /// after it has left the cycle (its buffers are freed there, not in the loop).
     pub fn run(&mut self) {
-        let period_ns = (1e9 / self.rig.rate_hz).round() as u64;
+        let period_ns = self.period_ns;
+        // Frames received before this cycle's SYNC are told from its answers by the
+        // SYNC's own echo in the bus's order (see `collect`).
+        self.sync_echo = match self.bus.set_receive_own(true) {
+            Ok(on) => on,
+            Err(_) => {
+                self.fault(FaultCause::Bus);
+                false
+            }
+        };
+        if !self.sync_echo {
+            self.warn("the bus cannot return the SYNC: inputs are judged fresh by draining the queue before it");
+        }
         let mut schedule = Schedule::start(period_ns);
         let sync = sync_frame(&self.rig);
         let rpdo_cob = cob::rpdo1(self.rig.drive_id);
@@ -339,8 +373,14 @@ impl<B: Bus> ControlLoop<B> {
             };
             self.cycle += 1;
             self.ch.counters.cycles.store(self.cycle, Ordering::Relaxed);
+            if !self.sync_echo {
+                flags |= self.drain_before_sync();
+            }
+            self.sync_ns = monotonic_ns();
             if self.bus.send(&sync).is_err() {
                 self.fault(FaultCause::Bus);
+            } else if self.sync_echo {
+                self.syncs_in_flight += 1;
             }
             flags |= self.collect(wake.now_ns, period_ns);
             let inputs_ns = monotonic_ns();
@@ -390,6 +430,11 @@ impl<B: Bus> ControlLoop<B> {
                     cycle: self.cycle,
                     drive: self.drive,
                 });
+                // What follows (the release of the drive's watchdogs by SDO) must not
+                // see the loop's own frames.
+                if self.sync_echo {
+                    let _ = self.bus.set_receive_own(false);
+                }
                 return;
             }
         }
@@ -401,53 +446,99 @@ impl<B: Bus> ControlLoop<B> {
     }
 
     /// Receives until this cycle's three TPDOs are in (or the deadline); returns the
-    /// missing-flags.
+    /// missing flags, and [`FLAG_STALE`] when a TPDO of an earlier SYNC came in.
+    ///
+    /// Which TPDOs answer this cycle's SYNC: a standard drive echoes nothing of the
+    /// SYNC in its PDOs, so the loop asks the bus for its own frames and its SYNC comes
+    /// back in its place in the bus's order (SocketCAN `CAN_RAW_RECV_OWN_MSGS`; on a CAN
+    /// controller the echo comes once the SYNC is on the wire). A frame received before
+    /// that echo was on the bus before this SYNC: a TPDO among them answered an earlier
+    /// SYNC (it came after its own cycle's deadline) and is counted stale, its values
+    /// kept as the newest known but the cycle not counted as having it. Only frames
+    /// after the echo are this cycle's. A TPDO delayed past a later SYNC cannot be told
+    /// from that SYNC's answer by any master of a standard drive; it is not claimed.
     fn collect(&mut self, woke_ns: u64, period_ns: u64) -> u8 {
         let mut got = 0u8;
-        const ALL: u8 = FLAG_MISSING_DRIVE | FLAG_MISSING_VELOCITY | FLAG_MISSING_ENCODER;
+        let mut stale = 0u8;
         let deadline_ns = if self.opts.lockstep {
             woke_ns + self.opts.lockstep_wait.as_nanos() as u64
         } else {
             woke_ns + (period_ns as f64 * self.opts.tpdo_deadline_fraction) as u64
         };
-        let (d, e) = (self.rig.drive_id, self.rig.encoder_id);
-        while got != ALL {
+        while got != ALL_TPDOS {
             let left = deadline_ns.saturating_sub(monotonic_ns());
-            let incoming = match self.bus.recv(Duration::from_nanos(left)) {
-                Ok(Some(i)) => i,
+            let f = match self.bus.recv(Duration::from_nanos(left)) {
+                Ok(Some(Incoming::Frame(f))) => f,
+                Ok(Some(Incoming::Error(class))) => {
+                    self.error_frame(class);
+                    continue;
+                }
                 Ok(None) => break,
                 Err(_) => {
                     self.fault(FaultCause::Bus);
                     break;
                 }
             };
-            let f = match incoming {
-                Incoming::Frame(f) => f,
-                Incoming::Error(class) => {
-                    if class & sea_canopen::bus::FATAL_ERROR_CLASSES != 0 {
-                        self.fault(FaultCause::ErrorFrame { class });
-                    }
-                    continue;
+            if self.sync_echo && f.id() == self.rig.sync_cob_id {
+                self.syncs_in_flight = self.syncs_in_flight.saturating_sub(1);
+                continue;
+            }
+            let this_cycle = self.syncs_in_flight == 0;
+            stale |= self.take(&f, this_cycle, &mut got);
+        }
+        (ALL_TPDOS & !got) | stale
+    }
+
+    /// Without the SYNC's echo: takes what is queued before the SYNC goes out, so that
+    /// frames left from earlier cycles are not taken for this one's (a frame that comes
+    /// between this drain and the send still would be: the echo closes that gap).
+    /// Returns [`FLAG_STALE`] when a TPDO was among them.
+    fn drain_before_sync(&mut self) -> u8 {
+        let mut stale = 0u8;
+        let mut none = 0u8;
+        loop {
+            match self.bus.recv(Duration::ZERO) {
+                Ok(Some(Incoming::Frame(f))) => stale |= self.take(&f, false, &mut none),
+                Ok(Some(Incoming::Error(class))) => self.error_frame(class),
+                Ok(None) => return stale,
+                Err(_) => {
+                    self.fault(FaultCause::Bus);
+                    return stale;
                 }
-            };
-            let id = f.id();
-            if id == cob::tpdo1(d) {
-                if let Some(p) = DriveTpdo1::decode(f.data()) {
-                    self.inputs.statusword = p.statusword;
-                    self.inputs.position_inc = p.position_inc;
-                    got |= FLAG_MISSING_DRIVE;
-                }
-            } else if id == cob::tpdo2(d) {
-                if let Some(p) = DriveTpdo2::decode(f.data()) {
-                    self.inputs.velocity_rpm = p.velocity_rpm;
-                    got |= FLAG_MISSING_VELOCITY;
-                }
-            } else if id == cob::tpdo1(e) {
-                if let Some(p) = EncoderTpdo1::decode(f.data()) {
-                    self.inputs.position_um = p.position_um;
-                    got |= FLAG_MISSING_ENCODER;
-                }
-            } else if let Some((node, st)) = NmtState::decode(&f) {
+            }
+        }
+    }
+
+    fn error_frame(&mut self, class: u32) {
+        if class & sea_canopen::bus::FATAL_ERROR_CLASSES != 0 {
+            self.fault(FaultCause::ErrorFrame { class });
+        }
+    }
+
+    /// One received frame: a TPDO's values into the inputs (its bit into `got` when it
+    /// answers this cycle's SYNC), heartbeats and EMCYs to the supervisor. Returns
+    /// [`FLAG_STALE`] for a TPDO of an earlier SYNC.
+    fn take(&mut self, f: &Frame, this_cycle: bool, got: &mut u8) -> u8 {
+        let (d, e) = (self.rig.drive_id, self.rig.encoder_id);
+        let id = f.id();
+        let bit = if id == cob::tpdo1(d) {
+            DriveTpdo1::decode(f.data()).map_or(0, |p| {
+                self.inputs.statusword = p.statusword;
+                self.inputs.position_inc = p.position_inc;
+                FLAG_MISSING_DRIVE
+            })
+        } else if id == cob::tpdo2(d) {
+            DriveTpdo2::decode(f.data()).map_or(0, |p| {
+                self.inputs.velocity_rpm = p.velocity_rpm;
+                FLAG_MISSING_VELOCITY
+            })
+        } else if id == cob::tpdo1(e) {
+            EncoderTpdo1::decode(f.data()).map_or(0, |p| {
+                self.inputs.position_um = p.position_um;
+                FLAG_MISSING_ENCODER
+            })
+        } else {
+            if let Some((node, st)) = NmtState::decode(f) {
                 self.heartbeat(node, st);
             } else if id == cob::emcy(d) || id == cob::emcy(e) {
                 let node = (id - cob::emcy(0)) as u8;
@@ -459,8 +550,17 @@ impl<B: Bus> ControlLoop<B> {
                     }
                 }
             }
+            0
+        };
+        if bit == 0 {
+            0
+        } else if this_cycle {
+            *got |= bit;
+            0
+        } else {
+            self.ch.counters.stale_tpdos.fetch_add(1, Ordering::Relaxed);
+            FLAG_STALE
         }
-        ALL & !got
     }
 
     /// Encoder steps faster than physics, travel and torque limits.
@@ -505,6 +605,48 @@ impl<B: Bus> ControlLoop<B> {
         }
     }
 
+    /// Missing TPDOs against the rig's patience `missing_tpdo_ms`, a time: a TPDO
+    /// missing from every SYNC sent over that long is a fault. The time runs from the
+    /// first SYNC it did not answer to the end of this cycle's period, so a stall of the
+    /// loop itself (periods without a SYNC) is not held against the node unless the
+    /// node also misses the SYNCs around it; half a period of slack keeps the SYNCs'
+    /// jitter from moving the fault by a cycle (3 ms at 1 kHz: the third missed cycle).
+    /// In lockstep, which does not judge the host's timing, the same patience counts
+    /// cycles at the nominal rate, so a run faults at the same cycle every time.
+    fn supervise_tpdos(&mut self, missing: u8) {
+        let nodes = [self.rig.drive_id, self.rig.drive_id, self.rig.encoder_id];
+        let patience_ns = u64::from(self.rig.missing_tpdo_ms) * 1_000_000;
+        let period_ns = self.period_ns;
+        let patience_cycles = patience_ns.div_ceil(period_ns).max(1);
+        for (i, bit) in [
+            FLAG_MISSING_DRIVE,
+            FLAG_MISSING_VELOCITY,
+            FLAG_MISSING_ENCODER,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            if missing & bit == 0 {
+                self.watch.missing[i] = 0;
+                continue;
+            }
+            if self.watch.missing[i] == 0 {
+                self.watch.missing_since_ns[i] = self.sync_ns;
+            }
+            self.watch.missing[i] = self.watch.missing[i].saturating_add(1);
+            let exceeded = if self.opts.lockstep {
+                u64::from(self.watch.missing[i]) >= patience_cycles
+            } else {
+                let span_ns =
+                    self.sync_ns.saturating_sub(self.watch.missing_since_ns[i]) + period_ns;
+                span_ns + period_ns / 2 > patience_ns
+            };
+            if exceeded {
+                self.fault(FaultCause::MissingTpdo { node: nodes[i] });
+            }
+        }
+    }
+
     fn heartbeat(&mut self, node: u8, st: NmtState) {
         let Some(role) = self.rig.role_of(node) else {
             return;
@@ -526,6 +668,7 @@ impl<B: Bus> ControlLoop<B> {
     /// state.
     fn supervise(&mut self, missing: u8) {
         self.supervise_mechanics(missing);
+        self.supervise_tpdos(missing);
         self.watch.late_streak = if missing & FLAG_LATE != 0 {
             self.watch.late_streak + 1
         } else {
@@ -533,24 +676,6 @@ impl<B: Bus> ControlLoop<B> {
         };
         if !self.opts.lockstep && self.watch.late_streak >= self.opts.late_streak_limit {
             self.fault(FaultCause::LateCycles);
-        }
-        let nodes = [self.rig.drive_id, self.rig.drive_id, self.rig.encoder_id];
-        for (i, bit) in [
-            FLAG_MISSING_DRIVE,
-            FLAG_MISSING_VELOCITY,
-            FLAG_MISSING_ENCODER,
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            self.watch.missing[i] = if missing & bit != 0 {
-                self.watch.missing[i] + 1
-            } else {
-                0
-            };
-            if self.watch.missing[i] >= self.opts.missing_tpdo_limit {
-                self.fault(FaultCause::MissingTpdo { node: nodes[i] });
-            }
         }
         let now = monotonic_ns();
         for role in NodeRole::ALL {

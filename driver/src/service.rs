@@ -29,8 +29,7 @@ use crate::protocol::{
 };
 use crate::realtime;
 use crate::telemetry::{
-    Event, FLAG_LATE, FLAG_MISSING_DRIVE, FLAG_MISSING_ENCODER, FLAG_MISSING_VELOCITY, FaultCause,
-    LoopCommand, LoopState, Sample,
+    Event, FLAG_LATE, FLAGS_MISSING, FaultCause, LoopCommand, LoopState, Sample,
 };
 use sea_canopen::bus::{Bus, Incoming};
 use sea_canopen::cia402;
@@ -115,8 +114,25 @@ pub struct RunReport {
     pub cycles: u64,
     /// Cycles that woke more than half a period late.
     pub late_cycles: u64,
-    /// Cycles with a missing TPDO.
+    /// Cycles with a missing TPDO: one that did not answer this cycle's SYNC by the
+    /// cycle's deadline.
     pub missing_cycles: u64,
+    /// Cycles computed from their own SYNC's TPDOs (all three received after that
+    /// SYNC went out, by the deadline): `cycles - missing_cycles` of the published ones.
+    pub fresh_cycles: u64,
+    /// TPDOs that came after their own cycle's deadline, before the next SYNC, and
+    /// were not used as that next cycle's.
+    pub stale_tpdos: u64,
+    /// Periods in which no cycle ran: the loop woke more than a whole period late and
+    /// its schedule skipped them (no SYNC was sent).
+    pub skipped_periods: u64,
+    /// Stalls: runs of consecutive cycles that were not fresh or followed skipped
+    /// periods.
+    pub stalls: u64,
+    /// The cycles all stalls cost: not-fresh cycles plus skipped periods.
+    pub stall_cycles: u64,
+    /// The most cycles one stall cost.
+    pub longest_stall_cycles: u64,
     /// Samples lost between the loop and the service.
     pub samples_lost: u64,
     /// Records written / lost by the recording.
@@ -494,6 +510,13 @@ struct Monitor {
     compute_us: Histogram,
     late_cycles: u64,
     missing_cycles: u64,
+    fresh_cycles: u64,
+    skipped_periods: u64,
+    stalls: u64,
+    stall_cycles: u64,
+    longest_stall_cycles: u64,
+    /// What the stall in progress has cost so far (0: none in progress).
+    stall_run: u64,
     last: Option<Sample>,
     drive: Option<cia402::State>,
     nmt: PerNode<Option<String>>,
@@ -524,6 +547,12 @@ impl Monitor {
             compute_us: Histogram::default(),
             late_cycles: 0,
             missing_cycles: 0,
+            fresh_cycles: 0,
+            skipped_periods: 0,
+            stalls: 0,
+            stall_cycles: 0,
+            longest_stall_cycles: 0,
+            stall_run: 0,
             last: None,
             drive: None,
             nmt: PerNode::default(),
@@ -614,8 +643,23 @@ impl Monitor {
         self.cycle_us.push(f64::from(s.cycle_us));
         self.compute_us.push(f64::from(s.compute_us));
         self.late_cycles += u64::from(s.flags & FLAG_LATE != 0);
-        let missing = FLAG_MISSING_DRIVE | FLAG_MISSING_VELOCITY | FLAG_MISSING_ENCODER;
-        self.missing_cycles += u64::from(s.flags & missing != 0);
+        let fresh = s.flags & FLAGS_MISSING == 0;
+        self.missing_cycles += u64::from(!fresh);
+        self.fresh_cycles += u64::from(fresh);
+        // The schedule skips the whole periods a wake-up was late by (no SYNC in them).
+        let period_us = 1e6 / self.rig.rate_hz;
+        let skipped = (f64::from(s.late_us) / period_us).floor() as u64;
+        self.skipped_periods += skipped;
+        let cost = skipped + u64::from(!fresh);
+        if cost > 0 {
+            self.stalls += u64::from(self.stall_run == 0);
+            self.stall_run += cost;
+            self.stall_cycles += cost;
+            self.longest_stall_cycles = self.longest_stall_cycles.max(self.stall_run);
+        }
+        if fresh {
+            self.stall_run = 0;
+        }
         if s.state == LoopState::Running {
             self.table2.push(s.e, s.omega_d);
         }
@@ -739,6 +783,12 @@ impl Monitor {
             cycles: counters.cycles.load(Ordering::Relaxed),
             late_cycles: self.late_cycles,
             missing_cycles: self.missing_cycles,
+            fresh_cycles: self.fresh_cycles,
+            stale_tpdos: counters.stale_tpdos.load(Ordering::Relaxed),
+            skipped_periods: self.skipped_periods,
+            stalls: self.stalls,
+            stall_cycles: self.stall_cycles,
+            longest_stall_cycles: self.longest_stall_cycles,
             samples_lost: counters.samples_lost.load(Ordering::Relaxed),
             records,
             faults: self.faults,
@@ -801,6 +851,20 @@ impl std::fmt::Display for RunReport {
             f,
             "  late cycles {}, cycles with a missing TPDO {}, samples lost {}",
             self.late_cycles, self.missing_cycles, self.samples_lost
+        )?;
+        let published = self.fresh_cycles + self.missing_cycles;
+        writeln!(
+            f,
+            "  fresh cycles (computed from their own SYNC's TPDOs) {} of {} ({:.2} %), stale TPDOs {}",
+            self.fresh_cycles,
+            published,
+            100.0 * self.fresh_cycles as f64 / published.max(1) as f64,
+            self.stale_tpdos
+        )?;
+        writeln!(
+            f,
+            "  stalls {} costing {} cycles (longest {}), periods skipped {}",
+            self.stalls, self.stall_cycles, self.longest_stall_cycles, self.skipped_periods
         )?;
         writeln!(f, "  bus load {:.1} % (worst case)", self.bus_load_percent)?;
         if let Some((w, l)) = self.records {

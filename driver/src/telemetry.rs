@@ -16,14 +16,20 @@ use crate::protocol::field;
 
 /// Sample flag: the cycle woke after its deadline.
 pub const FLAG_LATE: u8 = 1 << 0;
-/// Sample flag: the drive's TPDO1 (statusword, position) did not arrive this cycle.
+/// Sample flag: the drive's TPDO1 (statusword, position) answering this cycle's SYNC
+/// did not arrive by the cycle's deadline.
 pub const FLAG_MISSING_DRIVE: u8 = 1 << 1;
-/// Sample flag: the drive's TPDO2 (velocity) did not arrive this cycle.
+/// Sample flag: the drive's TPDO2 (velocity) answering this cycle's SYNC did not arrive.
 pub const FLAG_MISSING_VELOCITY: u8 = 1 << 2;
-/// Sample flag: the encoder's TPDO1 did not arrive this cycle.
+/// Sample flag: the encoder's TPDO1 answering this cycle's SYNC did not arrive.
 pub const FLAG_MISSING_ENCODER: u8 = 1 << 3;
 /// Sample flag: `omega_d` was clipped at the saturation.
 pub const FLAG_SATURATED: u8 = 1 << 4;
+/// Sample flag: a TPDO that answered an earlier SYNC arrived in this cycle, before this
+/// cycle's SYNC (too late for its own cycle's deadline; not used as this cycle's).
+pub const FLAG_STALE: u8 = 1 << 5;
+/// Sample flags of a cycle not computed from its own SYNC's TPDOs: any one missing.
+pub const FLAGS_MISSING: u8 = FLAG_MISSING_DRIVE | FLAG_MISSING_VELOCITY | FLAG_MISSING_ENCODER;
 
 /// One control cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -113,7 +119,8 @@ impl LoopState {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultCause {
-    /// A node's TPDO missed this many consecutive cycles.
+    /// A node's TPDO was missing from every SYNC for longer than the rig's patience
+    /// (`missing_tpdo_ms`).
     MissingTpdo {
         /// Node id.
         node: u8,

@@ -2,7 +2,7 @@
 //! timer loop measured in the same run (the host's own limit), on the in-memory bus
 //! with the simulator, at 1 and 2 kHz. Prints a Markdown table; not a test.
 //!
-//! Supervision of missing TPDOs is off (`missing_tpdo_limit = u32::MAX`) and the
+//! Supervision of missing TPDOs is off (the rig's `missing_tpdo_ms = u32::MAX`) and the
 //! heartbeat timeout is 1000 periods (100 s), so that a host stall of several
 //! milliseconds does not fault the loop and end the measurement; missing cycles are
 //! still counted and printed.
@@ -31,6 +31,7 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
     let rig = Rig {
         rate_hz,
         heartbeat_timeout_periods: 1000,
+        missing_tpdo_ms: u32::MAX,
         ..Rig::default()
     };
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
@@ -52,10 +53,7 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
         socket: None,
         duration_s: Some(seconds),
         enable_at_start: true,
-        loop_opts: LoopOptions {
-            missing_tpdo_limit: u32::MAX,
-            ..LoopOptions::default()
-        },
+        loop_opts: LoopOptions::default(),
         realtime: Default::default(),
         bring_up: Default::default(),
         log: false,

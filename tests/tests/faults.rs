@@ -323,17 +323,15 @@ fn a_streak_of_late_cycles() {
     let rig = Rig {
         drive_rpdo_timeout_ms: 2000,
         drive_heartbeat_consumer_ms: 2000,
+        // Keep TPDO supervision out of the way: this is about the loop's own timing.
+        missing_tpdo_ms: u32::MAX,
         ..rig()
     };
     let laws = paper_law(&rig);
     reacts_with(
         rig,
         SimConfig::default(),
-        LoopOptions {
-            // Keep TPDO supervision out of the way: this is about the loop's own timing.
-            missing_tpdo_limit: u32::MAX,
-            ..LoopOptions::default()
-        },
+        LoopOptions::default(),
         laws,
         |inner| SlowSendBus { inner, cycles: 0 },
         |_| {},

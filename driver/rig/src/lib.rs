@@ -21,6 +21,7 @@
 //! heartbeat_timeout_periods = 3
 //! master_id = 0x7F               # the driver's heartbeat is 0x700 + master_id
 //! master_heartbeat_ms = 50
+//! missing_tpdo_ms = 3            # a TPDO missing from every SYNC this long is a fault
 //! [limits]
 //! max_abs_tau_h_nm = 0.15        # |tau_h| beyond: a cable may go slack
 //! handle_travel_m = 0.025        # either side of zero
@@ -81,6 +82,13 @@ pub struct Rig {
     pub drive_heartbeat_consumer_ms: u16,
     /// Safety limits of the mechanics.
     pub limits: Limits,
+    /// The missing-TPDO patience, ms: a TPDO that answers none of the SYNCs sent over
+    /// this long stops the actuator. 3 ms: three cycles at 1 kHz, as the driver always
+    /// had; a node on a real bus answers within microseconds, so three missed answers
+    /// in a row are a failure, not jitter, and the drive runs on the last command for
+    /// that long (at 44 rad/s, 0.13 rad of winch, 6 mNm of spring). A host that stalls
+    /// for tens of ms (a shared VM) needs more, and says so in its rig file.
+    pub missing_tpdo_ms: u32,
 }
 
 /// What the mechanics allow; beyond, the supervisor stops the actuator.
@@ -127,6 +135,7 @@ impl Default for Rig {
             drive_rpdo_timeout_ms: 20,
             drive_heartbeat_consumer_ms: 150,
             limits: Limits::default(),
+            missing_tpdo_ms: 3,
         }
     }
 }
@@ -177,6 +186,7 @@ struct BusTable {
     heartbeat_timeout_periods: Option<u32>,
     master_id: Option<u8>,
     master_heartbeat_ms: Option<u16>,
+    missing_tpdo_ms: Option<u32>,
 }
 
 impl Rig {
@@ -319,6 +329,16 @@ impl Rig {
                     ));
                 }
                 rig.heartbeat_timeout_periods = n;
+            }
+            // The missing-TPDO patience (the real-time loop's inputs).
+            if let Some(ms) = b.missing_tpdo_ms {
+                if ms == 0 {
+                    return Err(err(
+                        "missing_tpdo_ms",
+                        "`missing_tpdo_ms` must be >= 1 ms".into(),
+                    ));
+                }
+                rig.missing_tpdo_ms = ms;
             }
         }
         if let Some(l) = f.limits {
