@@ -20,11 +20,11 @@ use crate::telemetry::{
     Event, FLAG_LATE, FLAG_MISSING_DRIVE, FLAG_MISSING_ENCODER, FLAG_MISSING_VELOCITY,
     FLAG_SATURATED, FLAG_STALE, FLAGS_MISSING, FaultCause, LoopCommand, LoopState, Sample,
 };
-use sea_canopen::frame::Frame;
 use sea_canopen::bus::{Bus, Incoming};
 use sea_canopen::cia402::{Controlword, State as DriveState};
 use sea_canopen::cob;
 use sea_canopen::emcy::Emcy;
+use sea_canopen::frame::Frame;
 use sea_canopen::nmt::NmtState;
 use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
 use sea_rig::{NodeRole, PerNode, Rig};

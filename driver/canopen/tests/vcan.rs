@@ -8,8 +8,8 @@
 //! median of 50 waits, and the worst one is printed, not judged.
 #![cfg(feature = "vcan-tests")]
 
-use std::sync::{Arc, Mutex, MutexGuard};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use sea_canopen::bus::{Bus, Incoming, SocketCanBus};
@@ -22,7 +22,8 @@ const IFACE: &str = "vcan0";
 static BUS: Mutex<()> = Mutex::new(());
 
 fn exclusive() -> MutexGuard<'static, ()> {
-    BUS.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    BUS.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// Drains whatever another test or process left on the socket.
@@ -49,7 +50,10 @@ fn a_300_us_wait_on_an_idle_bus_lasts_300_us_not_0_nor_a_millisecond() {
             let got = bus.recv(wait).unwrap();
             let dt = t0.elapsed();
             assert_eq!(got, None, "nothing is sent on {IFACE} during this test");
-            assert!(dt >= wait, "returned after {dt:?}, before the {wait:?} asked");
+            assert!(
+                dt >= wait,
+                "returned after {dt:?}, before the {wait:?} asked"
+            );
             dt
         })
         .collect();
@@ -111,7 +115,10 @@ fn skipped_frames_do_not_restart_the_wait() {
     assert_eq!(got, None);
     assert!(dt >= Duration::from_millis(20));
     // A restart per frame (every ~50 us) would never end while the stream runs.
-    assert!(dt < Duration::from_millis(500), "the wait restarted: {dt:?}");
+    assert!(
+        dt < Duration::from_millis(500),
+        "the wait restarted: {dt:?}"
+    );
 }
 
 #[test]
