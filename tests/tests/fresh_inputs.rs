@@ -58,7 +58,7 @@ struct Gated {
 
 impl Bus for Gated {
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
-        if frame.id() == sea_canopen::cob::SYNC {
+        if frame.id() == cob::SYNC {
             let t0 = Instant::now();
             while self.answered.load(Ordering::Acquire) < self.syncs
                 && t0.elapsed() < Duration::from_secs(5)
