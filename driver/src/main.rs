@@ -70,6 +70,11 @@ struct Args {
     /// Lock the process's memory (mlockall).
     #[arg(long)]
     mlock: bool,
+    /// In real time, this many cycles in a row woken over half a period late are a
+    /// fault (default 10). A host that cannot keep the rate (an emulated test guest)
+    /// needs more to be measured at all; a rig keeps the default.
+    #[arg(long, value_name = "CYCLES", value_parser = clap::value_parser!(u32).range(1..))]
+    late_streak_limit: Option<u32>,
     /// How long to wait for the nodes' boot-up, ms.
     #[arg(long, default_value_t = 3000)]
     boot_timeout_ms: u64,
@@ -165,6 +170,9 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
         loop_opts: LoopOptions {
             lockstep: args.lockstep,
             unpaced: args.unpaced,
+            late_streak_limit: args
+                .late_streak_limit
+                .unwrap_or(LoopOptions::default().late_streak_limit),
             ..LoopOptions::default()
         },
         realtime: RealtimeOptions {
