@@ -10,6 +10,8 @@
 #   6. SIGKILL of the driver mid-run: the drive's own watchdog stops the motor
 #   7. a fault injected through vcan-sim's control socket: the driver stops and says why
 #   8. a short soak through the binaries: nothing lost, memory flat
+#   9. real time (no lockstep): the SocketCAN receive's sub-millisecond waits, and a
+#      1 kHz run whose cycles use their own SYNC's TPDOs, checked against candump
 # Every check prints one PASS/FAIL line; the script exits 1 if any failed. Behaviour is
 # judged, never timing: the guest is 5-20x slower than the host.
 #
@@ -18,6 +20,7 @@
 #                       the pyenv shim is too slow in the guest)
 #   SEA_VCAN_SCENARIOS  scenario files for check 1 (default: tests/scenarios/*.toml)
 #   SEA_VCAN_ONLY       run only these checks, e.g. "2 3"
+#   SEA_RT_MIN_FRESH    check 9's least share of fresh cycles, % (default 90, the issue's)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -406,9 +409,60 @@ check_soak() {
 	fi
 }
 
+# --- 9. real time ---------------------------------------------------------------------
+# The receive itself (sea-canopen's vcan0 tests, built on the host by tests/vcan/run:
+# a 300 us wait on an idle bus, a frame 200 us into a wait, skipped frames, own frames
+# in bus order), then vcan-sim and sea-driver as processes in real time at 1 kHz for
+# 6 s of rendering, with candump. The run report's fresh cycles (computed from their
+# own SYNC's TPDOs) must be at least SEA_RT_MIN_FRESH % and the bus's order must agree:
+# a cycle recorded fresh has its SYNC's three TPDOs before its RPDO1 in candump's log.
+# This guest cannot keep 1 kHz (wake-ups ms late, whole periods skipped), so the rig
+# gives what only judges the host more room: heartbeats 30 periods, the missing-TPDO
+# patience 200 ms, the drive's RPDO and heartbeat watchdogs 500/1000 ms, and the
+# late-cycle streak is not a fault; what is judged is which SYNC the inputs answer.
+check_realtime() {
+	local rc=0 bin
+	bin=$(ls -t target/release/deps/socketcan_vcan0-* 2>/dev/null | grep -v '\.d$' | head -n 1)
+	if [[ -z $bin ]]; then
+		fail "realtime: the receive tests are not built (cargo test --release -p sea-canopen --features vcan-tests --no-run)"
+	else
+		"$bin" --test-threads=1 --nocapture >"$WORK/receive.out" 2>&1 || rc=$?
+		if [[ $rc == 0 ]]; then
+			pass "SocketCAN receive on vcan0: $(grep -c '\.\.\. .*ok$\|^ok$' "$WORK/receive.out") tests; $(grep -o '300 us wait.*' "$WORK/receive.out")"
+		else
+			fail "SocketCAN receive on vcan0: $(grep -E 'panicked|FAILED' "$WORK/receive.out" | head -n 2 | tr '\n' ' ')"
+		fi
+	fi
+	local rig=$WORK/rig-realtime.toml
+	printf '# slow qemu guest, real time: see check_realtime\n[bus]\nheartbeat_timeout_periods = 30\nmissing_tpdo_ms = 200\n[drive]\nrpdo_timeout_ms = 500\nheartbeat_consumer_ms = 1000\n' >"$rig"
+	start_candump "$SHM/rt.log" || return 1
+	start_sim "$WORK/sim-rt.out" --rig "$rig" --motion sine:1:0.5 || return 1
+	rc=0
+	run_driver realtime --rig "$rig" --controller "$CONTROLLER" --enable --duration 6 \
+		--late-streak-limit 4000000000 --record "$WORK/realtime.csv" --summary "$WORK/realtime.json" || rc=$?
+	stop "$SIM" || true
+	stop_candump "$SHM/rt.log" || true
+	cp "$SHM/rt.log" "$WORK/realtime-bus.log"
+	grep -E 'lateness|wake to|TPDOs in|late cycles|fresh|stalls' "$WORK/realtime.out" | sed 's/^ */acceptance: realtime: /'
+	if [[ $rc == 0 ]]; then
+		pass "real-time run at 1 kHz on vcan0: exit 0, no fault, $(grep -o 'fresh cycles.*' "$WORK/realtime.out")"
+	else
+		fail "real-time run at 1 kHz on vcan0: driver exited $rc: $(grep -m1 FAULT "$WORK/realtime.err") $(tail -n 1 "$WORK/realtime.err")"
+	fi
+	rc=0
+	"$PY" tests/vcan/check_sync_order.py "$WORK/realtime-bus.log" "$WORK/realtime.csv" \
+		--min-fresh "${SEA_RT_MIN_FRESH:-90}" >"$WORK/realtime-order.out" 2>&1 || rc=$?
+	sed 's/^/acceptance: /' "$WORK/realtime-order.out"
+	if [[ $rc == 0 ]]; then
+		pass "real-time run: candump agrees, $(grep -o 'RPDO1 after all three.*' "$WORK/realtime-order.out")"
+	else
+		fail "real-time run against candump: $(grep FAIL "$WORK/realtime-order.out" | tr '\n' ' ')"
+	fi
+}
+
 for t in "1 check_scenarios" "2 check_decoded_run" "3 check_determinism" \
 	"4 check_refusals" "5 check_canopen_peer" "6 check_driver_killed" \
-	"7 check_injected_fault" "8 check_soak"; do
+	"7 check_injected_fault" "8 check_soak" "9 check_realtime"; do
 	read -r n fn <<<"$t"
 	[[ -z ${SEA_VCAN_ONLY:-} || " $SEA_VCAN_ONLY " == *" $n "* ]] || continue
 	echo "== acceptance $n: $fn"
