@@ -182,7 +182,9 @@ fn run(
     }
 }
 
-/// A rig whose heartbeat supervision stays out of the way (the peer sends none).
+/// A rig whose heartbeat supervision stays out of the way (the peer sends none). The
+/// real-time tests run at 5 Hz, below a rig file's 10 Hz floor (the struct is built
+/// directly), for timing margins of 60-100 ms on a loaded host.
 fn quiet_rig(rate_hz: f64, missing_tpdo_ms: u32) -> Rig {
     Rig {
         rate_hz,

@@ -515,4 +515,17 @@ mod tests {
                 .contains("10..=10000 Hz")
         );
     }
+
+    #[test]
+    fn the_missing_tpdo_patience_is_a_time_in_ms() {
+        assert_eq!(Rig::default().missing_tpdo_ms, 3);
+        let p = write("patience.toml", "[bus]\nmissing_tpdo_ms = 200\n");
+        assert_eq!(Rig::from_file(&p).unwrap().missing_tpdo_ms, 200);
+        let p = write("patience0.toml", "[bus]\nmissing_tpdo_ms = 0\n");
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("patience0.toml:2") && e.contains(">= 1 ms"),
+            "{e}"
+        );
+    }
 }
