@@ -287,6 +287,8 @@ pub struct ControlLoop<B: Bus> {
     sync_echo: bool,
     /// SYNCs sent whose echo has not come back yet: while any, frames are older than
     /// this cycle's SYNC (after a cycle that gave up before its echo, more than one).
+    /// An echo the socket lost (a receive-queue overrun) would leave every later TPDO
+    /// stale: the missing-TPDO patience then stops the actuator, the safe side.
     syncs_in_flight: u32,
     /// When this cycle's SYNC was sent, ns.
     sync_ns: u64,
