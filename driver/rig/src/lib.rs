@@ -34,6 +34,7 @@
 //! heartbeat_timeout_periods = 3
 //! master_id = 0x7F               # the driver's heartbeat is 0x700 + master_id
 //! master_heartbeat_ms = 50
+//! missing_tpdo_ms = 3            # a TPDO missing from every SYNC this long is a fault
 //! [limits]
 //! max_abs_tau_h_nm = 0.15        # |tau_h| beyond: a cable may go slack
 //! handle_travel_m = 0.025        # either side of zero
@@ -110,6 +111,13 @@ pub struct Rig {
     pub drive_heartbeat_consumer_ms: u16,
     /// Safety limits of the mechanics.
     pub limits: Limits,
+    /// The missing-TPDO patience, ms: a TPDO that answers none of the SYNCs sent over
+    /// this long stops the actuator. 3 ms: three cycles at 1 kHz, as the driver always
+    /// had; a node on a real bus answers within microseconds, so three missed answers
+    /// in a row are a failure, not jitter, and the drive runs on the last command for
+    /// that long (at 44 rad/s, 0.13 rad of winch, 6 mNm of spring). A host that stalls
+    /// for tens of ms (a shared VM) needs more, and says so in its rig file.
+    pub missing_tpdo_ms: u32,
     /// How a quick stop ends (CiA 402 Quick stop active until standstill).
     pub quick_stop: QuickStop,
     /// The PDO layout configured at start-up.
@@ -241,6 +249,7 @@ impl Default for Rig {
             pdo: PdoLayout::default(),
             drive_sdo: Vec::new(),
             required: Vec::new(),
+            missing_tpdo_ms: 3,
         }
     }
 }
@@ -321,6 +330,7 @@ struct BusTable {
     heartbeat_timeout_periods: Option<u32>,
     master_id: Option<u8>,
     master_heartbeat_ms: Option<u16>,
+    missing_tpdo_ms: Option<u32>,
 }
 
 impl Rig {
@@ -522,6 +532,16 @@ impl Rig {
                     ));
                 }
                 rig.heartbeat_timeout_periods = n;
+            }
+            // The missing-TPDO patience (the real-time loop's inputs).
+            if let Some(ms) = b.missing_tpdo_ms {
+                if ms == 0 {
+                    return Err(err(
+                        "missing_tpdo_ms",
+                        "`missing_tpdo_ms` must be >= 1 ms".into(),
+                    ));
+                }
+                rig.missing_tpdo_ms = ms;
             }
         }
         if let Some(l) = f.limits {
@@ -988,5 +1008,18 @@ mod tests {
             let e = Rig::from_file(&write(name, text)).unwrap_err().to_string();
             assert!(e.contains(want), "{name}: {e}");
         }
+    }
+
+    #[test]
+    fn the_missing_tpdo_patience_is_a_time_in_ms() {
+        assert_eq!(Rig::default().missing_tpdo_ms, 3);
+        let p = write("patience.toml", "[bus]\nmissing_tpdo_ms = 200\n");
+        assert_eq!(Rig::from_file(&p).unwrap().missing_tpdo_ms, 200);
+        let p = write("patience0.toml", "[bus]\nmissing_tpdo_ms = 0\n");
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("patience0.toml:2") && e.contains(">= 1 ms"),
+            "{e}"
+        );
     }
 }
