@@ -14,11 +14,15 @@ use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
-use crate::protocol::{ClientCommand, MAX_COMMAND_BYTES, ServerMessage};
+mod command_lines;
+
+use command_lines::{CommandLines, Line};
+
+use crate::protocol::{ClientCommand, ServerMessage};
 
 /// A command on its way to the service, with the way back for the reply.
 pub type CommandRequest = (ClientCommand, oneshot::Sender<Result<(), String>>);
@@ -168,9 +172,25 @@ pub async fn serve(
         .local_addr()
         .ok()
         .and_then(|a| a.as_pathname().map(Path::to_path_buf));
+    let mut failing = false;
     loop {
-        let Ok((stream, _)) = listener.accept().await else {
-            continue;
+        let stream = match listener.accept().await {
+            Ok((stream, _)) => {
+                failing = false;
+                stream
+            }
+            Err(e) => {
+                // Out of file descriptors (EMFILE) and the like: say so once, and wait
+                // instead of spinning a core on an accept that fails at once.
+                if !failing {
+                    eprintln!(
+                        "sea-driver: cannot accept a dashboard connection: {e} (retrying every 100 ms)"
+                    );
+                    failing = true;
+                }
+                tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                continue;
+            }
         };
         // Only the driver's user, root and the socket group's members may talk to the
         // actuator (the read-only/operator distinction is the connection's own, below).
@@ -223,13 +243,13 @@ async fn client(
     mut rx: broadcast::Receiver<Arc<String>>,
     commands: mpsc::Sender<CommandRequest>,
 ) {
-    let (r, mut w) = stream.into_split();
-    let mut lines = BufReader::new(r);
+    let (mut r, mut w) = stream.into_split();
     if send(&mut w, &hello).await.is_err() {
         return;
     }
     let mut read_only = false;
-    let mut buf = Vec::new();
+    let mut lines = CommandLines::default();
+    let mut chunk = [0u8; 1024];
     loop {
         tokio::select! {
             msg = rx.recv() => match msg {
@@ -241,62 +261,26 @@ async fn client(
                 }
                 Err(broadcast::error::RecvError::Closed) => return,
             },
-            n = read_line_bounded(&mut lines, &mut buf) => {
-                let text = match n {
-                    Ok(Some(t)) => t,
-                    Ok(None) | Err(_) => return,
-                };
-                let answer = match handle(&text, &mut read_only, &commands).await {
-                    Ok((id, r)) => reply(id, r),
-                    Err(e) => reply(None, Err(e)),
-                };
-                if send(&mut w, &answer).await.is_err() { return }
+            // `read` is cancel safe: when the telemetry branch wins, nothing was read.
+            n = r.read(&mut chunk) => {
+                match n {
+                    Ok(0) | Err(_) => return,
+                    Ok(n) => lines.push(&chunk[..n]),
+                }
+                while let Some(text) = lines.pop() {
+                    let answer = match handle(&text, &mut read_only, &commands).await {
+                        Ok((id, r)) => reply(id, r),
+                        Err(e) => reply(None, Err(e)),
+                    };
+                    if send(&mut w, &answer).await.is_err() { return }
+                }
             }
         }
     }
 }
 
-/// Reads one line of at most [`MAX_COMMAND_BYTES`]; an oversize line is consumed and
-/// reported as an error line.
-async fn read_line_bounded<R: tokio::io::AsyncBufRead + Unpin>(
-    r: &mut R,
-    buf: &mut Vec<u8>,
-) -> std::io::Result<Option<Result<String, String>>> {
-    buf.clear();
-    let mut oversize = false;
-    loop {
-        let chunk = r.fill_buf().await?;
-        if chunk.is_empty() {
-            return Ok(None);
-        }
-        let (take, done) = match chunk.iter().position(|b| *b == b'\n') {
-            Some(i) => (i + 1, true),
-            None => (chunk.len(), false),
-        };
-        if buf.len() + take > MAX_COMMAND_BYTES + 1 {
-            oversize = true;
-        } else {
-            buf.extend_from_slice(&chunk[..take]);
-        }
-        r.consume(take);
-        if done {
-            break;
-        }
-    }
-    if oversize {
-        return Ok(Some(Err(format!(
-            "command longer than {MAX_COMMAND_BYTES} bytes: ignored"
-        ))));
-    }
-    Ok(Some(
-        String::from_utf8(std::mem::take(buf))
-            .map(|s| s.trim_end().to_string())
-            .map_err(|_| "command is not UTF-8".to_string()),
-    ))
-}
-
 async fn handle(
-    text: &Result<String, String>,
+    text: &Line,
     read_only: &mut bool,
     commands: &mpsc::Sender<CommandRequest>,
 ) -> Result<(Option<u64>, Result<(), String>), String> {
