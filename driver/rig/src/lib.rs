@@ -505,6 +505,20 @@ impl Rig {
                         format!("`sync_cob_id` must be an 11-bit COB-ID 1..=0x7FF, got {id:#x}"),
                     ));
                 }
+                // SYNC on a node's own COB-ID would be taken for that node's PDO, EMCY,
+                // SDO or heartbeat (and theirs for a SYNC).
+                let master = b.master_id.unwrap_or(rig.master_id);
+                if let Some(what) = node_cob_ids(rig.drive_id, rig.encoder_id, master)
+                    .into_iter()
+                    .find_map(|(cob, what)| (cob == id).then_some(what))
+                {
+                    return Err(err(
+                        "sync_cob_id",
+                        format!(
+                            "`sync_cob_id` {id:#05x} is the COB-ID of the {what}: choose one no node uses (default 0x080)"
+                        ),
+                    ));
+                }
                 rig.sync_cob_id = id;
             }
             if let Some(r) = b.bitrate {
@@ -816,6 +830,25 @@ fn vendor_sdo(n: usize, e: &SdoTable) -> Result<VendorSdo, String> {
     })
 }
 
+/// The COB-IDs the rig's nodes use (CiA 301 predefined connection set), with what each is.
+fn node_cob_ids(drive: u8, encoder: u8, master: u8) -> Vec<(u16, String)> {
+    use sea_canopen::cob;
+    let mut v = vec![(cob::NMT, "NMT node control".to_string())];
+    for (id, name) in [(drive, "drive"), (encoder, "encoder")] {
+        v.extend([
+            (cob::emcy(id), format!("{name}'s EMCY")),
+            (cob::tpdo1(id), format!("{name}'s TPDO1")),
+            (cob::tpdo2(id), format!("{name}'s TPDO2")),
+            (cob::rpdo1(id), format!("{name}'s RPDO1")),
+            (cob::sdo_tx(id), format!("{name}'s SDO response")),
+            (cob::sdo_rx(id), format!("{name}'s SDO request")),
+            (cob::heartbeat(id), format!("{name}'s heartbeat")),
+        ]);
+    }
+    v.push((cob::heartbeat(master), "master's heartbeat".to_string()));
+    v
+}
+
 /// Checks a control rate: 10 Hz..10 kHz (beyond, a CAN bus cannot carry the PDOs).
 pub fn check_rate(r: f64) -> Result<f64, String> {
     if r.is_finite() && (10.0..=10_000.0).contains(&r) {
@@ -1008,6 +1041,24 @@ mod tests {
             let e = Rig::from_file(&write(name, text)).unwrap_err().to_string();
             assert!(e.contains(want), "{name}: {e}");
         }
+    }
+
+    #[test]
+    fn a_sync_cob_id_a_node_uses_is_refused() {
+        let p = write("sync181.toml", "[bus]\nsync_cob_id = 0x181\n");
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("sync181.toml:2") && e.contains("drive's TPDO1"),
+            "{e}"
+        );
+        let p = write(
+            "sync-enc.toml",
+            "[encoder]\nnode_id = 3\n[bus]\nsync_cob_id = 0x703\n",
+        );
+        let e = Rig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("encoder's heartbeat"), "{e}");
+        let p = write("sync-ok.toml", "[bus]\nsync_cob_id = 0x090\n");
+        assert_eq!(Rig::from_file(&p).unwrap().sync_cob_id, 0x090);
     }
 
     #[test]
