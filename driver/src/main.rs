@@ -38,7 +38,7 @@ struct Args {
     /// Record every cycle to this CSV file.
     #[arg(long)]
     record: Option<PathBuf>,
-    /// Dashboard socket (default $XDG_RUNTIME_DIR/sea-driver.sock or /tmp/sea-driver-UID.sock).
+    /// Dashboard socket (default $XDG_RUNTIME_DIR/sea-driver.sock or /tmp/sea-driver-UID/sea-driver.sock).
     #[arg(long)]
     socket: Option<PathBuf>,
     /// Serve no socket.

@@ -20,7 +20,7 @@ use vcan_sim::Motion;
 #[command(name = "sea-tui", version)]
 struct Args {
     /// The driver's socket (default: the driver's default, $XDG_RUNTIME_DIR/sea-driver.sock
-    /// or /tmp/sea-driver-UID.sock, if it exists, else the installed service's
+    /// or /tmp/sea-driver-UID/sea-driver.sock, if it exists, else the installed service's
     /// /run/sea-driver/sea-driver.sock if that exists; with --demo, a fresh temporary path).
     #[arg(long)]
     socket: Option<PathBuf>,

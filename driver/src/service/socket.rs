@@ -27,8 +27,15 @@ use crate::protocol::{ClientCommand, ServerMessage};
 /// A command on its way to the service, with the way back for the reply.
 pub type CommandRequest = (ClientCommand, oneshot::Sender<Result<(), String>>);
 
-/// Binds `path` with 0660 permissions (replacing a stale socket file).
+/// Binds `path` with 0660 permissions (replacing a stale socket file). The default
+/// directory without `$XDG_RUNTIME_DIR` is created 0700, or checked to be this user's
+/// and closed to others, so that nobody else can put a socket where the dashboard looks.
 pub fn bind(path: &Path) -> std::io::Result<UnixListener> {
+    if let Some(dir) = path.parent()
+        && Some(dir) == fallback_dir().as_deref()
+    {
+        private_dir(dir)?;
+    }
     if path.exists() {
         // A socket another live driver serves must not be stolen.
         if std::os::unix::net::UnixStream::connect(path).is_ok() {
@@ -48,12 +55,48 @@ pub fn bind(path: &Path) -> std::io::Result<UnixListener> {
 }
 
 /// The default socket path: `$XDG_RUNTIME_DIR/sea-driver.sock`, else
-/// `/tmp/sea-driver-$UID.sock`.
+/// `/tmp/sea-driver-$UID/sea-driver.sock` (a directory only this user may enter).
 pub fn default_path() -> PathBuf {
     match std::env::var_os("XDG_RUNTIME_DIR") {
         Some(d) => PathBuf::from(d).join("sea-driver.sock"),
-        None => PathBuf::from(format!("/tmp/sea-driver-{}.sock", current_uid())),
+        None => private_fallback().join("sea-driver.sock"),
     }
+}
+
+fn private_fallback() -> PathBuf {
+    PathBuf::from(format!("/tmp/sea-driver-{}", current_uid()))
+}
+
+/// The fallback directory, when it is the one in use.
+fn fallback_dir() -> Option<PathBuf> {
+    std::env::var_os("XDG_RUNTIME_DIR")
+        .is_none()
+        .then(private_fallback)
+}
+
+/// Creates `dir` 0700, or checks that it is a directory of this user's that nobody else
+/// may write to or enter.
+fn private_dir(dir: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::DirBuilderExt;
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => return Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(e),
+    }
+    let m = std::fs::symlink_metadata(dir)?;
+    let uid = current_uid();
+    if !m.is_dir() || m.uid() != uid || m.mode() & 0o077 != 0 {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::PermissionDenied,
+            format!(
+                "{} is not a private directory of uid {uid} (owner {}, mode {:o}): remove it, or pass --socket",
+                dir.display(),
+                m.uid(),
+                m.mode() & 0o7777
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn current_uid() -> u32 {
@@ -329,6 +372,23 @@ mod tests {
             driver_uid: DRIVER,
             group: Some(SEA),
         }
+    }
+
+    #[test]
+    fn the_fallback_directory_must_be_private() {
+        let dir = std::env::temp_dir().join(format!("sea-private-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        private_dir(&dir).unwrap();
+        let mode = std::fs::metadata(&dir).unwrap().mode() & 0o777;
+        assert_eq!(mode, 0o700, "created closed to others");
+        private_dir(&dir).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = private_dir(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains("not a private directory") && e.contains("777"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
