@@ -1,6 +1,12 @@
 //! Loading a controller file for the loop, and the sampled-data check that decides
 //! whether it may run (the synthesis issue's check: ZOH plant, the discrete controller,
-//! the one-sample delay; see `sea_synth::sampled`).
+//! the command delay; see `sea_synth::sampled`).
+//!
+//! The delay checked is the rig's, not the file's claim: the drive applies the RPDO1
+//! received before a SYNC at that SYNC, so a command is always at least
+//! [`RIG_DELAY_SAMPLES`] late. A file's `[discrete] delay_samples` may only make the
+//! check stricter (a larger delay is checked as stated); a smaller one is raised to the
+//! rig's.
 
 use std::path::{Path, PathBuf};
 
@@ -13,6 +19,15 @@ use sea_rig::Rig;
 /// Grid points of the passivity scan up to Nyquist (the same density `sea-synth
 /// analyze --rate` uses).
 const GRID_POINTS: usize = 4000;
+
+/// The command delay of the rig, samples: the drive applies each RPDO1 at the next SYNC.
+pub const RIG_DELAY_SAMPLES: u32 = 1;
+
+/// The delay a controller is checked at: the rig's, or the file's `delay_samples` when
+/// that is larger.
+pub fn checked_delay_samples(file_delay_samples: u32) -> u32 {
+    file_delay_samples.max(RIG_DELAY_SAMPLES)
+}
 
 /// A controller accepted for the loop.
 #[derive(Debug, Clone)]
@@ -46,7 +61,7 @@ pub enum ControllerRefused {
     },
     /// Unstable in the loop as it runs.
     #[error(
-        "{path}: the loop with this controller is unstable at {rate_hz} Hz with the one-sample delay (spectral radius {radius:.4} >= 1): refused",
+        "{path}: the loop with this controller is unstable at {rate_hz} Hz with a command delay of {delay_samples} sample(s) (spectral radius {radius:.4} >= 1): refused (the rig applies each command at the next SYNC, so at least 1 sample is checked whatever the file's delay_samples says; use a controller tuned for this rate and delay)",
         path = path.display()
     )]
     Unstable {
@@ -54,12 +69,14 @@ pub enum ControllerRefused {
         path: PathBuf,
         /// Loop rate.
         rate_hz: f64,
+        /// The command delay checked, samples.
+        delay_samples: u32,
         /// Largest closed-loop pole modulus.
         radius: f64,
     },
     /// Not passive enough for the rig's margin.
     #[error(
-        "{path}: at {rate_hz} Hz the loop needs {b_def:.3} N s/m of damping from the hand to stay passive (least damping near {hz:.1} Hz), more than the rig's min_env_damping = {margin} N s/m: refused (use a faster --rate, a controller tuned for this rate, or --allow-nonpassive for simulation studies)",
+        "{path}: checked at {rate_hz} Hz with a command delay of {delay_samples} sample(s) (the rig applies each command at the next SYNC: at least 1, or the file's delay_samples if larger), the loop needs {b_def:.3} N s/m of damping from the hand to stay passive (least damping near {hz:.1} Hz), more than the rig's min_env_damping = {margin} N s/m: refused (use a faster --rate, a controller tuned for this rate, or --allow-nonpassive for simulation studies)",
         path = path.display()
     )]
     NotPassive {
@@ -67,6 +84,8 @@ pub enum ControllerRefused {
         path: PathBuf,
         /// Loop rate.
         rate_hz: f64,
+        /// The command delay checked, samples.
+        delay_samples: u32,
         /// The deficit, N s/m.
         b_def: f64,
         /// Where, Hz.
@@ -76,7 +95,8 @@ pub enum ControllerRefused {
     },
 }
 
-/// Loads `path` and checks it at the rig's rate against the rig's damping margin.
+/// Loads `path` and checks it at the rig's rate and delay ([`checked_delay_samples`])
+/// against the rig's damping margin.
 pub fn load_checked(
     path: &Path,
     rig: &Rig,
@@ -96,7 +116,9 @@ pub fn check(
         path: path.to_path_buf(),
         message: e.to_string(),
     };
-    let discrete = controller.discrete_at(rig.rate_hz);
+    let mut discrete = controller.discrete_at(rig.rate_hz);
+    discrete.delay_samples = checked_delay_samples(discrete.delay_samples);
+    let delay_samples = discrete.delay_samples;
     let sampled = analyze_sampled(
         &rig.plant,
         &discrete,
@@ -109,6 +131,7 @@ pub fn check(
         return Err(ControllerRefused::Unstable {
             path: path.to_path_buf(),
             rate_hz: rig.rate_hz,
+            delay_samples,
             radius: sampled.spectral_radius,
         });
     }
@@ -116,6 +139,7 @@ pub fn check(
         return Err(ControllerRefused::NotPassive {
             path: path.to_path_buf(),
             rate_hz: rig.rate_hz,
+            delay_samples,
             b_def: sampled.b_def_n_s_per_m,
             hz: sampled.b_def_hz,
             margin: rig.min_env_damping,
@@ -159,6 +183,76 @@ mod tests {
         assert!(e.to_string().contains("min_env_damping = 0.1"), "{e}");
         let c = load_checked(&shipped("paper-hinf-0.6.toml"), &strict, true).unwrap();
         assert!(c.nonpassive_allowed);
+    }
+
+    /// A generated PID controller `[k2] kp = kp` with a `[discrete]` table at 1 kHz
+    /// claiming `delay_samples`.
+    fn pid_fixture(name: &str, kp: f64, delay_samples: u32) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("sea-check-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(name);
+        std::fs::write(
+            &p,
+            format!(
+                "name = \"p\"\nzd_ratio = 0.6\n[k2]\nkp = {kp:?}\n[discrete]\nrate_hz = 1000.0\ndelay_samples = {delay_samples}\n[discrete.k2]\nnum = [{kp:?}]\nden = [1.0]\n"
+            ),
+        )
+        .unwrap();
+        p
+    }
+
+    /// `kp = -800` needs 0.843 N s/m without a delay but 1.105 N s/m with the rig's
+    /// one-sample delay: a file claiming `delay_samples = 0` is checked at 1 and refused
+    /// under the default 1.0 N s/m, as the same controller claiming 1 is.
+    #[test]
+    fn a_file_claiming_no_delay_is_checked_at_the_rigs_delay() {
+        let rig = Rig::default();
+        assert_eq!(rig.rate_hz, 1000.0);
+        assert_eq!(rig.min_env_damping, 1.0);
+        for d in [0, 1] {
+            let p = pid_fixture(&format!("kp-800-d{d}.toml"), -800.0, d);
+            let e = load_checked(&p, &rig, false).unwrap_err();
+            let ControllerRefused::NotPassive {
+                delay_samples,
+                b_def,
+                ..
+            } = &e
+            else {
+                panic!("delay_samples = {d}: {e}");
+            };
+            assert_eq!(*delay_samples, 1, "{e}");
+            assert!((b_def - 1.105).abs() < 0.01, "{e}");
+            let text = e.to_string();
+            assert!(
+                text.contains("1000 Hz")
+                    && text.contains("command delay of 1 sample")
+                    && text.contains("1.105 N s/m")
+                    && text.contains("min_env_damping = 1 N s/m"),
+                "{text}"
+            );
+        }
+    }
+
+    /// A file's larger delay is checked as stated.
+    #[test]
+    fn a_larger_file_delay_is_checked_as_stated() {
+        let p = pid_fixture("kp-100-d3.toml", -100.0, 3);
+        let strict = Rig {
+            min_env_damping: 1e-6,
+            ..Rig::default()
+        };
+        match load_checked(&p, &strict, false) {
+            Err(ControllerRefused::NotPassive { delay_samples, .. })
+            | Err(ControllerRefused::Unstable { delay_samples, .. }) => {
+                assert_eq!(delay_samples, 3)
+            }
+            Err(e) => panic!("{e}"),
+            Ok(c) => assert_eq!(c.sampled.delay_samples, 3),
+        }
+        let c = load_checked(&p, &strict, true);
+        if let Ok(c) = c {
+            assert_eq!(c.sampled.delay_samples, 3);
+        }
     }
 
     #[test]
