@@ -35,9 +35,14 @@ struct Args {
     /// Stop after this much loop time of rendering, s.
     #[arg(long)]
     duration: Option<f64>,
-    /// Record every cycle to this CSV file.
+    /// Record every cycle to this CSV file (refused if it exists, unless --overwrite).
+    /// A later recording of the same run (socket `record` off, then on) goes to
+    /// FILE-2.csv, FILE-3.csv, ..., the first free name.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// With --record: replace an existing FILE (and its .end.json sidecar).
+    #[arg(long, requires = "record")]
+    overwrite: bool,
     /// Dashboard socket (default $XDG_RUNTIME_DIR/sea-driver.sock or /tmp/sea-driver-UID.sock).
     #[arg(long)]
     socket: Option<PathBuf>,
@@ -128,6 +133,9 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     {
         anyhow::bail!("--duration must be a positive number of seconds, got {d}");
     }
+    if let Some(p) = &args.record {
+        check_record_path(p, args.overwrite)?;
+    }
     let mut controllers = Vec::new();
     for p in &args.controllers {
         let c = load_checked(p, &rig, args.allow_nonpassive)?;
@@ -187,6 +195,31 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
         log: !args.quiet,
     };
     Ok(cfg)
+}
+
+/// Refuses an existing recording file unless `overwrite`, which removes it and its
+/// sidecar so the service creates it anew (the recorder never truncates).
+fn check_record_path(p: &std::path::Path, overwrite: bool) -> anyhow::Result<()> {
+    if std::fs::symlink_metadata(p).is_err() {
+        return Ok(());
+    }
+    if !overwrite {
+        anyhow::bail!(
+            "--record {}: the file exists; a recording never overwrites one: choose another name, move it away, or add --overwrite to replace it",
+            p.display()
+        );
+    }
+    for f in [p.to_path_buf(), service::sidecar_path(p)] {
+        match std::fs::remove_file(&f) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e).with_context(|| {
+                    format!("--record --overwrite: cannot remove {}", f.display())
+                });
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Runs the service to its end; `Ok(false)` when a fault stopped the actuator.

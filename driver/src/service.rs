@@ -14,7 +14,10 @@ use std::time::Duration;
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
-pub use recorder::{HEADER as RECORDING_HEADER, Recorder, RecordingEnd, sidecar_path};
+pub use recorder::{
+    HEADER as RECORDING_HEADER, Recorder, RecordingEnd, numbered_path, sidecar_path,
+    timestamped_path,
+};
 pub use socket::default_path as default_socket_path;
 
 use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up, sync_frame};
@@ -500,6 +503,9 @@ struct Monitor {
     out: broadcast::Sender<Arc<String>>,
     recorder: Option<Recorder>,
     record_path: Option<PathBuf>,
+    /// The counter of the latest recording's name (`--record` FILE, FILE-2, ...; or the
+    /// timestamped name's), 0 before the first.
+    recordings: u32,
     /// Replies owed for commands sent to the loop, in the order the loop answers.
     pending: VecDeque<oneshot::Sender<Result<(), String>>>,
     batch: Vec<Sample>,
@@ -538,6 +544,7 @@ impl Monitor {
             log: cfg.log,
             loop_ends,
             out,
+            recordings: u32::from(recorder.is_some()),
             recorder,
             record_path: cfg.record.clone(),
             pending: VecDeque::new(),
@@ -699,8 +706,10 @@ impl Monitor {
         }
     }
 
-    /// Recording on or off, from a client. Without `--record`, a new file per
-    /// recording in the working directory.
+    /// Recording on or off, from a client. Each recording is a new file and none
+    /// overwrites another: with `--record FILE` the later ones of the run go to
+    /// `FILE-2.csv`, `FILE-3.csv`, ... (the first free name); without it, to
+    /// `sea-recording-<UTC time to the ms>Z-<counter>.csv` in the working directory.
     fn record(&mut self, on: bool) -> Result<(), String> {
         match (on, self.recorder.take()) {
             (true, Some(r)) => {
@@ -708,19 +717,23 @@ impl Monitor {
                 Ok(())
             }
             (false, None) => Ok(()),
-            (false, Some(r)) => r
-                .close()
-                .map(|_| ())
-                .map_err(|e| format!("closing the recording: {e}")),
+            (false, Some(r)) => {
+                let path = r.path.clone();
+                r.close()
+                    .map(|_| ())
+                    .map_err(|e| format!("closing the recording {}: {e}", path.display()))
+            }
             (true, None) => {
-                let path = self.record_path.clone().unwrap_or_else(|| {
-                    let t = std::time::SystemTime::now()
-                        .duration_since(std::time::UNIX_EPOCH)
-                        .map(|d| d.as_secs())
-                        .unwrap_or(0);
-                    PathBuf::from(format!("sea-recording-{t}.csv"))
-                });
-                let r = Recorder::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                let mut n = self.recordings + 1;
+                let r = match &self.record_path {
+                    Some(base) => Recorder::create_next(&mut n, |n| numbered_path(base, n)),
+                    None => {
+                        let t = std::time::SystemTime::now();
+                        Recorder::create_next(&mut n, |n| timestamped_path(t, n))
+                    }
+                }
+                .map_err(|e| format!("cannot start a recording: {e}"))?;
+                self.recordings = n;
                 self.recorder = Some(r);
                 Ok(())
             }
@@ -877,5 +890,96 @@ impl std::fmt::Display for RunReport {
             Some(s) => write!(f, "Drive at the end: {s}"),
             None => write!(f, "Drive at the end: unknown"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn sample(cycle: u64) -> Sample {
+        Sample {
+            cycle,
+            t_s: cycle as f64 * 1e-3,
+            phi_h: 0.0,
+            phi_m: 0.0,
+            tau_h: 0.0,
+            tau_d: 0.0,
+            e: 0.0,
+            omega_d: 0.0,
+            phi_m_rate: 0.0,
+            statusword: 0x0237,
+            state: LoopState::Running,
+            controller: 0,
+            flags: 0,
+            late_us: 0.0,
+            cycle_us: 0.0,
+            compute_us: 0.0,
+        }
+    }
+
+    fn monitor(record: &Path) -> Monitor {
+        let cfg = ServiceConfig {
+            rig: Rig::default(),
+            controllers: Vec::new(),
+            record: Some(record.to_path_buf()),
+            socket: None,
+            duration_s: None,
+            enable_at_start: false,
+            loop_opts: LoopOptions::default(),
+            realtime: RealtimeOptions::default(),
+            bring_up: BringUpOptions::default(),
+            log: false,
+        };
+        let (_channels, ends) = LoopChannels::new(RingCapacity::default());
+        let (out, _) = broadcast::channel(4);
+        let recorder = Recorder::create(record).unwrap();
+        Monitor::new(&cfg, ends, out, Some(recorder))
+    }
+
+    fn records(p: &Path) -> (usize, RecordingEnd) {
+        let lines = std::fs::read_to_string(p).unwrap().lines().count();
+        let end = serde_json::from_str(&std::fs::read_to_string(sidecar_path(p)).unwrap()).unwrap();
+        (lines - 1, end)
+    }
+
+    /// Recording off then on, twice, with `--record run.csv`: three files, each whole,
+    /// each with its own sidecar (the second used to truncate the first).
+    #[test]
+    fn recording_off_and_on_keeps_every_file_whole() {
+        let dir = std::env::temp_dir().join(format!("sea-monitor-rec-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let base = dir.join("run.csv");
+        let mut m = monitor(&base);
+        let mut cycle = 0;
+        for (i, n) in [5u64, 3, 2].into_iter().enumerate() {
+            if i > 0 {
+                m.record(true).unwrap();
+            }
+            let r = m.recorder.as_ref().unwrap();
+            assert_eq!(r.path, numbered_path(&base, i as u32 + 1));
+            r.push((cycle..cycle + n).map(sample).collect());
+            cycle += n;
+            m.record(false).unwrap();
+        }
+        for (i, n) in [5u64, 3, 2].into_iter().enumerate() {
+            let p = numbered_path(&base, i as u32 + 1);
+            assert_eq!(
+                records(&p),
+                (
+                    n as usize,
+                    RecordingEnd {
+                        records: n,
+                        lost: 0
+                    }
+                ),
+                "{}",
+                p.display()
+            );
+        }
+        assert_eq!(dir.join("run-2.csv"), numbered_path(&base, 2));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

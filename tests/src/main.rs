@@ -32,7 +32,8 @@ struct Args {
     /// Write the Table 2 metrics of all runs as a Markdown table here.
     #[arg(long)]
     table2: Option<PathBuf>,
-    /// Record each run to DIR/<scenario>.csv.
+    /// Record each run to DIR/<scenario>.csv (replacing that scenario's earlier
+    /// recording and its .end.json sidecar).
     #[arg(long)]
     record_dir: Option<PathBuf>,
 }
@@ -76,12 +77,24 @@ fn run(args: &Args) -> Result<bool, RunError> {
             "sea-scenario: {} ({}) on {:?}",
             s.name, s.description, args.bus
         );
+        let record = args
+            .record_dir
+            .as_ref()
+            .map(|d| d.join(format!("{}.csv", s.name)));
+        if let Some(p) = &record {
+            // The recorder never truncates: an earlier run's recording is removed here.
+            for f in [p.clone(), sea_driver::service::sidecar_path(p)] {
+                match std::fs::remove_file(&f) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        return Err(input("--record-dir", &f, e));
+                    }
+                    _ => {}
+                }
+            }
+        }
         let opts = RunOptions {
             realtime: args.realtime,
-            record: args
-                .record_dir
-                .as_ref()
-                .map(|d| d.join(format!("{}.csv", s.name))),
+            record,
         };
         outcomes.push(runner::run(s, &args.root, &args.bus, &opts)?);
     }

@@ -4,8 +4,12 @@
 //! clean close writes the counts to a sidecar JSON file beside the CSV
 //! ([`sidecar_path`]), so the CSV itself stays plain data that pandas or polars read
 //! without options. No sidecar: the recording did not end cleanly.
+//!
+//! A recording never overwrites another: [`Recorder::create`] opens with `create_new`,
+//! a later recording of the same run goes to [`numbered_path`] (`run.csv`, `run-2.csv`,
+//! ...) and one without a file name to [`timestamped_path`].
 
-use std::fs::File;
+use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -22,6 +26,54 @@ pub const HEADER: &str = "cycle,t_s,phi_h_rad,phi_m_rad,tau_h_nm,tau_d_nm,e_nm,o
 pub fn sidecar_path(csv: &Path) -> PathBuf {
     csv.with_extension("end.json")
 }
+
+/// The `n`th recording to `base` in one run: `run.csv` for 1, `run-2.csv` for 2, ...
+pub fn numbered_path(base: &Path, n: u32) -> PathBuf {
+    if n <= 1 {
+        return base.to_path_buf();
+    }
+    let stem = base
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match base.extension() {
+        Some(ext) => format!("{stem}-{n}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{n}"),
+    };
+    base.with_file_name(name)
+}
+
+/// A recording without a file name, in the working directory: the full UTC time to the
+/// millisecond and a counter, `sea-recording-20261216T203015.123Z-1.csv`.
+pub fn timestamped_path(t: std::time::SystemTime, n: u32) -> PathBuf {
+    let d = t.duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    let secs = d.as_secs();
+    let (y, m, day) = civil_from_days((secs / 86_400) as i64);
+    let s = secs % 86_400;
+    PathBuf::from(format!(
+        "sea-recording-{y:04}{m:02}{day:02}T{:02}{:02}{:02}.{:03}Z-{n}.csv",
+        s / 3600,
+        s / 60 % 60,
+        s % 60,
+        d.subsec_millis()
+    ))
+}
+
+/// Year, month, day of a day count since 1970-01-01 (Howard Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
+
+/// Names tried for one recording before giving up (every one taken).
+const NAME_ATTEMPTS: u32 = 10_000;
 
 /// What the sidecar says of a recording that ended cleanly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -84,14 +136,16 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates `path` (truncating it), writes the header and starts the writer thread.
-    /// A sidecar left from an earlier recording to `path` is removed first.
+    /// Creates `path`, which must not exist (`create_new`: an existing file is never
+    /// truncated, the error is `AlreadyExists`), writes the header and starts the writer
+    /// thread. A sidecar left beside a `path` that no longer exists is removed first.
     pub fn create(path: &Path) -> std::io::Result<Self> {
+        let file = OpenOptions::new().write(true).create_new(true).open(path)?;
         match std::fs::remove_file(sidecar_path(path)) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
             _ => {}
         }
-        let mut file = BufWriter::with_capacity(1 << 16, File::create(path)?);
+        let mut file = BufWriter::with_capacity(1 << 16, file);
         writeln!(file, "{HEADER}")?;
         let (tx, rx) = sync_channel(QUEUE_BATCHES);
         let counters = Arc::new(RecordCounters::default());
@@ -105,6 +159,31 @@ impl Recorder {
             path: path.to_path_buf(),
             counters,
         })
+    }
+
+    /// Creates the first free one of `name(n)`, `name(n + 1)`, ...; `n` is left at the
+    /// one created.
+    pub fn create_next(n: &mut u32, name: impl Fn(u32) -> PathBuf) -> std::io::Result<Self> {
+        for _ in 0..NAME_ATTEMPTS {
+            let path = name(*n);
+            match Self::create(&path) {
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => *n += 1,
+                Err(e) => {
+                    return Err(std::io::Error::new(
+                        e.kind(),
+                        format!("{}: {e}", path.display()),
+                    ));
+                }
+                ok => return ok,
+            }
+        }
+        Err(std::io::Error::new(
+            std::io::ErrorKind::AlreadyExists,
+            format!(
+                "{} and the next {NAME_ATTEMPTS} numbered names all exist: move old recordings away",
+                name(*n).display()
+            ),
+        ))
     }
 
     /// Queues a batch; counted as lost if the writer is this far behind.
@@ -232,11 +311,49 @@ mod tests {
                 lost: 0
             }
         );
-        // A new recording to the same file drops the old sidecar until it ends.
-        let rec = Recorder::create(&path).unwrap();
-        assert!(!sidecar_path(&path).exists());
-        rec.close().unwrap();
         let _ = std::fs::remove_file(sidecar_path(&path));
         let _ = std::fs::remove_file(&path);
+    }
+
+    /// An existing file is refused, not truncated; its sidecar stays.
+    #[test]
+    fn an_existing_file_is_not_truncated() {
+        let path = std::env::temp_dir().join(format!("sea-rec-keep-{}.csv", std::process::id()));
+        let rec = Recorder::create(&path).unwrap();
+        rec.push((1..=3).map(sample).collect());
+        assert_eq!(rec.close().unwrap(), (3, 0));
+        let before = std::fs::read_to_string(&path).unwrap();
+        let e = Recorder::create(&path).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::AlreadyExists, "{e}");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), before);
+        assert!(sidecar_path(&path).exists());
+        // The next free numbered name is taken instead.
+        let mut n = 1;
+        let rec = Recorder::create_next(&mut n, |n| numbered_path(&path, n)).unwrap();
+        assert_eq!(n, 2);
+        assert_eq!(rec.path, numbered_path(&path, 2));
+        rec.close().unwrap();
+        for p in [path.clone(), numbered_path(&path, 2)] {
+            let _ = std::fs::remove_file(sidecar_path(&p));
+            let _ = std::fs::remove_file(&p);
+        }
+    }
+
+    #[test]
+    fn names_of_later_recordings() {
+        assert_eq!(
+            numbered_path(Path::new("/d/run.csv"), 1),
+            Path::new("/d/run.csv")
+        );
+        assert_eq!(
+            numbered_path(Path::new("/d/run.csv"), 2),
+            Path::new("/d/run-2.csv")
+        );
+        assert_eq!(numbered_path(Path::new("run"), 3), Path::new("run-3"));
+        let t = std::time::UNIX_EPOCH + Duration::from_millis(1_797_453_015_123);
+        assert_eq!(
+            timestamped_path(t, 1),
+            Path::new("sea-recording-20261216T203015.123Z-1.csv")
+        );
     }
 }
