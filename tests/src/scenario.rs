@@ -107,7 +107,9 @@ pub struct Expect {
 }
 
 impl Scenario {
-    /// Reads a scenario file.
+    /// Reads a scenario file. `duration_s` must be positive, `rate_hz` within
+    /// [`sea_rig::check_rate`]'s range and `zd_ratio` finite and >= 0; a bad value is
+    /// refused with its key's line.
     pub fn from_file(path: &Path) -> Result<Self, FileError> {
         let (mut s, text): (Self, _) = toml_file::read(path)?;
         s.name = path
@@ -123,6 +125,21 @@ impl Scenario {
                     "`duration_s` must be a positive number of seconds, got {}",
                     s.duration_s
                 ),
+            ));
+        }
+        if let Some(r) = s.rate_hz {
+            sea_rig::check_rate(r).map_err(|m| {
+                FileError::at_key(path, &text, "rate_hz", format!("`rate_hz`: {m}"))
+            })?;
+        }
+        if let Some(z) = s.zd_ratio
+            && !(z.is_finite() && z >= 0.0)
+        {
+            return Err(FileError::at_key(
+                path,
+                &text,
+                "zd_ratio",
+                format!("`zd_ratio` must be a finite number >= 0 (Zd / Ks), got {z}"),
             ));
         }
         Ok(s)
@@ -176,5 +193,32 @@ mod tests {
             e.contains(":6") && e.contains("unknown field `max_e`"),
             "{e}"
         );
+    }
+
+    /// `rate_hz = nan` used to run (and fault on the first cycle while the scenario
+    /// reported all passed); `0` and `1e9` and `zd_ratio = nan` were not refused either.
+    #[test]
+    fn bad_rates_and_zd_ratios_are_refused_with_the_line() {
+        let head = "description = \"x\"\ncontroller = \"k.toml\"\nmotion = \"sine:1:1\"\nduration_s = 1.0\n";
+        for (i, (extra, key)) in [
+            ("rate_hz = nan\n", "rate_hz"),
+            ("rate_hz = 0.0\n", "rate_hz"),
+            ("rate_hz = 1e9\n", "rate_hz"),
+            ("zd_ratio = nan\n", "zd_ratio"),
+            ("zd_ratio = -0.5\n", "zd_ratio"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let p =
+                std::env::temp_dir().join(format!("sea-scn-bad{i}-{}.toml", std::process::id()));
+            std::fs::write(&p, format!("{head}{extra}")).unwrap();
+            let e = Scenario::from_file(&p).unwrap_err().to_string();
+            assert!(e.contains(":5") && e.contains(key), "{extra}: {e}");
+            if key == "rate_hz" {
+                assert!(e.contains("10..=10000 Hz"), "{e}");
+            }
+            let _ = std::fs::remove_file(&p);
+        }
     }
 }
