@@ -142,11 +142,12 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
         if !args.quiet {
             let s = &c.sampled;
             eprintln!(
-                "sea-driver: {} ({}, Zd = {} Ks): at {} Hz stable (radius {:.4}), needs {:.3} N s/m of hand damping (margin {} N s/m){}",
+                "sea-driver: {} ({}, Zd = {} Ks): at {} Hz with a {}-sample command delay: stable (radius {:.4}), needs {:.3} N s/m of hand damping (margin {} N s/m){}",
                 c.controller.name,
                 p.display(),
                 c.controller.zd_ratio,
                 rig.rate_hz,
+                s.delay_samples,
                 s.spectral_radius,
                 s.b_def_n_s_per_m,
                 rig.min_env_damping,
