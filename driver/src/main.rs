@@ -133,8 +133,10 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     {
         anyhow::bail!("--duration must be a positive number of seconds, got {d}");
     }
-    if let Some(p) = &args.record {
-        check_record_path(p, args.overwrite)?;
+    if let Some(p) = &args.record
+        && !args.overwrite
+    {
+        refuse_existing_record(p)?;
     }
     let mut controllers = Vec::new();
     for p in &args.controllers {
@@ -198,18 +200,21 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     Ok(cfg)
 }
 
-/// Refuses an existing recording file unless `overwrite`, which removes it and its
-/// sidecar so the service creates it anew (the recorder never truncates).
-fn check_record_path(p: &std::path::Path, overwrite: bool) -> anyhow::Result<()> {
-    if std::fs::symlink_metadata(p).is_err() {
-        return Ok(());
-    }
-    if !overwrite {
+/// Refuses an existing recording file: a recording never truncates one.
+fn refuse_existing_record(p: &std::path::Path) -> anyhow::Result<()> {
+    if std::fs::symlink_metadata(p).is_ok() {
         anyhow::bail!(
             "--record {}: the file exists; a recording never overwrites one: choose another name, move it away, or add --overwrite to replace it",
             p.display()
         );
     }
+    Ok(())
+}
+
+/// With `--overwrite`: removes the old recording and its sidecar (the recorder never
+/// truncates, it creates the file anew). Done once the bus is open, so a run that cannot
+/// start leaves the old recording in place.
+fn remove_old_record(p: &std::path::Path) -> anyhow::Result<()> {
     for f in [p.to_path_buf(), service::sidecar_path(p)] {
         match std::fs::remove_file(&f) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
@@ -226,6 +231,11 @@ fn check_record_path(p: &std::path::Path, overwrite: bool) -> anyhow::Result<()>
 /// Runs the service to its end; `Ok(false)` when a fault stopped the actuator.
 async fn run(args: &Args, cfg: ServiceConfig) -> anyhow::Result<bool> {
     let bus = SocketCanBus::open(&args.can)?;
+    if let Some(p) = &args.record
+        && args.overwrite
+    {
+        remove_old_record(p)?;
+    }
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     tokio::spawn(async move {
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())

@@ -50,7 +50,9 @@ fn overwrite_lets_the_run_start() {
     std::fs::write(&p, "cycle\n1\n").unwrap();
     let out = driver(&p, &["--overwrite"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    // Past the input checks: it fails only on the missing CAN interface (exit 1).
+    // Past the input checks: it fails only on the missing CAN interface (exit 1), and
+    // a run that could not start leaves the old recording in place.
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("sea-no-such-can0"), "{err}");
+    assert_eq!(std::fs::read_to_string(&p).unwrap(), "cycle\n1\n");
 }
