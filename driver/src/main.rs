@@ -35,9 +35,14 @@ struct Args {
     /// Stop after this much loop time of rendering, s.
     #[arg(long)]
     duration: Option<f64>,
-    /// Record every cycle to this CSV file.
+    /// Record every cycle to this CSV file (refused if it exists, unless --overwrite).
+    /// A later recording of the same run (socket `record` off, then on) goes to
+    /// FILE-2.csv, FILE-3.csv, ..., the first free name.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// With --record: replace an existing FILE (and its .end.json sidecar).
+    #[arg(long, requires = "record")]
+    overwrite: bool,
     /// Dashboard socket (default $XDG_RUNTIME_DIR/sea-driver.sock or /tmp/sea-driver-UID/sea-driver.sock).
     #[arg(long)]
     socket: Option<PathBuf>,
@@ -128,17 +133,23 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     {
         anyhow::bail!("--duration must be a positive number of seconds, got {d}");
     }
+    if let Some(p) = &args.record
+        && !args.overwrite
+    {
+        refuse_existing_record(p)?;
+    }
     let mut controllers = Vec::new();
     for p in &args.controllers {
         let c = load_checked(p, &rig, args.allow_nonpassive)?;
         if !args.quiet {
             let s = &c.sampled;
             eprintln!(
-                "sea-driver: {} ({}, Zd = {} Ks): at {} Hz stable (radius {:.4}), needs {:.3} N s/m of hand damping (margin {} N s/m){}",
+                "sea-driver: {} ({}, Zd = {} Ks): at {} Hz with a {}-sample command delay: stable (radius {:.4}), needs {:.3} N s/m of hand damping (margin {} N s/m){}",
                 c.controller.name,
                 p.display(),
                 c.controller.zd_ratio,
                 rig.rate_hz,
+                s.delay_samples,
                 s.spectral_radius,
                 s.b_def_n_s_per_m,
                 rig.min_env_damping,
@@ -189,9 +200,42 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     Ok(cfg)
 }
 
+/// Refuses an existing recording file: a recording never truncates one.
+fn refuse_existing_record(p: &std::path::Path) -> anyhow::Result<()> {
+    if std::fs::symlink_metadata(p).is_ok() {
+        anyhow::bail!(
+            "--record {}: the file exists; a recording never overwrites one: choose another name, move it away, or add --overwrite to replace it",
+            p.display()
+        );
+    }
+    Ok(())
+}
+
+/// With `--overwrite`: removes the old recording and its sidecar (the recorder never
+/// truncates, it creates the file anew). Done once the bus is open, so a run that cannot
+/// start leaves the old recording in place.
+fn remove_old_record(p: &std::path::Path) -> anyhow::Result<()> {
+    for f in [p.to_path_buf(), service::sidecar_path(p)] {
+        match std::fs::remove_file(&f) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e).with_context(|| {
+                    format!("--record --overwrite: cannot remove {}", f.display())
+                });
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// Runs the service to its end; `Ok(false)` when a fault stopped the actuator.
 async fn run(args: &Args, cfg: ServiceConfig) -> anyhow::Result<bool> {
     let bus = SocketCanBus::open(&args.can)?;
+    if let Some(p) = &args.record
+        && args.overwrite
+    {
+        remove_old_record(p)?;
+    }
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     tokio::spawn(async move {
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
