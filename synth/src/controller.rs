@@ -235,6 +235,57 @@ struct TfTable {
     den: Vec<f64>,
 }
 
+/// The largest magnitude a controller coefficient may have, after dividing a `num`/`den`
+/// pair by the leading coefficient of `den` (the monic form the realization uses); PID
+/// gains `kp`, `ki`, `kd`, and `kd/tf` and `1/tf`, are held to it as they are.
+///
+/// The shipped controllers need at most 9.2e13 (the constant terms of third-order
+/// channels scale as the cube of their corner frequencies); the tuner's structures go to
+/// order 6, whose constant terms at corners of 1e4 rad/s reach 1e24. Beyond it the
+/// products the analysis forms (interconnections, Hamiltonians, squared norms) approach
+/// the range of `f64` and overflow to infinity.
+pub const MAX_COEFFICIENT: f64 = 1e24;
+
+/// Refuses a non-finite coefficient or one beyond [`MAX_COEFFICIENT`], naming
+/// `[table] key` (and the index in an array).
+fn check_magnitude(
+    path: &Path,
+    text: &str,
+    table: &str,
+    key: &str,
+    value: f64,
+) -> Result<(), FileError> {
+    if value.is_finite() && value.abs() <= MAX_COEFFICIENT {
+        return Ok(());
+    }
+    let name = key.split('[').next().unwrap_or(key);
+    Err(FileError::at_key(
+        path,
+        text,
+        name,
+        format!(
+            "[{table}] {key} = {value:e} is beyond the coefficient limit |c| <= {MAX_COEFFICIENT:e} \
+             (after dividing by the leading `den` coefficient); rescale the controller"
+        ),
+    ))
+}
+
+/// Refuses a realization with a non-finite entry, naming the table.
+fn check_realized(path: &Path, text: &str, table: &str, sys: &StateSpace) -> Result<(), FileError> {
+    if sys.is_finite() {
+        return Ok(());
+    }
+    Err(FileError::at_key(
+        path,
+        text,
+        table,
+        format!(
+            "[{table}]: its state-space realization overflows (a non-finite entry); \
+             rescale the coefficients"
+        ),
+    ))
+}
+
 /// Checks one `num`/`den` pair and builds the transfer function.
 fn rational(
     path: &Path,
@@ -256,6 +307,15 @@ fn rational(
             tf.order()
         )));
     }
+    // `TransferFunction::new` found a nonzero leading `den` coefficient.
+    let lead = tf.den[0];
+    for (key, values) in [("num", num), ("den", den)] {
+        for (i, v) in values.iter().enumerate() {
+            check_magnitude(path, text, table, &format!("{key}[{i}]"), v / lead)?;
+        }
+    }
+    let sys = tf.to_state_space().map_err(|e| err(e.to_string()))?;
+    check_realized(path, text, table, &sys)?;
     Ok(tf)
 }
 
@@ -299,7 +359,18 @@ impl ChannelTable {
                         "`tf` = {tf_s} s must be >= 0 (0: ideal derivative)"
                     )));
                 }
-                Ok(Channel::Pid { kp, ki, kd, tf_s })
+                let mag = |k: &str, v: f64| check_magnitude(path, text, table, k, v);
+                mag("kp", kp)?;
+                mag("ki", ki)?;
+                mag("kd", kd)?;
+                if tf_s > 0.0 {
+                    // The filter's pole `1/tf` and its high-frequency gain `kd/tf`.
+                    mag("tf", 1.0 / tf_s)?;
+                    mag("tf", kd / tf_s)?;
+                }
+                let channel = Channel::Pid { kp, ki, kd, tf_s };
+                check_realized(path, text, table, &channel.realize().proper)?;
+                Ok(channel)
             }
         }
     }
@@ -588,5 +659,47 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(msg.contains("/nonexistent/k.toml") && msg.contains("cannot read"));
+    }
+
+    #[test]
+    fn coefficients_beyond_the_limit_are_refused_naming_the_key() {
+        let disc = "[discrete]\nrate_hz = 1000.0\ndelay_samples = 1\n";
+        let cases = [
+            ("kp.toml", "[k2]\nkp = 1e308\n".to_string(), "[k2] kp"),
+            (
+                "kd.toml",
+                "[k2]\nkp = -1.0\nkd = 1e200\n".to_string(),
+                "[k2] kd",
+            ),
+            ("ki.toml", "[k1]\nki = -1e25\n".to_string(), "[k1] ki"),
+            (
+                "num.toml",
+                "[k1]\nnum = [1.0, 2.0, 1e300]\nden = [1.0, 3.0, 2.0]\n".to_string(),
+                "[k1] num[2]",
+            ),
+            (
+                // Small leading coefficient: the monic form the realization uses is huge.
+                "den.toml",
+                "[k2]\nnum = [1.0]\nden = [1e-300, 1.0]\n".to_string(),
+                "[k2] num[0]",
+            ),
+            (
+                "disc.toml",
+                format!("[k2]\nkp = 1.0\n{disc}[discrete.k2]\nnum = [1.0]\nden = [1.0, 1e300]\n"),
+                "[discrete.k2] den[1]",
+            ),
+        ];
+        for (file, body, needle) in cases {
+            let p = write(file, &format!("name = \"x\"\nzd_ratio = 0.6\n{body}"));
+            let msg = Controller::from_file(&p).unwrap_err().to_string();
+            assert!(msg.contains(needle), "{file}: {msg}");
+            assert!(msg.contains("1e24"), "{file}: the limit is named: {msg}");
+        }
+        // The shipped controllers are all within the limit.
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers");
+        for f in std::fs::read_dir(dir).unwrap() {
+            let p = f.unwrap().path();
+            Controller::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
+        }
     }
 }

@@ -304,3 +304,71 @@ fn failing_requirements_exit_1_in_json_too() {
     assert_eq!(v["ok"], false);
     assert_eq!(v["passive"], false);
 }
+
+/// Runs `sea-synth` and kills it after 60 s: a hang fails the test instead of stalling it.
+fn sea_synth_bounded(args: &[&str]) -> std::process::Output {
+    use std::io::Read;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sea-synth"))
+        .current_dir(repo())
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > std::time::Duration::from_secs(60) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            panic!("sea-synth {args:?} did not return within 60 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_end(&mut stdout)
+        .unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_end(&mut stderr)
+        .unwrap();
+    std::process::Output {
+        status,
+        stdout,
+        stderr,
+    }
+}
+
+#[test]
+fn a_huge_gain_is_refused_naming_the_key_not_hung_on() {
+    let d = scratch("huge-gain");
+    for (key, text) in [
+        (
+            "[k2] kp",
+            "name = \"x\"\nzd_ratio = 0.6\n[k2]\nkp = 1e308\n",
+        ),
+        (
+            "[k2] kd",
+            "name = \"x\"\nzd_ratio = 0.6\n[k2]\nkp = -1000.0\nkd = 1e200\n",
+        ),
+        (
+            "[k1] num[2]",
+            "name = \"x\"\nzd_ratio = 0.6\n[k1]\nnum = [1.0, 2.0, 1e300]\nden = [1.0, 3.0, 2.0]\n",
+        ),
+    ] {
+        let p = d.join("k.toml");
+        std::fs::write(&p, text).unwrap();
+        let o = sea_synth_bounded(&["analyze", p.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{key}: {err}");
+        assert!(err.contains(key), "{key}: {err}");
+    }
+}

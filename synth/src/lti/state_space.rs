@@ -37,6 +37,13 @@ pub enum StateSpaceError {
     NonFinite(&'static str),
 }
 
+/// Most sweeps [`StateSpace::balanced`] makes.
+pub const BALANCE_SWEEPS: usize = 100;
+
+/// Most powers of two one balancing step scales by (the exponent range of `f64` is
+/// about 2100 binary orders).
+pub const BALANCE_STEPS: usize = 2200;
+
 /// A MIMO state-space realization.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StateSpace {
@@ -107,6 +114,13 @@ impl StateSpace {
             d,
             domain,
         }
+    }
+
+    /// True when every entry of `A`, `B`, `C` and `D` is finite.
+    pub fn is_finite(&self) -> bool {
+        [&self.a, &self.b, &self.c, &self.d]
+            .iter()
+            .all(|m| m.iter().all(|v| v.is_finite()))
     }
 
     /// Number of states.
@@ -180,9 +194,14 @@ impl StateSpace {
     /// equalizes row and column norms of `A` (Parlett-Reinsch balancing, as LAPACK's
     /// `dgebal` without permutation). Controllers printed with coefficients around 1e10
     /// give companion matrices whose eigenvalues and responses lose digits without it.
+    ///
+    /// Bounded: at most [`BALANCE_SWEEPS`] sweeps, and each scale factor at most
+    /// [`BALANCE_STEPS`] powers of two (beyond the range of `f64`). A system with a
+    /// non-finite entry (see [`StateSpace::is_finite`]) is returned unbalanced: callers
+    /// that load input check finiteness first and refuse with a typed error.
     pub fn balanced(&self) -> Self {
         let n = self.order();
-        if n == 0 {
+        if n == 0 || !self.is_finite() {
             return self.clone();
         }
         let mut a = self.a.clone();
@@ -190,7 +209,7 @@ impl StateSpace {
         const RADIX: f64 = 2.0;
         let mut converged = false;
         let mut sweeps = 0;
-        while !converged && sweeps < 100 {
+        while !converged && sweeps < BALANCE_SWEEPS {
             converged = true;
             sweeps += 1;
             for i in 0..n {
@@ -209,17 +228,24 @@ impl StateSpace {
                 let mut f = 1.0;
                 let mut cc = c;
                 let mut rr = r;
-                while cc < rr / RADIX {
+                if !s.is_finite() {
+                    // The row or column sum overflows: no power of two equalizes it.
+                    continue;
+                }
+                let mut steps = 0;
+                while cc < rr / RADIX && steps < BALANCE_STEPS {
                     cc *= RADIX;
                     rr /= RADIX;
                     f *= RADIX;
+                    steps += 1;
                 }
-                while cc >= rr * RADIX {
+                while cc >= rr * RADIX && steps < BALANCE_STEPS {
                     cc /= RADIX;
                     rr *= RADIX;
                     f /= RADIX;
+                    steps += 1;
                 }
-                if (cc + rr) < 0.95 * s {
+                if (cc + rr) < 0.95 * s && f.is_finite() && f > 0.0 {
                     converged = false;
                     scale[i] *= f;
                     for j in 0..n {
@@ -324,5 +350,30 @@ mod tests {
         };
         // z = -1 is on the unit circle: not asymptotically stable.
         assert!(!d.is_stable());
+    }
+
+    #[test]
+    fn balancing_a_non_finite_matrix_returns() {
+        // A struct literal: `new` refuses the infinite entry, but a product of finite
+        // systems can overflow. The balancing loop used to spin forever on it.
+        let sys = StateSpace {
+            a: dmatrix![-1.0, f64::INFINITY; 1.0, 0.0],
+            b: dmatrix![1.0; 0.0],
+            c: dmatrix![0.0, 1.0],
+            d: dmatrix![0.0],
+            domain: Domain::Continuous,
+        };
+        assert!(!sys.is_finite());
+        let bal = sys.balanced();
+        assert_eq!(bal, sys, "left as it is");
+        // A finite matrix whose row and column sums overflow: the bounded loop returns.
+        let big = StateSpace {
+            a: dmatrix![-1e308, 1e308, 1e308; 1e-300, 0.0, 1e308; 0.0, 1e-300, 0.0],
+            b: dmatrix![1.0; 0.0; 0.0],
+            c: dmatrix![0.0, 0.0, 1.0],
+            d: dmatrix![0.0],
+            domain: Domain::Continuous,
+        };
+        let _ = big.balanced();
     }
 }
