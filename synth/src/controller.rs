@@ -246,6 +246,17 @@ struct TfTable {
 /// the range of `f64` and overflow to infinity.
 pub const MAX_COEFFICIENT: f64 = 1e24;
 
+/// The highest order a controller channel may have (the degree of its `den`). The
+/// paper's controller is third order and the tuner's structures go to sixth; twice that
+/// leaves room for hand-made controllers while keeping the analysis (dense
+/// eigenvalue and Hamiltonian computations on the closed loop) to a fraction of a second.
+pub const MAX_ORDER: usize = 12;
+
+/// The largest `[discrete] delay_samples`. The loop applies a command at the next SYNC
+/// (one sample), two with a late TPDO; each delay sample is one more state in the
+/// analysed loop, so the limit also bounds its size.
+pub const MAX_DELAY_SAMPLES: u32 = 10;
+
 /// Refuses a non-finite coefficient or one beyond [`MAX_COEFFICIENT`], naming
 /// `[table] key` (and the index in an array).
 fn check_magnitude(
@@ -306,6 +317,18 @@ fn rational(
             tf.num.len() - 1,
             tf.order()
         )));
+    }
+    if tf.order() > MAX_ORDER {
+        return Err(FileError::at_key(
+            path,
+            text,
+            "den",
+            format!(
+                "[{table}] den: order {} is beyond the limit of {MAX_ORDER} per channel; \
+                 reduce the controller",
+                tf.order()
+            ),
+        ));
     }
     // `TransferFunction::new` found a nonzero leading `den` coefficient.
     let lead = tf.den[0];
@@ -404,6 +427,18 @@ impl DiscreteTable {
                 format!(
                     "[discrete]: `rate_hz` must be a positive number, got {}",
                     self.rate_hz
+                ),
+            ));
+        }
+        if self.delay_samples > MAX_DELAY_SAMPLES {
+            return Err(FileError::at_key(
+                path,
+                text,
+                "delay_samples",
+                format!(
+                    "[discrete] delay_samples = {} is beyond the limit of {MAX_DELAY_SAMPLES} \
+                     samples (the loop applies a command one or two samples late)",
+                    self.delay_samples
                 ),
             ));
         }
@@ -701,5 +736,69 @@ mod tests {
             let p = f.unwrap().path();
             Controller::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
         }
+    }
+
+    #[test]
+    fn orders_and_delays_beyond_the_limits_are_refused_naming_the_key() {
+        let poly = |n: usize| {
+            let v: Vec<String> = (0..=n)
+                .map(|i| if i == 0 { "1.0" } else { "0.5" }.into())
+                .collect();
+            format!("[{}]", v.join(", "))
+        };
+        let disc = |delay: &str| format!("[discrete]\nrate_hz = 1000.0\ndelay_samples = {delay}\n");
+        let cases = [
+            (
+                "order100.toml",
+                format!("[k1]\nnum = [1.0]\nden = {}\n", poly(100)),
+                "[k1] den",
+            ),
+            (
+                "order2000.toml",
+                format!("[k2]\nnum = {}\nden = {}\n", poly(1999), poly(2000)),
+                "[k2] den",
+            ),
+            (
+                "order13.toml",
+                format!(
+                    "[k2]\nkp = 1.0\n{}[discrete.k1]\nnum = [1.0]\nden = {}\n",
+                    disc("1"),
+                    poly(13)
+                ),
+                "[discrete.k1] den",
+            ),
+            (
+                "delay4e9.toml",
+                format!("[k2]\nkp = 1.0\n{}", disc("4000000000")),
+                "[discrete] delay_samples",
+            ),
+            (
+                "delay1e5.toml",
+                format!("[k2]\nkp = 1.0\n{}", disc("100000")),
+                "[discrete] delay_samples",
+            ),
+            (
+                "delay11.toml",
+                format!("[k2]\nkp = 1.0\n{}", disc("11")),
+                "[discrete] delay_samples",
+            ),
+        ];
+        for (file, body, needle) in cases {
+            let p = write(file, &format!("name = \"x\"\nzd_ratio = 0.6\n{body}"));
+            let msg = Controller::from_file(&p).unwrap_err().to_string();
+            assert!(msg.contains(needle), "{file}: {msg}");
+            assert!(msg.contains("limit"), "{file}: the limit is named: {msg}");
+        }
+        // At the limits: accepted.
+        let ok = format!(
+            "[k1]\nnum = [1.0]\nden = {}\n{}",
+            poly(MAX_ORDER),
+            disc("10")
+        );
+        let p = write(
+            "at-limit.toml",
+            &format!("name = \"x\"\nzd_ratio = 0.6\n{ok}"),
+        );
+        Controller::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
     }
 }
