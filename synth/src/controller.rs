@@ -270,9 +270,10 @@ fn check_magnitude(
         return Ok(());
     }
     let name = key.split('[').next().unwrap_or(key);
-    Err(FileError::at_key(
+    Err(FileError::at_table_key(
         path,
         text,
+        table,
         name,
         format!(
             "[{table}] {key} = {value:e} is beyond the coefficient limit |c| <= {MAX_COEFFICIENT:e} \
@@ -307,8 +308,8 @@ fn rational(
     domain: Domain,
 ) -> Result<TransferFunction, FileError> {
     let err = |m: String| FileError::at_key(path, text, table, format!("[{table}]: {m}"));
-    toml_file::check_finite(path, text, "num", num)?;
-    toml_file::check_finite(path, text, "den", den)?;
+    toml_file::check_finite_in(path, text, table, "num", num)?;
+    toml_file::check_finite_in(path, text, table, "den", den)?;
     let tf = TransferFunction::new(num, den, domain).map_err(|e| err(e.to_string()))?;
     if !tf.is_proper() {
         return Err(err(format!(
@@ -319,9 +320,10 @@ fn rational(
         )));
     }
     if tf.order() > MAX_ORDER {
-        return Err(FileError::at_key(
+        return Err(FileError::at_table_key(
             path,
             text,
+            table,
             "den",
             format!(
                 "[{table}] den: order {} is beyond the limit of {MAX_ORDER} per channel; \
@@ -374,7 +376,13 @@ impl ChannelTable {
                 );
                 for (k, v) in [("kp", kp), ("ki", ki), ("kd", kd), ("tf", tf_s)] {
                     if !v.is_finite() {
-                        return Err(err(&format!("`{k}` = {v} is not a finite number")));
+                        return Err(FileError::at_table_key(
+                            path,
+                            text,
+                            table,
+                            k,
+                            format!("[{table}] `{k}` = {v} is not a finite number"),
+                        ));
                     }
                 }
                 if tf_s < 0.0 {
@@ -420,9 +428,10 @@ impl ChannelTable {
 impl DiscreteTable {
     fn into_controller(self, path: &Path, text: &str) -> Result<DiscreteController, FileError> {
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
-            return Err(FileError::at_key(
+            return Err(FileError::at_table_key(
                 path,
                 text,
+                "discrete",
                 "rate_hz",
                 format!(
                     "[discrete]: `rate_hz` must be a positive number, got {}",
@@ -431,9 +440,10 @@ impl DiscreteTable {
             ));
         }
         if self.delay_samples > MAX_DELAY_SAMPLES {
-            return Err(FileError::at_key(
+            return Err(FileError::at_table_key(
                 path,
                 text,
+                "discrete",
                 "delay_samples",
                 format!(
                     "[discrete] delay_samples = {} is beyond the limit of {MAX_DELAY_SAMPLES} \
@@ -800,5 +810,33 @@ mod tests {
             &format!("name = \"x\"\nzd_ratio = 0.6\n{ok}"),
         );
         Controller::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
+    }
+
+    #[test]
+    fn the_error_line_is_the_wrong_tables_key() {
+        let text = "name = \"x\"\nzd_ratio = 0.6\n\
+                    [k1]\nkp = 1.0\n\
+                    [k2]\nkp = 1e308\n";
+        let p = write("line-kp.toml", text);
+        let e = Controller::from_file(&p).unwrap_err();
+        assert_eq!(e.line, Some(6), "{e}");
+        let text = "name = \"x\"\nzd_ratio = 0.6\n\
+                    [k1]\nnum = [1.0]\nden = [1.0, 1.0]\n\
+                    [k2]\nnum = [1.0]\nden = [1.0, 1e300]\n";
+        let p = write("line-den.toml", text);
+        let e = Controller::from_file(&p).unwrap_err();
+        assert_eq!(e.line, Some(8), "{e}");
+        // `rate_hz` is also a key of `[design]`, written before `[discrete]`.
+        let shipped = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/tuned-order3-0.3.toml"),
+        )
+        .unwrap();
+        let text = shipped.replace("[discrete]\nrate_hz = 1000.0", "[discrete]\nrate_hz = 0.0");
+        assert_ne!(text, shipped);
+        let want = text.lines().position(|l| l == "rate_hz = 0.0").unwrap() + 1;
+        let p = write("line-rate.toml", &text);
+        let e = Controller::from_file(&p).unwrap_err();
+        assert!(e.message.contains("rate_hz"), "{e}");
+        assert_eq!(e.line, Some(want), "{e}");
     }
 }

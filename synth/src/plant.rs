@@ -93,8 +93,8 @@ impl SeaPlant {
             &mut p.omega_max_rad_s,
         )?;
         if let Some(g1) = file.g1 {
-            toml_file::check_finite(path, &text, "num", &g1.num)?;
-            toml_file::check_finite(path, &text, "den", &g1.den)?;
+            toml_file::check_finite_in(path, &text, "g1", "num", &g1.num)?;
+            toml_file::check_finite_in(path, &text, "g1", "den", &g1.den)?;
             let tf = TransferFunction::new(&g1.num, &g1.den, Domain::Continuous)
                 .map_err(|e| FileError::at_key(path, &text, "g1", format!("[g1]: {e}")))?;
             if tf.num.len() >= tf.den.len() {

@@ -43,6 +43,55 @@ impl FileError {
     }
 }
 
+impl FileError {
+    /// An error at the line where `key = ` is written inside the table `[table]` (a
+    /// dotted name such as `discrete.k2`), not at the first `key` of that name in the
+    /// file; at the table's header if the key is not written there, and at the first
+    /// `key` anywhere if the table has no header line.
+    pub fn at_table_key(
+        path: &Path,
+        text: &str,
+        table: &str,
+        key: &str,
+        message: impl Into<String>,
+    ) -> Self {
+        let lines: Vec<&str> = text.lines().collect();
+        let Some(header) = lines.iter().position(|l| header_name(l) == Some(table)) else {
+            return Self::at_key(path, text, key, message);
+        };
+        let line = lines[header + 1..]
+            .iter()
+            .take_while(|l| header_name(l).is_none())
+            .position(|l| writes_key(l, key))
+            .map_or(header, |i| header + 1 + i);
+        Self {
+            path: path.to_path_buf(),
+            line: Some(line + 1),
+            message: message.into(),
+        }
+    }
+}
+
+/// The name of the table a line opens (`[name]` or `[[name]]`, then at most a comment).
+fn header_name(line: &str) -> Option<&str> {
+    let t = line.trim();
+    let inner = t.strip_prefix("[[").or_else(|| t.strip_prefix('['))?;
+    let end = inner.find(']')?;
+    let rest = inner[end..].trim_start_matches(']').trim_start();
+    let name = inner[..end].trim();
+    let plain = name
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+    (plain && !name.is_empty() && (rest.is_empty() || rest.starts_with('#'))).then_some(name)
+}
+
+/// True when `line` assigns `key` (`key = ...`).
+fn writes_key(line: &str, key: &str) -> bool {
+    line.trim_start()
+        .strip_prefix(key)
+        .is_some_and(|rest| rest.trim_start().starts_with('='))
+}
+
 /// Parses `text` (the contents of `path`) as `T`.
 pub fn parse<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, FileError> {
     toml::from_str(text).map_err(|e| {
@@ -62,6 +111,27 @@ pub fn read<T: DeserializeOwned>(path: &Path) -> Result<(T, String), FileError> 
     let text = std::fs::read_to_string(path)
         .map_err(|e| FileError::new(path, format!("cannot read file: {e}")))?;
     Ok((parse(path, &text)?, text))
+}
+
+/// Checks that every number in `values` (the key `key` of the table `[table]`) is finite,
+/// naming `[table] key` and pointing at its line otherwise.
+pub fn check_finite_in(
+    path: &Path,
+    text: &str,
+    table: &str,
+    key: &str,
+    values: &[f64],
+) -> Result<(), FileError> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(FileError::at_table_key(
+            path,
+            text,
+            table,
+            key,
+            format!("[{table}] `{key}` holds {v}, which is not a finite number"),
+        )),
+        None => Ok(()),
+    }
 }
 
 /// Checks that every number in `values` is finite, naming `key` otherwise.
