@@ -235,6 +235,69 @@ struct TfTable {
     den: Vec<f64>,
 }
 
+/// The largest magnitude a controller coefficient may have, after dividing a `num`/`den`
+/// pair by the leading coefficient of `den` (the monic form the realization uses); PID
+/// gains `kp`, `ki`, `kd`, and `kd/tf` and `1/tf`, are held to it as they are.
+///
+/// The shipped controllers need at most 9.2e13 (the constant terms of third-order
+/// channels scale as the cube of their corner frequencies); the tuner's structures go to
+/// order 6, whose constant terms at corners of 1e4 rad/s reach 1e24. Beyond it the
+/// products the analysis forms (interconnections, Hamiltonians, squared norms) approach
+/// the range of `f64` and overflow to infinity.
+pub const MAX_COEFFICIENT: f64 = 1e24;
+
+/// The highest order a controller channel may have (the degree of its `den`). The
+/// paper's controller is third order and the tuner's structures go to sixth; twice that
+/// leaves room for hand-made controllers while keeping the analysis (dense
+/// eigenvalue and Hamiltonian computations on the closed loop) to a fraction of a second.
+pub const MAX_ORDER: usize = 12;
+
+/// The largest `[discrete] delay_samples`. The loop applies a command at the next SYNC
+/// (one sample), two with a late TPDO; each delay sample is one more state in the
+/// analysed loop, so the limit also bounds its size.
+pub const MAX_DELAY_SAMPLES: u32 = 10;
+
+/// Refuses a non-finite coefficient or one beyond [`MAX_COEFFICIENT`], naming
+/// `[table] key` (and the index in an array).
+fn check_magnitude(
+    path: &Path,
+    text: &str,
+    table: &str,
+    key: &str,
+    value: f64,
+) -> Result<(), FileError> {
+    if value.is_finite() && value.abs() <= MAX_COEFFICIENT {
+        return Ok(());
+    }
+    let name = key.split('[').next().unwrap_or(key);
+    Err(FileError::at_table_key(
+        path,
+        text,
+        table,
+        name,
+        format!(
+            "[{table}] {key} = {value:e} is beyond the coefficient limit |c| <= {MAX_COEFFICIENT:e} \
+             (after dividing by the leading `den` coefficient); rescale the controller"
+        ),
+    ))
+}
+
+/// Refuses a realization with a non-finite entry, naming the table.
+fn check_realized(path: &Path, text: &str, table: &str, sys: &StateSpace) -> Result<(), FileError> {
+    if sys.is_finite() {
+        return Ok(());
+    }
+    Err(FileError::at_key(
+        path,
+        text,
+        table,
+        format!(
+            "[{table}]: its state-space realization overflows (a non-finite entry); \
+             rescale the coefficients"
+        ),
+    ))
+}
+
 /// Checks one `num`/`den` pair and builds the transfer function.
 fn rational(
     path: &Path,
@@ -245,8 +308,8 @@ fn rational(
     domain: Domain,
 ) -> Result<TransferFunction, FileError> {
     let err = |m: String| FileError::at_key(path, text, table, format!("[{table}]: {m}"));
-    toml_file::check_finite(path, text, "num", num)?;
-    toml_file::check_finite(path, text, "den", den)?;
+    toml_file::check_finite_in(path, text, table, "num", num)?;
+    toml_file::check_finite_in(path, text, table, "den", den)?;
     let tf = TransferFunction::new(num, den, domain).map_err(|e| err(e.to_string()))?;
     if !tf.is_proper() {
         return Err(err(format!(
@@ -256,6 +319,28 @@ fn rational(
             tf.order()
         )));
     }
+    if tf.order() > MAX_ORDER {
+        return Err(FileError::at_table_key(
+            path,
+            text,
+            table,
+            "den",
+            format!(
+                "[{table}] den: order {} is beyond the limit of {MAX_ORDER} per channel; \
+                 reduce the controller",
+                tf.order()
+            ),
+        ));
+    }
+    // `TransferFunction::new` found a nonzero leading `den` coefficient.
+    let lead = tf.den[0];
+    for (key, values) in [("num", num), ("den", den)] {
+        for (i, v) in values.iter().enumerate() {
+            check_magnitude(path, text, table, &format!("{key}[{i}]"), v / lead)?;
+        }
+    }
+    let sys = tf.to_state_space().map_err(|e| err(e.to_string()))?;
+    check_realized(path, text, table, &sys)?;
     Ok(tf)
 }
 
@@ -291,7 +376,13 @@ impl ChannelTable {
                 );
                 for (k, v) in [("kp", kp), ("ki", ki), ("kd", kd), ("tf", tf_s)] {
                     if !v.is_finite() {
-                        return Err(err(&format!("`{k}` = {v} is not a finite number")));
+                        return Err(FileError::at_table_key(
+                            path,
+                            text,
+                            table,
+                            k,
+                            format!("[{table}] `{k}` = {v} is not a finite number"),
+                        ));
                     }
                 }
                 if tf_s < 0.0 {
@@ -299,7 +390,18 @@ impl ChannelTable {
                         "`tf` = {tf_s} s must be >= 0 (0: ideal derivative)"
                     )));
                 }
-                Ok(Channel::Pid { kp, ki, kd, tf_s })
+                let mag = |k: &str, v: f64| check_magnitude(path, text, table, k, v);
+                mag("kp", kp)?;
+                mag("ki", ki)?;
+                mag("kd", kd)?;
+                if tf_s > 0.0 {
+                    // The filter's pole `1/tf` and its high-frequency gain `kd/tf`.
+                    mag("tf", 1.0 / tf_s)?;
+                    mag("tf", kd / tf_s)?;
+                }
+                let channel = Channel::Pid { kp, ki, kd, tf_s };
+                check_realized(path, text, table, &channel.realize().proper)?;
+                Ok(channel)
             }
         }
     }
@@ -326,13 +428,27 @@ impl ChannelTable {
 impl DiscreteTable {
     fn into_controller(self, path: &Path, text: &str) -> Result<DiscreteController, FileError> {
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
-            return Err(FileError::at_key(
+            return Err(FileError::at_table_key(
                 path,
                 text,
+                "discrete",
                 "rate_hz",
                 format!(
                     "[discrete]: `rate_hz` must be a positive number, got {}",
                     self.rate_hz
+                ),
+            ));
+        }
+        if self.delay_samples > MAX_DELAY_SAMPLES {
+            return Err(FileError::at_table_key(
+                path,
+                text,
+                "discrete",
+                "delay_samples",
+                format!(
+                    "[discrete] delay_samples = {} is beyond the limit of {MAX_DELAY_SAMPLES} \
+                     samples (the loop applies a command one or two samples late)",
+                    self.delay_samples
                 ),
             ));
         }
@@ -588,5 +704,139 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(msg.contains("/nonexistent/k.toml") && msg.contains("cannot read"));
+    }
+
+    #[test]
+    fn coefficients_beyond_the_limit_are_refused_naming_the_key() {
+        let disc = "[discrete]\nrate_hz = 1000.0\ndelay_samples = 1\n";
+        let cases = [
+            ("kp.toml", "[k2]\nkp = 1e308\n".to_string(), "[k2] kp"),
+            (
+                "kd.toml",
+                "[k2]\nkp = -1.0\nkd = 1e200\n".to_string(),
+                "[k2] kd",
+            ),
+            ("ki.toml", "[k1]\nki = -1e25\n".to_string(), "[k1] ki"),
+            (
+                "num.toml",
+                "[k1]\nnum = [1.0, 2.0, 1e300]\nden = [1.0, 3.0, 2.0]\n".to_string(),
+                "[k1] num[2]",
+            ),
+            (
+                // Small leading coefficient: the monic form the realization uses is huge.
+                "den.toml",
+                "[k2]\nnum = [1.0]\nden = [1e-300, 1.0]\n".to_string(),
+                "[k2] num[0]",
+            ),
+            (
+                "disc.toml",
+                format!("[k2]\nkp = 1.0\n{disc}[discrete.k2]\nnum = [1.0]\nden = [1.0, 1e300]\n"),
+                "[discrete.k2] den[1]",
+            ),
+        ];
+        for (file, body, needle) in cases {
+            let p = write(file, &format!("name = \"x\"\nzd_ratio = 0.6\n{body}"));
+            let msg = Controller::from_file(&p).unwrap_err().to_string();
+            assert!(msg.contains(needle), "{file}: {msg}");
+            assert!(msg.contains("1e24"), "{file}: the limit is named: {msg}");
+        }
+        // The shipped controllers are all within the limit.
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers");
+        for f in std::fs::read_dir(dir).unwrap() {
+            let p = f.unwrap().path();
+            Controller::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+
+    #[test]
+    fn orders_and_delays_beyond_the_limits_are_refused_naming_the_key() {
+        let poly = |n: usize| {
+            let v: Vec<String> = (0..=n)
+                .map(|i| if i == 0 { "1.0" } else { "0.5" }.into())
+                .collect();
+            format!("[{}]", v.join(", "))
+        };
+        let disc = |delay: &str| format!("[discrete]\nrate_hz = 1000.0\ndelay_samples = {delay}\n");
+        let cases = [
+            (
+                "order100.toml",
+                format!("[k1]\nnum = [1.0]\nden = {}\n", poly(100)),
+                "[k1] den",
+            ),
+            (
+                "order2000.toml",
+                format!("[k2]\nnum = {}\nden = {}\n", poly(1999), poly(2000)),
+                "[k2] den",
+            ),
+            (
+                "order13.toml",
+                format!(
+                    "[k2]\nkp = 1.0\n{}[discrete.k1]\nnum = [1.0]\nden = {}\n",
+                    disc("1"),
+                    poly(13)
+                ),
+                "[discrete.k1] den",
+            ),
+            (
+                "delay4e9.toml",
+                format!("[k2]\nkp = 1.0\n{}", disc("4000000000")),
+                "[discrete] delay_samples",
+            ),
+            (
+                "delay1e5.toml",
+                format!("[k2]\nkp = 1.0\n{}", disc("100000")),
+                "[discrete] delay_samples",
+            ),
+            (
+                "delay11.toml",
+                format!("[k2]\nkp = 1.0\n{}", disc("11")),
+                "[discrete] delay_samples",
+            ),
+        ];
+        for (file, body, needle) in cases {
+            let p = write(file, &format!("name = \"x\"\nzd_ratio = 0.6\n{body}"));
+            let msg = Controller::from_file(&p).unwrap_err().to_string();
+            assert!(msg.contains(needle), "{file}: {msg}");
+            assert!(msg.contains("limit"), "{file}: the limit is named: {msg}");
+        }
+        // At the limits: accepted.
+        let ok = format!(
+            "[k1]\nnum = [1.0]\nden = {}\n{}",
+            poly(MAX_ORDER),
+            disc("10")
+        );
+        let p = write(
+            "at-limit.toml",
+            &format!("name = \"x\"\nzd_ratio = 0.6\n{ok}"),
+        );
+        Controller::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
+    }
+
+    #[test]
+    fn the_error_line_is_the_wrong_tables_key() {
+        let text = "name = \"x\"\nzd_ratio = 0.6\n\
+                    [k1]\nkp = 1.0\n\
+                    [k2]\nkp = 1e308\n";
+        let p = write("line-kp.toml", text);
+        let e = Controller::from_file(&p).unwrap_err();
+        assert_eq!(e.line, Some(6), "{e}");
+        let text = "name = \"x\"\nzd_ratio = 0.6\n\
+                    [k1]\nnum = [1.0]\nden = [1.0, 1.0]\n\
+                    [k2]\nnum = [1.0]\nden = [1.0, 1e300]\n";
+        let p = write("line-den.toml", text);
+        let e = Controller::from_file(&p).unwrap_err();
+        assert_eq!(e.line, Some(8), "{e}");
+        // `rate_hz` is also a key of `[design]`, written before `[discrete]`.
+        let shipped = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/tuned-order3-0.3.toml"),
+        )
+        .unwrap();
+        let text = shipped.replace("[discrete]\nrate_hz = 1000.0", "[discrete]\nrate_hz = 0.0");
+        assert_ne!(text, shipped);
+        let want = text.lines().position(|l| l == "rate_hz = 0.0").unwrap() + 1;
+        let p = write("line-rate.toml", &text);
+        let e = Controller::from_file(&p).unwrap_err();
+        assert!(e.message.contains("rate_hz"), "{e}");
+        assert_eq!(e.line, Some(want), "{e}");
     }
 }
