@@ -566,7 +566,7 @@ check_python_drive() {
 # gives what only judges the host more room: heartbeats 30 periods, the missing-TPDO
 # patience 200 ms, the drive's RPDO and heartbeat watchdogs 500/1000 ms, and the
 # late-cycle streak is not a fault; what is judged is which SYNC the inputs answer.
-# The floor is 70 %, not the 90 % target: this emulated guest gives 89.7-94.4 %
+# The floor is 70 %, not the 90 % target: this emulated guest gives 86.9-94.4 %
 # with the host otherwise idle and 80-86 % with other builds beside it (BENCHMARKS.md), so
 # 90 % would fail at random. The loop as it was before the SYNC echo computed 1-16 % of
 # its cycles from their own SYNC's TPDOs, so 70 % still tells the two apart.
