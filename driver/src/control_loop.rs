@@ -21,7 +21,7 @@ use crate::telemetry::{
     FLAG_SATURATED, FLAG_STALE, FLAGS_MISSING, FaultCause, LoopCommand, LoopState, Sample,
 };
 use sea_canopen::bus::{Bus, Incoming};
-use sea_canopen::cia402::{Controlword, State as DriveState};
+use sea_canopen::cia402::{Controlword, STATUSWORD_TARGET_REACHED, State as DriveState};
 use sea_canopen::cob;
 use sea_canopen::emcy::Emcy;
 use sea_canopen::frame::Frame;
@@ -263,9 +263,6 @@ impl StopEnd {
         }
     }
 }
-
-/// Statusword bit 10: target reached (in Quick stop active: the drive has halted).
-const STATUSWORD_TARGET_REACHED: u16 = 1 << 10;
 
 /// A linear ramp of `omega_d` to zero over a whole number of cycles.
 #[derive(Debug, Clone, Copy, PartialEq)]

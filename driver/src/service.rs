@@ -902,20 +902,9 @@ mod tests {
         Sample {
             cycle,
             t_s: cycle as f64 * 1e-3,
-            phi_h: 0.0,
-            phi_m: 0.0,
-            tau_h: 0.0,
-            tau_d: 0.0,
-            e: 0.0,
-            omega_d: 0.0,
-            phi_m_rate: 0.0,
             statusword: 0x0237,
             state: LoopState::Running,
-            controller: 0,
-            flags: 0,
-            late_us: 0.0,
-            cycle_us: 0.0,
-            compute_us: 0.0,
+            ..Sample::default()
         }
     }
 

@@ -11,9 +11,36 @@ use sea_driver::bringup::{BringUpOptions, bring_up};
 use sea_driver::control_loop::{
     ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
 };
+use sea_driver::controller_check::{CheckedController, load_checked};
 use sea_driver::telemetry::{Event, LoopCommand, Sample};
 use sea_rig::Rig;
 use vcan_sim::{SimConfig, SimHandle, SimSummary, SimThread, Simulator};
+
+/// `rig` with heartbeats supervised with 3 s of patience (30 periods): a loaded host
+/// stalls threads for hundreds of ms, which the default 300 ms would call a lost node.
+pub fn patient(rig: Rig) -> Rig {
+    Rig {
+        heartbeat_timeout_periods: 30,
+        ..rig
+    }
+}
+
+/// A shipped controller (`controllers/NAME`), checked for `rig`.
+pub fn shipped(name: &str, rig: &Rig) -> CheckedController {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../controllers")
+        .join(name);
+    load_checked(&p, rig, false).expect("a shipped controller passes its checks")
+}
+
+/// The paper's printed 0.6 Ks controller as the loop's only law.
+pub fn paper_law(rig: &Rig) -> Vec<LoopLaw> {
+    let k = shipped("paper-hinf-0.6.toml", rig);
+    vec![LoopLaw {
+        law: k.law,
+        zd_ratio: k.controller.zd_ratio,
+    }]
+}
 
 /// How long a wait may take before the test fails.
 const PATIENCE: Duration = Duration::from_secs(20);

@@ -3,38 +3,24 @@
 //! (omega_d = 0, quick stop, disable voltage), name the cause, refuse to enable until a
 //! reset, and end disabled.
 
-use std::path::Path;
 use std::time::Duration;
 
-use sea_acceptance::harness::Session;
+use sea_acceptance::harness::{Session, paper_law, patient};
 use sea_canopen::bus::{Bus, BusError, Incoming, MemoryEndpoint};
 use sea_canopen::cia402::State as DriveState;
 use sea_canopen::emcy::Emcy;
 use sea_canopen::frame::Frame;
 use sea_driver::control_law::ControlLaw;
 use sea_driver::control_loop::{LoopLaw, LoopOptions};
-use sea_driver::controller_check::load_checked;
 use sea_driver::telemetry::{Event, FaultCause, LoopCommand, LoopState};
 use sea_rig::Rig;
 use sea_synth::controller::DiscreteController;
 use sea_synth::lti::{Domain, TransferFunction};
 use vcan_sim::{BusFault, LeaveTo, NodeFault, NodeRole, SimConfig};
 
+/// Patient heartbeat supervision, except where tested.
 fn rig() -> Rig {
-    // Patient heartbeat supervision (a loaded host stalls threads), except where tested.
-    Rig {
-        heartbeat_timeout_periods: 30,
-        ..vcan_sim::rig()
-    }
-}
-
-fn paper_law(rig: &Rig) -> Vec<LoopLaw> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
-    let k = load_checked(&p, rig, false).unwrap();
-    vec![LoopLaw {
-        law: k.law,
-        zd_ratio: k.controller.zd_ratio,
-    }]
+    patient(vcan_sim::rig())
 }
 
 fn lockstep() -> LoopOptions {

@@ -4,12 +4,11 @@
 
 use std::path::Path;
 
-use sea_acceptance::harness::Session;
+use sea_acceptance::harness::{Session, patient};
 use sea_canopen::cia402::State as DriveState;
 use sea_driver::control_loop::{LoopLaw, LoopOptions};
 use sea_driver::controller_check::load_checked;
 use sea_driver::telemetry::{Event, FaultCause, LoopCommand, LoopState, Sample};
-use sea_rig::Rig;
 use vcan_sim::{NodeFault, SimConfig};
 
 fn drive_state(s: &Sample) -> Option<DriveState> {
@@ -18,11 +17,7 @@ fn drive_state(s: &Sample) -> Option<DriveState> {
 
 #[test]
 fn an_operator_session_with_faults_and_resets() {
-    // Heartbeats supervised with 3 s of patience: a loaded host stalls threads.
-    let rig = Rig {
-        heartbeat_timeout_periods: 30,
-        ..vcan_sim::rig()
-    };
+    let rig = patient(vcan_sim::rig());
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers");
     let laws: Vec<LoopLaw> = ["paper-hinf-0.6.toml", "tuned-order3-0.3.toml"]
         .iter()

@@ -4,13 +4,12 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use sea_acceptance::harness::{patient, shipped};
 use sea_canopen::bus::MemoryBus;
 use sea_driver::bringup::{BringUpOptions, bring_up};
 use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity};
-use sea_driver::controller_check::load_checked;
 use sea_driver::telemetry::{Event, LoopCommand};
 use sea_rig::Rig;
 use vcan_sim::{SimConfig, SimThread, Simulator};
@@ -58,13 +57,8 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn the_control_thread_does_not_allocate_while_cycling() {
-    // Heartbeats supervised with 3 s of patience: a loaded host stalls threads.
-    let rig = Rig {
-        heartbeat_timeout_periods: 30,
-        ..Rig::default()
-    };
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
-    let k = load_checked(&path, &rig, false).unwrap();
+    let rig = patient(Rig::default());
+    let k = shipped("paper-hinf-0.6.toml", &rig);
     let (mut driver_bus, sim_bus) = MemoryBus::pair();
     let sim = Simulator::new(Box::new(sim_bus), SimConfig::default()).unwrap();
     let sim = SimThread::spawn(sim, "vcan-sim").unwrap();

@@ -9,19 +9,17 @@
 //! motor's at the instant the drive latched the previous cycle's RPDO1: the velocity at
 //! which a Disable voltage removed the power is the next cycle's.
 
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use sea_acceptance::harness::Session;
+use sea_acceptance::harness::{Session, paper_law, patient};
 use sea_canopen::bus::{Bus, BusError, Incoming, MemoryEndpoint};
 use sea_canopen::cia402::{Controlword, State as DriveState};
 use sea_canopen::cob;
 use sea_canopen::frame::Frame;
 use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2};
-use sea_driver::control_loop::{LoopLaw, LoopOptions};
-use sea_driver::controller_check::load_checked;
+use sea_driver::control_loop::LoopOptions;
 use sea_driver::telemetry::{Event, FaultCause, LoopCommand, LoopState};
 use sea_rig::Rig;
 use vcan_sim::{Disturbance, SimConfig};
@@ -116,20 +114,7 @@ impl Bus for TapBus {
 }
 
 fn rig() -> Rig {
-    // Patient heartbeat supervision (a loaded host stalls threads).
-    Rig {
-        heartbeat_timeout_periods: 30,
-        ..Rig::default()
-    }
-}
-
-fn paper_law(rig: &Rig) -> Vec<LoopLaw> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
-    let k = load_checked(&p, rig, false).unwrap();
-    vec![LoopLaw {
-        law: k.law,
-        zd_ratio: k.controller.zd_ratio,
-    }]
+    patient(Rig::default())
 }
 
 /// Lockstep as fast as the simulator answers: the cycles, not the wall clock, count.

@@ -4,16 +4,14 @@
 //! must not grow once warmed up. Short by default (20 s); `SEA_SOAK_S=600` (or
 //! `.ci/run --soak`) runs the full 10 minutes.
 
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use sea_acceptance::harness::{patient, shipped};
 use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
-use sea_driver::controller_check::load_checked;
 use sea_driver::service::{self, RecordingEnd, ServiceConfig, sidecar_path};
-use sea_rig::Rig;
 use vcan_sim::{SimConfig, SimThread, Simulator};
 
 /// Resident set size of this process, kB.
@@ -33,13 +31,8 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(20.0);
-    // Heartbeats supervised with 3 s of patience: a loaded host stalls threads.
-    let rig = Rig {
-        heartbeat_timeout_periods: 30,
-        ..vcan_sim::rig()
-    };
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let k = load_checked(&root.join("controllers/paper-hinf-0.6.toml"), &rig, false).unwrap();
+    let rig = patient(vcan_sim::rig());
+    let k = shipped("paper-hinf-0.6.toml", &rig);
     let (driver, sim_bus) = MemoryBus::pair();
     let sim = Simulator::new(
         Box::new(sim_bus),

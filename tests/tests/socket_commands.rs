@@ -9,13 +9,12 @@ use std::path::Path;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use sea_acceptance::harness::{patient, shipped};
 use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
-use sea_driver::controller_check::load_checked;
 use sea_driver::protocol::ServerMessage;
 use sea_driver::service::{self, ServiceConfig};
 use sea_driver::telemetry::{Event, LoopState};
-use sea_rig::Rig;
 use vcan_sim::{SimConfig, SimThread, Simulator};
 
 /// How long a wait may take before the test fails (a loaded host stalls threads).
@@ -100,12 +99,8 @@ impl Client {
 
 #[test]
 fn split_commands_run_once_whole_and_an_oversize_line_never_runs() {
-    let rig = Rig {
-        heartbeat_timeout_periods: 30,
-        ..vcan_sim::rig()
-    };
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let k = load_checked(&root.join("controllers/paper-hinf-0.6.toml"), &rig, false).unwrap();
+    let rig = patient(vcan_sim::rig());
+    let k = shipped("paper-hinf-0.6.toml", &rig);
     let (driver, sim_bus) = MemoryBus::pair();
     let sim = Simulator::new(Box::new(sim_bus), SimConfig::default()).unwrap();
     let sim = SimThread::spawn(sim, "vcan-sim").unwrap();

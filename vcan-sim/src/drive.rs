@@ -7,7 +7,7 @@
 //! that SYNC to the following one, so the samples sent at SYNC k+2 are the first to
 //! show a target sent after the samples of SYNC k.
 
-use sea_canopen::cia402::{self, STATUSWORD_REMOTE, State};
+use sea_canopen::cia402::{self, STATUSWORD_REMOTE, STATUSWORD_TARGET_REACHED, State};
 use sea_canopen::emcy::Emcy;
 use sea_canopen::od::{self, Address};
 use sea_canopen::pdo::DriveRpdo1;
@@ -28,9 +28,6 @@ pub const HALT_WINDOW_RPM: i32 = 10;
 /// How long the velocity must stay in [`HALT_WINDOW_RPM`] to count as halted, ms (as
 /// 0x606E would set).
 pub const HALT_WINDOW_MS: f64 = 5.0;
-
-/// Statusword bit 10, target reached: in Quick stop active, the drive has halted.
-pub const STATUSWORD_TARGET_REACHED: u16 = 1 << 10;
 
 /// What the drive does once a quick stop has brought the motor to rest, by its quick
 /// stop option code 0x605A (CiA 402): 5 to 8 stay in Quick stop active; 1 to 4 transit

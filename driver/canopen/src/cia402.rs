@@ -89,6 +89,9 @@ impl fmt::Display for State {
 
 /// Statusword bit 9: remote (the drive follows the bus).
 pub const STATUSWORD_REMOTE: u16 = 1 << 9;
+
+/// Statusword bit 10, target reached: in Quick stop active, the drive has halted.
+pub const STATUSWORD_TARGET_REACHED: u16 = 1 << 10;
 /// Statusword bit 7: warning.
 pub const STATUSWORD_WARNING: u16 = 1 << 7;
 
