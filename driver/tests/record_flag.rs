@@ -2,6 +2,11 @@
 //! (exit 2, naming it) unless `--overwrite`. The check runs before the bus is opened, so
 //! no CAN interface is needed.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -22,6 +22,11 @@
 //! at a few grid frequencies and every requirement's transfer value and peak there, as
 //! JSON: the Python script checks its own loop against those numbers.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::hint::black_box;
 use std::time::Duration;
 

@@ -1,6 +1,11 @@
 //! The `sea-synth` commands as a user runs them: analyze, the refusals of tune and sweep,
 //! and the exit status (0 met, 1 a check failed, 2 an input it cannot use).
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::path::PathBuf;
 use std::process::Command;
 

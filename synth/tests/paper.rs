@@ -7,6 +7,11 @@
 //! at 6 Hz; the same scan of Zbar gives min phase -90.012 deg for the 3rd-order controller
 //! and -114.14 deg for the H-infinity PID of eq. (14).
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::path::PathBuf;
 
 use sea_synth::analysis::{Analysis, AnalysisOptions, SpecResult, analyze};

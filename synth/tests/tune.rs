@@ -1,5 +1,10 @@
 //! The synthesis, checked independently of the optimizer's own numbers.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::path::PathBuf;
 
 use num_complex::Complex64;

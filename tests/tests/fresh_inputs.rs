@@ -5,6 +5,11 @@
 //! (a leftover in the queue at the next SYNC), late (after the deadline, before the
 //! next SYNC) or not at all (the patience, a time).
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, Ordering};

@@ -9,6 +9,11 @@
 //! motor's at the instant the drive latched the previous cycle's RPDO1: the velocity at
 //! which a Disable voltage removed the power is the next cycle's.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};

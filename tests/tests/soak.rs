@@ -4,6 +4,11 @@
 //! must not grow once warmed up. Short by default (20 s); `SEA_SOAK_S=600` (or
 //! `.ci/run --soak`) runs the full 10 minutes.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};

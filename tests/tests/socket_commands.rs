@@ -3,6 +3,11 @@
 //! and an oversize line whose tail is a valid command. The driver and the simulator run
 //! in this process on the in-memory bus; the client is a plain Unix socket.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::Path;

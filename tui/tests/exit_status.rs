@@ -1,6 +1,11 @@
 //! `sea-tui`'s exit status: 2 and one line on stderr naming the input it cannot use,
 //! 1 for a run that failed, 0 otherwise.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::process::{Command, Output, Stdio};
 
 fn sea_tui(args: &[&str]) -> Output {

@@ -2,6 +2,11 @@
 //! so on the message line and sends none of the operator's commands, where the same
 //! keys against a driver of its own version reach the socket.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::sync::mpsc;
 use std::time::Duration;
 

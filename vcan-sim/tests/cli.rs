@@ -2,6 +2,11 @@
 //! stderr naming it, 1 for a run that failed. Every input is checked before the bus is
 //! opened, so none of these needs a CAN interface.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
