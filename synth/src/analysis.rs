@@ -13,6 +13,9 @@ use crate::lti::{DiscretizeError, FrequencyResponse, ImproperStateSpace, Interco
 use crate::norms::{Band, PeakOptions, band_peak_improper, golden_min, log_grid_rad_s};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
+use crate::robust::{
+    CommandNoise, FamilyReport, Sensors, check_family, command_noise,
+};
 use crate::sampled::{SampledReport, analyze_sampled};
 use crate::simulate::{Chirp, simulate_chirp};
 
@@ -30,6 +33,8 @@ pub struct AnalysisOptions {
     /// Check the sampled loop at this rate (Hz) too; `None` checks it at the rate of the
     /// controller's `[discrete]` table, if it has one.
     pub rate_hz: Option<f64>,
+    /// Grid points of each sampled-loop scan of the plant family.
+    pub family_grid_points: usize,
 }
 
 impl Default for AnalysisOptions {
@@ -40,6 +45,7 @@ impl Default for AnalysisOptions {
             peak: PeakOptions::default(),
             passivity_grid_points: 4000,
             rate_hz: None,
+            family_grid_points: 1500,
         }
     }
 }
@@ -141,6 +147,19 @@ pub struct ChirpReport {
     pub max_abs_u: f64,
 }
 
+/// The command noise of [`crate::robust::command_noise`] against its bound.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CommandNoiseCheck {
+    /// The figures; `None` when the sampled loop is unstable.
+    pub noise: Option<CommandNoise>,
+    /// The sensors assumed.
+    pub sensors: Sensors,
+    /// The bound on the RMS change per cycle, rad/s; `None` when not required.
+    pub max_du_rms_rad_s: Option<f64>,
+    /// Within the bound (or not required).
+    pub ok: bool,
+}
+
 /// Everything `sea-synth analyze` reports.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Analysis {
@@ -172,6 +191,13 @@ pub struct Analysis {
     pub chirp: Option<ChirpReport>,
     /// The sampled loop at the rate it runs at, with its one-sample delay.
     pub sampled: Option<SampledReport>,
+    /// What the sensors do to the command (sampled loop, nominal plant): against the
+    /// requirements' bound when they have one, else with the rig's default sensors and
+    /// reported only.
+    pub command_noise: Option<CommandNoiseCheck>,
+    /// The sampled loop on every plant of the family (the requirements', else the
+    /// default family, reported only).
+    pub family: Option<FamilyReport>,
     /// The requirements used.
     pub requirements: Requirements,
 }
@@ -316,8 +342,48 @@ pub fn analyze(
         })
         .transpose()?;
 
-    let ok =
-        stable && passive && specs.iter().all(|s| s.ok) && sampled.as_ref().is_none_or(|s| s.ok);
+    let (command_noise, family) = match rate {
+        Some(r) => {
+            let k = controller.discrete_at(r);
+            let bound = req.command_noise;
+            let sensors = bound.map(|b| b.sensors).unwrap_or_default();
+            let noise = command_noise(plant, &k, zd_ratio, &sensors)?;
+            let max_du_rms_rad_s = bound.map(|b| b.max_du_rms_rad_s);
+            let noise_ok = match (max_du_rms_rad_s, noise) {
+                (None, _) => true,
+                (Some(b), Some(n)) => n.du_rms_rad_s <= b,
+                (Some(_), None) => false,
+            };
+            let fam = req.family.clone().unwrap_or_default();
+            let mut report = check_family(
+                plant,
+                &k,
+                zd_ratio,
+                &fam.dense(),
+                req.min_env_damping,
+                opts.family_grid_points,
+            )?;
+            // Reported, not required, under a profile without a family.
+            report.ok |= req.family.is_none();
+            (
+                Some(CommandNoiseCheck {
+                    noise,
+                    sensors,
+                    max_du_rms_rad_s,
+                    ok: noise_ok,
+                }),
+                Some(report),
+            )
+        }
+        None => (None, None),
+    };
+
+    let ok = stable
+        && passive
+        && specs.iter().all(|s| s.ok)
+        && sampled.as_ref().is_none_or(|s| s.ok)
+        && command_noise.as_ref().is_none_or(|c| c.ok)
+        && family.as_ref().is_none_or(|f| f.ok);
     Ok(Analysis {
         controller: controller.name.clone(),
         zd_ratio,
@@ -333,6 +399,8 @@ pub fn analyze(
         specs,
         chirp,
         sampled,
+        command_noise,
+        family,
         requirements: req.clone(),
     })
 }

@@ -20,6 +20,7 @@ pub mod plot;
 pub mod report;
 pub mod requirements;
 pub mod rng;
+pub mod robust;
 pub mod sampled;
 pub mod simulate;
 #[cfg(feature = "tune")]

@@ -10,7 +10,7 @@ use sea_synth::analysis::{AnalysisOptions, analyze, fig5_curves};
 use sea_synth::controller::Controller;
 use sea_synth::plant::SeaPlant;
 use sea_synth::plot::sweep::{SWEEP_FILE, SweepPoint, write_sweep};
-use sea_synth::requirements::Requirements;
+use sea_synth::requirements::{Profile, Requirements};
 use sea_synth::sweep::{SweepError, SweepRow, parse_range, sweep};
 use sea_synth::tune::structure::Structure;
 use sea_synth::tune::{Progress, TuneError, TuneOptions, tune};
@@ -34,7 +34,12 @@ struct Model {
     /// Plant file (TOML) overriding the paper's Table 1 and G1.
     #[arg(long)]
     plant: Option<PathBuf>,
-    /// Requirements file (TOML) overriding the paper's bounds.
+    /// Requirement profile: `rig` (the paper's bounds plus command noise, a plant
+    /// family with 1-2 samples of delay and gamma_2 headroom) or `paper` (Section 3
+    /// exactly).
+    #[arg(long, default_value = "rig")]
+    profile: Profile,
+    /// Requirements file (TOML) overriding the profile's bounds.
     #[arg(long)]
     requirements: Option<PathBuf>,
 }
@@ -168,7 +173,7 @@ fn load_model(model: &Model, zd: f64) -> anyhow::Result<(SeaPlant, Requirements)
         Some(p) => SeaPlant::from_file(p)?,
         None => SeaPlant::default(),
     };
-    let mut req = Requirements::paper(zd);
+    let mut req = Requirements::of(model.profile, zd);
     if let Some(r) = &model.requirements {
         req.apply_file(r)?;
     }

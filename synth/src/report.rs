@@ -150,6 +150,45 @@ impl Display for Analysis {
                 if sm.ok { "ok" } else { "FAIL" }
             );
         }
+        let verdict = |required: bool, ok: bool| match (required, ok) {
+            (false, _) => "reported, not required by these requirements",
+            (true, true) => "ok",
+            (true, false) => "FAIL",
+        };
+        if let Some(c) = &self.command_noise {
+            let s = &c.sensors;
+            let figures = c.noise.map_or("loop unstable".to_string(), |n| {
+                format!(
+                    "omega_d {:.4} rad/s RMS, its change per cycle {:.4} rad/s RMS ({:.4} from the handle encoder)",
+                    n.u_rms_rad_s, n.du_rms_rad_s, n.du_rms_handle_rad_s
+                )
+            });
+            let _ = writeln!(
+                out,
+                "command noise (handle encoder {} um, {} um RMS noise; motor {} increments/rev): {figures}; bound {}: {}",
+                s.handle_resolution_um,
+                s.handle_noise_um,
+                s.motor_increments_per_rev,
+                c.max_du_rms_rad_s
+                    .map_or("none".to_string(), |b| format!("{b:.3} rad/s")),
+                verdict(c.max_du_rms_rad_s.is_some(), c.ok)
+            );
+        }
+        if let Some(fam) = &self.family {
+            let w = &fam.worst_report;
+            let _ = writeln!(
+                out,
+                "plant family: {} of {} plants fail; worst {}: {}, spectral radius {:.6}, b_def = {:.3} N s/m at {:.2} Hz: {}",
+                fam.failing,
+                fam.plants,
+                fam.worst,
+                if w.stable { "stable" } else { "UNSTABLE" },
+                w.spectral_radius,
+                w.b_def_n_s_per_m,
+                w.b_def_hz,
+                verdict(self.requirements.family.is_some(), fam.ok)
+            );
+        }
         let _ = write!(
             out,
             "verdict: {}",

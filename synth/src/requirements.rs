@@ -7,6 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::lti::{Domain, StateSpace, TransferFunction};
 use crate::norms::Band;
+use crate::robust::{PlantFamily, Sensors};
+use crate::simulate::Chirp;
 use crate::toml_file::{self, FileError};
 
 /// Which requirement: the names used in files, JSON and tables.
@@ -189,6 +191,103 @@ pub struct Requirements {
     pub min_env_damping: f64,
     /// The error weight.
     pub weight_e: ErrorWeight,
+    /// Eq. (12) as the rig feels it: the command noise the sensors cause through the
+    /// sampled loop; off when `None` (the paper's set).
+    #[serde(default)]
+    pub command_noise: Option<CommandNoiseBound>,
+    /// The plants the sampled loop must be stable and dissipative on (within
+    /// `min_env_damping`); only the nominal plant when `None` (the paper's set).
+    #[serde(default)]
+    pub family: Option<PlantFamily>,
+}
+
+/// The bound on the command noise: the RMS change of `omega_d` from one cycle to the
+/// next that the rig's [`Sensors`] cause through the sampled loop (a discrete H2 norm,
+/// [`crate::robust::command_noise`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CommandNoiseBound {
+    /// The bound, rad/s RMS per cycle.
+    pub max_du_rms_rad_s: f64,
+    /// The sensors.
+    pub sensors: Sensors,
+}
+
+impl Default for CommandNoiseBound {
+    fn default() -> Self {
+        Self {
+            max_du_rms_rad_s: rig_du_noise_budget(0.6),
+            sensors: Sensors::default(),
+        }
+    }
+}
+
+/// The RMS change per cycle of the command allowed on the paper's chirp, rad/s: a drive
+/// fed more shakes the handle (issue 13's figure).
+pub const MAX_DU_RMS_RAD_S: f64 = 0.5;
+
+/// Loop rate at which the rig profile's noise budget is set, Hz (the driver's default).
+pub const RIG_RATE_HZ: f64 = 1000.0;
+
+/// The share of [`MAX_DU_RMS_RAD_S`] left to sensor noise at `zd_ratio`, rad/s: the
+/// chirp itself needs part of it. Rendering `Zd` takes the winch along at
+/// `phi_m = (1 - zd_ratio) phi_h`, so the command follows `(1 - zd_ratio) dphi_h/dt`;
+/// its RMS change per cycle at [`RIG_RATE_HZ`] on the paper's chirp (0-6 Hz, 1 rad) is
+/// `c` (0.45 rad/s at 0 Ks, 0.18 at 0.6 Ks), and noise independent of it may add
+/// `sqrt(0.5^2 - c^2)`, of which 90 % is allowed (the rest for backlash and the
+/// tuner's tolerances).
+pub fn rig_du_noise_budget(zd_ratio: f64) -> f64 {
+    let chirp = Chirp::default();
+    let dt = 1.0 / RIG_RATE_HZ;
+    let n = (chirp.duration_s / dt) as usize;
+    let gain = (1.0 - zd_ratio).abs();
+    let mut sum = 0.0;
+    for i in 1..n {
+        let du = gain * (chirp.rate(i as f64 * dt) - chirp.rate((i - 1) as f64 * dt));
+        sum += du * du;
+    }
+    let c2 = sum / (n - 1) as f64;
+    0.9 * (MAX_DU_RMS_RAD_S.powi(2) - c2).max(0.0).sqrt()
+}
+
+/// The paper's rig saturates `omega_d` at 44 rad/s; the rig profile bounds the
+/// chirp's command to this share of it, leaving 20 % (8.8 rad/s at the paper's 1 rad
+/// chirp) for the sensor noise (a few times its RMS) and for model error.
+pub const RIG_GAMMA_2_SHARE: f64 = 0.8;
+
+/// A named requirement set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Profile {
+    /// The paper's Section 3 exactly: nominal plant, `gamma_6` off.
+    Paper,
+    /// What a real rig needs (the default): the paper's set, plus the command-noise
+    /// bound, a plant family with one or two samples of delay, and headroom on
+    /// `gamma_2`.
+    #[default]
+    Rig,
+}
+
+impl std::str::FromStr for Profile {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "paper" => Ok(Self::Paper),
+            "rig" => Ok(Self::Rig),
+            _ => Err(format!(
+                "unknown requirement profile `{s}`: give `rig` (the default) or `paper`"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Profile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Paper => "paper",
+            Self::Rig => "rig",
+        })
+    }
 }
 
 impl Requirements {
@@ -207,6 +306,29 @@ impl Requirements {
             passivity_tol: 1e-6,
             min_env_damping: 1.0,
             weight_e: ErrorWeight::default(),
+            command_noise: None,
+            family: None,
+        }
+    }
+
+    /// The rig profile for `zd_ratio` x Ks (see [`Profile::Rig`]).
+    pub fn rig(zd_ratio: f64) -> Self {
+        Self {
+            gamma_2: RIG_GAMMA_2_SHARE * 44.0,
+            command_noise: Some(CommandNoiseBound {
+                max_du_rms_rad_s: rig_du_noise_budget(zd_ratio),
+                sensors: Sensors::default(),
+            }),
+            family: Some(PlantFamily::default()),
+            ..Self::paper(zd_ratio)
+        }
+    }
+
+    /// The requirements of a profile.
+    pub fn of(profile: Profile, zd_ratio: f64) -> Self {
+        match profile {
+            Profile::Paper => Self::paper(zd_ratio),
+            Profile::Rig => Self::rig(zd_ratio),
         }
     }
 
@@ -286,6 +408,21 @@ impl Requirements {
             check("wb_hz", w.wb_hz)?;
             self.weight_e = w;
         }
+        if let Some(c) = f.command_noise {
+            check("max_du_rms_rad_s", c.max_du_rms_rad_s)?;
+            if let Some(msg) = c.sensors.problem() {
+                let key = msg.split_whitespace().nth(1).unwrap_or("sensors").to_owned();
+                return Err(FileError::at_table_key(path, &text, "command_noise.sensors", &key, msg));
+            }
+            self.command_noise = Some(c);
+        }
+        if let Some(fam) = f.family {
+            if let Some(msg) = fam.problem() {
+                let key = msg.split_whitespace().nth(1).unwrap_or("family").to_owned();
+                return Err(FileError::at_table_key(path, &text, "family", &key, msg));
+            }
+            self.family = Some(fam);
+        }
         Ok(())
     }
 }
@@ -305,6 +442,8 @@ struct RequirementsFile {
     passivity_tol: Option<f64>,
     min_env_damping: Option<f64>,
     weight_e: Option<ErrorWeight>,
+    command_noise: Option<CommandNoiseBound>,
+    family: Option<PlantFamily>,
 }
 
 #[cfg(test)]

@@ -52,6 +52,20 @@ pub fn delay(n: u32, dt_s: f64) -> StateSpace {
     }
 }
 
+/// The sampled path from command to torque: `delay_samples` unit delays, then `G1`
+/// under a zero-order hold at period `dt_s`.
+pub fn sampled_path(
+    plant: &SeaPlant,
+    dt_s: f64,
+    delay_samples: u32,
+) -> Result<StateSpace, InterconnectError> {
+    let g1 = plant
+        .g1_state_space()
+        .discretize(dt_s, Discretization::Zoh)
+        .map_err(|e| InterconnectError::Size(e.to_string()))?;
+    delay(delay_samples, dt_s).series(&g1)
+}
+
 /// The sampled closed loop `[phi_h, d, n] -> [tau_h, e, u]`.
 #[derive(Debug, Clone)]
 pub struct SampledLoop {
@@ -70,18 +84,23 @@ impl SampledLoop {
         k: &DiscreteController,
         zd_ratio: f64,
     ) -> Result<Self, InterconnectError> {
-        let dt = k.dt_s();
-        let g1 = plant
-            .g1_state_space()
-            .discretize(dt, Discretization::Zoh)
-            .map_err(|e| InterconnectError::Size(e.to_string()))?;
-        let path = delay(k.delay_samples, dt).series(&g1)?;
-        let p = generalized_plant_with(&path, plant.ks_nm_per_rad, zd_ratio);
+        let path = sampled_path(plant, k.dt_s(), k.delay_samples)?;
+        Self::from_path(&path, plant.ks_nm_per_rad, k, zd_ratio)
+    }
+
+    /// Closes a sampled path of [`sampled_path`] (of a plant with spring `ks`) with `k`.
+    pub fn from_path(
+        path: &StateSpace,
+        ks_nm_per_rad: f64,
+        k: &DiscreteController,
+        zd_ratio: f64,
+    ) -> Result<Self, InterconnectError> {
+        let p = generalized_plant_with(path, ks_nm_per_rad, zd_ratio);
         let sys = p.lft_lower(&k.realize()?, 2, 1)?;
         Ok(Self {
             sys,
-            dt_s: dt,
-            ks_nm_per_rad: plant.ks_nm_per_rad,
+            dt_s: k.dt_s(),
+            ks_nm_per_rad,
         })
     }
 

@@ -25,6 +25,7 @@ use crate::controller::{Controller, Design};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
 use crate::rng::SplitMix64;
+use crate::robust::check_family;
 use problem::Problem;
 use sqp::{SqpOptions, minimize};
 use structure::Structure;
@@ -211,7 +212,12 @@ pub fn tune(
         ..opts.clone()
     };
     let rate = (!opts.continuous).then_some(opts.rate_hz);
-    let pr = Problem::new(st, plant, opts.zd_ratio, req, rate);
+    let mut variants = req
+        .family
+        .as_ref()
+        .map(|f| f.vertices())
+        .unwrap_or_default();
+    let pr = Problem::new(st, plant, opts.zd_ratio, req, rate, &variants);
     let sign = plant.g1.dc_sign();
     let n_first = opts.warm_starts.len() + opts.starts;
     let total = n_first + opts.hops + opts.polish;
@@ -292,10 +298,56 @@ pub fn tune(
         &report,
     );
     let best = best_of(&results).ok_or(TuneError::NoStart(st))?;
-    let mut r = finish(plant, req, opts, best.theta.clone(), best.index, t0)?;
+    let (mut theta, mut index) = (best.theta.clone(), best.index);
+    // Round 4: the family's dense check. A plant between the constrained vertices that
+    // fails joins them, and the best result is polished again on the larger set.
+    if let (Some(rate), Some(family)) = (rate, req.family.as_ref()) {
+        let dense = family.dense();
+        for round in 0..MAX_FAMILY_ROUNDS {
+            let k = st.controller(&theta, "candidate", opts.zd_ratio);
+            let check = check_family(
+                plant,
+                &k.discrete_at(rate),
+                opts.zd_ratio,
+                &dense,
+                req.min_env_damping,
+                1000,
+            )
+            .map_err(AnalysisError::from)?;
+            if check.ok || variants.contains(&check.worst) {
+                break;
+            }
+            variants.push(check.worst);
+            let pr = Problem::new(st, plant, opts.zd_ratio, req, Some(rate), &variants);
+            let at = results.len() + round;
+            let from = theta.clone();
+            let mut more = Vec::new();
+            run_parallel(
+                &pr,
+                at..at + 1,
+                1,
+                &|_| Some(from.clone()).filter(|t| pr.is_stable(t)),
+                &opts.sqp,
+                &mut more,
+                &|_| {},
+            );
+            match more.first() {
+                Some(m) if !m.theta.is_empty() && m.violation <= sqp::VIOLATION_TOL => {
+                    theta = m.theta.clone();
+                    index = m.index;
+                }
+                _ => break,
+            }
+            results.extend(more);
+        }
+    }
+    let mut r = finish(plant, req, opts, theta, index, t0)?;
     r.runs = results.len();
     Ok(r)
 }
+
+/// Rounds of the family's dense check and re-polish after the starts.
+const MAX_FAMILY_ROUNDS: usize = 3;
 
 /// The best result: feasible with the least objective, else the least violation; ties
 /// go to the lower index, so the choice does not depend on which thread finished first.

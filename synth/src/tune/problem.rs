@@ -18,11 +18,12 @@ use num_complex::Complex64;
 
 use crate::analysis::spec_transfer;
 use crate::closed_loop::{ClosedLoop, Input, Output};
-use crate::lti::{Discretization, FrequencyResponse};
+use crate::lti::FrequencyResponse;
 use crate::norms::{Band, PeakOptions, band_peak, log_grid_rad_s};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
-use crate::sampled::{SampledLoop, delay};
+use crate::robust::{PlantVariant, Sensors};
+use crate::sampled::{SampledLoop, sampled_path};
 use crate::tune::structure::{KEval, Point, Structure};
 
 /// Lowest frequency of the grids, Hz: bands that start at 0 start here. The gains are
@@ -57,6 +58,11 @@ pub const BOUND_MARGIN: f64 = 1e-3;
 /// 1000 s): a margin from the imaginary axis, not a performance requirement.
 pub const STABILITY_MARGIN_RAD_S: f64 = 0.1;
 
+/// Points of the command-noise integral's grid up to Nyquist (0.83 Hz apart at 1 kHz:
+/// several points across a closed-loop resonance of 0.1 damping at 10 Hz and above,
+/// where the noise passes; the analysis checks the result exactly).
+pub const NOISE_GRID_POINTS: usize = 600;
+
 /// What a group of samples measures.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Target {
@@ -70,6 +76,10 @@ pub enum Target {
     SampledPassivity(f64),
     /// Stability: the slowest closed-loop decay rate, `max Re p + margin <= 0`, rad/s.
     Stability,
+    /// Command noise: the RMS change of `omega_d` per cycle from the sensors, through
+    /// the nominal sampled loop (an integral over its whole grid, not a peak), per unit
+    /// of the bound (rad/s), less 1.
+    CommandNoise(f64),
 }
 
 impl Target {
@@ -81,6 +91,7 @@ impl Target {
             Target::Passivity => "passivity",
             Target::SampledPassivity(_) => "b_def",
             Target::Stability => "stability",
+            Target::CommandNoise(_) => "du_noise",
         }
     }
 }
@@ -89,8 +100,9 @@ impl Target {
 #[derive(Debug, Clone)]
 struct PlantPoint {
     w: f64,
-    /// `P(j w)`, outputs `[tau_h, e, u, y, e_m]` x inputs `[phi_h, d, n, u]`.
-    p: [[Complex64; 4]; 5],
+    /// `P(j w)`, outputs `[tau_h, e, u, y, e_m]` x inputs `[phi_h, d, n, u, e_h, e_m]`
+    /// (the last two: errors of the measured `phi_h` and `phi_m`, rad).
+    p: [[Complex64; 6]; 5],
     /// `W_e(j w)` (1 where unused).
     we: Complex64,
     at: Point,
@@ -125,7 +137,19 @@ pub struct Evaluation {
 struct Group {
     target: Target,
     grid: Vec<PlantPoint>,
-    sampled: bool,
+    /// The sampled model of [`Problem::models`] it is evaluated on; `None`: continuous.
+    model: Option<usize>,
+}
+
+/// One sampled plant the constraints see: a variant's delay and ZOH `G1`.
+struct Model {
+    variant: PlantVariant,
+    /// `G1'(e^{j w dt}) z^-delay`.
+    path: FrequencyResponse,
+    /// The same path as a realization, for the stability check.
+    path_ss: crate::lti::StateSpace,
+    ks: f64,
+    zd_ratio: f64,
 }
 
 /// The synthesis problem for one stiffness.
@@ -141,8 +165,12 @@ pub struct Problem {
     pub rate_hz: Option<f64>,
     /// `G1(j w)`, the path `u -> tau_h` of the generalized plant.
     cont: FrequencyResponse,
-    /// The sampled path: delay and ZOH `G1`, with the period.
-    disc: Option<(FrequencyResponse, f64)>,
+    /// The sampled models: the nominal plant first, then the family's variants.
+    models: Vec<Model>,
+    /// Sampling period of the models, s.
+    dt_s: f64,
+    /// `(sigma_h, sigma_m)`, rad RMS: the measurement errors of the command-noise target.
+    noise_sigma: (f64, f64),
     ks: f64,
     we: FrequencyResponse,
     groups: Vec<Group>,
@@ -162,21 +190,23 @@ impl std::fmt::Debug for Problem {
 /// `P(j w)` of [`crate::closed_loop::generalized_plant_with`] from the response `g` of
 /// its path `u -> tau_h`: every entry is `g`, a constant, or zero (the test
 /// `frequency_domain_values_agree_with_the_state_space_analysis` holds the two together).
-fn plant_matrix(g: Complex64, ks: f64, zd_ratio: f64) -> [[Complex64; 4]; 5] {
+/// The last two columns are the measurement errors of `crate::robust`'s noise loop.
+fn plant_matrix(g: Complex64, ks: f64, zd_ratio: f64) -> [[Complex64; 6]; 5] {
     let c = |v: f64| Complex64::new(v, 0.0);
     let zd = zd_ratio * ks;
+    let o = c(0.0);
     [
-        [c(-ks), g, c(0.0), g],           // tau_h
-        [c(ks - zd), -g, c(0.0), -g],     // e = tau_d - tau_h
-        [c(0.0), c(0.0), c(0.0), c(1.0)], // u
-        [c(-ks), g, c(1.0), g],           // y = tau_h + n
-        [c(ks - zd), -g, c(-1.0), -g],    // e_m = tau_d - y
+        [c(-ks), g, o, g, o, o],                          // tau_h
+        [c(ks - zd), -g, o, -g, o, o],                    // e = tau_d - tau_h
+        [o, o, o, c(1.0), o, o],                          // u
+        [c(-ks), g, c(1.0), g, c(-ks), c(ks)],            // y = tau_h + n
+        [c(ks - zd), -g, c(-1.0), -g, c(ks - zd), c(-ks)], // e_m = tau_d - y
     ]
 }
 
 /// `T` from input `i` to output `o` and its parameter gradient (see the module docs).
 fn loop_transfer(
-    p: &[[Complex64; 4]; 5],
+    p: &[[Complex64; 6]; 5],
     k: &KEval,
     i: usize,
     o: usize,
@@ -208,27 +238,39 @@ fn io(kind: SpecKind) -> (usize, usize) {
 }
 
 impl Problem {
-    /// Sets up the problem. `rate_hz = None` is the purely continuous design.
+    /// Sets up the problem. `rate_hz = None` is the purely continuous design; with a
+    /// rate, the sampled loop is constrained on the nominal plant and on each of
+    /// `variants` (stability and passivity deficit), and the command noise when the
+    /// requirements bound it.
     pub fn new(
         structure: Structure,
         plant: &SeaPlant,
         zd_ratio: f64,
         req: &Requirements,
         rate_hz: Option<f64>,
+        variants: &[PlantVariant],
     ) -> Self {
         let cont = FrequencyResponse::new(&plant.g1_state_space());
         let we = FrequencyResponse::new(&req.weight_e.state_space());
-        let disc = rate_hz.map(|rate| {
-            let dt = 1.0 / rate;
-            let g1 = plant
-                .g1_state_space()
-                .discretize(dt, Discretization::Zoh)
-                .expect("G1 is continuous");
-            (
-                FrequencyResponse::new(&delay(1, dt).series(&g1).expect("SISO")),
-                dt,
-            )
-        });
+        let dt_s = rate_hz.map_or(1e-3, |r| 1.0 / r);
+        let mut models = Vec::new();
+        if rate_hz.is_some() {
+            let mut all = vec![PlantVariant::NOMINAL];
+            all.extend(variants.iter().filter(|v| **v != PlantVariant::NOMINAL));
+            for variant in all {
+                let (p, zd) = variant.apply(plant, zd_ratio);
+                let path_ss = sampled_path(&p, dt_s, variant.delay_samples)
+                    .expect("a checked plant discretizes");
+                models.push(Model {
+                    variant,
+                    path: FrequencyResponse::new(&path_ss),
+                    path_ss,
+                    ks: p.ks_nm_per_rad,
+                    zd_ratio: zd,
+                });
+            }
+        }
+        let sensors: Sensors = req.command_noise.map(|c| c.sensors).unwrap_or_default();
         let mut pr = Self {
             structure,
             plant: plant.clone(),
@@ -237,25 +279,27 @@ impl Problem {
             objective_scale: crate::requirements::paper_gamma_1(zd_ratio),
             rate_hz,
             cont,
-            disc,
+            models,
+            dt_s,
+            noise_sigma: (sensors.handle_rms_rad(plant), sensors.motor_rms_rad(plant)),
             ks: plant.ks_nm_per_rad,
             we,
             groups: Vec::new(),
             r2: plant.winch_radius_m * plant.winch_radius_m,
         };
         let mut groups = Vec::new();
-        let mut add = |target: Target, lo_hz: f64, hi_hz: f64, n: usize, sampled: bool| {
+        let mut add = |target: Target, lo_hz: f64, hi_hz: f64, n: usize, model: Option<usize>| {
             let grid = log_grid_rad_s(lo_hz, hi_hz, n)
                 .into_iter()
-                .map(|w| pr.plant_point(w, sampled))
+                .map(|w| pr.plant_point(w, model))
                 .collect();
             groups.push(Group {
                 target,
                 grid,
-                sampled,
+                model,
             });
         };
-        add(Target::Objective, LOWEST_HZ, req.w_e_hz, 140, false);
+        add(Target::Objective, LOWEST_HZ, req.w_e_hz, 140, None);
         for spec in req.specs() {
             let Some(bound) = spec.bound else { continue };
             let lo = spec.band.lo_rad_s / (2.0 * PI);
@@ -265,28 +309,80 @@ impl Problem {
                 1e5
             };
             match spec.kind {
-                SpecKind::Passivity => add(Target::Passivity, LOWEST_HZ, 1e5, 440, false),
+                SpecKind::Passivity => add(Target::Passivity, LOWEST_HZ, 1e5, 440, None),
                 SpecKind::E => {}
                 kind => add(
                     Target::Gain(kind, bound),
                     lo.max(LOWEST_HZ),
                     hi,
                     if hi <= 10.0 { 120 } else { 300 },
-                    false,
+                    None,
                 ),
             }
         }
         if let Some(rate) = rate_hz {
-            add(
-                Target::SampledPassivity(req.min_env_damping),
-                1e-3,
-                rate / 2.0 * 0.9999,
-                400,
-                true,
-            );
+            for m in 0..pr.models.len() {
+                add(
+                    Target::SampledPassivity(req.min_env_damping),
+                    1e-3,
+                    rate / 2.0 * 0.9999,
+                    if m == 0 { 400 } else { 200 },
+                    Some(m),
+                );
+            }
+            if let Some(cn) = req.command_noise {
+                // Midpoints of a uniform grid in w dt over (0, pi): the discrete H2
+                // integral (1/pi) int_0^pi |T|^2 d(w dt) as a mean.
+                let grid = (0..NOISE_GRID_POINTS)
+                    .map(|i| {
+                        let theta = (i as f64 + 0.5) * PI / NOISE_GRID_POINTS as f64;
+                        pr.plant_point(theta / pr.dt_s, Some(0))
+                    })
+                    .collect();
+                groups.push(Group {
+                    target: Target::CommandNoise(cn.max_du_rms_rad_s),
+                    grid,
+                    model: Some(0),
+                });
+            }
         }
         pr.groups = groups;
         pr
+    }
+
+    /// The sampled plants constrained, nominal first.
+    pub fn variants(&self) -> Vec<PlantVariant> {
+        self.models.iter().map(|m| m.variant).collect()
+    }
+
+    /// The command-noise target: the RMS change of the command per cycle (rad/s) over
+    /// the bound, less 1, and its gradient, from the group's whole grid.
+    fn noise_value(&self, g: &Group, bound: f64, theta: &[f64], grad: bool) -> (f64, Vec<f64>) {
+        let (sh, sm) = self.noise_sigma;
+        let (sh2, sm2) = (sh * sh, sm * sm);
+        let n = g.grid.len() as f64;
+        let mut s2 = 0.0;
+        let mut ds2 = vec![0.0; if grad { theta.len() } else { 0 }];
+        for pp in &g.grid {
+            let k = self.structure.eval_with(theta, pp.at, grad);
+            // |1 - z^-1|^2 = 2 - 2 cos(w dt): the change from the previous sample.
+            let diff = 2.0 - 2.0 * (pp.w * self.dt_s).cos();
+            for (input, var) in [(4, sh2), (5, sm2)] {
+                let (t, dt) = loop_transfer(&pp.p, &k, input, Output::U as usize);
+                s2 += var * t.norm_sqr() * diff / n;
+                for (acc, d) in ds2.iter_mut().zip(&dt) {
+                    *acc += var * 2.0 * (t.conj() * d).re * diff / n;
+                }
+            }
+        }
+        let h = s2.sqrt();
+        let scale = bound * (1.0 - BOUND_MARGIN);
+        let g = if grad && h > 0.0 {
+            ds2.iter().map(|d| d / (2.0 * h) / scale).collect()
+        } else {
+            Vec::new()
+        };
+        (h / scale - 1.0, g)
     }
 
     /// The targets, in the order of [`Evaluation::per_target`].
@@ -296,16 +392,16 @@ impl Problem {
         t
     }
 
-    fn plant_point(&self, w: f64, sampled: bool) -> PlantPoint {
-        if sampled {
-            let (fr, dt) = self.disc.as_ref().expect("sampled group only with a rate");
+    fn plant_point(&self, w: f64, model: Option<usize>) -> PlantPoint {
+        if let Some(m) = model {
+            let m = &self.models[m];
             PlantPoint {
                 w,
-                p: plant_matrix(fr.siso(w), self.ks, self.zd_ratio),
+                p: plant_matrix(m.path.siso(w), m.ks, m.zd_ratio),
                 we: Complex64::new(1.0, 0.0),
                 at: Point::Sampled {
-                    z: Complex64::from_polar(1.0, w * dt),
-                    dt_s: *dt,
+                    z: Complex64::from_polar(1.0, w * self.dt_s),
+                    dt_s: self.dt_s,
                 },
             }
         } else {
@@ -343,7 +439,12 @@ impl Problem {
                 let (v, g) = mag(t, dt, bound * (1.0 - BOUND_MARGIN));
                 (v - 1.0, g)
             }
-            Target::Stability => unreachable!("stability is not evaluated at a frequency"),
+            Target::Stability | Target::CommandNoise(_) => {
+                // Neither is a value at one frequency: stability is a spectral abscissa,
+                // the noise an integral ([`Self::noise_value`]). No sample of either is
+                // ever evaluated here; a NaN would make the SQP reject the step.
+                (f64::NAN, Vec::new())
+            }
             Target::Passivity | Target::SampledPassivity(_) => {
                 // Z = -T_{phi tau}, Zbar = Z / (j w); the deficit -Re Zbar / r^2 in N s/m,
                 // less the allowed limit and slack, per unit of the limit (or of
@@ -389,8 +490,11 @@ impl Problem {
             .map(|p| p.re)
             .fold(f64::NEG_INFINITY, f64::max);
         if let Some(rate) = self.rate_hz {
-            let sl = SampledLoop::new(&self.plant, &k.discrete_at(rate), self.zd_ratio).ok()?;
-            a = a.max(sl.sys.spectral_abscissa().ln() * rate);
+            let kd = k.discrete_at(rate);
+            for m in &self.models {
+                let sl = SampledLoop::from_path(&m.path_ss, m.ks, &kd, m.zd_ratio).ok()?;
+                a = a.max(sl.sys.spectral_abscissa().ln() * rate);
+            }
         }
         a.is_finite().then_some(a)
     }
@@ -454,6 +558,17 @@ impl Problem {
         let mut samples = Vec::new();
         let mut per_target = Vec::new();
         for (gi, g) in self.groups.iter().enumerate() {
+            if let Target::CommandNoise(bound) = g.target {
+                let (value, grad) = self.noise_value(g, bound, theta, true);
+                per_target.push(value);
+                samples.push(Sample {
+                    target: gi,
+                    w: f64::NAN,
+                    value,
+                    grad,
+                });
+                continue;
+            }
             let vals: Vec<f64> = g
                 .grid
                 .iter()
@@ -468,7 +583,7 @@ impl Problem {
                 if left && right {
                     let (a, b) = (g.grid[i.saturating_sub(1)].w, g.grid[(i + 1).min(n - 1)].w);
                     let f = |w: f64| {
-                        self.value(g.target, &self.plant_point(w, g.sampled), theta, false)
+                        self.value(g.target, &self.plant_point(w, g.model), theta, false)
                             .0
                     };
                     let (w, v) = if i == 0 || i == n - 1 {
@@ -487,7 +602,7 @@ impl Problem {
             // The exact peak, from the Hamiltonian, guards against one between grid points.
             if exact && let Some(w) = self.exact_peak_frequency(g.target, theta) {
                 let v = self
-                    .value(g.target, &self.plant_point(w, g.sampled), theta, false)
+                    .value(g.target, &self.plant_point(w, g.model), theta, false)
                     .0;
                 let best = peaks.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
                 if v > best + 1e-7 * best.abs().max(1e-12) {
@@ -510,7 +625,7 @@ impl Problem {
             // the closed-loop realization has nearly cancelling slow modes.
             for &(w, _) in peaks.iter().filter(|p| keep(p.1)).take(12) {
                 let (value, grad) =
-                    self.value(g.target, &self.plant_point(w, g.sampled), theta, true);
+                    self.value(g.target, &self.plant_point(w, g.model), theta, true);
                 samples.push(Sample {
                     target: gi,
                     w,
@@ -554,8 +669,10 @@ impl Problem {
                     };
                 }
                 let g = &self.groups[s.target];
-                let (value, grad) =
-                    self.value(g.target, &self.plant_point(s.w, g.sampled), theta, true);
+                let (value, grad) = match g.target {
+                    Target::CommandNoise(bound) => self.noise_value(g, bound, theta, true),
+                    t => self.value(t, &self.plant_point(s.w, g.model), theta, true),
+                };
                 Sample {
                     target: s.target,
                     w: s.w,
@@ -587,11 +704,16 @@ impl Problem {
         let p = theta.len();
         let mut h = DMatrix::zeros(p, p);
         for &(s, lambda) in rows {
-            if lambda <= 1e-12 || s.target >= self.groups.len() {
+            // The noise integral's curvature is left out as the stability's is: its
+            // model is its gradient alone.
+            if lambda <= 1e-12
+                || s.target >= self.groups.len()
+                || matches!(self.groups[s.target].target, Target::CommandNoise(_))
+            {
                 continue;
             }
             let g = &self.groups[s.target];
-            let pp = self.plant_point(s.w, g.sampled);
+            let pp = self.plant_point(s.w, g.model);
             let (v0, g0) = self.value(g.target, &pp, theta, true);
             let mut hj = DMatrix::zeros(p, p);
             let mut t = theta.to_vec();
@@ -610,13 +732,13 @@ impl Problem {
                 let eta = peak_stencil;
                 let (vp, gp) = self.value(
                     g.target,
-                    &self.plant_point(s.w * eta.exp(), g.sampled),
+                    &self.plant_point(s.w * eta.exp(), g.model),
                     theta,
                     true,
                 );
                 let (vm, gm) = self.value(
                     g.target,
-                    &self.plant_point(s.w * (-eta).exp(), g.sampled),
+                    &self.plant_point(s.w * (-eta).exp(), g.model),
                     theta,
                     true,
                 );
@@ -687,7 +809,7 @@ mod tests {
         assert!(pr.is_stable(&th));
         for g in &pr.groups {
             for w in [3.0, 60.0, 700.0] {
-                let pp = pr.plant_point(w, g.sampled);
+                let pp = pr.plant_point(w, g.model);
                 let (_, grad) = pr.value(g.target, &pp, &th, true);
                 for j in 0..st.dim() {
                     let h = 1e-6;
@@ -735,7 +857,7 @@ mod tests {
         let g = &pr.groups[s.target];
         let peak = |t: &[f64]| {
             let f = |w: f64| {
-                pr.value(g.target, &pr.plant_point(w, g.sampled), t, false)
+                pr.value(g.target, &pr.plant_point(w, g.model), t, false)
                     .0
             };
             crate::norms::golden_max(&f, s.w / 1.02, s.w * 1.02, 80).1
