@@ -13,9 +13,7 @@ use crate::lti::{DiscretizeError, FrequencyResponse, ImproperStateSpace, Interco
 use crate::norms::{Band, PeakOptions, band_peak_improper, golden_min, log_grid_rad_s};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
-use crate::robust::{
-    CommandNoise, FamilyReport, Sensors, check_family, command_noise,
-};
+use crate::robust::{CommandNoise, FamilyReport, Sensors, check_family, command_noise};
 use crate::sampled::{SampledReport, analyze_sampled};
 use crate::simulate::{Chirp, simulate_chirp};
 

@@ -411,8 +411,18 @@ impl Requirements {
         if let Some(c) = f.command_noise {
             check("max_du_rms_rad_s", c.max_du_rms_rad_s)?;
             if let Some(msg) = c.sensors.problem() {
-                let key = msg.split_whitespace().nth(1).unwrap_or("sensors").to_owned();
-                return Err(FileError::at_table_key(path, &text, "command_noise.sensors", &key, msg));
+                let key = msg
+                    .split_whitespace()
+                    .nth(1)
+                    .unwrap_or("sensors")
+                    .to_owned();
+                return Err(FileError::at_table_key(
+                    path,
+                    &text,
+                    "command_noise.sensors",
+                    &key,
+                    msg,
+                ));
             }
             self.command_noise = Some(c);
         }

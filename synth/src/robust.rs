@@ -243,9 +243,8 @@ pub fn check_family(
             worst = Some((*v, r));
         }
     }
-    let (worst, worst_report) = worst.ok_or_else(|| {
-        InterconnectError::Size("the plant family has no member to check".into())
-    })?;
+    let (worst, worst_report) = worst
+        .ok_or_else(|| InterconnectError::Size("the plant family has no member to check".into()))?;
     Ok(FamilyReport {
         plants: variants.len(),
         failing,
@@ -300,10 +299,16 @@ impl Sensors {
         for (key, v, min) in [
             ("handle_resolution_um", self.handle_resolution_um, 0.0),
             ("handle_noise_um", self.handle_noise_um, 0.0),
-            ("motor_increments_per_rev", self.motor_increments_per_rev, 1.0),
+            (
+                "motor_increments_per_rev",
+                self.motor_increments_per_rev,
+                1.0,
+            ),
         ] {
             if !(v.is_finite() && v >= min) {
-                return Some(format!("[command_noise.sensors] {key} must be a number >= {min}, got {v}"));
+                return Some(format!(
+                    "[command_noise.sensors] {key} must be a number >= {min}, got {v}"
+                ));
             }
         }
         None
@@ -498,7 +503,10 @@ mod tests {
         let (u_rms, du_rms) = ((sum_u2 / n as f64).sqrt(), (sum_du2 / n as f64).sqrt());
         // 400,000 samples: the RMS estimates are within about 1 % (the noise is
         // correlated over the loop's settling time, a few ms).
-        assert!((u_rms / cn.u_rms_rad_s - 1.0).abs() < 0.03, "{u_rms} vs {cn:?}");
+        assert!(
+            (u_rms / cn.u_rms_rad_s - 1.0).abs() < 0.03,
+            "{u_rms} vs {cn:?}"
+        );
         assert!(
             (du_rms / cn.du_rms_rad_s - 1.0).abs() < 0.03,
             "{du_rms} vs {cn:?}"
@@ -530,7 +538,10 @@ mod tests {
         assert!(f.problem().is_none());
         let v = f.vertices();
         assert_eq!(v.len(), 10);
-        assert!(v.iter().any(|p| p.gain == 1.25 && p.speed == 0.8 && p.delay_samples == 2));
+        assert!(
+            v.iter()
+                .any(|p| p.gain == 1.25 && p.speed == 0.8 && p.delay_samples == 2)
+        );
         let d = f.dense();
         assert_eq!(d.len(), 7 * 7 * 2);
         assert!(d.iter().all(|p| (0.8..=1.25 + 1e-12).contains(&p.gain)));

@@ -196,10 +196,10 @@ fn plant_matrix(g: Complex64, ks: f64, zd_ratio: f64) -> [[Complex64; 6]; 5] {
     let zd = zd_ratio * ks;
     let o = c(0.0);
     [
-        [c(-ks), g, o, g, o, o],                          // tau_h
-        [c(ks - zd), -g, o, -g, o, o],                    // e = tau_d - tau_h
-        [o, o, o, c(1.0), o, o],                          // u
-        [c(-ks), g, c(1.0), g, c(-ks), c(ks)],            // y = tau_h + n
+        [c(-ks), g, o, g, o, o],                           // tau_h
+        [c(ks - zd), -g, o, -g, o, o],                     // e = tau_d - tau_h
+        [o, o, o, c(1.0), o, o],                           // u
+        [c(-ks), g, c(1.0), g, c(-ks), c(ks)],             // y = tau_h + n
         [c(ks - zd), -g, c(-1.0), -g, c(ks - zd), c(-ks)], // e_m = tau_d - y
     ]
 }
@@ -803,11 +803,32 @@ mod tests {
     fn gradients_match_finite_differences_for_every_target() {
         let st = Structure::Order(2);
         let plant = SeaPlant::default();
-        let req = Requirements::paper(0.6);
-        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0));
+        // The rig profile: every kind of target, the family's models among them.
+        let req = Requirements::rig(0.6);
+        let variants = req.family.as_ref().unwrap().vertices();
+        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &variants);
+        assert_eq!(pr.variants().len(), 10);
         let th = small_random_start(st);
         assert!(pr.is_stable(&th));
         for g in &pr.groups {
+            if let Target::CommandNoise(bound) = g.target {
+                let (_, grad) = pr.noise_value(g, bound, &th, true);
+                for j in 0..st.dim() {
+                    let h = 1e-6;
+                    let (mut tp, mut tm) = (th.clone(), th.clone());
+                    tp[j] += h;
+                    tm[j] -= h;
+                    let fd = (pr.noise_value(g, bound, &tp, false).0
+                        - pr.noise_value(g, bound, &tm, false).0)
+                        / (2.0 * h);
+                    assert!(
+                        (fd - grad[j]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                        "noise j={j}: {fd} vs {}",
+                        grad[j]
+                    );
+                }
+                continue;
+            }
             for w in [3.0, 60.0, 700.0] {
                 let pp = pr.plant_point(w, g.model);
                 let (_, grad) = pr.value(g.target, &pp, &th, true);
@@ -830,6 +851,38 @@ mod tests {
         }
     }
 
+    /// The tuner's command-noise integral (a mean over a frequency grid) against the
+    /// analysis' exact discrete H2 norm from the Lyapunov equation, for the same
+    /// controller: two computations that share only the plant model.
+    #[test]
+    fn noise_integral_matches_the_exact_h2_norm() {
+        let st = Structure::Order(2);
+        let plant = SeaPlant::default();
+        let req = Requirements::rig(0.6);
+        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &[]);
+        let th = small_random_start(st);
+        let g = pr
+            .groups
+            .iter()
+            .find(|g| matches!(g.target, Target::CommandNoise(_)))
+            .unwrap();
+        let Target::CommandNoise(bound) = g.target else {
+            unreachable!()
+        };
+        let v = pr.noise_value(g, bound, &th, false).0;
+        let grid = (v + 1.0) * bound * (1.0 - BOUND_MARGIN);
+        let k = st.controller(&th, "t", 0.6).discrete_at(1000.0);
+        let exact =
+            crate::robust::command_noise(&plant, &k, 0.6, &req.command_noise.unwrap().sensors)
+                .unwrap()
+                .unwrap();
+        assert!(
+            (grid / exact.du_rms_rad_s - 1.0).abs() < 1e-3,
+            "grid {grid} vs exact {}",
+            exact.du_rms_rad_s
+        );
+    }
+
     #[test]
     fn lagrangian_hessian_is_the_hessian_of_the_moving_peak() {
         // Reference: second differences of the peak function F(theta) = max_w f(theta, w)
@@ -840,7 +893,7 @@ mod tests {
         let st = Structure::Order(2);
         let plant = SeaPlant::default();
         let req = Requirements::paper(0.6);
-        let pr = Problem::new(st, &plant, 0.6, &req, None);
+        let pr = Problem::new(st, &plant, 0.6, &req, None, &[]);
         let th = small_random_start(st);
         let ev = pr.evaluate(&th, false).expect("a stable start");
         let s = ev
@@ -856,10 +909,7 @@ mod tests {
         let h = pr.lagrangian_hessian(&th, &[(s, 1.0)], 1e-4);
         let g = &pr.groups[s.target];
         let peak = |t: &[f64]| {
-            let f = |w: f64| {
-                pr.value(g.target, &pr.plant_point(w, g.model), t, false)
-                    .0
-            };
+            let f = |w: f64| pr.value(g.target, &pr.plant_point(w, g.model), t, false).0;
             crate::norms::golden_max(&f, s.w / 1.02, s.w * 1.02, 80).1
         };
         let f0 = peak(&th);
@@ -891,7 +941,7 @@ mod tests {
         let st = Structure::Order(3);
         let plant = SeaPlant::default();
         let req = Requirements::paper(0.6);
-        let pr = Problem::new(st, &plant, 0.6, &req, None);
+        let pr = Problem::new(st, &plant, 0.6, &req, None, &[]);
         let th = st.start(
             &[0.5, 1.0, 2.0, 0.4, 1.5, 3.0],
             &[-0.3, 0.2, -0.1, 0.4],
