@@ -514,4 +514,57 @@ mod tests {
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn rig_profile_tables_and_their_errors() {
+        let r = Requirements::rig(0.6);
+        assert_eq!(r.gamma_2, 35.2);
+        let budget = r.command_noise.unwrap().max_du_rms_rad_s;
+        // 0.9 sqrt(0.5^2 - c^2) with c = 0.4 x the chirp's rate change per ms, RMS.
+        assert!((budget - 0.42).abs() < 0.005, "{budget}");
+        assert!(rig_du_noise_budget(0.0) < rig_du_noise_budget(0.9));
+        assert_eq!("paper".parse::<Profile>().unwrap(), Profile::Paper);
+        assert!("Rig".parse::<Profile>().unwrap_err().contains("`rig`"));
+
+        let dir = std::env::temp_dir().join(format!("sea-req-rig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ok = dir.join("ok.toml");
+        std::fs::write(
+            &ok,
+            "[command_noise]\nmax_du_rms_rad_s = 0.3\n[command_noise.sensors]\nhandle_noise_um = 2.0\n[family]\ndelays_samples = [1]\n",
+        )
+        .unwrap();
+        let mut p = Requirements::paper(0.6);
+        p.apply_file(&ok).unwrap();
+        let cn = p.command_noise.unwrap();
+        assert_eq!(cn.max_du_rms_rad_s, 0.3);
+        assert_eq!(cn.sensors.handle_noise_um, 2.0);
+        assert_eq!(
+            cn.sensors.handle_resolution_um, 1.0,
+            "left-out keys keep defaults"
+        );
+        assert_eq!(p.family.unwrap().delays_samples, vec![1]);
+
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, "gamma_1 = 0.01\n[family]\ngain = [1.25, 0.8]\n").unwrap();
+        let err = r.clone().apply_file(&bad).unwrap_err().to_string();
+        assert!(err.contains("bad.toml:3") && err.contains("gain"), "{err}");
+        std::fs::write(&bad, "[family]\ndelays_samples = [0, 1]\n").unwrap();
+        let err = r.clone().apply_file(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains("bad.toml:2") && err.contains("next SYNC"),
+            "{err}"
+        );
+        std::fs::write(
+            &bad,
+            "[command_noise.sensors]\nhandle_resolution_um = 1.0\nhandle_noise_um = nan\n",
+        )
+        .unwrap();
+        let err = r.clone().apply_file(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains("bad.toml:3") && err.contains("handle_noise_um"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
