@@ -476,26 +476,48 @@ impl Problem {
 
     /// Decay rate of the slowest closed-loop mode, rad/s: the largest real part of the
     /// continuous loop's poles and, when the sampled constraints are on, `ln |z| / dt`
-    /// of the sampled loop's largest pole; negative when stable. `None` when the
+    /// of each sampled model's largest pole; negative when stable. `None` when the
     /// parameters do not give a loop.
     pub fn slowest_decay(&self, theta: &[f64]) -> Option<f64> {
+        self.slowest_part(theta).map(|(a, _)| a)
+    }
+
+    /// [`Self::slowest_decay`] and the loop it belongs to (`None`: the continuous one,
+    /// else the sampled model's index).
+    fn slowest_part(&self, theta: &[f64]) -> Option<(f64, Option<usize>)> {
+        let mut worst = (self.decay_of(theta, None)?, None);
+        if self.rate_hz.is_some() {
+            for m in 0..self.models.len() {
+                let a = self.decay_of(theta, Some(m))?;
+                if a > worst.0 {
+                    worst = (a, Some(m));
+                }
+            }
+        }
+        worst.0.is_finite().then_some(worst)
+    }
+
+    /// The slowest decay of one loop: the continuous one (`None`) or a sampled model's.
+    fn decay_of(&self, theta: &[f64], model: Option<usize>) -> Option<f64> {
         if theta.iter().any(|v| !v.is_finite()) {
             return None;
         }
         let k = self.structure.controller(theta, "candidate", self.zd_ratio);
-        let cl = ClosedLoop::with_zd(&self.plant, &k, self.zd_ratio).ok()?;
-        let mut a = cl
-            .poles()
-            .iter()
-            .map(|p| p.re)
-            .fold(f64::NEG_INFINITY, f64::max);
-        if let Some(rate) = self.rate_hz {
-            let kd = k.discrete_at(rate);
-            for m in &self.models {
-                let sl = SampledLoop::from_path(&m.path_ss, m.ks, &kd, m.zd_ratio).ok()?;
-                a = a.max(sl.sys.spectral_abscissa().ln() * rate);
+        let a = match (model, self.rate_hz) {
+            (Some(m), Some(rate)) => {
+                let m = &self.models[m];
+                let sl = SampledLoop::from_path(&m.path_ss, m.ks, &k.discrete_at(rate), m.zd_ratio)
+                    .ok()?;
+                sl.sys.spectral_abscissa().ln() * rate
             }
-        }
+            _ => {
+                let cl = ClosedLoop::with_zd(&self.plant, &k, self.zd_ratio).ok()?;
+                cl.poles()
+                    .iter()
+                    .map(|p| p.re)
+                    .fold(f64::NEG_INFINITY, f64::max)
+            }
+        };
         a.is_finite().then_some(a)
     }
 
@@ -509,12 +531,15 @@ impl Problem {
     /// parameterization; `p + 1` eigenvalue problems of order ~10 cost well under 1 ms).
     fn stability_sample(&self, theta: &[f64], decay: f64) -> Sample {
         let value = decay + STABILITY_MARGIN_RAD_S;
+        // The gradient of the maximum is that of the loop attaining it: differences of
+        // that loop alone (one of up to 1 + the family's models).
+        let part = self.slowest_part(theta).and_then(|(_, m)| m);
         let grad = (0..theta.len())
             .map(|j| {
                 let h = 1e-7 * (1.0 + theta[j].abs());
                 let mut t = theta.to_vec();
                 t[j] += h;
-                let a = self.slowest_decay(&t).unwrap_or(decay + 1.0);
+                let a = self.decay_of(&t, part).unwrap_or(decay + 1.0);
                 (a - decay) / h
             })
             .collect();
