@@ -122,9 +122,9 @@ impl SeaPlant {
         b_nms_per_rad / (self.winch_radius_m * self.winch_radius_m)
     }
 
-    /// A variant of the rig (see [`crate::robust`]): spring and `G1` scaled by `gain`,
-    /// `G1`'s dynamics by `speed`, `G1'(s) = gain G1(s / speed)`.
-    pub fn variant(&self, gain: f64, speed: f64) -> Self {
+    /// The rig with another drive (see [`crate::robust`]): `G1'(s) = gain G1(s / speed)`,
+    /// the spring and everything else unchanged.
+    pub fn drive_variant(&self, gain: f64, speed: f64) -> Self {
         // G1(s/a) with numerator and denominator multiplied by a^n (n = den degree):
         // the coefficient of s^k gets a^(n-k), so a monic denominator stays monic.
         let n = self.g1.den.len() - 1;
@@ -138,8 +138,6 @@ impl SeaPlant {
         let num = scale(&self.g1.num, gain);
         let den = scale(&self.g1.den, 1.0);
         Self {
-            ks_nm_per_rad: self.ks_nm_per_rad * gain,
-            spring_n_per_m: self.spring_n_per_m * gain,
             g1: TransferFunction::new(&num, &den, Domain::Continuous)
                 .expect("scaling a valid G1 by positive factors keeps it valid"),
             ..self.clone()

@@ -5,13 +5,15 @@
 //! but unstable at 1.25x the loop gain, or that turns 0.5 um of encoder noise into a
 //! shaking motor command, is not deployable.
 //!
-//! **Plant family.** A variant scales the spring and `G1` by one gain `g` and its
-//! dynamics by a speed `a`: `Ks' = g Ks`, `G1'(s) = g G1(s / a)`, with the desired
-//! stiffness `Zd = zd_ratio Ks` held at its nominal value (the driver renders the
-//! stiffness it was given, whatever the true spring). `g` covers a cable spring whose
-//! stiffness moves with pretension and a drive velocity gain that is not the
-//! identified one; `a` a velocity loop faster or slower than eq. (15). Each variant is
-//! taken with one or more command delays: the drive applies the command at the next
+//! **Plant family.** The driver measures the torque as `Ks (phi_m - phi_h)` with the
+//! rig file's `Ks`, from the two encoders. So the loop sees only the drive: a variant
+//! scales `G1` by a gain `g` and its dynamics by a speed `a`, `G1'(s) = g G1(s / a)`
+//! (a velocity loop with another gain, faster or slower than eq. (15)). A spring
+//! stiffer or softer than `Ks` by a factor `k_s` (a cable's stiffness moves with
+//! pretension) is invisible to the loop, but the hand feels `k_s` times the measured
+//! torque: the impedance it feels is `k_s Z`, and the damping it must add `k_s b_def`.
+//! That is linear in `k_s`, so the top of its range is the one to check. Each variant
+//! is taken with one or more command delays: the drive applies the command at the next
 //! SYNC (1 sample), and the real-time SocketCAN path can add one more.
 //!
 //! **Command noise.** The handle encoder's noise and resolution and the motor
@@ -29,15 +31,18 @@ use crate::closed_loop::generalized_plant_with;
 use crate::controller::DiscreteController;
 use crate::lti::{Domain, InterconnectError, StateSpace};
 use crate::plant::SeaPlant;
-use crate::sampled::{SampledReport, analyze_sampled, sampled_path};
+use crate::sampled::{DAMPING_TOL_N_S_PER_M, SampledReport, analyze_sampled, sampled_path};
 
-/// One plant of the family: gain, speed and command delay (see the module docs).
+/// One plant of the family: drive gain and speed, spring factor and command delay
+/// (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PlantVariant {
-    /// `g`: scales `Ks` and `G1`.
+    /// `g`: `G1'(s) = g G1(s / a)`.
     pub gain: f64,
-    /// `a`: `G1'(s) = g G1(s / a)`; above 1 a faster velocity loop.
+    /// `a`; above 1 a faster velocity loop.
     pub speed: f64,
+    /// `k_s`: the true spring over the rig file's `Ks`.
+    pub spring: f64,
     /// Command delay, samples.
     pub delay_samples: u32,
 }
@@ -47,13 +52,20 @@ impl PlantVariant {
     pub const NOMINAL: Self = Self {
         gain: 1.0,
         speed: 1.0,
+        spring: 1.0,
         delay_samples: 1,
     };
 
-    /// The variant of `plant`, and the stiffness ratio on it that renders the nominal
-    /// `Zd = zd_ratio Ks`.
-    pub fn apply(&self, plant: &SeaPlant, zd_ratio: f64) -> (SeaPlant, f64) {
-        (plant.variant(self.gain, self.speed), zd_ratio / self.gain)
+    /// The plant the loop sees: `plant` with the variant's `G1` (the spring factor is
+    /// not in it, see [`Self::felt_damping_limit`]).
+    pub fn apply(&self, plant: &SeaPlant) -> SeaPlant {
+        plant.drive_variant(self.gain, self.speed)
+    }
+
+    /// The bound on the loop's `b_def` for which the hand needs at most
+    /// `min_env_damping`: the hand feels `k_s` times the loop's impedance.
+    pub fn felt_damping_limit(&self, min_env_damping: f64) -> f64 {
+        min_env_damping / self.spring
     }
 
     /// `k` with this variant's command delay.
@@ -69,24 +81,28 @@ impl std::fmt::Display for PlantVariant {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "gain x{:.3}, speed x{:.3}, {} sample{} of delay",
+            "drive gain x{:.3}, speed x{:.3}, spring x{:.3}, {} sample{} of delay",
             self.gain,
             self.speed,
+            self.spring,
             self.delay_samples,
             if self.delay_samples == 1 { "" } else { "s" }
         )
     }
 }
 
-/// The plants a controller must hold up on: every combination of a gain and a speed in
-/// their ranges with each delay (the `[family]` table of a requirements file).
+/// The plants a controller must hold up on: every combination of a drive gain and speed
+/// in their ranges, the stiffest spring, and each delay (the `[family]` table of a
+/// requirements file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlantFamily {
-    /// Range of `g`, `[lo, hi]`.
+    /// Range of the drive gain `g`, `[lo, hi]`.
     pub gain: [f64; 2],
-    /// Range of `a`, `[lo, hi]`.
+    /// Range of the drive speed `a`, `[lo, hi]`.
     pub speed: [f64; 2],
+    /// Range of the spring factor `k_s`, `[lo, hi]`; only `hi` needs checking.
+    pub spring: [f64; 2],
     /// Command delays, samples (each >= 1: the drive applies a command at the next SYNC).
     pub delays_samples: Vec<u32>,
     /// Points per range of the dense check after tuning (geometric spacing, ends
@@ -95,12 +111,13 @@ pub struct PlantFamily {
 }
 
 impl Default for PlantFamily {
-    /// Spring and `G1` gain x[0.8, 1.25], `G1` speed x[0.8, 1.25] (a 25 % error either
-    /// way, symmetric in ratio), one or two samples of delay, checked on 7 x 7 points.
+    /// Drive gain, drive speed and spring x[0.8, 1.25] (a 25 % error either way,
+    /// symmetric in ratio), one or two samples of delay, checked on 7 x 7 points.
     fn default() -> Self {
         Self {
             gain: [0.8, 1.25],
             speed: [0.8, 1.25],
+            spring: [0.8, 1.25],
             delays_samples: vec![1, 2],
             check_points: 7,
         }
@@ -118,7 +135,11 @@ pub const MAX_FAMILY_DELAY_SAMPLES: u32 = 10;
 impl PlantFamily {
     /// Why the family cannot be used, naming the key; `None` when it can.
     pub fn problem(&self) -> Option<String> {
-        for (key, [lo, hi]) in [("gain", self.gain), ("speed", self.speed)] {
+        for (key, [lo, hi]) in [
+            ("gain", self.gain),
+            ("speed", self.speed),
+            ("spring", self.spring),
+        ] {
             if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
                 return Some(format!(
                     "[family] {key} = [{lo}, {hi}] must be two positive numbers, the smaller first"
@@ -183,6 +204,7 @@ impl PlantFamily {
                 v.push(PlantVariant {
                     gain,
                     speed,
+                    spring: self.spring[1],
                     delay_samples,
                 });
             }
@@ -229,10 +251,16 @@ pub fn check_family(
         }
     };
     for v in variants {
-        let (p, zd) = v.apply(plant, zd_ratio);
-        let mut r = analyze_sampled(&p, &v.controller(k), zd, min_env_damping, grid_points)?;
-        // The deficit is in N s/m at the handle of the variant, whose winch is the same.
-        r.min_env_damping = min_env_damping;
+        let mut r = analyze_sampled(
+            &v.apply(plant),
+            &v.controller(k),
+            zd_ratio,
+            min_env_damping,
+            grid_points,
+        )?;
+        // What the hand feels.
+        r.b_def_n_s_per_m *= v.spring;
+        r.ok = r.stable && r.b_def_n_s_per_m <= min_env_damping + DAMPING_TOL_N_S_PER_M;
         failing += usize::from(!r.ok);
         max_rho = max_rho.max(r.spectral_radius);
         let replace = worst.as_ref().is_none_or(|(_, w)| {
@@ -520,11 +548,12 @@ mod tests {
         let v = PlantVariant {
             gain: 1.25,
             speed: 0.8,
+            spring: 1.25,
             delay_samples: 2,
         };
-        let (p, zd) = v.apply(&plant, 0.6);
-        assert!((p.ks_nm_per_rad - 1.25 * plant.ks_nm_per_rad).abs() < 1e-15);
-        assert!((zd * p.ks_nm_per_rad - 0.6 * plant.ks_nm_per_rad).abs() < 1e-15);
+        let p = v.apply(&plant);
+        assert_eq!(p.ks_nm_per_rad, plant.ks_nm_per_rad);
+        assert_eq!(v.felt_damping_limit(1.0), 0.8);
         // G1'(j w) = g G1(j w / a).
         let w = 37.0;
         let s = num_complex::Complex64::new(0.0, w);
@@ -542,6 +571,7 @@ mod tests {
             v.iter()
                 .any(|p| p.gain == 1.25 && p.speed == 0.8 && p.delay_samples == 2)
         );
+        assert!(v.iter().all(|p| p.spring == 1.25));
         let d = f.dense();
         assert_eq!(d.len(), 7 * 7 * 2);
         assert!(d.iter().all(|p| (0.8..=1.25 + 1e-12).contains(&p.gain)));

@@ -40,21 +40,29 @@ fn shipped_controller_holds_on_random_plants_of_the_family() {
         let v = PlantVariant {
             gain: draw(&mut rng, fam.gain),
             speed: draw(&mut rng, fam.speed),
+            spring: draw(&mut rng, fam.spring),
             delay_samples: fam.delays_samples[i % fam.delays_samples.len()],
         };
-        let (p, zd) = v.apply(&plant, 0.6);
-        let r = analyze_sampled(&p, &v.controller(&kd), zd, req.min_env_damping, 6000).unwrap();
+        let r = analyze_sampled(
+            &v.apply(&plant),
+            &v.controller(&kd),
+            0.6,
+            req.min_env_damping,
+            6000,
+        )
+        .unwrap();
         assert!(
             r.stable,
             "{v}: unstable, spectral radius {}",
             r.spectral_radius
         );
+        // The hand feels the spring's factor times the loop's impedance.
+        let felt = v.spring * r.b_def_n_s_per_m;
         assert!(
-            r.b_def_n_s_per_m <= req.min_env_damping + DAMPING_TOL_N_S_PER_M,
-            "{v}: b_def {} N s/m",
-            r.b_def_n_s_per_m
+            felt <= req.min_env_damping + DAMPING_TOL_N_S_PER_M,
+            "{v}: b_def felt {felt} N s/m"
         );
-        worst = worst.max(r.b_def_n_s_per_m);
+        worst = worst.max(felt);
     }
     // The bound is active somewhere in the family (a design with slack everywhere would
     // have given away error performance): the worst random plant comes near it.

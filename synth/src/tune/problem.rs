@@ -255,18 +255,29 @@ impl Problem {
         let dt_s = rate_hz.map_or(1e-3, |r| 1.0 / r);
         let mut models = Vec::new();
         if rate_hz.is_some() {
+            // The nominal loop first (the noise target's); a variant of the nominal
+            // drive and delay only tightens its deficit bound by its spring factor.
             let mut all = vec![PlantVariant::NOMINAL];
-            all.extend(variants.iter().filter(|v| **v != PlantVariant::NOMINAL));
+            for v in variants {
+                let nominal_drive = PlantVariant {
+                    spring: v.spring,
+                    ..PlantVariant::NOMINAL
+                };
+                if *v == nominal_drive {
+                    all[0].spring = all[0].spring.max(v.spring);
+                } else {
+                    all.push(*v);
+                }
+            }
             for variant in all {
-                let (p, zd) = variant.apply(plant, zd_ratio);
-                let path_ss = sampled_path(&p, dt_s, variant.delay_samples)
+                let path_ss = sampled_path(&variant.apply(plant), dt_s, variant.delay_samples)
                     .expect("a checked plant discretizes");
                 models.push(Model {
                     variant,
                     path: FrequencyResponse::new(&path_ss),
                     path_ss,
-                    ks: p.ks_nm_per_rad,
-                    zd_ratio: zd,
+                    ks: plant.ks_nm_per_rad,
+                    zd_ratio,
                 });
             }
         }
@@ -322,8 +333,9 @@ impl Problem {
         }
         if let Some(rate) = rate_hz {
             for m in 0..pr.models.len() {
+                let limit = pr.models[m].variant.felt_damping_limit(req.min_env_damping);
                 add(
-                    Target::SampledPassivity(req.min_env_damping),
+                    Target::SampledPassivity(limit),
                     1e-3,
                     rate / 2.0 * 0.9999,
                     if m == 0 { 400 } else { 200 },
