@@ -32,6 +32,10 @@ pub struct Table2 {
     /// SNR of `omega_d`, dB (see the module documentation).
     #[serde(deserialize_with = "crate::protocol::field::f64")]
     pub snr_omega_d_db: f64,
+    /// RMS of the command's change from one cycle to the next, rad/s: what shakes the
+    /// drive (not in the paper's table; issue 13 bounds it at 0.5 rad/s on the chirp).
+    #[serde(deserialize_with = "crate::protocol::field::f64")]
+    pub du_rms_rad_s: f64,
 }
 
 /// Seconds of `omega_d` filtered at a time for the SNR; memory stays bounded however
@@ -49,6 +53,8 @@ pub struct Table2Accumulator {
     max_abs_e: f64,
     sse: f64,
     max_abs_omega: f64,
+    last_omega: Option<f64>,
+    sum_du2: f64,
     /// Samples not yet accounted in the SNR sums, after `lead` samples of context.
     pending: Vec<f64>,
     lead: usize,
@@ -65,6 +71,8 @@ impl Table2Accumulator {
             max_abs_e: 0.0,
             sse: 0.0,
             max_abs_omega: 0.0,
+            last_omega: None,
+            sum_du2: 0.0,
             pending: Vec::new(),
             lead: 0,
             signal_power: 0.0,
@@ -78,6 +86,10 @@ impl Table2Accumulator {
         self.max_abs_e = self.max_abs_e.max(e.abs());
         self.sse += e * e;
         self.max_abs_omega = self.max_abs_omega.max(omega_d.abs());
+        if let Some(last) = self.last_omega {
+            self.sum_du2 += (omega_d - last) * (omega_d - last);
+        }
+        self.last_omega = Some(omega_d);
         self.pending.push(omega_d);
         let block = (SNR_BLOCK_S * self.rate_hz) as usize;
         let overlap = (SNR_OVERLAP_S * self.rate_hz) as usize;
@@ -121,6 +133,7 @@ impl Table2Accumulator {
             sse_nm2: self.sse,
             max_abs_omega_d_rad_s: self.max_abs_omega,
             snr_omega_d_db: 10.0 * (self.signal_power / self.noise_power).log10(),
+            du_rms_rad_s: (self.sum_du2 / self.samples.saturating_sub(1).max(1) as f64).sqrt(),
         }
     }
 }
@@ -308,6 +321,8 @@ mod tests {
         assert_eq!(t.max_abs_e_nm, 0.02);
         assert!((t.sse_nm2 - (1e-4 + 4e-4 + 0.25e-4)).abs() < 1e-15);
         assert_eq!(t.max_abs_omega_d_rad_s, 3.0);
+        // Changes -4 and 5: RMS sqrt((16 + 25) / 2).
+        assert!((t.du_rms_rad_s - (41.0f64 / 2.0).sqrt()).abs() < 1e-12);
     }
 
     /// A 2 Hz sine plus a 200 Hz sine of a tenth the amplitude: the powers are 1/2 and

@@ -454,6 +454,7 @@ mod tests {
                     sse_nm2: 0.07743,
                     max_abs_omega_d_rad_s: 17.33,
                     snr_omega_d_db: 31.5,
+                    du_rms_rad_s: 0.25,
                 },
                 recording: Some("/tmp/run.csv".into()),
                 records: 9000,

@@ -6,5 +6,6 @@
 #![deny(missing_docs)]
 
 pub mod harness;
+pub mod paper_table2;
 pub mod runner;
 pub mod scenario;

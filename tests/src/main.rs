@@ -32,6 +32,10 @@ struct Args {
     /// Write the Table 2 metrics of all runs as a Markdown table here.
     #[arg(long)]
     table2: Option<PathBuf>,
+    /// Write the paper's Table 2 from the `table2-METHOD-ZD` scenarios here: ours beside
+    /// the paper's values, and each of its orderings as reproduced or not.
+    #[arg(long)]
+    paper_table2: Option<PathBuf>,
     /// Record each run to DIR/<scenario>.csv (replacing that scenario's earlier
     /// recording and its .end.json sidecar).
     #[arg(long)]
@@ -106,6 +110,10 @@ fn run(args: &Args) -> Result<bool, RunError> {
     }
     if let Some(p) = &args.table2 {
         std::fs::write(p, runner::table2(&outcomes)).map_err(|e| input("--table2", p, e))?;
+    }
+    if let Some(p) = &args.paper_table2 {
+        std::fs::write(p, sea_acceptance::paper_table2::markdown(&outcomes))
+            .map_err(|e| input("--paper-table2", p, e))?;
     }
     let failed: Vec<&str> = outcomes
         .iter()

@@ -297,6 +297,11 @@ fn checks(s: &Scenario, r: &RunReport, analysis: Option<(f64, f64)>) -> Vec<Chec
         e.max_abs_omega_d_rad_s,
         t.max_abs_omega_d_rad_s,
     );
+    upper(
+        "omega_d change per cycle, RMS (rad/s)",
+        e.max_du_rms_rad_s,
+        t.du_rms_rad_s,
+    );
     if let Some(b) = e.snr_omega_d_db_min {
         out.push(Check {
             metric: "SNR of omega_d (dB)".into(),
@@ -422,13 +427,18 @@ pub fn table(outcomes: &[Outcome]) -> String {
 /// The paper's Table 2 layout for the outcomes: one row per scenario.
 pub fn table2(outcomes: &[Outcome]) -> String {
     let mut s = String::from(
-        "| scenario | max abs e (Nm) | SSE ((Nm)^2) | max abs omega_d (rad/s) | SNR of omega_d (dB) |\n|---|---|---|---|---|\n",
+        "| scenario | max abs e (Nm) | SSE ((Nm)^2) | max abs omega_d (rad/s) | SNR of omega_d (dB) | omega_d change per cycle, RMS (rad/s) |\n|---|---|---|---|---|---|\n",
     );
     for o in outcomes {
         let t = &o.report.table2;
         s += &format!(
-            "| {} | {:.5} | {:.5} | {:.2} | {:.1} |\n",
-            o.scenario, t.max_abs_e_nm, t.sse_nm2, t.max_abs_omega_d_rad_s, t.snr_omega_d_db
+            "| {} | {:.5} | {:.5} | {:.2} | {:.1} | {:.3} |\n",
+            o.scenario,
+            t.max_abs_e_nm,
+            t.sse_nm2,
+            t.max_abs_omega_d_rad_s,
+            t.snr_omega_d_db,
+            t.du_rms_rad_s
         );
     }
     s

@@ -19,6 +19,7 @@
 //! sse_nm2 = 0.5
 //! max_abs_omega_d_rad_s = 17.5
 //! snr_omega_d_db_min = 10.0   # a lower bound
+//! max_du_rms_rad_s = 0.5      # RMS change of omega_d per cycle
 //! max_abs_e_vs_analysis = 0.05  # |max|e| / sea-synth's continuous-time chirp simulation - 1|
 //! max_abs_e_vs_sampled = 0.05   # the same against sea-synth's sampled-loop model
 //! better_than = "pid-0.6"     # another scenario (file stem): its max |e| and SSE must be larger
@@ -93,6 +94,8 @@ pub struct Expect {
     pub max_abs_omega_d_rad_s: Option<f64>,
     /// Lower bound on the SNR of `omega_d`, dB.
     pub snr_omega_d_db_min: Option<f64>,
+    /// Upper bound on the RMS change of `omega_d` per cycle, rad/s.
+    pub max_du_rms_rad_s: Option<f64>,
     /// Relative tolerance of `max |e|` against sea-synth's simulation of the same loop.
     pub max_abs_e_vs_analysis: Option<f64>,
     /// Relative tolerance of `max |e|` against sea-synth's sampled-loop model (ZOH

@@ -75,6 +75,7 @@ pub fn status(state: LoopState, drive: &str, faults: Vec<String>) -> Status {
             sse_nm2: 0.07743,
             max_abs_omega_d_rad_s: 17.33,
             snr_omega_d_db: f64::NAN,
+            du_rms_rad_s: f64::NAN,
         },
         recording: Some("/tmp/run.csv".into()),
         records: 9000,
