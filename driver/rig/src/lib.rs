@@ -26,6 +26,8 @@
 //! [encoder]
 //! node_id = 2
 //! heartbeat_ms = 100
+//! resolution_um = 1.0            # the handle encoder's resolution (0x6004 counts um: >= 1)
+//! noise_um = 0.5                 # its noise, RMS, um
 //! [encoder.pdo]
 //! tpdo1 = [0x60040020]           # position value
 //! [bus]
@@ -44,7 +46,18 @@
 //! standstill_rpm = 20            # |velocity actual 0x606C| at or below this is at rest ...
 //! standstill_ms = 10             # ... for this long: then disable voltage
 //! timeout_margin_ms = 200        # beyond the ramp's own time: then disable voltage anyway
+//! [sim]                          # what only the simulator uses (the driver ignores it)
+//! backlash_rad = 0.001           # dead band between motor shaft and winch, rad of winch
 //! ```
+//!
+//! Sensors ([`Sensors`]): the handle encoder's `resolution_um` and `noise_um` describe the
+//! rig's encoder (its datasheet), and `[sim] backlash_rad` its gear; the driver neither
+//! configures nor measures them, so it ignores them, and `vcan-sim` simulates them by
+//! default (its `--noise`, `--quantization`, `--backlash` and a scenario's `[sim]` keys
+//! override them). The motor encoder's resolution is `[drive] increments_per_rev`: the
+//! driver scales 0x6064 by it and the simulator rounds the winch angle to it. An input
+//! disturbance is not a property of a rig but an excitation a test applies, like the
+//! hand's motion: it is a `vcan-sim --disturbance` flag and a scenario key only.
 //!
 //! The PDO layout keys may for now only name the layout the driver's PDO codecs decode
 //! (`sea_canopen::pdo`, the defaults above); another is refused at load, naming the key.
@@ -126,6 +139,48 @@ pub struct Rig {
     pub drive_sdo: Vec<VendorSdo>,
     /// The optional communication-loss objects this drive must have.
     pub required: Vec<LossObject>,
+    /// The sensors and the gear as the simulator reproduces them (`[encoder]
+    /// resolution_um`, `noise_um`, `[sim] backlash_rad`); the driver ignores them.
+    pub sensors: Sensors,
+}
+
+/// What the rig's sensors and gear add to the ideal signals: the handle encoder's
+/// resolution and noise and the backlash between the motor shaft and the winch. The
+/// simulator reproduces them; the driver ignores them (it neither configures nor measures
+/// them). The defaults are a realistic rig: a 1 um linear encoder with 0.5 um RMS of
+/// noise, and 1 mrad of backlash at the winch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensors {
+    /// Resolution of the handle encoder, um (`[encoder] resolution_um`; >= 1: the
+    /// position value 0x6004 counts whole micrometres). The reading is
+    /// `round(x / q) q`, then whole micrometres.
+    pub encoder_resolution_um: f64,
+    /// Standard deviation of the handle encoder's noise, um (`[encoder] noise_um`),
+    /// white and Gaussian, added before the rounding.
+    pub encoder_noise_um: f64,
+    /// Width of the dead band between the motor shaft and the winch, rad of winch angle
+    /// (`[sim] backlash_rad`).
+    pub backlash_rad: f64,
+}
+
+impl Sensors {
+    /// Ideal sensors: the 1 um of the position value, no noise, no backlash.
+    pub const IDEAL: Sensors = Sensors {
+        encoder_resolution_um: 1.0,
+        encoder_noise_um: 0.0,
+        backlash_rad: 0.0,
+    };
+}
+
+impl Default for Sensors {
+    /// 1 um resolution, 0.5 um RMS noise, 1 mrad backlash.
+    fn default() -> Self {
+        Self {
+            encoder_resolution_um: 1.0,
+            encoder_noise_um: 0.5,
+            backlash_rad: 0.001,
+        }
+    }
 }
 
 /// The PDO mappings written at start-up (CiA 301 0x1600 / 0x1A00 records).
@@ -250,6 +305,7 @@ impl Default for Rig {
             drive_sdo: Vec::new(),
             required: Vec::new(),
             missing_tpdo_ms: 3,
+            sensors: Sensors::default(),
         }
     }
 }
@@ -265,6 +321,13 @@ struct RigFile {
     bus: Option<BusTable>,
     limits: Option<LimitsTable>,
     quick_stop: Option<QuickStopTable>,
+    sim: Option<SimTable>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimTable {
+    backlash_rad: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -319,6 +382,8 @@ struct SdoTable {
 struct EncoderTable {
     node_id: Option<u8>,
     heartbeat_ms: Option<u16>,
+    resolution_um: Option<f64>,
+    noise_um: Option<f64>,
     pdo: Option<EncoderPdoTable>,
 }
 
@@ -465,6 +530,21 @@ impl Rig {
             if let Some(h) = e.heartbeat_ms {
                 rig.encoder_heartbeat_ms = heartbeat(h)?;
             }
+            if let Some(q) = e.resolution_um {
+                if !(q.is_finite() && q >= 1.0) {
+                    return Err(err(
+                        "resolution_um",
+                        format!(
+                            "`[encoder] resolution_um` must be >= 1 um (the position value 0x6004 counts whole micrometres), got {q}"
+                        ),
+                    ));
+                }
+                rig.sensors.encoder_resolution_um = q;
+            }
+            if let Some(n) = e.noise_um {
+                rig.sensors.encoder_noise_um = non_negative("`[encoder] noise_um`", "um", n)
+                    .map_err(|m| err("noise_um", m))?;
+            }
             if let Some(v) = e.pdo.and_then(|p| p.tpdo1) {
                 rig.pdo.encoder_tpdo1 =
                     layout("encoder.pdo", "tpdo1", &v, &pdo::ENCODER_TPDO1_MAPPING)
@@ -589,6 +669,10 @@ impl Rig {
         }
         if let Some(q) = f.quick_stop {
             rig.quick_stop = q.apply(rig.quick_stop, &err)?;
+        }
+        if let Some(b) = f.sim.and_then(|s| s.backlash_rad) {
+            rig.sensors.backlash_rad = non_negative("`[sim] backlash_rad`", "rad", b)
+                .map_err(|m| err("backlash_rad", m))?;
         }
         Ok(rig)
     }
@@ -849,6 +933,15 @@ fn node_cob_ids(drive: u8, encoder: u8, master: u8) -> Vec<(u16, String)> {
     v
 }
 
+/// Checks that `v` (`what`, in `unit`) is a finite number >= 0.
+fn non_negative(what: &str, unit: &str, v: f64) -> Result<f64, String> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{what} must be a number >= 0 {unit}, got {v}"))
+    }
+}
+
 /// Checks a control rate: 10 Hz..10 kHz (beyond, a CAN bus cannot carry the PDOs).
 pub fn check_rate(r: f64) -> Result<f64, String> {
     if r.is_finite() && (10.0..=10_000.0).contains(&r) {
@@ -1059,6 +1152,52 @@ mod tests {
         assert!(e.contains("encoder's heartbeat"), "{e}");
         let p = write("sync-ok.toml", "[bus]\nsync_cob_id = 0x090\n");
         assert_eq!(Rig::from_file(&p).unwrap().sync_cob_id, 0x090);
+    }
+
+    #[test]
+    fn the_sensors_default_to_a_realistic_rig_and_are_read_and_checked() {
+        let s = Rig::default().sensors;
+        assert_eq!(
+            (s.encoder_resolution_um, s.encoder_noise_um, s.backlash_rad),
+            (1.0, 0.5, 0.001)
+        );
+        let p = write(
+            "sensors.toml",
+            "[encoder]\nresolution_um = 5.0\nnoise_um = 0.0\n[sim]\nbacklash_rad = 0.0\n",
+        );
+        let s = Rig::from_file(&p).unwrap().sensors;
+        assert_eq!(
+            s,
+            Sensors {
+                encoder_resolution_um: 5.0,
+                ..Sensors::IDEAL
+            }
+        );
+        for (name, text, want) in [
+            (
+                "res.toml",
+                "[encoder]\nnode_id = 2\nresolution_um = 0.5\n",
+                "res.toml:3: `[encoder] resolution_um` must be >= 1 um",
+            ),
+            (
+                "noise.toml",
+                "[encoder]\nnoise_um = -1.0\n",
+                "noise.toml:2: `[encoder] noise_um` must be a number >= 0 um, got -1",
+            ),
+            (
+                "backlash.toml",
+                "[sim]\nbacklash_rad = nan\n",
+                "backlash.toml:2: `[sim] backlash_rad` must be a number >= 0 rad, got NaN",
+            ),
+            (
+                "simkey.toml",
+                "[sim]\nnoise_um = 1.0\n",
+                "unknown field `noise_um`",
+            ),
+        ] {
+            let e = Rig::from_file(&write(name, text)).unwrap_err().to_string();
+            assert!(e.contains(want), "{name}: {e}");
+        }
     }
 
     #[test]
