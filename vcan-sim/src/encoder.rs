@@ -1,6 +1,7 @@
 //! The handle encoder (CiA 406): the handle angle measured in micrometres of handle
-//! travel (0x6004, `x = phi_h r`), with the optional Gaussian noise and coarser
-//! resolution of `--noise` and `--quantization`, and the injected glitch of its TPDO.
+//! travel (0x6004, `x = phi_h r`), with the Gaussian noise and the resolution of the rig
+//! file's `[encoder] noise_um` and `resolution_um` (or `--noise` and `--quantization`),
+//! and the injected glitch of its TPDO.
 
 use sea_rig::Rig;
 
@@ -15,7 +16,7 @@ pub struct Measurement {
 }
 
 impl Measurement {
-    /// Noise of standard deviation `noise_um`, resolution `quantization_um` (0: the
+    /// Noise of standard deviation `noise_um`, resolution `quantization_um` (up to 1: the
     /// 1 um of the position value itself), noise drawn from a generator seeded `seed`.
     pub fn new(noise_um: f64, quantization_um: f64, seed: u64) -> Self {
         Self {
@@ -34,7 +35,7 @@ impl Measurement {
         if self.noise_um > 0.0 {
             x_um += self.noise_um * self.rng.gaussian();
         }
-        if self.quantization_um > 0.0 {
+        if self.quantization_um > 1.0 {
             x_um = (x_um / self.quantization_um).round() * self.quantization_um;
         }
         rig.position_um(x_um / um_per_rad)

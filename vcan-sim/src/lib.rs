@@ -7,7 +7,10 @@
 //! physics is the paper's plant (Yu, Zou & Sun, MSSP 2019, eq. 15) split at the springs:
 //! the drive's velocity loop `phi_m = V(s)/s (omega_d + d)` with
 //! `V(s) = G1(s) (s + p) / Ks`, stepped by an exact zero-order hold once per SYNC, and the
-//! spring torque `tau_h = Ks (phi_m - phi_h)` against a hand that is a motion source.
+//! spring torque `tau_h = Ks (phi_m - phi_h)` against a hand that is a motion source or
+//! a passive arm ([`arm`]: mass, damping and stiffness to a moving reference, with the
+//! energy the actuator delivers to it). The sensors are the rig file's
+//! ([`sea_rig::Sensors`]).
 //!
 //! Like real drives, the simulated drive watches its master ([`watchdog`]: RPDO deadline
 //! 0x1400:05 and its manufacturer-specific RPDO timeout 0x2000:00, consumer heartbeat
@@ -15,6 +18,7 @@
 //! the nodes ([`fault`]: `--fault`, [`SimHandle::inject`], the [`control`] socket).
 #![deny(missing_docs)]
 
+pub mod arm;
 pub mod control;
 pub mod dictionary;
 pub mod drive;
@@ -28,6 +32,7 @@ pub mod sim_thread;
 pub mod simulator;
 pub mod watchdog;
 
+pub use arm::{Arm, HandReport, HandSecond};
 pub use fault::{
     BusFault, Corruption, Injection, LeaveTo, NodeFault, ParseFaultError, ScheduledFault, Trigger,
 };

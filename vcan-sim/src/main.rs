@@ -13,7 +13,7 @@ use sea_canopen::bus::SocketCanBus;
 use sea_rig::Rig;
 use vcan_sim::control::ControlServer;
 use vcan_sim::dictionary::Dictionary;
-use vcan_sim::{Disturbance, Motion, ScheduledFault, SimConfig, Simulator, eds};
+use vcan_sim::{Arm, Disturbance, Motion, ScheduledFault, SimConfig, Simulator, eds};
 
 /// Simulated drive (CiA 402), handle encoder (CiA 406) and physics of the cable-driven
 /// SEA on a CAN bus, for running `sea-driver` without hardware.
@@ -26,17 +26,26 @@ struct Args {
     /// Hand motion: chirp:F0:F1:AMP[:DURATION_S], sine:HZ:RAD or file:PATH.csv
     /// (CSV with a header naming the columns t_s and phi_h_rad, in any order, others
     /// ignored: a `sea-driver --record` file replays).
+    /// With --arm, the arm's reference.
     #[arg(long, default_value = "chirp:0:6:1.0")]
     motion: Motion,
-    /// Gaussian noise on the handle encoder, standard deviation in um.
-    #[arg(long, value_name = "UM", default_value_t = 0.0)]
-    noise: f64,
-    /// Resolution of the handle encoder, um (coarser than its 1 um).
-    #[arg(long, value_name = "UM", default_value_t = 0.0)]
-    quantization: f64,
-    /// Dead band between motor shaft and winch, rad.
-    #[arg(long, value_name = "RAD", default_value_t = 0.0)]
-    backlash: f64,
+    /// The hand as an impedance: the handle coupled to a passive arm of mass M (kg),
+    /// damping B (N s/m) and stiffness K (N/m) to a reference that follows --motion:
+    /// m x'' = -b x' - k (x - x_ref) + F. Default: the hand is a motion source.
+    #[arg(long, value_name = "M:B:K")]
+    arm: Option<Arm>,
+    /// Gaussian noise on the handle encoder, standard deviation in um (default: the rig
+    /// file's [encoder] noise_um, 0.5).
+    #[arg(long, value_name = "UM")]
+    noise: Option<f64>,
+    /// Resolution of the handle encoder, um (default: the rig file's [encoder]
+    /// resolution_um, 1; 0 or 1: the position value's 1 um).
+    #[arg(long, value_name = "UM")]
+    quantization: Option<f64>,
+    /// Dead band between motor shaft and winch, rad (default: the rig file's [sim]
+    /// backlash_rad, 0.001).
+    #[arg(long, value_name = "RAD")]
+    backlash: Option<f64>,
     /// Input disturbance added to the velocity command: sine:HZ:RAD_S or step:T_S:RAD_S.
     #[arg(long)]
     disturbance: Option<Disturbance>,
@@ -137,6 +146,7 @@ fn inputs(args: &Args, rig: Rig) -> Result<(String, SimConfig)> {
     let config = SimConfig {
         rig,
         motion: args.motion.clone(),
+        arm: args.arm,
         noise_um: args.noise,
         quantization_um: args.quantization,
         backlash_rad: args.backlash,
@@ -152,7 +162,7 @@ fn inputs(args: &Args, rig: Rig) -> Result<(String, SimConfig)> {
 fn simulate(args: &Args, iface: &str, config: SimConfig) -> Result<()> {
     let bus = SocketCanBus::open(iface)?;
     let startup = format!(
-        "vcan-sim on {iface}: drive node {} (CiA 402), encoder node {} (CiA 406), SYNC {:#05x}, {} Hz {}, motion {}{}",
+        "vcan-sim on {iface}: drive node {} (CiA 402), encoder node {} (CiA 406), SYNC {:#05x}, {} Hz {}, {} {}, encoder {} um noise {} um, backlash {} rad{}",
         config.rig.drive_id,
         config.rig.encoder_id,
         config.rig.sync_cob_id,
@@ -162,7 +172,13 @@ fn simulate(args: &Args, iface: &str, config: SimConfig) -> Result<()> {
         } else {
             "SYNC-locked"
         },
+        config.arm.map_or("motion".to_string(), |a| format!(
+            "arm {a} (m:b:k) following"
+        )),
         config.motion,
+        config.sensors().encoder_resolution_um,
+        config.sensors().encoder_noise_um,
+        config.sensors().backlash_rad,
         config
             .disturbance
             .map(|d| format!(", disturbance {d}"))

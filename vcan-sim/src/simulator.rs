@@ -12,7 +12,15 @@
 //!
 //! Motion time starts at the first step the drive spends in Operation enabled (the hand
 //! sits at `phi_h(0)` before), so a driver run is reproducible from its enable on, and
-//! then keeps running. The disturbance `d(t)` is on the same clock, held over each
+//! then keeps running. With an arm ([`SimConfig::arm`], [`crate::arm`]) the motion is
+//! the arm's reference and the handle angle is the arm's, stepped with the mechanics.
+//!
+//! Sensors: the handle encoder's resolution and noise and the backlash are the rig
+//! file's ([`sea_rig::Sensors`]: `[encoder] resolution_um`, `noise_um`, `[sim]
+//! backlash_rad`) unless [`SimConfig`] overrides them (`--quantization`, `--noise`,
+//! `--backlash`, a scenario's `[sim]` keys). The motor position 0x6064 is the winch angle
+//! rounded to the rig's `[drive] increments_per_rev` (`Rig::position_inc`), the velocity
+//! 0x606C to whole motor rpm. The disturbance `d(t)` is on the same clock, held over each
 //! period, and acts only in Operation enabled.
 //!
 //! Heartbeats are sent on the wall clock every 0x1017 ms of each node (0, the default
@@ -38,9 +46,10 @@ use sea_canopen::nmt::{NmtCommand, NmtState};
 use sea_canopen::od;
 use sea_canopen::pdo::DriveRpdo1;
 use sea_canopen::sdo::Request;
-use sea_rig::Rig;
+use sea_rig::{Rig, Sensors};
 use serde::Serialize;
 
+use crate::arm::{Arm, ArmDynamics, HandReport};
 use crate::dictionary::Dictionary;
 use crate::drive::{DriveApp, QUICK_STOP_S};
 use crate::encoder::{Glitch, Measurement};
@@ -61,15 +70,22 @@ pub const EMCY_PDO_LENGTH: u16 = 0x8210;
 pub struct SimConfig {
     /// Node ids, COB-IDs, scalings, rate and the plant.
     pub rig: Rig,
-    /// The hand's motion.
+    /// The hand's motion; with an [`SimConfig::arm`], the arm's reference.
     pub motion: Motion,
-    /// Standard deviation of the handle encoder's noise, um (0: off).
-    pub noise_um: f64,
-    /// Resolution of the handle encoder, um (0: the position value's 1 um).
-    pub quantization_um: f64,
-    /// Dead band between motor shaft and winch, rad (0: off).
-    pub backlash_rad: f64,
-    /// Input disturbance added to the velocity command.
+    /// The hand as an impedance: the handle coupled to this passive arm, whose
+    /// reference follows `motion` ([`crate::arm`]). `None`: the hand is a motion source.
+    pub arm: Option<Arm>,
+    /// Standard deviation of the handle encoder's noise, um (0: off). `None`: the rig
+    /// file's `[encoder] noise_um`.
+    pub noise_um: Option<f64>,
+    /// Resolution of the handle encoder, um (0 or 1: the position value's 1 um). `None`:
+    /// the rig file's `[encoder] resolution_um`.
+    pub quantization_um: Option<f64>,
+    /// Dead band between motor shaft and winch, rad (0: off). `None`: the rig file's
+    /// `[sim] backlash_rad`.
+    pub backlash_rad: Option<f64>,
+    /// Input disturbance added to the velocity command (not a rig file key: an
+    /// excitation a test applies).
     pub disturbance: Option<Disturbance>,
     /// Seed of the encoder noise.
     pub seed: u64,
@@ -81,7 +97,48 @@ impl SimConfig {
     /// Checks the options and the plant as [`Simulator::new`] does, without a bus: so
     /// that a program refuses its input before it opens one.
     pub fn check(&self) -> Result<(), SimError> {
-        self.mechanics().map(drop)
+        self.mechanics()?;
+        self.arm_dynamics().map(drop)
+    }
+
+    /// The sensors simulated: the rig file's, each overridden by this configuration's
+    /// option where set.
+    pub fn sensors(&self) -> Sensors {
+        let rig = self.rig.sensors;
+        Sensors {
+            encoder_resolution_um: self.quantization_um.unwrap_or(rig.encoder_resolution_um),
+            encoder_noise_um: self.noise_um.unwrap_or(rig.encoder_noise_um),
+            backlash_rad: self.backlash_rad.unwrap_or(rig.backlash_rad),
+        }
+    }
+
+    /// Overrides every sensor with ideal ones (no noise, 1 um, no backlash): for tests
+    /// that compare with exact figures.
+    pub fn ideal_sensors(self) -> Self {
+        Self {
+            noise_um: Some(0.0),
+            quantization_um: Some(0.0),
+            backlash_rad: Some(0.0),
+            ..self
+        }
+    }
+
+    /// The arm's dynamics at rest at the start of the motion, if there is an arm.
+    fn arm_dynamics(&self) -> Result<Option<ArmDynamics>, SimError> {
+        let Some(arm) = self.arm else {
+            return Ok(None);
+        };
+        let p = &self.rig.plant;
+        ArmDynamics::new(
+            arm,
+            p.ks_nm_per_rad,
+            p.winch_radius_m,
+            self.rig.dt_s(),
+            0.0,
+            self.motion.phi_h(0.0),
+        )
+        .map(Some)
+        .map_err(SimError::Config)
     }
 
     /// The mechanics of the checked options.
@@ -94,28 +151,35 @@ impl SimConfig {
                 rig.drive_id
             )));
         }
-        check("the encoder noise (--noise)", "um", self.noise_um)?;
+        let sensors = self.sensors();
+        check(
+            "the encoder noise (--noise)",
+            "um",
+            sensors.encoder_noise_um,
+        )?;
         check(
             "the quantization (--quantization)",
             "um",
-            self.quantization_um,
+            sensors.encoder_resolution_um,
         )?;
-        check("the backlash (--backlash)", "rad", self.backlash_rad)?;
+        check("the backlash (--backlash)", "rad", sensors.backlash_rad)?;
         let model = DriveModel::new(&rig.plant)?;
-        Ok(Mechanics::new(&model, rig.dt_s(), self.backlash_rad)?)
+        Ok(Mechanics::new(&model, rig.dt_s(), sensors.backlash_rad)?)
     }
 }
 
 impl Default for SimConfig {
-    /// The paper's rig, chirp 0 to 6 Hz of 1 rad over 10 s, no noise, no backlash, no
-    /// disturbance, seed 1, SYNC-locked.
+    /// The paper's rig with the rig file's default sensors (1 um, 0.5 um RMS of noise,
+    /// 1 mrad of backlash), the hand a motion source on the chirp 0 to 6 Hz of 1 rad
+    /// over 10 s, no disturbance, seed 1, SYNC-locked.
     fn default() -> Self {
         Self {
             rig: Rig::default(),
             motion: Motion::default(),
-            noise_um: 0.0,
-            quantization_um: 0.0,
-            backlash_rad: 0.0,
+            arm: None,
+            noise_um: None,
+            quantization_um: None,
+            backlash_rad: None,
             disturbance: None,
             seed: 1,
             free_run: false,
@@ -210,6 +274,9 @@ pub struct SimSummary {
     pub heartbeat_timeouts: u64,
     /// What the injected faults did.
     pub faults: FaultCounts,
+    /// The hand's side of a run with an arm: the energy the actuator delivered to it,
+    /// its motion per second.
+    pub hand: Option<HandReport>,
 }
 
 impl fmt::Display for SimSummary {
@@ -241,6 +308,13 @@ impl fmt::Display for SimSummary {
                 self.rpdo_timeouts, self.heartbeat_timeouts
             )?;
         }
+        if let Some(h) = &self.hand {
+            write!(
+                f,
+                ", arm {}: energy to the hand {:.6} J (max {:.6} J at {:.3} s, min {:.6} J)",
+                h.arm, h.energy_j, h.max_energy_j, h.max_energy_at_s, h.min_energy_j
+            )?;
+        }
         let c = &self.faults;
         if !c.is_empty() {
             write!(
@@ -269,6 +343,7 @@ pub struct Simulator {
     measurement: Measurement,
     mech: Mechanics,
     sample: Sample,
+    arm: Option<ArmDynamics>,
     motion_start: Option<u64>,
     tx: mpsc::Sender<ScheduledFault>,
     rx: mpsc::Receiver<ScheduledFault>,
@@ -305,14 +380,21 @@ impl Simulator {
     /// A simulator on `bus`; checks the options and builds the drive model.
     pub fn new(bus: Box<dyn Bus>, config: SimConfig) -> Result<Self, SimError> {
         let mech = config.mechanics()?;
+        let arm = config.arm_dynamics()?;
+        let sensors = config.sensors();
         let rig = &config.rig;
         let (tx, rx) = mpsc::channel();
         let drive = Node::new(rig.drive_id, Dictionary::drive(rig));
         let encoder = Node::new(rig.encoder_id, Dictionary::encoder(rig));
         Ok(Self {
             app: DriveApp::new(rig),
-            measurement: Measurement::new(config.noise_um, config.quantization_um, config.seed),
+            measurement: Measurement::new(
+                sensors.encoder_noise_um,
+                sensors.encoder_resolution_um,
+                config.seed,
+            ),
             sample: mech.sample(),
+            arm,
             mech,
             drive,
             encoder,
@@ -343,6 +425,7 @@ impl Simulator {
                 rpdo_timeouts: 0,
                 heartbeat_timeouts: 0,
                 faults: FaultCounts::default(),
+                hand: None,
             },
             closed: false,
             bus,
@@ -459,6 +542,7 @@ impl Simulator {
             encoder_nmt: self.encoder.nmt,
             sim_time_s: self.stats.steps as f64 * dt,
             motion_time_s: self.motion_time(),
+            hand: self.arm.as_ref().map(ArmDynamics::report),
             ..self.stats.clone()
         }
     }
@@ -729,7 +813,12 @@ impl Simulator {
             &self.config.rig,
             self.sample.phi_m_rate_rad_s,
         );
-        let phi_h = self.config.motion.phi_h(t);
+        let phi_ref = self.config.motion.phi_h(t);
+        let in_motion = (self.motion_start.is_some() && t > 0.0).then_some(t);
+        let phi_h = match &mut self.arm {
+            Some(arm) => arm.step(self.sample.phi_m_rad, phi_ref, in_motion),
+            None => phi_ref,
+        };
         let ks = self.config.rig.plant.ks_nm_per_rad;
         let tau = ks * (self.sample.phi_m_rad - phi_h);
         self.stats.max_abs_tau_h_nm = self.stats.max_abs_tau_h_nm.max(tau.abs());
@@ -1116,7 +1205,8 @@ mod tests {
     /// command from k+1 on.
     #[test]
     fn a_target_acts_one_sample_late() {
-        let mut m = Master::start(SimConfig::default());
+        // Without backlash: the winch follows the motor at once.
+        let mut m = Master::start(SimConfig::default().ideal_sensors());
         m.bring_up();
         let rig = m.rig.clone();
         let target = rig.target_rpm(20.0);
@@ -1169,7 +1259,7 @@ mod tests {
         };
         let mut m = Master::start(SimConfig {
             motion: motion.clone(),
-            ..SimConfig::default()
+            ..SimConfig::default().ideal_sensors()
         });
         let first = m.bring_up();
         assert_eq!(
@@ -1202,10 +1292,108 @@ mod tests {
     }
 
     #[test]
+    fn the_sensors_are_the_rig_files_unless_overridden() {
+        let c = SimConfig::default();
+        assert_eq!(c.sensors(), Sensors::default());
+        let mut rig = Rig::default();
+        rig.sensors.encoder_noise_um = 2.0;
+        let c = SimConfig {
+            rig,
+            backlash_rad: Some(0.0),
+            ..SimConfig::default()
+        };
+        let s = c.sensors();
+        assert_eq!(
+            (s.encoder_noise_um, s.encoder_resolution_um, s.backlash_rad),
+            (2.0, 1.0, 0.0)
+        );
+        assert_eq!(
+            SimConfig::default().ideal_sensors().sensors(),
+            Sensors {
+                encoder_resolution_um: 0.0,
+                ..Sensors::IDEAL
+            }
+        );
+        // The rig's noise reaches the encoder's readings of a still hand.
+        let mut m = Master::start(SimConfig {
+            motion: Motion::Sine {
+                hz: 0.0,
+                amplitude_rad: 0.0,
+            },
+            ..c
+        });
+        m.bring_up();
+        let readings: Vec<i32> = (0..200).map(|_| m.sync().encoder.position_um).collect();
+        let spread = readings.iter().max().unwrap() - readings.iter().min().unwrap();
+        assert!((4..=20).contains(&spread), "{readings:?}");
+        m.finish();
+    }
+
+    /// A still winch against an arm driven by its reference: the handle follows the
+    /// reference through the arm's stiffness against the cable spring's `Ks/r^2`, the
+    /// encoder reports the arm's handle, and the energy the winch delivers stays within
+    /// what the cable spring can store.
+    #[test]
+    fn an_arm_moves_the_handle_and_the_summary_reports_its_energy() {
+        let amp = 0.2;
+        let arm = Arm {
+            mass_kg: 1.0,
+            damping_n_s_per_m: 5.0,
+            stiffness_n_per_m: 200.0,
+        };
+        let mut m = Master::start(SimConfig {
+            motion: Motion::Sine {
+                hz: 0.5,
+                amplitude_rad: amp,
+            },
+            arm: Some(arm),
+            ..SimConfig::default().ideal_sensors()
+        });
+        m.bring_up();
+        let (mut peak, mut peak_all) = (0i32, 0i32);
+        for k in 0..3000 {
+            let s = m.cycle(0);
+            peak_all = peak_all.max(s.encoder.position_um.abs());
+            if k >= 1500 {
+                // After the start's transient (zeta wn = 2.5 /s).
+                peak = peak.max(s.encoder.position_um.abs());
+            }
+        }
+        let rig = m.rig.clone();
+        let summary = m.finish();
+        // x = k x_ref / (k + Ks/r^2 - m w^2): 200/1120 of the reference, 0.9 % more at
+        // 0.5 Hz (the damping changes it by 1e-5).
+        let plant = &rig.plant;
+        let ks_x = plant.damping_at_handle(plant.ks_nm_per_rad);
+        let w = std::f64::consts::PI;
+        let want = 200.0 / (200.0 + ks_x - w * w) * f64::from(rig.position_um(amp));
+        assert!(
+            (f64::from(peak) - want).abs() < 0.01 * want,
+            "{peak} um vs {want}"
+        );
+        let h = summary.hand.clone().expect("a hand report");
+        assert_eq!(h.arm, arm);
+        assert_eq!(h.seconds.len(), 3, "{h:?}");
+        // The winch held still: F = -Ks_x x, so the energy delivered is minus what the
+        // hand stored in the cable spring, E = -(Ks_x / 2) x^2 <= 0, down to the peak's
+        // (in the start's transient).
+        let stored = 0.5 * ks_x * (f64::from(peak_all) * 1e-6).powi(2);
+        assert!(h.max_energy_j.abs() < 1e-12, "{h:?}");
+        assert!(
+            (h.min_energy_j + stored).abs() < 0.03 * stored,
+            "{h:?} vs {stored}"
+        );
+        assert!(
+            summary.to_string().contains("energy to the hand"),
+            "{summary}"
+        );
+    }
+
+    #[test]
     fn runs_are_deterministic() {
         let config = SimConfig {
-            noise_um: 3.0,
-            backlash_rad: 0.002,
+            noise_um: Some(3.0),
+            backlash_rad: Some(0.002),
             disturbance: Some(Disturbance::Sine {
                 hz: 3.0,
                 amplitude_rad_s: 0.5,
@@ -1290,7 +1478,7 @@ mod tests {
         let e = Simulator::new(
             Box::new(sim_end),
             SimConfig {
-                noise_um: -1.0,
+                noise_um: Some(-1.0),
                 ..SimConfig::default()
             },
         )
@@ -1298,7 +1486,7 @@ mod tests {
         assert!(e.to_string().contains("--noise"), "{e}");
         // The same checks without a bus.
         let e = SimConfig {
-            backlash_rad: f64::NAN,
+            backlash_rad: Some(f64::NAN),
             ..SimConfig::default()
         }
         .check()
@@ -1533,7 +1721,7 @@ mod tests {
         };
         let mut m = Master::start(SimConfig {
             motion: motion.clone(),
-            ..SimConfig::default()
+            ..SimConfig::default().ideal_sensors()
         });
         m.bring_up();
         let rig = m.rig.clone();

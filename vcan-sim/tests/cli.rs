@@ -105,6 +105,32 @@ fn a_bad_option_value_is_refused_with_2_before_the_bus() {
 }
 
 #[test]
+fn a_bad_arm_is_refused_with_2_naming_the_form() {
+    for (arm, says) in [
+        ("1:1", "2 number(s) instead of 3"),
+        ("0:1:100", "mass must be a number > 0 kg"),
+    ] {
+        let (code, stderr) = refused(&["--can", NO_IFACE, "--arm", arm]);
+        assert_eq!(code, 2, "{arm}: {stderr}");
+        assert!(
+            stderr.contains(says) && stderr.contains("MASS_KG:DAMPING_N_S_PER_M"),
+            "{arm}: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn a_rig_files_bad_sensor_is_refused_with_2_naming_the_line() {
+    let rig = file("bad-sensor.toml", "[encoder]\nnoise_um = -0.5\n");
+    let (code, stderr) = refused(&["--can", NO_IFACE, "--rig", rig.to_str().unwrap()]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("bad-sensor.toml:2") && stderr.contains("`[encoder] noise_um`"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn a_bus_that_cannot_be_opened_fails_the_run_with_1() {
     let (code, stderr) = refused(&["--can", NO_IFACE]);
     assert_eq!(code, 1, "{stderr}");
