@@ -16,7 +16,7 @@ use sea_synth::closed_loop::{ClosedLoop, Input, Output};
 use sea_synth::controller::Controller;
 use sea_synth::sampled::SampledLoop;
 use sea_synth::simulate::{Chirp, simulate_chirp};
-use vcan_sim::{Motion, SimConfig, SimThread, Simulator};
+use vcan_sim::{HandReport, Motion, SimConfig, SimSummary, SimThread, Simulator};
 
 use crate::scenario::Scenario;
 
@@ -80,6 +80,11 @@ pub struct Outcome {
     pub analysis_max_abs_e_nm: Option<f64>,
     /// `max |e|` of sea-synth's sampled-loop model (ZOH, discrete K, one-sample delay).
     pub sampled_max_abs_e_nm: Option<f64>,
+    /// With an arm: the hand's side of the run (the energy the actuator delivered to it,
+    /// its motion per second), from the simulator.
+    pub hand: Option<HandReport>,
+    /// With an arm: the RMS handle velocity of the run's last second over its first's.
+    pub hand_growth: Option<f64>,
     /// The checks.
     pub checks: Vec<Check>,
 }
@@ -117,16 +122,23 @@ pub fn run(
     opts: &RunOptions,
 ) -> Result<Outcome, RunError> {
     let (cfg, sim_cfg, analysis) = prepare(s, root, target, opts).map_err(RunError::Input)?;
-    let report = execute(target, cfg, sim_cfg).map_err(RunError::Run)?;
+    let (report, sim) = execute(target, cfg, sim_cfg).map_err(RunError::Run)?;
     let analysis = (!matches!(target, Target::Rig(_)))
         .then_some(analysis)
         .flatten();
-    let checks = checks(s, &report, analysis);
+    let hand = sim.and_then(|s| s.hand);
+    let mut checks = checks(s, &report, analysis);
+    let hand_growth = hand.as_ref().and_then(|h| h.velocity_growth(s.duration_s));
+    if let Some(h) = &hand {
+        hand_checks(s, h, &mut checks);
+    }
     Ok(Outcome {
         scenario: s.name.clone(),
         report,
         analysis_max_abs_e_nm: analysis.map(|a| a.0),
         sampled_max_abs_e_nm: analysis.map(|a| a.1),
+        hand,
+        hand_growth,
         checks,
     })
 }
@@ -180,9 +192,16 @@ fn prepare(
         bring_up: Default::default(),
         log: false,
     };
+    if matches!(target, Target::Rig(_)) && s.arm.is_some() {
+        anyhow::bail!(
+            "scenario {}: an [arm] is simulated; on the rig the hand is the person's",
+            s.name
+        );
+    }
     let sim_cfg = SimConfig {
         rig,
         motion,
+        arm: s.arm.map(|a| a.arm()),
         noise_um: s.sim.noise_um,
         quantization_um: s.sim.quantization_um,
         backlash_rad: s.sim.backlash_rad,
@@ -199,7 +218,12 @@ fn prepare(
     Ok((cfg, sim_cfg, analysis))
 }
 
-fn execute(target: &Target, cfg: ServiceConfig, sim_cfg: SimConfig) -> anyhow::Result<RunReport> {
+/// The driver's report and, unless on the rig, the simulator's summary.
+fn execute(
+    target: &Target,
+    cfg: ServiceConfig,
+    sim_cfg: SimConfig,
+) -> anyhow::Result<(RunReport, Option<SimSummary>)> {
     Ok(match target {
         Target::Memory => {
             let (driver, sim) = MemoryBus::pair();
@@ -210,7 +234,7 @@ fn execute(target: &Target, cfg: ServiceConfig, sim_cfg: SimConfig) -> anyhow::R
             let sim = SocketCanBus::open(iface)?;
             with_sim(driver, Box::new(sim), sim_cfg, cfg)?
         }
-        Target::Rig(iface) => drive(SocketCanBus::open(iface)?, cfg)?,
+        Target::Rig(iface) => (drive(SocketCanBus::open(iface)?, cfg)?, None),
     })
 }
 
@@ -269,11 +293,78 @@ fn with_sim<B: Bus + 'static>(
     sim_bus: Box<dyn Bus>,
     sim_cfg: SimConfig,
     cfg: ServiceConfig,
-) -> anyhow::Result<RunReport> {
+) -> anyhow::Result<(RunReport, Option<SimSummary>)> {
     let sim = SimThread::spawn(Simulator::new(sim_bus, sim_cfg)?, "vcan-sim")?;
     let report = drive(driver, cfg);
-    sim.stop().context("the simulator failed")?;
-    report
+    let summary = sim.stop().context("the simulator failed")?;
+    Ok((report?, Some(summary)))
+}
+
+/// The hand's figures of a run with an arm: reported always, checked where the scenario
+/// bounds them (`max_hand_energy_j`, `hand_growth_max`, `hand_growth_min`,
+/// `min_hand_energy_last_s_j`).
+fn hand_checks(s: &Scenario, h: &HandReport, out: &mut Vec<Check>) {
+    let report = |metric: String, measured: String| Check {
+        metric,
+        bound: "(reported)".into(),
+        measured,
+        pass: true,
+    };
+    out.push(report(
+        format!("hand: energy delivered to it, end (J; arm {} m:b:k)", h.arm),
+        format!("{:.6}", h.energy_j),
+    ));
+    let Some((first, last)) = h.first_and_last(s.duration_s) else {
+        return;
+    };
+    out.push(report(
+        "hand: RMS velocity, first second (m/s)".into(),
+        format!("{:.6}", first.rms_velocity_m_s),
+    ));
+    out.push(report(
+        format!(
+            "hand: RMS velocity, last second [{:.0}, {:.0}) s (m/s)",
+            last.start_s,
+            last.start_s + last.duration_s
+        ),
+        format!("{:.6}", last.rms_velocity_m_s),
+    ));
+    let growth = last.rms_velocity_m_s / first.rms_velocity_m_s;
+    let e = &s.expect;
+    for (metric, upper, lower, v) in [
+        (
+            "hand: energy delivered, max over the run (J)",
+            e.max_hand_energy_j,
+            None,
+            h.max_energy_j,
+        ),
+        (
+            "hand: energy delivered in the last second (J)",
+            None,
+            e.min_hand_energy_last_s_j,
+            last.energy_j,
+        ),
+        (
+            "hand: growth, RMS velocity last / first second",
+            e.hand_growth_max,
+            e.hand_growth_min,
+            growth,
+        ),
+    ] {
+        if upper.is_none() && lower.is_none() {
+            out.push(report(metric.into(), format!("{v:.6}")));
+        }
+        for (b, is_upper) in [(upper, true), (lower, false)] {
+            if let Some(b) = b {
+                out.push(Check {
+                    metric: metric.into(),
+                    bound: format!("{} {b}", if is_upper { "<=" } else { ">=" }),
+                    measured: format!("{v:.6}"),
+                    pass: if is_upper { v <= b } else { v >= b },
+                });
+            }
+        }
+    }
 }
 
 fn checks(s: &Scenario, r: &RunReport, analysis: Option<(f64, f64)>) -> Vec<Check> {

@@ -4,16 +4,20 @@
 //! description = "the paper's 0.6 Ks controller on the chirp"
 //! controller = "controllers/paper-hinf-0.6.toml"  # relative to the workspace root
 //! zd_ratio = 0.6              # optional: override the file's (the PID's gains do not depend on Zd)
-//! motion = "chirp:0:6:1.0"    # vcan-sim's --motion syntax
+//! motion = "chirp:0:6:1.0"    # vcan-sim's --motion syntax (with [arm]: its reference)
 //! duration_s = 10.0           # rendering time
 //! rate_hz = 1000.0            # optional, default the rig's
 //! allow_nonpassive = false
-//! [sim]                       # optional simulator options
-//! noise_um = 0.0
-//! quantization_um = 0.0
-//! backlash_rad = 0.0
-//! disturbance = "sine:3:0.5"
+//! [sim]                       # optional simulator options; a sensor key left out is
+//! noise_um = 0.5              #   the rig file's ([encoder] noise_um: 0.5 um RMS,
+//! quantization_um = 1.0       #   [encoder] resolution_um: 1 um,
+//! backlash_rad = 0.001        #   [sim] backlash_rad: 1 mrad)
+//! disturbance = "sine:3:0.5"  # off unless given
 //! seed = 1
+//! [arm]                       # optional: the hand is a passive arm, not a motion source
+//! mass_kg = 1.0               #   m x'' = -b x' - k (x - x_ref) + F, x_ref = r phi(t) of
+//! damping_n_s_per_m = 1.0     #   `motion`, F = tau_h / r the cable's force on the hand
+//! stiffness_n_per_m = 200.0
 //! [expect]                    # every key optional
 //! max_abs_e_nm = 0.0076       # upper bounds on the Table 2 metrics
 //! sse_nm2 = 0.5
@@ -24,7 +28,17 @@
 //! better_than = "pid-0.6"     # another scenario (file stem): its max |e| and SSE must be larger
 //! end_drive_state = "switch on disabled"
 //! faults = 0
+//! max_hand_energy_j = 0.02    # with [arm]: upper bound on E(t) = int F x' dt, J
+//! hand_growth_max = 1.5       # with [arm]: bounds on the RMS handle velocity of the
+//! hand_growth_min = 3.0       #   run's last second over its first
+//! min_hand_energy_last_s_j = 0.01  # with [arm]: energy into the hand in the last second
 //! ```
+//!
+//! With an `[arm]` the runner also reports (without a bound) the energy the actuator
+//! delivered to the hand (`E` at the end and its largest value, J; positive: the
+//! actuator did work on the hand) and the RMS handle velocity of the first and the
+//! last second of the run (the last second ends at `duration_s`, or is the last whole
+//! second simulated when a fault ended the run sooner).
 
 use std::path::{Path, PathBuf};
 
@@ -54,6 +68,8 @@ pub struct Scenario {
     /// Simulator options.
     #[serde(default)]
     pub sim: SimOptions,
+    /// The hand as a passive arm (`vcan-sim --arm`); `None`: a motion source.
+    pub arm: Option<ArmTable>,
     /// Expected bounds.
     #[serde(default)]
     pub expect: Expect,
@@ -62,19 +78,40 @@ pub struct Scenario {
     pub name: String,
 }
 
-/// Simulator options of a scenario (`vcan-sim`'s flags).
+/// The `[arm]` table: the passive arm at the handle (`vcan_sim::Arm`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmTable {
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Damping, N s/m.
+    pub damping_n_s_per_m: f64,
+    /// Stiffness to the reference, N/m.
+    pub stiffness_n_per_m: f64,
+}
+
+impl ArmTable {
+    /// The simulator's arm.
+    pub fn arm(&self) -> vcan_sim::Arm {
+        vcan_sim::Arm {
+            mass_kg: self.mass_kg,
+            damping_n_s_per_m: self.damping_n_s_per_m,
+            stiffness_n_per_m: self.stiffness_n_per_m,
+        }
+    }
+}
+
+/// Simulator options of a scenario (`vcan-sim`'s flags). A sensor left out is the rig
+/// file's (`sea_rig::Sensors`).
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimOptions {
-    /// Handle-encoder noise, um.
-    #[serde(default)]
-    pub noise_um: f64,
-    /// Handle-encoder resolution, um.
-    #[serde(default)]
-    pub quantization_um: f64,
-    /// Backlash, rad.
-    #[serde(default)]
-    pub backlash_rad: f64,
+    /// Handle-encoder noise, um (default: the rig's `[encoder] noise_um`).
+    pub noise_um: Option<f64>,
+    /// Handle-encoder resolution, um (default: the rig's `[encoder] resolution_um`).
+    pub quantization_um: Option<f64>,
+    /// Backlash, rad (default: the rig's `[sim] backlash_rad`).
+    pub backlash_rad: Option<f64>,
     /// Input disturbance (`sine:HZ:RAD_S`, `step:T_S:RAD_S`).
     pub disturbance: Option<String>,
     /// Noise seed.
@@ -104,6 +141,16 @@ pub struct Expect {
     pub end_drive_state: Option<String>,
     /// Number of faults.
     pub faults: Option<usize>,
+    /// With an arm: upper bound on the largest energy delivered to the hand, J.
+    pub max_hand_energy_j: Option<f64>,
+    /// With an arm: upper bound on the growth, the RMS handle velocity of the last
+    /// second over the first's.
+    pub hand_growth_max: Option<f64>,
+    /// With an arm: lower bound on the same growth (a fragile controller's run).
+    pub hand_growth_min: Option<f64>,
+    /// With an arm: lower bound on the energy delivered to the hand in the last second,
+    /// J.
+    pub min_hand_energy_last_s_j: Option<f64>,
 }
 
 impl Scenario {
@@ -141,6 +188,40 @@ impl Scenario {
                 "zd_ratio",
                 format!("`zd_ratio` must be a finite number >= 0 (Zd / Ks), got {z}"),
             ));
+        }
+        for (key, v) in [
+            ("noise_um", s.sim.noise_um),
+            ("quantization_um", s.sim.quantization_um),
+            ("backlash_rad", s.sim.backlash_rad),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v >= 0.0)
+            {
+                return Err(FileError::at_key(
+                    path,
+                    &text,
+                    key,
+                    format!("`[sim] {key}` must be a number >= 0, got {v}"),
+                ));
+            }
+        }
+        if let Some(a) = &s.arm {
+            for (key, v, min, unit) in [
+                ("mass_kg", a.mass_kg, None, "kg"),
+                ("damping_n_s_per_m", a.damping_n_s_per_m, Some(0.0), "N s/m"),
+                ("stiffness_n_per_m", a.stiffness_n_per_m, Some(0.0), "N/m"),
+            ] {
+                let ok = v.is_finite() && min.map_or(v > 0.0, |m| v >= m);
+                if !ok {
+                    let want = if min.is_some() { ">= 0" } else { "> 0" };
+                    return Err(FileError::at_key(
+                        path,
+                        &text,
+                        key,
+                        format!("`[arm] {key}` must be a number {want} {unit}, got {v}"),
+                    ));
+                }
+            }
         }
         Ok(s)
     }
@@ -193,6 +274,43 @@ mod tests {
             e.contains(":6") && e.contains("unknown field `max_e`"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn the_arm_and_sensor_keys_are_read_and_checked_with_the_line() {
+        let head = "description = \"x\"\ncontroller = \"k.toml\"\nmotion = \"sine:1:1\"\nduration_s = 1.0\n";
+        let p = std::env::temp_dir().join(format!("sea-scn-arm-{}.toml", std::process::id()));
+        std::fs::write(
+            &p,
+            format!("{head}[sim]\nnoise_um = 0.0\n[arm]\nmass_kg = 1.0\ndamping_n_s_per_m = 1.0\nstiffness_n_per_m = 200.0\n"),
+        )
+        .unwrap();
+        let s = Scenario::from_file(&p).unwrap();
+        assert_eq!((s.sim.noise_um, s.sim.backlash_rad), (Some(0.0), None));
+        assert_eq!(s.arm.unwrap().arm().to_string(), "1:1:200");
+        for (extra, want) in [
+            (
+                "[arm]\nmass_kg = 0.0\ndamping_n_s_per_m = 1.0\nstiffness_n_per_m = 1.0\n",
+                ":6: `[arm] mass_kg` must be a number > 0 kg",
+            ),
+            (
+                "[arm]\nmass_kg = 1.0\ndamping_n_s_per_m = -1.0\nstiffness_n_per_m = 1.0\n",
+                ":7: `[arm] damping_n_s_per_m` must be a number >= 0 N s/m",
+            ),
+            (
+                "[arm]\nmass_kg = 1.0\nstiffness_n_per_m = 1.0\n",
+                "missing field `damping_n_s_per_m`",
+            ),
+            (
+                "[sim]\nbacklash_rad = -0.1\n",
+                ":6: `[sim] backlash_rad` must be",
+            ),
+        ] {
+            std::fs::write(&p, format!("{head}{extra}")).unwrap();
+            let e = Scenario::from_file(&p).unwrap_err().to_string();
+            assert!(e.contains(want), "{extra}: {e}");
+        }
+        let _ = std::fs::remove_file(&p);
     }
 
     /// `rate_hz = nan` used to run (and fault on the first cycle while the scenario
