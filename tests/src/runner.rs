@@ -312,7 +312,7 @@ fn hand_checks(s: &Scenario, h: &HandReport, out: &mut Vec<Check>) {
     };
     out.push(report(
         format!("hand: energy delivered to it, end (J; arm {} m:b:k)", h.arm),
-        format!("{:.6}", h.energy_j),
+        format!("{:.4e}", h.energy_j),
     ));
     let Some((first, last)) = h.first_and_last(s.duration_s) else {
         return;
