@@ -311,7 +311,10 @@ fn hand_checks(s: &Scenario, h: &HandReport, out: &mut Vec<Check>) {
         pass: true,
     };
     out.push(report(
-        format!("hand: energy delivered to it, end (J; arm {} m:b:k)", h.arm),
+        format!(
+            "hand: energy delivered to it, end (arm {} m:b:k) (J)",
+            h.arm
+        ),
         format!("{:.4e}", h.energy_j),
     ));
     let Some((first, last)) = h.first_and_last(s.duration_s) else {
@@ -331,6 +334,14 @@ fn hand_checks(s: &Scenario, h: &HandReport, out: &mut Vec<Check>) {
     ));
     let growth = last.rms_velocity_m_s / first.rms_velocity_m_s;
     let e = &s.expect;
+    // Energies in J with four significant digits; the growth as a plain ratio.
+    let show = |metric: &str, v: f64| {
+        if metric.ends_with("(J)") {
+            format!("{v:.4e}")
+        } else {
+            format!("{v:.4}")
+        }
+    };
     for (metric, upper, lower, v) in [
         (
             "hand: energy delivered, max over the run (J)",
@@ -352,14 +363,14 @@ fn hand_checks(s: &Scenario, h: &HandReport, out: &mut Vec<Check>) {
         ),
     ] {
         if upper.is_none() && lower.is_none() {
-            out.push(report(metric.into(), format!("{v:.6}")));
+            out.push(report(metric.into(), show(metric, v)));
         }
         for (b, is_upper) in [(upper, true), (lower, false)] {
             if let Some(b) = b {
                 out.push(Check {
                     metric: metric.into(),
                     bound: format!("{} {b}", if is_upper { "<=" } else { ">=" }),
-                    measured: format!("{v:.6}"),
+                    measured: show(metric, v),
                     pass: if is_upper { v <= b } else { v >= b },
                 });
             }

@@ -10,6 +10,11 @@
 //! keeps feeding energy into the hand and the handle's motion grows; the shipped one
 //! delivers none and the motion stays as it started.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test scaffolding: a failed unwrap is a failed test"
+)]
+
 use std::path::{Path, PathBuf};
 
 use sea_acceptance::runner::{self, Outcome, RunOptions, Target};

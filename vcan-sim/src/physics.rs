@@ -192,6 +192,8 @@ pub struct Mechanics {
     c: DMatrix<f64>,
     d: DVector<f64>,
     x: DVector<f64>,
+    /// Room for the next state, so that a step does not allocate.
+    scratch: DVector<f64>,
     /// The command held over the last step, rad/s.
     u_last: f64,
     /// Width of the dead band between the motor shaft and the winch, rad.
@@ -239,6 +241,7 @@ impl Mechanics {
             phi: sys.a,
             c: sys.c,
             x: DVector::zeros(n),
+            scratch: DVector::zeros(n),
             u_last: 0.0,
             backlash_rad,
             winch_rad: 0.0,
@@ -250,13 +253,16 @@ impl Mechanics {
     }
 
     /// Advances one period with the command `u` (rad/s, `omega_d + d`) held over it by
-    /// the powered velocity loop. After coasting, the loop takes over the motor as it
-    /// is: the state is the least-norm one with the coasting angle and rate as outputs.
+    /// the powered velocity loop, `x[k+1] = Phi x[k] + Gamma u`, without allocating.
+    /// After coasting, the loop takes over the motor as it is: the state is the
+    /// least-norm one with the coasting angle and rate as outputs.
     pub fn step(&mut self, u: f64) {
         if let Some(c) = self.coasting.take() {
             self.x = self.state_with(c.angle_rad, c.rate_rad_s);
         }
-        self.x = &self.phi * &self.x + &self.gamma * u;
+        self.scratch.gemv(1.0, &self.phi, &self.x, 0.0);
+        self.scratch.axpy(u, &self.gamma, 1.0);
+        std::mem::swap(&mut self.x, &mut self.scratch);
         self.u_last = u;
         self.follow_winch();
     }
@@ -321,14 +327,14 @@ impl Mechanics {
     fn motor_angle(&self) -> f64 {
         match self.coasting {
             Some(c) => c.angle_rad,
-            None => (self.c.row(0) * &self.x)[(0, 0)],
+            None => self.c.row(0).tr_dot(&self.x),
         }
     }
 
     fn motor_rate(&self) -> f64 {
         match self.coasting {
             Some(c) => c.rate_rad_s,
-            None => (self.c.row(1) * &self.x)[(0, 0)] + self.d[1] * self.u_last,
+            None => self.c.row(1).tr_dot(&self.x) + self.d[1] * self.u_last,
         }
     }
 
