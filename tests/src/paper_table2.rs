@@ -4,8 +4,10 @@
 //!
 //! A scenario takes part when its file stem is `table2-METHOD-ZD` (e.g.
 //! `table2-order3-0.6`): METHOD `pid` (the paper's passivity-based PID, eq. 13),
-//! `pidf` (the H-infinity synthesis-based filtered PID) or `order3` (the H-infinity
-//! 3rd-order controller), ZD the stiffness ratio as one of 0, 0.3, 0.6, 0.9.
+//! `pidf` (the H-infinity synthesis-based filtered PID), `order3` (the H-infinity
+//! 3rd-order controller) or `printed` (the paper's own H-infinity controller, a row of
+//! its own without paper values: the paper's H-infinity column is what it measured),
+//! ZD the stiffness ratio as one of 0, 0.3, 0.6, 0.9.
 
 use std::fmt::Write as _;
 
@@ -21,6 +23,8 @@ pub enum Method {
     HinfPid,
     /// The passivity-based PID of eq. (13).
     Pid,
+    /// The paper's printed H-infinity controller (0.6 Ks), beside ours.
+    Printed,
 }
 
 impl Method {
@@ -29,6 +33,7 @@ impl Method {
             "order3" => Some(Self::Hinf),
             "pidf" => Some(Self::HinfPid),
             "pid" => Some(Self::Pid),
+            "printed" => Some(Self::Printed),
             _ => None,
         }
     }
@@ -39,6 +44,7 @@ impl Method {
             Self::Hinf => "H-inf",
             Self::HinfPid => "H-inf-PID",
             Self::Pid => "PID",
+            Self::Printed => "H-inf (paper's printed K)",
         }
     }
 }
@@ -99,7 +105,7 @@ pub fn markdown(outcomes: &[Outcome]) -> String {
     let fmt =
         |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
     for zd in STIFFNESSES {
-        for m in [Method::Hinf, Method::HinfPid, Method::Pid] {
+        for m in [Method::Hinf, Method::Printed, Method::HinfPid, Method::Pid] {
             let mine = ours
                 .iter()
                 .find(|(z, mm, _)| *z == zd && *mm == m)
@@ -155,9 +161,10 @@ pub fn markdown(outcomes: &[Outcome]) -> String {
             let Some(paper_order) = order(&paper_of) else {
                 continue;
             };
+            let digits = [4, 4, 1, 1][i];
             let join = |o: &[Method], f: &dyn Fn(Method) -> Option<f64>| {
                 o.iter()
-                    .map(|m| format!("{} {}", m.label(), fmt(f(*m), 4)))
+                    .map(|m| format!("{} {}", m.label(), fmt(f(*m), digits)))
                     .collect::<Vec<_>>()
                     .join(if *lower_better { " < " } else { " > " })
             };

@@ -163,6 +163,19 @@ pub struct Sensors {
     pub backlash_rad: f64,
 }
 
+impl Rig {
+    /// The rig's measurement chain as sea-synth's command-noise requirement takes it
+    /// ([`sea_synth::robust::Sensors`]): the handle encoder of `[encoder]` and the motor
+    /// encoder's `[drive] increments_per_rev`.
+    pub fn noise_sensors(&self) -> sea_synth::robust::Sensors {
+        sea_synth::robust::Sensors {
+            handle_resolution_um: self.sensors.encoder_resolution_um,
+            handle_noise_um: self.sensors.encoder_noise_um,
+            motor_increments_per_rev: self.increments_per_rev,
+        }
+    }
+}
+
 impl Sensors {
     /// Ideal sensors: the 1 um of the position value, no noise, no backlash.
     pub const IDEAL: Sensors = Sensors {
@@ -1152,6 +1165,16 @@ mod tests {
         assert!(e.contains("encoder's heartbeat"), "{e}");
         let p = write("sync-ok.toml", "[bus]\nsync_cob_id = 0x090\n");
         assert_eq!(Rig::from_file(&p).unwrap().sync_cob_id, 0x090);
+    }
+
+    #[test]
+    fn the_default_rig_is_the_rig_profile_s_sensors() {
+        // sea-synth's rig profile bounds the command noise of these sensors: the two
+        // descriptions of one rig must not drift apart.
+        assert_eq!(
+            Rig::default().noise_sensors(),
+            sea_synth::robust::Sensors::default()
+        );
     }
 
     #[test]
