@@ -478,18 +478,22 @@ pub fn cross_check(scenarios: &[Scenario], outcomes: &mut [Outcome]) {
         let Some(s) = scenarios.iter().find(|s| s.name == o.scenario) else {
             continue;
         };
-        let Some(other) = &s.expect.better_than else {
-            continue;
+        let (other, with_max_e) = match (&s.expect.better_than, &s.expect.sse_below) {
+            (Some(o), _) => (o, true),
+            (None, Some(o)) => (o, false),
+            (None, None) => continue,
         };
         let (me_e, me_sse) = (o.report.table2.max_abs_e_nm, o.report.table2.sse_nm2);
         match metrics.iter().find(|(n, ..)| n == other) {
             Some((_, e, sse)) => {
-                o.checks.push(Check {
-                    metric: format!("max |e| below {other}'s"),
-                    bound: format!("< {e:.6}"),
-                    measured: format!("{me_e:.6}"),
-                    pass: me_e < *e,
-                });
+                if with_max_e {
+                    o.checks.push(Check {
+                        metric: format!("max |e| below {other}'s"),
+                        bound: format!("< {e:.6}"),
+                        measured: format!("{me_e:.6}"),
+                        pass: me_e < *e,
+                    });
+                }
                 o.checks.push(Check {
                     metric: format!("SSE below {other}'s"),
                     bound: format!("< {sse:.6}"),

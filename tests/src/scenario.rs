@@ -27,6 +27,7 @@
 //! max_abs_e_vs_analysis = 0.05  # |max|e| / sea-synth's continuous-time chirp simulation - 1|
 //! max_abs_e_vs_sampled = 0.05   # the same against sea-synth's sampled-loop model
 //! better_than = "pid-0.6"     # another scenario (file stem): its max |e| and SSE must be larger
+//! sse_below = "pid-0"         # ... or only its SSE
 //! end_drive_state = "switch on disabled"
 //! faults = 0
 //! max_hand_energy_j = 0.02    # with [arm]: upper bound on E(t) = int F x' dt, J
@@ -140,6 +141,9 @@ pub struct Expect {
     pub max_abs_e_vs_sampled: Option<f64>,
     /// A scenario whose max |e| and SSE must both be larger than this one's.
     pub better_than: Option<String>,
+    /// A scenario whose SSE (only) must be larger than this one's: where a design is
+    /// known not to beat the other on max |e| (say why in the description).
+    pub sse_below: Option<String>,
     /// The drive's CiA 402 state at the end (as `sea-driver` prints it).
     pub end_drive_state: Option<String>,
     /// Number of faults.
@@ -248,7 +252,14 @@ mod tests {
     #[test]
     fn the_shipped_scenarios_parse_and_refer_to_each_other_consistently() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
-        let all = Scenario::all_in(&dir).unwrap();
+        for dir in [dir.clone(), dir.join("table2")] {
+            check_set(&dir);
+        }
+    }
+
+    /// Every scenario of `dir` names an existing controller and scenarios of the set.
+    fn check_set(dir: &Path) {
+        let all = Scenario::all_in(dir).unwrap();
         assert!(all.len() >= 2);
         for s in &all {
             let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -258,7 +269,10 @@ mod tests {
                 s.name,
                 s.controller
             );
-            if let Some(b) = &s.expect.better_than {
+            for b in [&s.expect.better_than, &s.expect.sse_below]
+                .into_iter()
+                .flatten()
+            {
                 assert!(all.iter().any(|o| &o.name == b), "{}: unknown {b}", s.name);
             }
         }
