@@ -1,6 +1,10 @@
-//! The control loop allocates nothing once it cycles: a counting global allocator
-//! counts the allocations made on the control thread while it runs a full closed-loop
-//! session (enable, rendering, ramp, quick stop, disable) against the simulator.
+//! The control loop allocates nothing once it cycles, nor does the simulator's physics
+//! step: a counting global allocator counts the allocations made on the threads under
+//! test while the control thread runs a full closed-loop session (enable, rendering,
+//! ramp, quick stop, disable) against the simulator, and while the mechanics (powered
+//! and coasting), the arm and the handle encoder step through thousands of periods.
+//! The count is shared: a test that runs beside another counts the other's too, so a
+//! zero holds for both.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -12,7 +16,10 @@ use sea_driver::bringup::{BringUpOptions, bring_up};
 use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity};
 use sea_driver::telemetry::{Event, LoopCommand};
 use sea_rig::Rig;
-use vcan_sim::{SimConfig, SimThread, Simulator};
+use vcan_sim::arm::ArmDynamics;
+use vcan_sim::encoder::Measurement;
+use vcan_sim::physics::{DriveModel, Mechanics};
+use vcan_sim::{Arm, SimConfig, SimThread, Simulator};
 
 struct Counting;
 
@@ -122,4 +129,51 @@ fn the_control_thread_does_not_allocate_while_cycling() {
         0,
         "allocations on the control thread"
     );
+}
+
+#[test]
+fn the_physics_step_does_not_allocate() {
+    let rig = Rig::default();
+    let dt = rig.dt_s();
+    let model = DriveModel::new(&rig.plant).unwrap();
+    let mut mech = Mechanics::new(&model, dt, 0.001).unwrap();
+    let arm = Arm {
+        mass_kg: 0.5,
+        damping_n_s_per_m: 1.0,
+        stiffness_n_per_m: 100.0,
+    };
+    let p = &rig.plant;
+    let mut hand = ArmDynamics::new(arm, p.ks_nm_per_rad, p.winch_radius_m, dt, 0.0, 0.0).unwrap();
+    let mut encoder = Measurement::new(0.5, 1.0, 1);
+    let mut checksum = 0i64;
+    COUNTING.with(|c| c.set(true));
+    for k in 1..=5000u32 {
+        let t = f64::from(k) * dt;
+        let u = 10.0 * (std::f64::consts::TAU * 3.0 * t).sin();
+        if (2000..2100).contains(&k) {
+            mech.coast();
+        } else if k == 2100 {
+            // The power-on after coasting rebuilds the loop's state once (a transition,
+            // not a cycle): outside the count.
+            COUNTING.with(|c| c.set(false));
+            mech.step(u);
+            COUNTING.with(|c| c.set(true));
+        } else {
+            mech.step(u);
+        }
+        let s = mech.sample();
+        let phi_h = hand.step(
+            s.phi_m_rad,
+            0.3 * (std::f64::consts::TAU * t).sin(),
+            Some(t),
+        );
+        checksum += i64::from(encoder.measure(&rig, phi_h));
+    }
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        0,
+        "checksum {checksum}"
+    );
+    assert_eq!(hand.report().seconds.len(), 5);
 }
