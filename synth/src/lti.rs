@@ -5,6 +5,7 @@
 //! manner of python-control and ControlSystems.jl.
 
 mod discretize;
+mod eigen;
 mod freqresp;
 mod improper;
 mod interconnect;
@@ -12,6 +13,7 @@ mod state_space;
 mod transfer_function;
 
 pub use discretize::{Discretization, DiscretizeError, FohStepper};
+pub use eigen::{eigenvalues, try_eigenvalues};
 pub use freqresp::FrequencyResponse;
 pub use improper::ImproperStateSpace;
 pub use interconnect::InterconnectError;

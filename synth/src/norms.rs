@@ -345,8 +345,10 @@ fn crossings(sys: &StateSpace, gamma: f64, band: Band) -> Vec<f64> {
     let h = hamiltonian(sys, gamma).or_else(|| hamiltonian(sys, gamma * (1.0 + 1e-12)));
     let Some(h) = h else { return Vec::new() };
     let scale = h.norm().max(1.0);
-    let mut ws: Vec<f64> = h
-        .complex_eigenvalues()
+    // No eigenvalues (an iteration that does not converge): no crossing found, the peak
+    // stays the grid's.
+    let mut ws: Vec<f64> = crate::lti::try_eigenvalues(&h)
+        .unwrap_or_default()
         .iter()
         .filter(|l| l.im >= 0.0 && l.re.abs() <= 1e-7 * (l.norm() + 1e-6 * scale))
         .map(|l| l.im)

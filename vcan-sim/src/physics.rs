@@ -121,7 +121,7 @@ impl DriveModel {
         for i in 1..n {
             a[(i, i - 1)] = 1.0;
         }
-        a.complex_eigenvalues()
+        sea_synth::lti::eigenvalues(&a)
             .iter()
             .filter(|z| z.re < 0.0)
             .map(|z| -1.0 / z.re)
@@ -163,7 +163,8 @@ fn real_roots(monic: &[f64]) -> Vec<f64> {
         a[(i, i - 1)] = 1.0;
     }
     let scale = monic.iter().map(|c| c.abs()).fold(1.0, f64::max);
-    a.complex_eigenvalues()
+    sea_synth::lti::try_eigenvalues(&a)
+        .unwrap_or_default()
         .iter()
         .filter(|z| z.im.abs() <= 1e-9 * z.norm().max(1.0))
         .map(|z| {

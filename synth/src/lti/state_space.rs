@@ -161,13 +161,14 @@ impl StateSpace {
         }
     }
 
-    /// Poles: the eigenvalues of `A`.
+    /// Poles: the eigenvalues of `A` (all at `+inf`, unstable, when they cannot be
+    /// computed: see [`eigenvalues`](super::eigenvalues)).
     pub fn poles(&self) -> Vec<Complex64> {
         if self.order() == 0 {
             return Vec::new();
         }
         let bal = self.balanced();
-        bal.a.complex_eigenvalues().iter().copied().collect()
+        super::eigenvalues(&bal.a)
     }
 
     /// Spectral abscissa (continuous: largest real part of a pole) or spectral radius
