@@ -106,10 +106,41 @@ pub fn parse<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, FileErro
     })
 }
 
-/// Reads and parses `path` as `T`.
+/// The largest file [`read_text`] reads: the project's files are a few kB; a larger one
+/// (or an endless one such as `/dev/zero`, which would take all memory) is refused.
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
+/// Reads the text of `path`, at most [`MAX_FILE_BYTES`].
+pub fn read_text(path: &Path) -> Result<String, FileError> {
+    use std::io::Read;
+    let cannot = |e: std::io::Error| FileError::new(path, format!("cannot read file: {e}"));
+    let file = std::fs::File::open(path).map_err(cannot)?;
+    let mut bytes = Vec::new();
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(cannot)?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(FileError::new(
+            path,
+            format!("the file is longer than {MAX_FILE_BYTES} bytes: not one of these files"),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let line = 1 + e.as_bytes()[..e.utf8_error().valid_up_to()]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count();
+        FileError {
+            path: path.to_path_buf(),
+            line: Some(line),
+            message: "cannot read file: not UTF-8 text".into(),
+        }
+    })
+}
+
+/// Reads ([`read_text`]) and parses `path` as `T`.
 pub fn read<T: DeserializeOwned>(path: &Path) -> Result<(T, String), FileError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| FileError::new(path, format!("cannot read file: {e}")))?;
+    let text = read_text(path)?;
     Ok((parse(path, &text)?, text))
 }
 
@@ -144,5 +175,28 @@ pub fn check_finite(path: &Path, text: &str, key: &str, values: &[f64]) -> Resul
             format!("`{key}` holds {v}, which is not a finite number"),
         )),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_endless_file_is_refused_not_read_into_all_memory() {
+        let e = read_text(Path::new("/dev/zero")).unwrap_err().to_string();
+        assert!(
+            e.starts_with("/dev/zero: ") && e.contains("longer than"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_file_that_is_not_text_names_its_line() {
+        let p = std::env::temp_dir().join(format!("sea-toml-{}.toml", std::process::id()));
+        std::fs::write(&p, b"a = 1\nb = \"\xff\"\n").unwrap();
+        let e = read_text(&p).unwrap_err();
+        assert_eq!((e.path.as_path(), e.line), (p.as_path(), Some(2)), "{e}");
+        std::fs::remove_file(&p).unwrap();
     }
 }

@@ -336,8 +336,7 @@ struct BusTable {
 impl Rig {
     /// Reads a rig file; a relative `plant` path is relative to the rig file.
     pub fn from_file(path: &Path) -> Result<Self, FileError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| FileError::new(path, format!("cannot read file: {e}")))?;
+        let text = toml_file::read_text(path)?;
         Self::from_text(path, &text)
     }
 
