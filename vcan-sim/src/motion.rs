@@ -137,7 +137,20 @@ impl Motion {
     /// Reads a motion file: CSV with a header naming the columns `t_s` and
     /// `phi_h_rad` (see the module docs).
     pub fn from_csv(path: &Path) -> Result<Self, MotionError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MotionError::Read {
+        let read = || -> std::io::Result<String> {
+            use std::io::Read;
+            let mut text = String::new();
+            std::fs::File::open(path)?
+                .take(MAX_MOTION_FILE_BYTES + 1)
+                .read_to_string(&mut text)?;
+            if text.len() as u64 > MAX_MOTION_FILE_BYTES {
+                return Err(std::io::Error::other(format!(
+                    "longer than {MAX_MOTION_FILE_BYTES} bytes"
+                )));
+            }
+            Ok(text)
+        };
+        let text = read().map_err(|source| MotionError::Read {
             path: path.to_path_buf(),
             source,
         })?;
@@ -243,6 +256,10 @@ fn numbers<'a>(
         .collect::<Result<Vec<_>, _>>()?;
     Ok((kind, vals))
 }
+
+/// The longest motion file read, 256 MiB (a recording of 10 min at 1 kHz is about
+/// 100 MB; an endless file such as `/dev/zero` would otherwise take all memory).
+pub const MAX_MOTION_FILE_BYTES: u64 = 1 << 28;
 
 impl FromStr for Motion {
     type Err = MotionError;
@@ -395,6 +412,17 @@ impl fmt::Display for Disturbance {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn an_endless_motion_file_is_refused() {
+        let e = "file:/dev/zero".parse::<Motion>().unwrap_err();
+        let why = std::error::Error::source(&e).map(ToString::to_string);
+        assert!(e.to_string().contains("/dev/zero"), "{e}");
+        assert!(
+            why.as_deref().is_some_and(|w| w.contains("longer than")),
+            "{why:?}"
+        );
+    }
+
     use super::*;
 
     #[test]
