@@ -19,6 +19,8 @@ use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{broadcast, mpsc, oneshot};
 
 mod command_lines;
+#[cfg(test)]
+mod props;
 
 use command_lines::{CommandLines, Line};
 
@@ -322,17 +324,23 @@ async fn client(
     }
 }
 
+/// The command a line holds, or the error reply's text (the reader's own error for an
+/// oversize or non-UTF-8 line).
+fn decode(line: &Line) -> Result<ClientCommand, String> {
+    let text = line.as_ref().map_err(Clone::clone)?;
+    if text.is_empty() {
+        return Err("empty command line".into());
+    }
+    serde_json::from_str(text)
+        .map_err(|e| format!("malformed command ({e}); expected e.g. {{\"cmd\":\"stop\"}}"))
+}
+
 async fn handle(
     text: &Line,
     read_only: &mut bool,
     commands: &mpsc::Sender<CommandRequest>,
 ) -> Result<(Option<u64>, Result<(), String>), String> {
-    let text = text.as_ref().map_err(Clone::clone)?;
-    if text.is_empty() {
-        return Err("empty command line".into());
-    }
-    let cmd: ClientCommand = serde_json::from_str(text)
-        .map_err(|e| format!("malformed command ({e}); expected e.g. {{\"cmd\":\"stop\"}}"))?;
+    let cmd = decode(text)?;
     let id = cmd.id();
     if matches!(cmd, ClientCommand::View { .. }) {
         *read_only = true;
