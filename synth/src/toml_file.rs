@@ -85,6 +85,17 @@ fn header_name(line: &str) -> Option<&str> {
     (plain && !name.is_empty() && (rest.is_empty() || rest.starts_with('#'))).then_some(name)
 }
 
+/// The bare key that `line` assigns (`key = ...`), if it does.
+fn assigned_key(line: &str) -> Option<&str> {
+    let (key, _) = line.split_once('=')?;
+    let key = key.trim();
+    (!key.is_empty()
+        && key
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.')))
+    .then_some(key)
+}
+
 /// True when `line` assigns `key` (`key = ...`).
 fn writes_key(line: &str, key: &str) -> bool {
     line.trim_start()
@@ -98,10 +109,20 @@ pub fn parse<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, FileErro
         let line = e
             .span()
             .map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+        let message = e.message().replace('\n', " ");
+        // serde's type errors ("invalid type: string \"0.6\", expected f64") do not say
+        // which key: the key written on the line does.
+        let key = line
+            .and_then(|l| text.lines().nth(l - 1))
+            .and_then(assigned_key)
+            .filter(|k| !message.contains(&format!("`{k}`")));
         FileError {
             path: path.to_path_buf(),
             line,
-            message: e.message().replace('\n', " "),
+            message: match key {
+                Some(k) => format!("`{k}`: {message}"),
+                None => message,
+            },
         }
     })
 }
@@ -181,6 +202,17 @@ pub fn check_finite(path: &Path, text: &str, key: &str, values: &[f64]) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_value_of_the_wrong_type_names_its_key() {
+        let e = parse::<std::collections::BTreeMap<String, f64>>(
+            Path::new("k.toml"),
+            "a = 1.0\nzd_ratio = \"0.6\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("k.toml:2: `zd_ratio`: invalid type"), "{e}");
+    }
 
     #[test]
     fn an_endless_file_is_refused_not_read_into_all_memory() {

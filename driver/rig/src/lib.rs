@@ -352,7 +352,7 @@ impl Rig {
             rig.plant = SeaPlant::from_file(&p)?;
         }
         if let Some(r) = f.rate_hz {
-            rig.rate_hz = check_rate(r).map_err(|m| err("rate_hz", m))?;
+            rig.rate_hz = check_rate(r).map_err(|m| err("rate_hz", format!("`rate_hz`: {m}")))?;
         }
         if let Some(b) = f.min_env_damping {
             if !(b.is_finite() && b >= 0.0) {
