@@ -68,6 +68,9 @@ fn run(args: &Args) -> Result<bool, RunError> {
             .collect::<Result<_, _>>()
             .map_err(|e| RunError::Input(e.into()))?
     };
+    for s in &scenarios {
+        runner::check_inputs(s, &args.root, &args.bus)?;
+    }
     if let Some(d) = &args.record_dir {
         std::fs::create_dir_all(d).map_err(|e| input("--record-dir", d, e))?;
     }

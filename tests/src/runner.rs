@@ -131,6 +131,36 @@ pub fn run(
     })
 }
 
+/// Checks what scenario `s` names (its controller, at the target's rig, its motion and
+/// disturbance) without running it, so that a bad input among several scenarios is
+/// refused (exit 2) before any of them runs.
+pub fn check_inputs(s: &Scenario, root: &Path, target: &Target) -> Result<(), RunError> {
+    let input = |e: anyhow::Error| RunError::Input(e);
+    let mut rig = match target {
+        Target::Rig(_) => Rig::default(),
+        _ => vcan_sim::rig(),
+    };
+    if let Some(r) = s.rate_hz {
+        rig.rate_hz = r;
+    }
+    let path = root.join(&s.controller);
+    let mut controller = Controller::from_file(&path).map_err(|e| input(e.into()))?;
+    if let Some(z) = s.zd_ratio {
+        controller.zd_ratio = z;
+    }
+    s.motion
+        .parse::<Motion>()
+        .with_context(|| format!("scenario {}: motion `{}`", s.name, s.motion))
+        .map_err(input)?;
+    if let Some(d) = &s.sim.disturbance {
+        d.parse::<vcan_sim::motion::Disturbance>()
+            .with_context(|| format!("scenario {}: disturbance", s.name))
+            .map_err(input)?;
+    }
+    check(controller, &path, &rig, s.allow_nonpassive).map_err(|e| input(e.into()))?;
+    Ok(())
+}
+
 /// The driver's and the simulator's configuration for `s`, and sea-synth's references.
 #[allow(clippy::type_complexity)]
 fn prepare(
