@@ -24,7 +24,8 @@ use sea_synth::controller::Controller;
 use sea_synth::plant::SeaPlant;
 use sea_synth::requirements::Requirements;
 
-/// The analysis has a 10 s chirp to simulate: fewer cases than the plain loaders.
+/// The analysis has a 10 s chirp to simulate: fewer cases than the plain loaders (and
+/// a quarter of `PROPTEST_CASES`).
 const CONTROLLER_CASES: u32 = 48;
 
 fn repo() -> PathBuf {
@@ -129,7 +130,7 @@ fn check(
 }
 
 proptest! {
-    #![proptest_config(config(CONTROLLER_CASES))]
+    #![proptest_config(config_scaled(CONTROLLER_CASES, 4))]
 
     #[test]
     fn controller_mutations_load_or_fail_cleanly(

@@ -25,10 +25,16 @@ pub const HANG_LIMIT: Duration = Duration::from_secs(10);
 /// The proptest configuration: `PROPTEST_CASES` or `default_cases`, failures kept in
 /// the crate's `proptest-regressions/` (committed; replayed first on every run).
 pub fn config(default_cases: u32) -> Config {
+    config_scaled(default_cases, 1)
+}
+
+/// [`config`] for a property whose cases are slow: `PROPTEST_CASES / divisor` cases
+/// when it is set (at least one), else `default_cases`.
+pub fn config_scaled(default_cases: u32, divisor: u32) -> Config {
     let cases = std::env::var("PROPTEST_CASES")
         .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default_cases);
+        .and_then(|v| v.parse::<u32>().ok())
+        .map_or(default_cases, |n| (n / divisor.max(1)).max(1));
     Config {
         cases,
         // A mutated file is rejected often on purpose; never give up on a strategy.

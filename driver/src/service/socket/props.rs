@@ -9,8 +9,8 @@
 //!   while the writes come in pieces and pauses: the service receives exactly the
 //!   valid commands, in order, and every line gets one reply.
 //!
-//! Cases: `PROPTEST_CASES` (default 256 for the reader, 24 for the client task, whose
-//! cases take tens of ms). Failures found are kept in `proptest-regressions/`.
+//! Cases: `PROPTEST_CASES` (default 256) for the reader; for the client task, whose
+//! cases take tens of ms, a quarter of it (default 24). Failures found are kept in `proptest-regressions/`.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -25,11 +25,12 @@ use super::command_lines::{CommandLines, Line};
 use super::{CommandRequest, client, decode};
 use crate::protocol::{ClientCommand, MAX_COMMAND_BYTES, ServerMessage};
 
-fn config(default_cases: u32) -> Config {
+/// `PROPTEST_CASES / divisor` cases when it is set (at least one), else `default_cases`.
+fn config(default_cases: u32, divisor: u32) -> Config {
     let cases = std::env::var("PROPTEST_CASES")
         .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default_cases);
+        .and_then(|v| v.parse::<u32>().ok())
+        .map_or(default_cases, |n| (n / divisor).max(1));
     Config {
         cases,
         failure_persistence: Some(Box::new(FileFailurePersistence::SourceParallel(
@@ -220,7 +221,7 @@ fn tail() -> impl Strategy<Value = Vec<u8>> {
 }
 
 proptest! {
-    #![proptest_config(config(256))]
+    #![proptest_config(config(256, 1))]
 
     #[test]
     fn the_reader_delivers_each_line_once_whatever_the_chunking(
@@ -331,7 +332,7 @@ fn over_the_socket(
 }
 
 proptest! {
-    #![proptest_config(config(24))]
+    #![proptest_config(config(24, 4))]
 
     #[test]
     fn the_client_task_runs_each_valid_command_once_whatever_the_writes(
