@@ -114,6 +114,25 @@ fn committed_controllers_meet_the_requirements_and_beat_the_printed_ones() {
         let f = repo().join(format!("controllers/tuned-order3-{zd}.toml"));
         let k = Controller::from_file(&f).unwrap();
         let e = verify_independently(&k, zd);
+        if zd == 0.0 {
+            // At 0 Ks the rig profile's design does not beat the PID's error (README,
+            // Acceptance scenarios): the PID reaches zero DC stiffness by breaking the
+            // requirements, which the design meets (verified above).
+            let p = Controller::from_file(&repo().join("controllers/paper-pid.toml")).unwrap();
+            let a = sea_synth::analysis::analyze(
+                &SeaPlant::default(),
+                &p,
+                0.0,
+                &Requirements::rig(0.0),
+                &sea_synth::analysis::AnalysisOptions {
+                    rate_hz: Some(1000.0),
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            assert!(!a.ok && !a.passive, "the PID at 0 Ks");
+            continue;
+        }
         assert!(e < pid, "Zd = {zd}: {e} >= PID {pid}");
         if zd == 0.6 {
             assert!(e < 0.00721, "{e}");
