@@ -5,13 +5,15 @@
 //! manner of python-control and ControlSystems.jl.
 
 mod discretize;
+pub mod eigen;
 mod freqresp;
 mod improper;
 mod interconnect;
 mod state_space;
 mod transfer_function;
 
-pub use discretize::{Discretization, DiscretizeError, FohStepper};
+pub use discretize::{Discretization, DiscretizeError, EXP_NORM_MAX, FohStepper};
+pub use eigen::EigenError;
 pub use freqresp::FrequencyResponse;
 pub use improper::ImproperStateSpace;
 pub use interconnect::InterconnectError;

@@ -14,7 +14,7 @@
 use nalgebra::DMatrix;
 use num_complex::Complex64;
 
-use crate::lti::{Domain, FrequencyResponse, ImproperStateSpace, StateSpace};
+use crate::lti::{Domain, EigenError, FrequencyResponse, ImproperStateSpace, StateSpace};
 
 /// A frequency band `[lo_rad_s, hi_rad_s]` in rad/s; `hi_rad_s` may be infinite.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,7 +67,8 @@ pub struct Peak {
 pub struct PeakOptions {
     /// Relative accuracy of the level iteration.
     pub rel_tol: f64,
-    /// Most level iterations before giving up refining.
+    /// Most level iterations; reaching it is [`NormError::NotConverged`]. The level
+    /// converges quadratically: the paper's loops take 2 to 6.
     pub max_iter: usize,
     /// Points of the logarithmic starting grid (and of the grid for improper systems,
     /// times 16).
@@ -96,12 +97,39 @@ pub enum NormError {
     /// The discrete system has a pole at z = -1, where the bilinear map is singular.
     #[error("discrete system has a pole at z = -1")]
     PoleAtNyquist,
+    /// The system has a NaN or infinite entry: refused before iterating.
+    #[error(
+        "the system has a NaN or infinite entry (a coefficient overflowed); check the model's coefficients and their range"
+    )]
+    NonFinite,
+    /// The poles or the Hamiltonian's eigenvalues could not be computed.
+    #[error("{0}")]
+    Eigen(#[from] EigenError),
+    /// The Hamiltonian level iteration reached [`PeakOptions::max_iter`] still rising.
+    #[error(
+        "the peak-gain level iteration did not converge in {0} iterations (a badly scaled system); check the model's coefficients or raise PeakOptions::max_iter"
+    )]
+    NotConverged(usize),
 }
 
 /// H-infinity norm of a stable system: the peak gain over all frequencies.
 pub fn hinf_norm(sys: &StateSpace) -> Result<Peak, NormError> {
-    if !sys.is_stable() {
-        return Err(NormError::Unstable(sys.spectral_abscissa()));
+    if !sys.is_finite() {
+        return Err(NormError::NonFinite);
+    }
+    let poles = poles(sys)?;
+    let (abscissa, stable) = match sys.domain {
+        Domain::Continuous => {
+            let a = poles.iter().map(|p| p.re).fold(f64::NEG_INFINITY, f64::max);
+            (a, a < 0.0)
+        }
+        Domain::Discrete { .. } => {
+            let r = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
+            (r, r < 1.0)
+        }
+    };
+    if !stable {
+        return Err(NormError::Unstable(abscissa));
     }
     band_peak(sys, Band::ALL, &PeakOptions::default())
 }
@@ -112,8 +140,11 @@ pub fn band_peak(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Result<Pea
     if !(band.lo_rad_s >= 0.0 && band.hi_rad_s >= band.lo_rad_s) {
         return Err(NormError::BadBand(band.lo_rad_s, band.hi_rad_s));
     }
+    if !sys.is_finite() {
+        return Err(NormError::NonFinite);
+    }
     match sys.domain {
-        Domain::Continuous => Ok(peak_continuous(&sys.balanced(), band, opts)),
+        Domain::Continuous => peak_continuous(&sys.balanced(), band, opts),
         Domain::Discrete { dt_s } => {
             let nyquist = std::f64::consts::PI / dt_s;
             if band.lo_rad_s > nyquist {
@@ -134,7 +165,10 @@ pub fn band_peak(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Result<Pea
                 lo_rad_s: warp(band.lo_rad_s),
                 hi_rad_s: warp(band.hi_rad_s.min(nyquist)),
             };
-            let p = peak_continuous(&cont.balanced(), cband, opts);
+            if !cont.is_finite() {
+                return Err(NormError::NonFinite);
+            }
+            let p = peak_continuous(&cont.balanced(), cband, opts)?;
             Ok(Peak {
                 gain: p.gain,
                 w_rad_s: unwarp(p.w_rad_s),
@@ -155,6 +189,9 @@ pub fn band_peak_improper(
     if !(band.lo_rad_s >= 0.0 && band.hi_rad_s >= band.lo_rad_s) {
         return Err(NormError::BadBand(band.lo_rad_s, band.hi_rad_s));
     }
+    if !(sys.proper.is_finite() && sys.e.iter().all(|v| v.is_finite())) {
+        return Err(NormError::NonFinite);
+    }
     if band.hi_rad_s.is_infinite() {
         // |G| grows like |E| w: unbounded over an unbounded band.
         return Ok(Peak {
@@ -163,7 +200,7 @@ pub fn band_peak_improper(
         });
     }
     let fr = FrequencyResponse::improper(sys);
-    let poles = sys.proper.poles();
+    let poles = poles(&sys.proper)?;
     if let Some(p) = axis_pole_in_band(&poles, band, &|w| fr.sigma_max(w)) {
         return Ok(p);
     }
@@ -192,6 +229,14 @@ pub fn band_peak_improper(
             gain: best,
             w_rad_s: w_best,
         }
+    })
+}
+
+/// The poles, with the typed error of the bounded decomposition.
+fn poles(sys: &StateSpace) -> Result<Vec<Complex64>, NormError> {
+    sys.try_poles().map_err(|e| match e {
+        crate::lti::StateSpaceError::Eigen(e) => NormError::Eigen(e),
+        _ => NormError::NonFinite,
     })
 }
 
@@ -276,7 +321,9 @@ fn log_grid(band: Band, poles: &[Complex64], points: usize) -> Vec<f64> {
 }
 
 /// Golden-section search for a maximum of `f` on `[a, b]` (interior local maximum), at
-/// most `max_iter` steps: returns `(w, f(w))`.
+/// most `max_iter` steps: returns `(w, f(w))`. Bounded by design: each step shrinks the
+/// bracket by 0.618 and the count is the caller's choice of precision, so reaching it
+/// is not an error. An empty or non-finite bracket is not searched: `(a, f(a))`.
 pub(crate) fn golden_max(
     f: &dyn Fn(f64) -> f64,
     mut a: f64,
@@ -284,7 +331,7 @@ pub(crate) fn golden_max(
     max_iter: usize,
 ) -> (f64, f64) {
     const INV_PHI: f64 = 0.618_033_988_749_894_9;
-    if b.partial_cmp(&a) != Some(std::cmp::Ordering::Greater) {
+    if !(a.is_finite() && b.is_finite() && b > a) {
         return (a, f(a));
     }
     let mut c = b - INV_PHI * (b - a);
@@ -340,13 +387,12 @@ fn hamiltonian(sys: &StateSpace, gamma: f64) -> Option<DMatrix<f64>> {
 }
 
 /// Frequencies in the band where a singular value crosses `gamma`.
-fn crossings(sys: &StateSpace, gamma: f64, band: Band) -> Vec<f64> {
+fn crossings(sys: &StateSpace, gamma: f64, band: Band) -> Result<Vec<f64>, NormError> {
     // gamma exactly a singular value of D makes R singular: nudge it.
     let h = hamiltonian(sys, gamma).or_else(|| hamiltonian(sys, gamma * (1.0 + 1e-12)));
-    let Some(h) = h else { return Vec::new() };
+    let Some(h) = h else { return Ok(Vec::new()) };
     let scale = h.norm().max(1.0);
-    let mut ws: Vec<f64> = h
-        .complex_eigenvalues()
+    let mut ws: Vec<f64> = crate::lti::eigen::eigenvalues(&h)?
         .iter()
         .filter(|l| l.im >= 0.0 && l.re.abs() <= 1e-7 * (l.norm() + 1e-6 * scale))
         .map(|l| l.im)
@@ -354,14 +400,14 @@ fn crossings(sys: &StateSpace, gamma: f64, band: Band) -> Vec<f64> {
         .collect();
     ws.sort_by(f64::total_cmp);
     ws.dedup();
-    ws
+    Ok(ws)
 }
 
-fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Peak {
+fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Result<Peak, NormError> {
     let fr = FrequencyResponse::new(sys);
-    let poles = sys.poles();
+    let poles = poles(sys)?;
     if let Some(p) = axis_pole_in_band(&poles, band, &|w| fr.sigma_max(w)) {
-        return p;
+        return Ok(p);
     }
     let sigma = |w: f64| fr.sigma_max(w);
     // Lower bound from the band edges, the pole frequencies and a coarse grid.
@@ -383,12 +429,13 @@ fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Peak {
         }
     }
     if sys.order() == 0 || best.gain <= 0.0 || !best.gain.is_finite() {
-        return best;
+        return Ok(best);
     }
     let mut bracket: Option<(f64, f64)> = None;
+    let mut converged = false;
     for _ in 0..opts.max_iter {
         let gamma = best.gain * (1.0 + 2.0 * opts.rel_tol);
-        let ws = crossings(sys, gamma, band);
+        let ws = crossings(sys, gamma, band)?;
         let mut improved = false;
         for pair in ws.windows(2) {
             let mid = 0.5 * (pair[0] + pair[1]);
@@ -403,8 +450,12 @@ fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Peak {
             }
         }
         if !improved {
+            converged = true;
             break;
         }
+    }
+    if !converged {
+        return Err(NormError::NotConverged(opts.max_iter));
     }
     // Polish the location (and value) inside the last interval found above a level,
     // or between the grid neighbours of the best grid point.
@@ -421,7 +472,7 @@ fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Peak {
             };
         }
     }
-    best
+    Ok(best)
 }
 
 #[cfg(test)]
@@ -551,5 +602,62 @@ mod tests {
         assert!((p.gain - brute).abs() < 1e-6 * brute);
         let all = band_peak_improper(&g, Band::ALL, &PeakOptions::default()).unwrap();
         assert!(all.gain.is_infinite());
+    }
+
+    #[test]
+    fn a_non_finite_system_is_refused_before_iterating() {
+        // A struct literal (`StateSpace::new` refuses it, an overflowing product does
+        // not): the unbounded eigenvalue iteration of its poles never returned.
+        let nan = StateSpace {
+            a: DMatrix::from_row_slice(3, 3, &[-1.0, f64::NAN, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]),
+            b: DMatrix::from_row_slice(3, 1, &[1.0, 0.0, 0.0]),
+            c: DMatrix::from_row_slice(1, 3, &[0.0, 0.0, 1.0]),
+            d: DMatrix::zeros(1, 1),
+            domain: Domain::Continuous,
+        };
+        let r = crate::lti::eigen::within_20_s({
+            let nan = nan.clone();
+            move || band_peak(&nan, Band::ALL, &PeakOptions::default())
+        });
+        assert_eq!(r, Err(NormError::NonFinite));
+        let r = crate::lti::eigen::within_20_s({
+            let nan = nan.clone();
+            move || hinf_norm(&nan)
+        });
+        assert_eq!(r, Err(NormError::NonFinite));
+        let improper = ImproperStateSpace {
+            proper: nan.clone(),
+            e: DMatrix::from_element(1, 1, 0.01),
+        };
+        let r = crate::lti::eigen::within_20_s(move || {
+            band_peak_improper(&improper, Band::up_to(10.0), &PeakOptions::default())
+        });
+        assert_eq!(r, Err(NormError::NonFinite));
+        // Discrete: the bilinear image is checked too.
+        let d = StateSpace {
+            domain: Domain::Discrete { dt_s: 1e-3 },
+            ..nan
+        };
+        assert_eq!(
+            band_peak(&d, Band::ALL, &PeakOptions::default()),
+            Err(NormError::NonFinite)
+        );
+    }
+
+    #[test]
+    fn the_level_iteration_is_bounded() {
+        // zeta 0.005: the coarse grid misses the resonance, so one level step rises and
+        // a bound of one step is reached still rising.
+        let g = tf(&[100.0], &[1.0, 0.1, 100.0]);
+        let opts = PeakOptions {
+            max_iter: 1,
+            grid_points: 8,
+            ..PeakOptions::default()
+        };
+        assert_eq!(
+            band_peak(&g, Band::ALL, &opts),
+            Err(NormError::NotConverged(1))
+        );
+        assert!(band_peak(&g, Band::ALL, &PeakOptions::default()).is_ok());
     }
 }

@@ -32,6 +32,48 @@ pub enum DiscretizeError {
     /// `I - A dt/2` (Tustin) or `A + I` (inverse bilinear) is singular.
     #[error("bilinear map is singular: a pole sits at the map's pole")]
     Singular,
+    /// The system has a NaN or infinite entry.
+    #[error("cannot discretize: the system has a NaN or infinite entry; check the model's coefficients")]
+    NonFinite,
+    /// `||A dt||_1` (with the input block) exceeds [`EXP_NORM_MAX`]: nalgebra's matrix
+    /// exponential overflows its Pade test there and squares without end.
+    #[error(
+        "cannot discretize: |A dt| = {0:.3e} exceeds {max:.0e} (poles far beyond the sample rate, or coefficients out of range); check the model's coefficients or the period",
+        max = EXP_NORM_MAX
+    )]
+    TooFast(f64),
+    /// The exponential overflowed (an unstable system much faster than the period).
+    #[error(
+        "cannot discretize: the transition matrix overflows (an unstable pole far beyond the sample rate); check the model's coefficients or the period"
+    )]
+    Overflow,
+}
+
+/// Largest 1-norm of the matrix whose exponential [`StateSpace::discretize`] and
+/// [`FohStepper::new`] take. nalgebra's `exp` chooses its number of squarings from
+/// powers up to the tenth of the matrix: from about 1e40 they overflow, the count
+/// becomes `u64::MAX` and it never returns; up to 1e35 it returns in microseconds.
+pub const EXP_NORM_MAX: f64 = 1e30;
+
+/// `exp(e)`, refused for a non-finite `e`, one of 1-norm above [`EXP_NORM_MAX`], or a
+/// non-finite result.
+fn bounded_exp(e: &DMatrix<f64>) -> Result<DMatrix<f64>, DiscretizeError> {
+    if !e.iter().all(|v| v.is_finite()) {
+        return Err(DiscretizeError::NonFinite);
+    }
+    let norm = e
+        .column_iter()
+        .map(|c| c.iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0, f64::max);
+    if !(norm <= EXP_NORM_MAX) {
+        return Err(DiscretizeError::TooFast(norm));
+    }
+    let ex = e.exp();
+    if ex.iter().all(|v| v.is_finite()) {
+        Ok(ex)
+    } else {
+        Err(DiscretizeError::Overflow)
+    }
 }
 
 impl StateSpace {
@@ -47,6 +89,9 @@ impl StateSpace {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(DiscretizeError::BadPeriod(format!("dt = {dt_s} s")));
         }
+        if !self.is_finite() {
+            return Err(DiscretizeError::NonFinite);
+        }
         let (n, m) = (self.order(), self.inputs());
         let domain = Domain::Discrete { dt_s };
         match method {
@@ -54,7 +99,7 @@ impl StateSpace {
                 let mut e = DMatrix::zeros(n + m, n + m);
                 e.view_mut((0, 0), (n, n)).copy_from(&(&self.a * dt_s));
                 e.view_mut((0, n), (n, m)).copy_from(&(&self.b * dt_s));
-                let ex = e.exp();
+                let ex = bounded_exp(&e)?;
                 Ok(StateSpace {
                     a: ex.view((0, 0), (n, n)).into_owned(),
                     b: ex.view((0, n), (n, m)).into_owned(),
@@ -94,6 +139,9 @@ impl StateSpace {
         let dt = self.domain.dt_s().ok_or(DiscretizeError::BadPeriod(
             "system is continuous".to_string(),
         ))?;
+        if !self.is_finite() {
+            return Err(DiscretizeError::NonFinite);
+        }
         let n = self.order();
         let alpha = 2.0 / dt;
         let inv = (&self.a + DMatrix::identity(n, n))
@@ -131,6 +179,9 @@ impl FohStepper {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(DiscretizeError::BadPeriod(format!("dt = {dt_s} s")));
         }
+        if !sys.is_finite() {
+            return Err(DiscretizeError::NonFinite);
+        }
         let sys = sys.balanced();
         let (n, m) = (sys.order(), sys.inputs());
         // d/dt [x; u; v] = [A x + B u; v; 0] over one step with v the input slope.
@@ -139,7 +190,7 @@ impl FohStepper {
         e.view_mut((0, n), (n, m)).copy_from(&(&sys.b * dt_s));
         e.view_mut((n, n + m), (m, m))
             .copy_from(&(DMatrix::<f64>::identity(m, m) * dt_s));
-        let ex = e.exp();
+        let ex = bounded_exp(&e)?;
         Ok(Self {
             phi: ex.view((0, 0), (n, n)).into_owned(),
             g1: ex.view((0, n), (n, m)).into_owned(),
@@ -238,5 +289,37 @@ mod tests {
             .collect();
         let y = step.simulate(&u);
         assert!((y[10][0] - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn huge_or_non_finite_matrices_are_refused_not_exponentiated() {
+        // nalgebra's exp of [[-1e40, 1], [0, -1]] never returned (its squaring count
+        // overflowed to u64::MAX); an infinite entry gave NaNs.
+        let sys = |a00: f64| StateSpace {
+            a: nalgebra::dmatrix![a00, 1.0; 0.0, -1.0],
+            b: nalgebra::dmatrix![1.0; 1.0],
+            c: nalgebra::dmatrix![1.0, 0.0],
+            d: nalgebra::dmatrix![0.0],
+            domain: Domain::Continuous,
+        };
+        let r = crate::lti::eigen::within_20_s(move || {
+            sys(-1e43).discretize(1e-3, Discretization::Zoh)
+        });
+        assert!(matches!(r, Err(DiscretizeError::TooFast(n)) if n > EXP_NORM_MAX), "{r:?}");
+        let r = crate::lti::eigen::within_20_s(move || FohStepper::new(&sys(-1e43), 1e-3));
+        assert!(matches!(r, Err(DiscretizeError::TooFast(_))), "{r:?}");
+        assert_eq!(
+            sys(f64::INFINITY).discretize(1e-3, Discretization::Zoh),
+            Err(DiscretizeError::NonFinite)
+        );
+        assert!(matches!(
+            FohStepper::new(&sys(f64::NAN), 1e-3),
+            Err(DiscretizeError::NonFinite)
+        ));
+        // Unstable and far faster than the period: the exponential overflows.
+        assert_eq!(
+            sys(1e6).discretize(1e-2, Discretization::Zoh),
+            Err(DiscretizeError::Overflow)
+        );
     }
 }

@@ -296,15 +296,17 @@ impl FrequencyResponse {
     }
 
     /// Largest singular value of `G` at `w_rad_s` (the modulus for a SISO system).
+    /// Infinite where the response is (a pole on the axis), and where the bounded SVD
+    /// ([`super::eigen::sigma_max`]) does not converge: no gain bound is shown there.
     pub fn sigma_max(&self, w_rad_s: f64) -> f64 {
         if self.d.shape() == (1, 1) {
             return self.siso(w_rad_s).norm();
         }
         let g = self.at(w_rad_s);
-        if g.iter().any(|v| !v.re.is_finite()) {
+        if g.iter().any(|v| !(v.re.is_finite() && v.im.is_finite())) {
             return f64::INFINITY;
         }
-        g.singular_values().max()
+        super::eigen::sigma_max(&g).unwrap_or(f64::INFINITY)
     }
 
     /// True when `w_rad_s` is the continuous-time limit `w -> inf`.

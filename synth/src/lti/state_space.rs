@@ -35,6 +35,9 @@ pub enum StateSpaceError {
     /// A matrix entry is NaN or infinite.
     #[error("state-space matrix {0} has a non-finite entry")]
     NonFinite(&'static str),
+    /// The poles could not be computed (a non-finite `A`, or no convergence).
+    #[error("poles: {0}")]
+    Eigen(#[from] super::EigenError),
 }
 
 /// Most sweeps [`StateSpace::balanced`] makes.
@@ -161,27 +164,43 @@ impl StateSpace {
         }
     }
 
-    /// Poles: the eigenvalues of `A`.
-    pub fn poles(&self) -> Vec<Complex64> {
+    /// Poles: the eigenvalues of (the balanced) `A`, by the bounded decomposition of
+    /// [`super::eigen::eigenvalues`]: an error for a non-finite `A` or no convergence.
+    pub fn try_poles(&self) -> Result<Vec<Complex64>, StateSpaceError> {
         if self.order() == 0 {
-            return Vec::new();
+            return Ok(Vec::new());
         }
-        let bal = self.balanced();
-        bal.a.complex_eigenvalues().iter().copied().collect()
+        Ok(super::eigen::eigenvalues(&self.balanced().a)?)
+    }
+
+    /// Poles, as [`Self::try_poles`]; where that fails, `order()` NaN poles, which make
+    /// [`Self::spectral_abscissa`] NaN and [`Self::is_stable`] false (not shown stable).
+    pub fn poles(&self) -> Vec<Complex64> {
+        self.try_poles()
+            .unwrap_or_else(|_| vec![Complex64::new(f64::NAN, f64::NAN); self.order()])
     }
 
     /// Spectral abscissa (continuous: largest real part of a pole) or spectral radius
-    /// (discrete: largest pole modulus). `-inf` / `0` for a static gain.
+    /// (discrete: largest pole modulus). `-inf` / `0` for a static gain; NaN when the poles
+    /// cannot be computed (see [`Self::poles`]).
     pub fn spectral_abscissa(&self) -> f64 {
         let poles = self.poles();
+        // f64::max drops a NaN; a pole that could not be computed must not.
+        let max = |m: f64, x: f64| {
+            if m.is_nan() || x.is_nan() {
+                f64::NAN
+            } else {
+                m.max(x)
+            }
+        };
         match self.domain {
-            Domain::Continuous => poles.iter().map(|p| p.re).fold(f64::NEG_INFINITY, f64::max),
-            Domain::Discrete { .. } => poles.iter().map(|p| p.norm()).fold(0.0, f64::max),
+            Domain::Continuous => poles.iter().map(|p| p.re).fold(f64::NEG_INFINITY, max),
+            Domain::Discrete { .. } => poles.iter().map(|p| p.norm()).fold(0.0, max),
         }
     }
 
     /// Asymptotic stability: every pole in the open left half-plane (continuous) or inside
-    /// the open unit disc (discrete).
+    /// the open unit disc (discrete). False when the poles cannot be computed.
     pub fn is_stable(&self) -> bool {
         let a = self.spectral_abscissa();
         match self.domain {
