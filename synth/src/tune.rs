@@ -366,7 +366,7 @@ fn run_parallel(
                     if i >= end {
                         break;
                     }
-                    let r = match make(i).and_then(|t| minimize(pr, t, sqp)) {
+                    let r = match make(i).and_then(|t| minimize(pr, t, sqp).ok()) {
                         Some(r) => StartResult {
                             index: i,
                             objective: r.eval.objective * pr.objective_scale,

@@ -47,6 +47,15 @@ pub enum PhysicsError {
     /// `G1` is not strictly proper, or `Ks` or the period is unusable.
     #[error("cannot discretize the drive model: {0}")]
     Model(String),
+    /// The roots of `G1`'s denominator could not be computed (a NaN or infinite
+    /// coefficient, or the bounded eigenvalue iteration did not converge).
+    #[error("cannot find the poles of G1 (denominator {den:?}): {error}")]
+    Roots {
+        /// Denominator coefficients (monic).
+        den: Vec<f64>,
+        /// Why.
+        error: sea_synth::lti::EigenError,
+    },
 }
 
 /// Pieces of the drive model derived from `G1`.
@@ -65,7 +74,7 @@ impl DriveModel {
         let lead = den[0];
         let den: Vec<f64> = den.iter().map(|c| c / lead).collect();
         let num: Vec<f64> = plant.g1.num.iter().map(|c| c / lead).collect();
-        let root = real_roots(&den)
+        let root = real_roots(&den)?
             .into_iter()
             .min_by(|a, b| a.abs().total_cmp(&b.abs()))
             .ok_or_else(|| PhysicsError::NoRealPole { den: den.clone() })?;
@@ -99,8 +108,9 @@ impl DriveModel {
     /// `b/J = 79.2 /s` and the motor coasts with `J/b = 12.6 ms`. The viscous term `b`
     /// the fit gives may include back-EMF damping (a voltage-driven inner loop), which
     /// open windings do not have: a real motor coasts at least this long. A `V` of
-    /// another shape falls back to the slowest time constant of its poles.
-    pub fn coast_time_constant_s(&self) -> f64 {
+    /// another shape falls back to the slowest time constant of its poles (an error
+    /// where they cannot be computed).
+    pub fn coast_time_constant_s(&self) -> Result<f64, PhysicsError> {
         let (num, den) = (&self.v.num, &self.v.den);
         if den.len() == 3 && num.len() <= 2 {
             let (lead, a1, a0) = (den[0], den[1] / den[0], den[2] / den[0]);
@@ -109,23 +119,15 @@ impl DriveModel {
             let k = n0 / a0;
             let b_over_j = a1 - n1 / k;
             if k.is_finite() && b_over_j.is_finite() && b_over_j > 0.0 {
-                return 1.0 / b_over_j;
+                return Ok(1.0 / b_over_j);
             }
         }
         let monic: Vec<f64> = den.iter().map(|c| c / den[0]).collect();
-        let n = monic.len() - 1;
-        let mut a = DMatrix::zeros(n.max(1), n.max(1));
-        for j in 0..n {
-            a[(0, j)] = -monic[j + 1];
-        }
-        for i in 1..n {
-            a[(i, i - 1)] = 1.0;
-        }
-        a.complex_eigenvalues()
+        Ok(roots(&monic)?
             .iter()
             .filter(|z| z.re < 0.0)
             .map(|z| -1.0 / z.re)
-            .fold(0.0, f64::max)
+            .fold(0.0, f64::max))
     }
 
     /// `V(s)/s` as a continuous state space with outputs `[phi_m, d phi_m/dt]`.
@@ -148,12 +150,13 @@ impl DriveModel {
     }
 }
 
-/// The real roots of a monic polynomial (highest power first), from the eigenvalues of
-/// its companion matrix, each polished by Newton's method on the polynomial.
-fn real_roots(monic: &[f64]) -> Vec<f64> {
-    let n = monic.len() - 1;
+/// The roots of a monic polynomial (highest power first): the eigenvalues of its
+/// companion matrix, by sea-synth's bounded decomposition (a NaN or infinite
+/// coefficient is refused before iterating; nalgebra's own iteration never returned).
+fn roots(monic: &[f64]) -> Result<Vec<nalgebra::Complex<f64>>, PhysicsError> {
+    let n = monic.len().saturating_sub(1);
     if n == 0 {
-        return Vec::new();
+        return Ok(Vec::new());
     }
     let mut a = DMatrix::zeros(n, n);
     for j in 0..n {
@@ -162,8 +165,17 @@ fn real_roots(monic: &[f64]) -> Vec<f64> {
     for i in 1..n {
         a[(i, i - 1)] = 1.0;
     }
+    sea_synth::lti::eigen::eigenvalues(&a).map_err(|error| PhysicsError::Roots {
+        den: monic.to_vec(),
+        error,
+    })
+}
+
+/// The real roots of a monic polynomial (highest power first), from [`roots`], each
+/// polished by at most 8 Newton steps on the polynomial.
+fn real_roots(monic: &[f64]) -> Result<Vec<f64>, PhysicsError> {
     let scale = monic.iter().map(|c| c.abs()).fold(1.0, f64::max);
-    a.complex_eigenvalues()
+    Ok(roots(monic)?
         .iter()
         .filter(|z| z.im.abs() <= 1e-9 * z.norm().max(1.0))
         .map(|z| {
@@ -181,7 +193,7 @@ fn real_roots(monic: &[f64]) -> Vec<f64> {
             }
             x
         })
-        .collect()
+        .collect())
 }
 
 /// The mechanics stepped once per period: velocity loop, backlash, springs.
@@ -244,7 +256,7 @@ impl Mechanics {
             winch_rad: 0.0,
             winch_rate: 0.0,
             dt_s,
-            coast_tau_s: model.coast_time_constant_s(),
+            coast_tau_s: model.coast_time_constant_s()?,
             coasting: None,
         })
     }
@@ -506,10 +518,43 @@ mod tests {
             "{s:?}"
         );
     }
+    /// Runs `f` on a thread and fails if it does not return within 20 s.
+    fn within_20_s<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(f());
+        });
+        rx.recv_timeout(std::time::Duration::from_secs(20))
+            .expect("did not return within 20 s (hangs)")
+    }
+
+    #[test]
+    fn a_nan_coefficient_of_g1_is_refused_not_iterated() {
+        // G1's denominator with a NaN: nalgebra's eigenvalue iteration on its companion
+        // matrix never returned.
+        let mut plant = SeaPlant::default();
+        plant.g1.den[1] = f64::NAN;
+        let r = within_20_s(move || DriveModel::new(&plant));
+        assert!(
+            matches!(
+                &r,
+                Err(PhysicsError::Roots {
+                    error: sea_synth::lti::EigenError::NonFinite { .. },
+                    ..
+                })
+            ),
+            "{r:?}"
+        );
+        let mut model = DriveModel::new(&SeaPlant::default()).unwrap();
+        model.v.den = vec![1.0, f64::NAN, 2.0, 3.0];
+        let r = within_20_s(move || model.coast_time_constant_s());
+        assert!(matches!(r, Err(PhysicsError::Roots { .. })), "{r:?}");
+    }
+
     #[test]
     fn the_coast_time_constant_is_the_motors_own_inside_the_velocity_loop() {
         let model = DriveModel::new(&SeaPlant::default()).unwrap();
-        let tau = model.coast_time_constant_s();
+        let tau = model.coast_time_constant_s().unwrap();
         // V(s) = (n1 s + n0)/(s^2 + a1 s + a0): b/J = a1 - n1/V(0).
         let (n1, n0) = (model.v.num[0], model.v.num[1]);
         let (a1, a0) = (model.v.den[1], model.v.den[2]);

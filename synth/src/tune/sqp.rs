@@ -63,6 +63,46 @@ pub struct SqpResult {
     pub eval: Evaluation,
     /// Iterations used.
     pub iterations: usize,
+    /// Why the iteration stopped.
+    pub stop: SqpStop,
+}
+
+/// Why [`minimize`] stopped. Every loop of it is bounded: at most
+/// [`SqpOptions::max_iter`] iterations, each with at most 7 line-search trials and one
+/// second-order correction, and at most three QPs of at most 200 interior-point
+/// iterations each (Clarabel's `max_iter`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SqpStop {
+    /// The model predicts no further decrease.
+    Converged,
+    /// [`SqpOptions::max_iter`] iterations were made (the screening rounds of the
+    /// synthesis stop there on purpose): the best iterate so far.
+    IterationLimit,
+    /// The QP subproblem could not be solved, even with the curvature model reset and a
+    /// smaller trust region.
+    QpFailed,
+    /// A sample of the local model (a peak or its gradient) is NaN or infinite.
+    NonFiniteModel,
+    /// No step was accepted until the trust region shrank below 1e-7.
+    TrustRegionCollapsed,
+}
+
+/// Why [`minimize`] could not start.
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
+pub enum SqpError {
+    /// A start parameter is NaN or infinite: refused before iterating.
+    #[error("start parameter {index} is {value}: give finite start parameters")]
+    NonFiniteStart {
+        /// Its index.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// The loop at the start is unstable, or its peaks cannot be evaluated.
+    #[error(
+        "the loop at the start parameters is unstable or cannot be evaluated: start from a stabilizing controller"
+    )]
+    UnstableStart,
 }
 
 /// Constraint violation below which the merit does not count it: constraints are kept
@@ -141,7 +181,8 @@ struct Step {
     slack: f64,
 }
 
-/// Solves the QP model at `samples`.
+/// Solves the QP model at `samples`; `None` when it cannot (Clarabel fails within its
+/// 200 iterations, or the model has a NaN or infinite entry, which is not passed on).
 fn qp_step(
     problem_targets: &[Target],
     samples: &[Sample],
@@ -151,6 +192,13 @@ fn qp_step(
     merit0: f64,
     phase: Phase,
 ) -> Option<Step> {
+    if !(finite_samples(samples)
+        && b.iter().all(|v| v.is_finite())
+        && radius.iter().all(|r| r.is_finite())
+        && rho.is_finite())
+    {
+        return None;
+    }
     let p = b.nrows();
     // Variables x = [d (p), t, s].
     let nx = p + 2;
@@ -255,8 +303,13 @@ fn initial_curvature(theta: &[f64]) -> DMatrix<f64> {
 /// `h` with its eigenvalues raised to a floor: 1e-6 of the largest, and at least 1e-8 of
 /// the relative-unit identity of [`initial_curvature`], so that the QP is convex and
 /// directions of no curvature are held by the trust region.
+///
+/// The decomposition is bounded ([`crate::lti::eigen::symmetric_eigen`]); where it fails
+/// (a non-finite `h`, or no convergence) the model falls back to [`initial_curvature`].
 fn positive_definite(h: DMatrix<f64>, theta: &[f64]) -> DMatrix<f64> {
-    let eig = h.symmetric_eigen();
+    let Ok(eig) = crate::lti::eigen::symmetric_eigen(h) else {
+        return initial_curvature(theta);
+    };
     let top = eig.eigenvalues.amax();
     let floor = (1e-6 * top).max(1e-12);
     let d = DMatrix::from_diagonal(&eig.eigenvalues.map(|l| l.max(floor)));
@@ -265,13 +318,30 @@ fn positive_definite(h: DMatrix<f64>, theta: &[f64]) -> DMatrix<f64> {
     b + initial_curvature(theta) * 1e-8
 }
 
+/// True when every sample's value and gradient are finite.
+fn finite_samples(samples: &[Sample]) -> bool {
+    samples
+        .iter()
+        .all(|s| s.value.is_finite() && s.grad.iter().all(|g| g.is_finite()))
+}
+
 /// Minimizes the problem's objective subject to its constraints from `theta0`, whose
-/// loop must be stable. Returns `None` if it is not.
-pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Option<SqpResult> {
+/// loop must be stable: [`SqpError`] if it is not, or if `theta0` is not finite. The
+/// iteration is bounded (see [`SqpStop`]); the result says why it stopped.
+pub fn minimize(
+    problem: &Problem,
+    theta0: Vec<f64>,
+    opts: &SqpOptions,
+) -> Result<SqpResult, SqpError> {
+    if let Some((index, &value)) = theta0.iter().enumerate().find(|(_, t)| !t.is_finite()) {
+        return Err(SqpError::NonFiniteStart { index, value });
+    }
     let targets = problem.targets();
     let p = theta0.len();
     let mut theta = theta0;
-    let mut eval = problem.evaluate(&theta, true)?;
+    let mut eval = problem
+        .evaluate(&theta, true)
+        .ok_or(SqpError::UnstableStart)?;
     let mut b = initial_curvature(&theta);
     let mut delta = opts.trust_init;
     let mut rho = opts.penalty;
@@ -288,12 +358,18 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
     // merit above the current one as long as it stays below the worst of the last few.
     let mut history: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
     let mut iterations = 0;
+    let mut stop = SqpStop::IterationLimit;
     for it in 0..opts.max_iter {
         iterations = it + 1;
         // The model's samples: this iterate's peaks plus the last iterate's frequencies,
         // which keeps a peak that moved from being forgotten (and damps zig-zag).
         let mut samples = eval.samples.clone();
         samples.extend(problem.resample(&theta, &memory));
+        // A NaN or infinite sample would reach the QP solver: stop at this iterate.
+        if !finite_samples(&samples) {
+            stop = SqpStop::NonFiniteModel;
+            break;
+        }
         let m0 = merit(&eval, rho, phase);
         let scale = trust_scale(&theta);
         let radius = |delta: f64| -> Vec<f64> { scale.iter().map(|s| delta * s).collect() };
@@ -314,6 +390,7 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
             if debug {
                 eprintln!("it {it}: QP failed");
             }
+            stop = SqpStop::QpFailed;
             break;
         };
         if debug {
@@ -350,6 +427,7 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
                 eval = exact;
                 continue;
             }
+            stop = SqpStop::Converged;
             break;
         }
         let mut alpha = 1.0;
@@ -428,6 +506,7 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
         let Some((trial, e)) = accepted else {
             delta *= 0.25;
             if delta < 1e-7 {
+                stop = SqpStop::TrustRegionCollapsed;
                 break;
             }
             continue;
@@ -485,9 +564,82 @@ pub fn minimize(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Optio
             delta = opts.trust_init;
         }
     }
-    Some(SqpResult {
+    Ok(SqpResult {
         theta,
         eval,
         iterations,
+        stop,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::SeaPlant;
+    use crate::requirements::Requirements;
+    use crate::tune::structure::Structure;
+
+    fn problem() -> Problem {
+        Problem::new(
+            Structure::Order(2),
+            &SeaPlant::default(),
+            0.6,
+            &Requirements::paper(0.6),
+            Some(1000.0),
+        )
+    }
+
+    #[test]
+    fn a_non_finite_start_is_refused_before_iterating() {
+        // On the old code the NaN reached the closed loop's poles, whose unbounded
+        // eigenvalue iteration never returned.
+        let r = crate::lti::eigen::within_20_s(|| {
+            let pr = problem();
+            let mut theta = vec![0.1; Structure::Order(2).dim()];
+            theta[1] = f64::NAN;
+            minimize(&pr, theta, &SqpOptions::default()).map(|r| r.iterations)
+        });
+        assert!(
+            matches!(r, Err(SqpError::NonFiniteStart { index: 1, value }) if value.is_nan()),
+            "{r:?}"
+        );
+    }
+
+    #[test]
+    fn the_iteration_stops_at_its_bound_and_says_so() {
+        let pr = problem();
+        let st = Structure::Order(2);
+        let mut r = crate::rng::SplitMix64::new(5);
+        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
+        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
+        let theta = st.start(&poles, &draws, 0.01);
+        let opts = SqpOptions {
+            max_iter: 2,
+            ..SqpOptions::default()
+        };
+        let res = minimize(&pr, theta, &opts).unwrap();
+        assert_eq!(res.iterations, 2);
+        assert_eq!(res.stop, SqpStop::IterationLimit);
+    }
+
+    #[test]
+    fn a_non_finite_model_is_not_passed_to_the_qp() {
+        let s = Sample {
+            target: 0,
+            w: 1.0,
+            value: f64::NAN,
+            grad: vec![1.0],
+        };
+        let b = DMatrix::identity(1, 1);
+        let step = qp_step(
+            &[Target::Objective],
+            &[s],
+            &b,
+            &[1.0],
+            1.0,
+            0.0,
+            Phase::Optimality,
+        );
+        assert!(step.is_none());
+    }
 }
