@@ -22,7 +22,10 @@ use nalgebra::DMatrix;
 use num_complex::Complex64;
 use serde::{Deserialize, Serialize};
 
-use crate::lti::{Domain, ImproperStateSpace, InterconnectError, StateSpace, TransferFunction};
+use crate::lti::{
+    Domain, ImproperStateSpace, InterconnectError, StateSpace, TransferFunction,
+    TransferFunctionError,
+};
 use crate::requirements::Requirements;
 use crate::toml_file::{self, FileError};
 
@@ -47,8 +50,8 @@ pub enum Channel {
     },
 }
 
-fn tf_c(num: &[f64], den: &[f64]) -> TransferFunction {
-    TransferFunction::new(num, den, Domain::Continuous).expect("finite coefficients")
+fn tf_c(num: &[f64], den: &[f64]) -> Result<TransferFunction, TransferFunctionError> {
+    TransferFunction::new(num, den, Domain::Continuous)
 }
 
 impl Channel {
@@ -61,25 +64,25 @@ impl Channel {
         }
     }
 
-    /// A realization `proper + s E` (SISO).
-    pub fn realize(&self) -> ImproperStateSpace {
+    /// A realization `proper + s E` (SISO). An error for an improper rational channel or
+    /// a non-finite coefficient or gain (the file loader refuses both; a channel built in
+    /// code may have them).
+    pub fn realize(&self) -> Result<ImproperStateSpace, InterconnectError> {
         let gain = |k: f64| StateSpace::gain(DMatrix::from_element(1, 1, k), Domain::Continuous);
-        let ss = |t: TransferFunction| t.to_state_space().expect("PID terms are proper");
-        match self {
+        Ok(match self {
             Channel::Zero => gain(0.0).into(),
-            Channel::Rational(t) => t
-                .to_state_space()
-                .expect("controller channels are checked proper when built")
-                .into(),
+            Channel::Rational(t) => t.to_state_space()?.into(),
             Channel::Pid { kp, ki, kd, tf_s } => {
+                if let Some(&bad) = [kp, ki, kd, tf_s].into_iter().find(|v| !v.is_finite()) {
+                    return Err(TransferFunctionError::NonFinite(bad).into());
+                }
                 let mut sys = gain(*kp);
-                let join = |a: StateSpace, b: StateSpace| a.parallel(&b).expect("SISO blocks");
                 if *ki != 0.0 {
-                    sys = join(sys, ss(tf_c(&[*ki], &[1.0, 0.0])));
+                    sys = sys.parallel(&tf_c(&[*ki], &[1.0, 0.0])?.to_state_space()?)?;
                 }
                 let mut e = 0.0;
                 if *tf_s > 0.0 {
-                    sys = join(sys, ss(tf_c(&[*kd, 0.0], &[*tf_s, 1.0])));
+                    sys = sys.parallel(&tf_c(&[*kd, 0.0], &[*tf_s, 1.0])?.to_state_space()?)?;
                 } else {
                     e = *kd;
                 }
@@ -88,35 +91,34 @@ impl Channel {
                     e: DMatrix::from_element(1, 1, e),
                 }
             }
-        }
+        })
     }
 
     /// The discrete channel the loop runs at period `dt_s`: Tustin's map of the rational
     /// part, and for an ideal derivative the backward difference `kd (1 - 1/z)/dt`
     /// (Tustin would put a pole at `z = -1` that rings at Nyquist).
-    pub fn discretize(&self, dt_s: f64) -> TransferFunction {
-        let disc = |t: TransferFunction| t.tustin(dt_s).expect("finite coefficients");
+    ///
+    /// An error where a coefficient of the result is not finite: a non-finite gain, a
+    /// period that overflows `(2/dt)^n`, or a pole at Tustin's singular point `s = 2/dt`.
+    pub fn discretize(&self, dt_s: f64) -> Result<TransferFunction, TransferFunctionError> {
         let d = Domain::Discrete { dt_s };
-        match self {
-            Channel::Zero => TransferFunction::new(&[0.0], &[1.0], d).expect("zero"),
-            Channel::Rational(t) => disc(t.clone()),
+        Ok(match self {
+            Channel::Zero => TransferFunction::zero(d),
+            Channel::Rational(t) => t.tustin(dt_s)?,
             Channel::Pid { kp, ki, kd, tf_s } => {
-                let mut k = TransferFunction::new(&[*kp], &[1.0], d).expect("gain");
-                let add =
-                    |a: TransferFunction, b: TransferFunction| a.add(&b).expect("same domain");
+                let mut k = TransferFunction::new(&[*kp], &[1.0], d)?;
                 if *ki != 0.0 {
-                    k = add(k, disc(tf_c(&[*ki], &[1.0, 0.0])));
+                    k = k.add(&tf_c(&[*ki], &[1.0, 0.0])?.tustin(dt_s)?)?;
                 }
                 if *tf_s > 0.0 {
-                    k = add(k, disc(tf_c(&[*kd, 0.0], &[*tf_s, 1.0])));
+                    k = k.add(&tf_c(&[*kd, 0.0], &[*tf_s, 1.0])?.tustin(dt_s)?)?;
                 } else if *kd != 0.0 {
-                    let bd = TransferFunction::new(&[kd / dt_s, -kd / dt_s], &[1.0, 0.0], d)
-                        .expect("finite");
-                    k = add(k, bd);
+                    let bd = TransferFunction::new(&[kd / dt_s, -kd / dt_s], &[1.0, 0.0], d)?;
+                    k = k.add(&bd)?;
                 }
                 k
             }
-        }
+        })
     }
 }
 
@@ -139,10 +141,12 @@ impl DiscreteController {
         1.0 / self.rate_hz
     }
 
-    /// `K = [K1, K2]` as one discrete 1x2 system with inputs `[y, e]`.
+    /// `K = [K1, K2]` as one discrete 1x2 system with inputs `[y, e]` (an error for an
+    /// improper channel, which the file loader refuses).
     pub fn realize(&self) -> Result<StateSpace, InterconnectError> {
-        let ss = |t: &TransferFunction| t.to_state_space().expect("checked proper when built");
-        ss(&self.k1).stack_inputs(&ss(&self.k2))
+        self.k1
+            .to_state_space()?
+            .stack_inputs(&self.k2.to_state_space()?)
     }
 }
 
@@ -251,6 +255,27 @@ pub const MAX_COEFFICIENT: f64 = 1e24;
 /// leaves room for hand-made controllers while keeping the analysis (dense
 /// eigenvalue and Hamiltonian computations on the closed loop) to a fraction of a second.
 pub const MAX_ORDER: usize = 12;
+
+/// The highest loop rate the command line analyses or tunes at, Hz (100 times the rig's
+/// 10 kHz limit): the Tustin coefficients of a controller within [`MAX_COEFFICIENT`] and
+/// [`MAX_ORDER`] stay finite there.
+pub const MAX_RATE_HZ: f64 = 1e6;
+
+/// The lowest loop rate the command line analyses or tunes at, Hz (a tenth of the rig's
+/// 10 Hz): a period of at most 1 s keeps the zero-order hold of a plant within
+/// [`MAX_COEFFICIENT`] inside [`crate::lti::EXP_NORM_MAX`].
+pub const MIN_RATE_HZ: f64 = 1.0;
+
+/// Checks a loop rate for the command line: [`MIN_RATE_HZ`] to [`MAX_RATE_HZ`].
+pub fn check_rate(rate_hz: f64) -> Result<f64, String> {
+    if rate_hz.is_finite() && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
+        Ok(rate_hz)
+    } else {
+        Err(format!(
+            "give a positive number, from {MIN_RATE_HZ} to {MAX_RATE_HZ:e} Hz (got {rate_hz})"
+        ))
+    }
+}
 
 /// The largest `[discrete] delay_samples`. The loop applies a command at the next SYNC
 /// (one sample), two with a late TPDO; each delay sample is one more state in the
@@ -400,7 +425,10 @@ impl ChannelTable {
                     mag("tf", kd / tf_s)?;
                 }
                 let channel = Channel::Pid { kp, ki, kd, tf_s };
-                check_realized(path, text, table, &channel.realize().proper)?;
+                let realized = channel
+                    .realize()
+                    .map_err(|e| err(&format!("cannot realize: {e}")))?;
+                check_realized(path, text, table, &realized.proper)?;
                 Ok(channel)
             }
         }
@@ -457,7 +485,7 @@ impl DiscreteTable {
         };
         let channel = |t: Option<TfTable>, name: &str| match t {
             Some(t) => rational(path, text, name, &t.num, &t.den, domain),
-            None => Ok(TransferFunction::new(&[0.0], &[1.0], domain).expect("zero")),
+            None => Ok(TransferFunction::zero(domain)),
         };
         Ok(DiscreteController {
             rate_hz: self.rate_hz,
@@ -548,7 +576,7 @@ impl Controller {
 
     /// `K = [K1, K2]` as one 1x2 system with inputs `[y, e]`.
     pub fn realize(&self) -> Result<ImproperStateSpace, InterconnectError> {
-        let (k1, k2) = (self.k1.realize(), self.k2.realize());
+        let (k1, k2) = (self.k1.realize()?, self.k2.realize()?);
         Ok(ImproperStateSpace {
             proper: k1.proper.stack_inputs(&k2.proper)?,
             e: DMatrix::from_row_slice(1, 2, &[k1.e[(0, 0)], k2.e[(0, 0)]]),
@@ -557,20 +585,56 @@ impl Controller {
 
     /// The discrete controller at `rate_hz`: the file's `[discrete]` table when it is at
     /// that rate, otherwise the discretization of the continuous channels
-    /// ([`Channel::discretize`]) with a one-sample delay.
-    pub fn discrete_at(&self, rate_hz: f64) -> DiscreteController {
+    /// ([`Channel::discretize`]) with a one-sample delay; an error where that fails
+    /// (see there) or the rate is not a positive number.
+    pub fn try_discrete_at(
+        &self,
+        rate_hz: f64,
+    ) -> Result<DiscreteController, TransferFunctionError> {
         if let Some(d) = &self.discrete
             && d.rate_hz == rate_hz
         {
-            return d.clone();
+            return Ok(d.clone());
+        }
+        if !(rate_hz.is_finite() && rate_hz > 0.0) {
+            return Err(TransferFunctionError::NonFinite(rate_hz));
         }
         let dt = 1.0 / rate_hz;
-        DiscreteController {
+        Ok(DiscreteController {
             rate_hz,
             delay_samples: 1,
-            k1: self.k1.discretize(dt),
-            k2: self.k2.discretize(dt),
-        }
+            k1: self.k1.discretize(dt)?,
+            k2: self.k2.discretize(dt)?,
+        })
+    }
+
+    /// [`Self::try_discrete_at`] for a controller and rate known to discretize: a loaded
+    /// controller (finite coefficients within [`MAX_COEFFICIENT`], order at most
+    /// [`MAX_ORDER`]) at a checked rate (the rig's 10 Hz..10 kHz, the command line's
+    /// [`Self::check_rate`]) has finite Tustin coefficients: `(2 rate)^12` times the
+    /// coefficient limit stays far inside `f64`. (A pole at Tustin's singular point
+    /// `s = 2 rate` drops the degree of the result's denominator: that channel is
+    /// improper and [`DiscreteController::realize`] refuses it.) Callers with unchecked
+    /// input call [`Self::try_discrete_at`].
+    pub fn discrete_at(&self, rate_hz: f64) -> DiscreteController {
+        self.try_discrete_at(rate_hz).expect(
+            "a loaded controller discretizes at a checked rate (finite coefficients <= \
+             MAX_COEFFICIENT, order <= MAX_ORDER, rate checked by check_rate)",
+        )
+    }
+
+    /// Checks that the controller discretizes at `rate_hz` (a rate from [`MIN_RATE_HZ`]
+    /// to [`MAX_RATE_HZ`], finite Tustin coefficients), with a message for the command
+    /// line.
+    pub fn check_rate(&self, rate_hz: f64) -> Result<(), String> {
+        check_rate(rate_hz)?;
+        self.try_discrete_at(rate_hz).map(|_| ()).map_err(|e| {
+            format!(
+                "controller `{}` cannot be discretized at {rate_hz} Hz: {e} \
+                 (a pole at s = 2 rate, or coefficients out of range)",
+                self.name
+            )
+        })
     }
 }
 
@@ -596,7 +660,7 @@ mod tests {
                 kd: -50.4,
                 tf_s,
             };
-            let fr = FrequencyResponse::improper(&ch.realize());
+            let fr = FrequencyResponse::improper(&ch.realize().unwrap());
             for w in [0.1, 5.0, 100.0] {
                 let s = Complex64::new(0.0, w);
                 let want = ch.eval(s);
@@ -617,7 +681,7 @@ mod tests {
             kd: -20.0,
             tf_s: 0.0,
         };
-        let d = ch.discretize(dt);
+        let d = ch.discretize(dt).unwrap();
         let z = Complex64::from_polar(1.0, 0.3);
         let want = -1000.0 - 10.0 * dt / 2.0 * (z + 1.0) / (z - 1.0) - 20.0 * (1.0 - 1.0 / z) / dt;
         assert!((d.eval(z) - want).norm() < 1e-9 * want.norm());
@@ -628,7 +692,7 @@ mod tests {
         let mut c = Controller::new(
             "test \"quoted\"",
             0.3,
-            Channel::Rational(tf_c(&[1.5, 2.0], &[1.0, 3.0, 1e9])),
+            Channel::Rational(tf_c(&[1.5, 2.0], &[1.0, 3.0, 1e9]).unwrap()),
             Channel::Pid {
                 kp: -1000.0,
                 ki: -10.0,
@@ -838,5 +902,62 @@ mod tests {
         let e = Controller::from_file(&p).unwrap_err();
         assert!(e.message.contains("rate_hz"), "{e}");
         assert_eq!(e.line, Some(want), "{e}");
+    }
+
+    #[test]
+    fn channels_that_cannot_be_realized_are_typed_errors() {
+        // These panicked ("finite coefficients", "checked proper when built").
+        let nan = Channel::Pid {
+            kp: 1.0,
+            ki: f64::NAN,
+            kd: 0.0,
+            tf_s: 0.0,
+        };
+        assert!(matches!(
+            nan.realize(),
+            Err(InterconnectError::Realization(
+                TransferFunctionError::NonFinite(_)
+            ))
+        ));
+        assert!(matches!(
+            nan.discretize(1e-3),
+            Err(TransferFunctionError::NonFinite(_))
+        ));
+        let improper = Channel::Rational(
+            TransferFunction::new(&[1.0, 0.0, 0.0], &[1.0, 1.0], Domain::Continuous).unwrap(),
+        );
+        assert!(matches!(
+            improper.realize(),
+            Err(InterconnectError::Realization(
+                TransferFunctionError::Improper { .. }
+            ))
+        ));
+        // A pole at Tustin's singular point s = 2/dt: the discrete channel is improper.
+        let k = Controller::new(
+            "pole at 2/dt",
+            0.6,
+            Channel::Rational(
+                TransferFunction::new(&[1.0], &[1.0, -2000.0], Domain::Continuous).unwrap(),
+            ),
+            Channel::Zero,
+        );
+        let d = k.try_discrete_at(1000.0).unwrap();
+        assert!(matches!(
+            d.realize(),
+            Err(InterconnectError::Realization(
+                TransferFunctionError::Improper { .. }
+            ))
+        ));
+        // Rates the command line refuses, and one that overflows Tustin's powers.
+        assert!(k.check_rate(1e300).is_err());
+        assert!(k.check_rate(1e-300).is_err());
+        assert!(k.check_rate(1000.0).is_ok());
+        let second = Channel::Rational(
+            TransferFunction::new(&[1.0], &[1.0, 1.0, 1.0], Domain::Continuous).unwrap(),
+        );
+        assert!(matches!(
+            second.discretize(1e-300),
+            Err(TransferFunctionError::NonFinite(_))
+        ));
     }
 }

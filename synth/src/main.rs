@@ -155,6 +155,10 @@ fn check_positive(what: &str, v: f64) -> anyhow::Result<f64> {
     }
 }
 
+fn check_rate(r: f64) -> anyhow::Result<f64> {
+    sea_synth::controller::check_rate(r).map_err(|e| anyhow::anyhow!("--rate {r}: {e}"))
+}
+
 fn check_zd(z: f64) -> anyhow::Result<f64> {
     if z.is_finite() && z >= 0.0 {
         Ok(z)
@@ -182,7 +186,7 @@ fn tune_options(s: &Synthesis, zd: f64) -> anyhow::Result<TuneOptions> {
     Ok(TuneOptions {
         structure: s.structure,
         zd_ratio: zd,
-        rate_hz: check_positive("--rate", s.rate)?,
+        rate_hz: check_rate(s.rate)?,
         continuous: s.continuous,
         starts: s.starts,
         seed: s.seed,
@@ -243,10 +247,11 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             plot,
             rate,
         } => {
-            if let Some(r) = rate {
-                check_positive("--rate", r)?;
-            }
             let k = Controller::from_file(&controller)?;
+            if let Some(r) = rate {
+                k.check_rate(r)
+                    .map_err(|e| anyhow::anyhow!("--rate {r}: {e}"))?;
+            }
             let zd = check_zd(zd.unwrap_or(k.zd_ratio))?;
             let (plant, req) = load_model(&model, zd)?;
             let opts = AnalysisOptions {

@@ -64,6 +64,48 @@ struct TfTable {
     den: Vec<f64>,
 }
 
+/// Refuses a `G1` of order beyond [`crate::controller::MAX_ORDER`] or with a coefficient
+/// beyond [`crate::controller::MAX_COEFFICIENT`] after dividing by the leading `den`
+/// coefficient, as a controller's: beyond them the analysis' products overflow (and the
+/// zero-order hold's matrix exponential would be refused), naming the key.
+fn check_g1_range(path: &Path, text: &str, tf: &TransferFunction) -> Result<(), FileError> {
+    use crate::controller::{MAX_COEFFICIENT, MAX_ORDER};
+    if tf.order() > MAX_ORDER {
+        return Err(FileError::at_table_key(
+            path,
+            text,
+            "g1",
+            "den",
+            format!(
+                "[g1] den: order {} is beyond the limit of {MAX_ORDER}; reduce the model",
+                tf.order()
+            ),
+        ));
+    }
+    // `TransferFunction::new` found a nonzero leading `den` coefficient.
+    let lead = tf.den[0];
+    for (key, values) in [("num", &tf.num), ("den", &tf.den)] {
+        if let Some((i, v)) = values
+            .iter()
+            .map(|v| v / lead)
+            .enumerate()
+            .find(|(_, v)| !(v.abs() <= MAX_COEFFICIENT))
+        {
+            return Err(FileError::at_table_key(
+                path,
+                text,
+                "g1",
+                key,
+                format!(
+                    "[g1] {key}[{i}] = {v:e} (after dividing by the leading `den` coefficient) \
+                     is beyond the coefficient limit |c| <= {MAX_COEFFICIENT:e}; rescale the model"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl SeaPlant {
     /// Reads a plant file (TOML); keys left out keep the paper's values.
     pub fn from_file(path: &Path) -> Result<Self, FileError> {
@@ -105,6 +147,7 @@ impl SeaPlant {
                     "[g1] must be strictly proper (the motor cannot respond instantly)",
                 ));
             }
+            check_g1_range(path, &text, &tf)?;
             p.g1 = tf;
         }
         Ok(p)
@@ -148,5 +191,28 @@ mod tests {
         let s = Complex64::new(0.0, 30.0);
         let f = -(2.2 * s + 5778.0) / (s * s + 81.44 * s + 5802.0) / (s + 0.2394) * 0.0484;
         assert!((p.g1.eval(s) - f).norm() < 2e-3 * f.norm());
+    }
+
+    #[test]
+    fn a_g1_beyond_the_coefficient_or_order_limit_is_refused_naming_the_key() {
+        let dir = std::env::temp_dir().join(format!("sea-plant-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("big.toml");
+        // A monic constant term of 1e300: its zero-order hold was a matrix exponential
+        // that never returned.
+        std::fs::write(&p, "[g1]\nnum = [1.0]\nden = [1.0, 2.0, 1e300]\n").unwrap();
+        let e = SeaPlant::from_file(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("big.toml:3:") && e.contains("[g1] den[2]"),
+            "{e}"
+        );
+        let q = dir.join("order.toml");
+        std::fs::write(
+            &q,
+            format!("[g1]\nnum = [1.0]\nden = {:?}\n", vec![1.0; 14]),
+        )
+        .unwrap();
+        let e = SeaPlant::from_file(&q).unwrap_err().to_string();
+        assert!(e.contains("order 13"), "{e}");
     }
 }

@@ -240,7 +240,16 @@ fn missing_files_are_named_with_exit_2() {
 #[test]
 fn bad_values_name_the_flag_with_exit_2() {
     // `--rate=-1000`: as `--rate -1000`, clap would take `-1000` for a flag.
-    for rate in ["--rate=0", "--rate=-1000", "--rate=nan", "--rate=inf"] {
+    // 1e300 overflowed Tustin's powers (a panic) and 1e-300 squared its matrix
+    // exponential without end: the rate is checked against 1 Hz..1 MHz.
+    for rate in [
+        "--rate=0",
+        "--rate=-1000",
+        "--rate=nan",
+        "--rate=inf",
+        "--rate=1e300",
+        "--rate=1e-300",
+    ] {
         assert_refused(
             &["analyze", "controllers/paper-pid.toml", rate],
             &["--rate", "give a positive number"],

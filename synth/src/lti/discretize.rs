@@ -33,7 +33,9 @@ pub enum DiscretizeError {
     #[error("bilinear map is singular: a pole sits at the map's pole")]
     Singular,
     /// The system has a NaN or infinite entry.
-    #[error("cannot discretize: the system has a NaN or infinite entry; check the model's coefficients")]
+    #[error(
+        "cannot discretize: the system has a NaN or infinite entry; check the model's coefficients"
+    )]
     NonFinite,
     /// `||A dt||_1` (with the input block) exceeds [`EXP_NORM_MAX`]: nalgebra's matrix
     /// exponential overflows its Pade test there and squares without end.
@@ -305,7 +307,10 @@ mod tests {
         let r = crate::lti::eigen::within_20_s(move || {
             sys(-1e43).discretize(1e-3, Discretization::Zoh)
         });
-        assert!(matches!(r, Err(DiscretizeError::TooFast(n)) if n > EXP_NORM_MAX), "{r:?}");
+        assert!(
+            matches!(r, Err(DiscretizeError::TooFast(n)) if n > EXP_NORM_MAX),
+            "{r:?}"
+        );
         let r = crate::lti::eigen::within_20_s(move || FohStepper::new(&sys(-1e43), 1e-3));
         assert!(matches!(r, Err(DiscretizeError::TooFast(_))), "{r:?}");
         assert_eq!(

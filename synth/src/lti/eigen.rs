@@ -95,14 +95,13 @@ pub fn eigenvalues(a: &DMatrix<f64>) -> Result<Vec<Complex64>, EigenError> {
         return Ok(Vec::new());
     }
     let iterations = qr_iterations(n);
-    let schur = Schur::try_new(a.clone(), f64::EPSILON, iterations).ok_or(
-        EigenError::NoConvergence {
+    let schur =
+        Schur::try_new(a.clone(), f64::EPSILON, iterations).ok_or(EigenError::NoConvergence {
             what,
             rows: n,
             cols: a.ncols(),
             iterations,
-        },
-    )?;
+        })?;
     Ok(schur.complex_eigenvalues().iter().copied().collect())
 }
 

@@ -18,6 +18,9 @@ pub enum InterconnectError {
     /// The interconnection has an algebraic loop `I - D22 Dk` that cannot be inverted.
     #[error("ill-posed interconnection: I - D22*Dk is singular")]
     IllPosed,
+    /// A block could not be realized (a non-finite or improper transfer function).
+    #[error("cannot realize a block: {0}")]
+    Realization(#[from] super::TransferFunctionError),
 }
 
 fn same_domain(a: &StateSpace, b: &StateSpace) -> Result<Domain, InterconnectError> {

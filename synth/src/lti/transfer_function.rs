@@ -90,6 +90,15 @@ impl TransferFunction {
         Ok(Self { num, den, domain })
     }
 
+    /// The zero transfer function `0/1`.
+    pub fn zero(domain: Domain) -> Self {
+        Self {
+            num: vec![0.0],
+            den: vec![1.0],
+            domain,
+        }
+    }
+
     /// Degree of the denominator (the order of a minimal realization at most).
     pub fn order(&self) -> usize {
         self.den.len() - 1

@@ -223,7 +223,7 @@ impl Problem {
             let g1 = plant
                 .g1_state_space()
                 .discretize(dt, Discretization::Zoh)
-                .expect("G1 is continuous");
+                .expect("a loaded G1 (within MAX_COEFFICIENT) discretizes at a checked rate");
             (
                 FrequencyResponse::new(&delay(1, dt).series(&g1).expect("SISO")),
                 dt,
@@ -381,7 +381,10 @@ impl Problem {
         if theta.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        let k = self.structure.controller(theta, "candidate", self.zd_ratio);
+        let k = self
+            .structure
+            .try_controller(theta, "candidate", self.zd_ratio)
+            .ok()?;
         let cl = ClosedLoop::with_zd(&self.plant, &k, self.zd_ratio).ok()?;
         let mut a = cl
             .poles()
@@ -389,8 +392,14 @@ impl Problem {
             .map(|p| p.re)
             .fold(f64::NEG_INFINITY, f64::max);
         if let Some(rate) = self.rate_hz {
-            let sl = SampledLoop::new(&self.plant, &k.discrete_at(rate), self.zd_ratio).ok()?;
-            a = a.max(sl.sys.spectral_abscissa().ln() * rate);
+            let dk = k.try_discrete_at(rate).ok()?;
+            let sl = SampledLoop::new(&self.plant, &dk, self.zd_ratio).ok()?;
+            // NaN: the sampled loop's poles could not be computed (not shown stable).
+            let sampled = sl.sys.spectral_abscissa().ln() * rate;
+            if sampled.is_nan() {
+                return None;
+            }
+            a = a.max(sampled);
         }
         a.is_finite().then_some(a)
     }

@@ -11,7 +11,7 @@ use std::str::FromStr;
 use num_complex::Complex64;
 
 use crate::controller::{Channel, Controller};
-use crate::lti::{Domain, TransferFunction};
+use crate::lti::{Domain, TransferFunction, TransferFunctionError};
 
 /// Frequency scale of the normalized variable, rad/s.
 const W_S: f64 = 1000.0;
@@ -238,8 +238,25 @@ impl Structure {
         }
     }
 
-    /// The controller these parameters describe.
+    /// The controller these parameters describe, for parameters known to give one: the
+    /// synthesis' iterates, whose loops were evaluated ([`Self::try_controller`] for
+    /// others).
     pub fn controller(&self, theta: &[f64], name: &str, zd_ratio: f64) -> Controller {
+        self.try_controller(theta, name, zd_ratio)
+            .expect("parameters whose loop was evaluated are finite and give finite coefficients")
+    }
+
+    /// The controller these parameters describe; an error where a parameter or a
+    /// coefficient it gives (`theta W^n`, `e^theta`) is not finite.
+    pub fn try_controller(
+        &self,
+        theta: &[f64],
+        name: &str,
+        zd_ratio: f64,
+    ) -> Result<Controller, TransferFunctionError> {
+        if let Some(&bad) = theta.iter().find(|t| !t.is_finite()) {
+            return Err(TransferFunctionError::NonFinite(bad));
+        }
         let c = Domain::Continuous;
         // Lowest-first normalized coefficients to a transfer function in s.
         let rational = |num: &[f64], den: &[f64], n: usize| {
@@ -256,19 +273,19 @@ impl Structure {
             if nn.is_empty() {
                 nn.push(0.0);
             }
-            Channel::Rational(TransferFunction::new(&nn, &dd, c).expect("finite parameters"))
+            TransferFunction::new(&nn, &dd, c).map(Channel::Rational)
         };
         let (k1, k2) = match *self {
             Structure::Order(n) => {
                 let m = 2 * n + 1;
                 (
-                    rational(&theta[0..=n], &theta[n + 1..m], n),
-                    rational(&theta[m..m + n + 1], &theta[m + n + 1..2 * m], n),
+                    rational(&theta[0..=n], &theta[n + 1..m], n)?,
+                    rational(&theta[m..m + n + 1], &theta[m + n + 1..2 * m], n)?,
                 )
             }
             Structure::SharedPole(n) => (
-                rational(&theta[n..2 * n + 1], &theta[0..n], n),
-                rational(&theta[2 * n + 1..3 * n + 2], &theta[0..n], n),
+                rational(&theta[n..2 * n + 1], &theta[0..n], n)?,
+                rational(&theta[2 * n + 1..3 * n + 2], &theta[0..n], n)?,
             ),
             Structure::Pid => (
                 Channel::Zero,
@@ -289,7 +306,12 @@ impl Structure {
                 },
             ),
         };
-        Controller::new(name, zd_ratio, k1, k2)
+        if let Channel::Pid { kp, ki, kd, tf_s } = &k2
+            && let Some(&bad) = [kp, ki, kd, tf_s].into_iter().find(|v| !v.is_finite())
+        {
+            return Err(TransferFunctionError::NonFinite(bad));
+        }
+        Ok(Controller::new(name, zd_ratio, k1, k2))
     }
 
     /// A start point: zero numerators (K = 0, stabilizing for a stable plant) with
