@@ -89,7 +89,7 @@ fn check_g1_range(path: &Path, text: &str, tf: &TransferFunction) -> Result<(), 
             .iter()
             .map(|v| v / lead)
             .enumerate()
-            .find(|(_, v)| !(v.abs() <= MAX_COEFFICIENT))
+            .find(|(_, v)| !(v.is_finite() && v.abs() <= MAX_COEFFICIENT))
         {
             return Err(FileError::at_table_key(
                 path,

@@ -67,7 +67,7 @@ fn bounded_exp(e: &DMatrix<f64>) -> Result<DMatrix<f64>, DiscretizeError> {
         .column_iter()
         .map(|c| c.iter().map(|v| v.abs()).sum::<f64>())
         .fold(0.0, f64::max);
-    if !(norm <= EXP_NORM_MAX) {
+    if !(norm.is_finite() && norm <= EXP_NORM_MAX) {
         return Err(DiscretizeError::TooFast(norm));
     }
     let ex = e.exp();
