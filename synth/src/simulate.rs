@@ -74,14 +74,32 @@ impl ChirpResponse {
     }
 }
 
+/// Most samples [`simulate_chirp`] takes (1000 s at the analysis' 0.1 ms; each sample
+/// holds about 100 bytes).
+pub const MAX_SIMULATION_STEPS: f64 = 1e7;
+
 /// Simulates the continuous loop from rest under `chirp`, sampled every `dt_s`.
 /// The motion is held first-order (exact for a piecewise-linear `phi_h`); an ideal
-/// derivative in the controller acts on the exact chirp rate.
+/// derivative in the controller acts on the exact chirp rate. A duration that is not a
+/// finite number >= 0, or one of more than [`MAX_SIMULATION_STEPS`] samples, is refused
+/// before allocating.
 pub fn simulate_chirp(
     cl: &ClosedLoop,
     chirp: &Chirp,
     dt_s: f64,
 ) -> Result<ChirpResponse, DiscretizeError> {
+    let samples = chirp.duration_s / dt_s;
+    if !(chirp.duration_s.is_finite()
+        && chirp.duration_s >= 0.0
+        && samples.is_finite()
+        && samples <= MAX_SIMULATION_STEPS)
+    {
+        return Err(DiscretizeError::BadPeriod(format!(
+            "a chirp of {} s at {dt_s} s steps is beyond {MAX_SIMULATION_STEPS:e} samples \
+             (or not a finite duration >= 0); shorten it",
+            chirp.duration_s
+        )));
+    }
     let sys = cl.sys.subsystem(
         &[Output::E as usize, Output::U as usize],
         &[Input::PhiH as usize],
@@ -119,5 +137,40 @@ mod tests {
             assert!((fd - c.rate(t)).abs() < 1e-5 * (1.0 + c.rate(t).abs()));
         }
         assert_eq!(c.value(0.0), 0.0);
+    }
+
+    #[test]
+    fn a_chirp_beyond_the_sample_limit_is_refused_before_allocating() {
+        // 1e300 s: the sample count overflowed (capacity overflow, or an abort
+        // allocating).
+        let cl = ClosedLoop::with_zd(
+            &crate::plant::SeaPlant::default(),
+            &crate::controller::Controller::new(
+                "p",
+                0.6,
+                crate::controller::Channel::Zero,
+                crate::controller::Channel::Pid {
+                    kp: -1.0,
+                    ki: 0.0,
+                    kd: 0.0,
+                    tf_s: 0.0,
+                },
+            ),
+            0.6,
+        )
+        .unwrap();
+        for d in [1e300, f64::NAN, -1.0, f64::INFINITY] {
+            let chirp = Chirp {
+                duration_s: d,
+                ..Chirp::default()
+            };
+            assert!(
+                matches!(
+                    simulate_chirp(&cl, &chirp, 1e-4),
+                    Err(DiscretizeError::BadPeriod(_))
+                ),
+                "{d}"
+            );
+        }
     }
 }
