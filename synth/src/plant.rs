@@ -165,6 +165,28 @@ impl SeaPlant {
         b_nms_per_rad / (self.winch_radius_m * self.winch_radius_m)
     }
 
+    /// The rig with another drive (see [`crate::robust`]): `G1'(s) = gain G1(s / speed)`,
+    /// the spring and everything else unchanged.
+    pub fn drive_variant(&self, gain: f64, speed: f64) -> Self {
+        // G1(s/a) with numerator and denominator multiplied by a^n (n = den degree):
+        // the coefficient of s^k gets a^(n-k), so a monic denominator stays monic.
+        let n = self.g1.den.len() - 1;
+        let scale = |c: &[f64], extra: f64| -> Vec<f64> {
+            let deg = c.len() - 1;
+            c.iter()
+                .enumerate()
+                .map(|(i, v)| v * extra * speed.powi((n - (deg - i)) as i32))
+                .collect()
+        };
+        let num = scale(&self.g1.num, gain);
+        let den = scale(&self.g1.den, 1.0);
+        Self {
+            g1: TransferFunction::new(&num, &den, Domain::Continuous)
+                .expect("scaling a valid G1 by positive factors keeps it valid"),
+            ..self.clone()
+        }
+    }
+
     /// State-space realization of `G1`.
     pub fn g1_state_space(&self) -> StateSpace {
         self.g1

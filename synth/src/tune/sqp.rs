@@ -586,6 +586,7 @@ mod tests {
             0.6,
             &Requirements::paper(0.6),
             Some(1000.0),
+            &[],
         )
     }
 
