@@ -514,12 +514,15 @@ impl Problem {
         if theta.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        let k = self.structure.controller(theta, "candidate", self.zd_ratio);
+        let k = self
+            .structure
+            .try_controller(theta, "candidate", self.zd_ratio)
+            .ok()?;
         let a = match (model, self.rate_hz) {
             (Some(m), Some(rate)) => {
                 let m = &self.models[m];
-                let sl = SampledLoop::from_path(&m.path_ss, m.ks, &k.discrete_at(rate), m.zd_ratio)
-                    .ok()?;
+                let dk = k.try_discrete_at(rate).ok()?;
+                let sl = SampledLoop::from_path(&m.path_ss, m.ks, &dk, m.zd_ratio).ok()?;
                 sl.sys.spectral_abscissa().ln() * rate
             }
             _ => {
