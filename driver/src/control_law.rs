@@ -93,12 +93,13 @@ mod tests {
     #[test]
     fn steps_like_the_difference_equation() {
         let d = Domain::Discrete { dt_s: 1e-3 };
-        let k = DiscreteController {
-            rate_hz: 1000.0,
-            delay_samples: 1,
-            k1: TransferFunction::new(&[0.5], &[1.0], d).unwrap(),
-            k2: TransferFunction::new(&[2.0, -1.5], &[1.0, -0.9], d).unwrap(),
-        };
+        let k = DiscreteController::new(
+            1000.0,
+            1,
+            TransferFunction::new(&[0.5], &[1.0], d).unwrap(),
+            TransferFunction::new(&[2.0, -1.5], &[1.0, -0.9], d).unwrap(),
+        )
+        .unwrap();
         let mut law = ControlLaw::new(&k).unwrap();
         let (mut u1, mut e1) = (0.0, 0.0);
         for i in 0..50 {

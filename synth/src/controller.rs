@@ -120,8 +120,11 @@ impl Channel {
     }
 }
 
-/// The discrete controller the driver runs (the `[discrete]` table).
+/// The discrete controller the driver runs (the `[discrete]` table). Built only by the
+/// file loader, [`Controller::discrete_at`] and the checked [`DiscreteController::new`]
+/// (`#[non_exhaustive]`: no other crate can fill in the fields unchecked).
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct DiscreteController {
     /// Loop rate, Hz.
     pub rate_hz: f64,
@@ -133,7 +136,82 @@ pub struct DiscreteController {
     pub k2: TransferFunction,
 }
 
+/// Why [`DiscreteController::new`] refuses a controller.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DiscreteError {
+    /// The rate is not a positive number.
+    #[error("`rate_hz` must be a positive number, got {0}")]
+    Rate(f64),
+    /// The delay is beyond [`MAX_DELAY_SAMPLES`].
+    #[error(
+        "delay_samples = {0} is beyond the limit of {MAX_DELAY_SAMPLES} samples \
+         (the loop applies a command one or two samples late)"
+    )]
+    Delay(u32),
+    /// A channel is not a discrete transfer function at the controller's period.
+    #[error(
+        "{channel}: not a discrete transfer function at {rate_hz} Hz (period {dt_s} s); build it with Domain::Discrete {{ dt_s: 1.0 / rate_hz }}"
+    )]
+    Domain {
+        /// `k1` or `k2`.
+        channel: &'static str,
+        /// The controller's rate.
+        rate_hz: f64,
+        /// The period it needs.
+        dt_s: f64,
+    },
+    /// A channel fails [`check_channel`].
+    #[error("{}", problem.message(channel))]
+    Channel {
+        /// `k1` or `k2`.
+        channel: &'static str,
+        /// What is wrong.
+        problem: ChannelProblem,
+    },
+}
+
+/// The `[discrete]` rate and delay checks, shared by the loader and
+/// [`DiscreteController::new`].
+fn check_rate_and_delay(rate_hz: f64, delay_samples: u32) -> Result<(), DiscreteError> {
+    if !(rate_hz.is_finite() && rate_hz > 0.0) {
+        return Err(DiscreteError::Rate(rate_hz));
+    }
+    if delay_samples > MAX_DELAY_SAMPLES {
+        return Err(DiscreteError::Delay(delay_samples));
+    }
+    Ok(())
+}
+
 impl DiscreteController {
+    /// A discrete controller from its channels (in `z`, at period `1/rate_hz`), with the
+    /// checks a controller file's `[discrete]` table passes: a positive rate, at most
+    /// [`MAX_DELAY_SAMPLES`] of delay, and each channel's [`check_channel`].
+    pub fn new(
+        rate_hz: f64,
+        delay_samples: u32,
+        k1: TransferFunction,
+        k2: TransferFunction,
+    ) -> Result<Self, DiscreteError> {
+        check_rate_and_delay(rate_hz, delay_samples)?;
+        let dt_s = 1.0 / rate_hz;
+        for (channel, k) in [("k1", &k1), ("k2", &k2)] {
+            if k.domain != (Domain::Discrete { dt_s }) {
+                return Err(DiscreteError::Domain {
+                    channel,
+                    rate_hz,
+                    dt_s,
+                });
+            }
+            check_channel(k).map_err(|problem| DiscreteError::Channel { channel, problem })?;
+        }
+        Ok(Self {
+            rate_hz,
+            delay_samples,
+            k1,
+            k2,
+        })
+    }
+
     /// Period, s.
     pub fn dt_s(&self) -> f64 {
         1.0 / self.rate_hz
@@ -257,8 +335,91 @@ pub const MAX_ORDER: usize = 12;
 /// analysed loop, so the limit also bounds its size.
 pub const MAX_DELAY_SAMPLES: u32 = 10;
 
+/// Why a channel's transfer function cannot be run or analysed (checked by the file
+/// loader and by [`DiscreteController::new`] alike).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ChannelProblem {
+    /// More zeros than poles.
+    #[error("improper: numerator degree {num_degree} exceeds denominator degree {order}")]
+    Improper {
+        /// Degree of the numerator.
+        num_degree: usize,
+        /// Degree of the denominator.
+        order: usize,
+    },
+    /// The denominator's degree is beyond [`MAX_ORDER`].
+    #[error("den: order {0} is beyond the limit of {MAX_ORDER} per channel; reduce the controller")]
+    Order(usize),
+    /// A coefficient (divided by the leading `den` coefficient) beyond [`MAX_COEFFICIENT`].
+    #[error(
+        "{key}[{index}] = {value:e} is beyond the coefficient limit |c| <= {MAX_COEFFICIENT:e} \
+         (after dividing by the leading `den` coefficient); rescale the controller"
+    )]
+    Magnitude {
+        /// `num` or `den`.
+        key: &'static str,
+        /// Its index, highest power first.
+        index: usize,
+        /// The coefficient divided by the leading `den` coefficient.
+        value: f64,
+    },
+    /// The state-space realization has a non-finite entry.
+    #[error("its state-space realization overflows (a non-finite entry); rescale the coefficients")]
+    Overflow,
+}
+
+impl ChannelProblem {
+    /// The message for a channel in table `[table]`, as the file loader words it.
+    pub fn message(&self, table: &str) -> String {
+        match self {
+            Self::Improper { .. } => {
+                format!("[{table}]: {self}; write a PID table for an ideal derivative")
+            }
+            Self::Overflow => format!("[{table}]: {self}"),
+            Self::Order(_) | Self::Magnitude { .. } => format!("[{table}] {self}"),
+        }
+    }
+
+    /// The key in the table the problem is at (`num`, `den`), if one.
+    fn key(&self) -> Option<&'static str> {
+        match self {
+            Self::Order(_) => Some("den"),
+            Self::Magnitude { key, .. } => Some(key),
+            Self::Improper { .. } | Self::Overflow => None,
+        }
+    }
+}
+
+/// The checks every controller channel passes: proper, order at most [`MAX_ORDER`],
+/// coefficients within [`MAX_COEFFICIENT`] in monic form, a finite realization.
+pub fn check_channel(tf: &TransferFunction) -> Result<(), ChannelProblem> {
+    if !tf.is_proper() {
+        return Err(ChannelProblem::Improper {
+            num_degree: tf.num.len() - 1,
+            order: tf.order(),
+        });
+    }
+    if tf.order() > MAX_ORDER {
+        return Err(ChannelProblem::Order(tf.order()));
+    }
+    // `TransferFunction::new` keeps a nonzero leading `den` coefficient.
+    let lead = tf.den[0];
+    for (key, values) in [("num", &tf.num), ("den", &tf.den)] {
+        for (index, v) in values.iter().enumerate() {
+            let value = v / lead;
+            if !(value.is_finite() && value.abs() <= MAX_COEFFICIENT) {
+                return Err(ChannelProblem::Magnitude { key, index, value });
+            }
+        }
+    }
+    match tf.to_state_space() {
+        Ok(sys) if sys.is_finite() => Ok(()),
+        _ => Err(ChannelProblem::Overflow),
+    }
+}
+
 /// Refuses a non-finite coefficient or one beyond [`MAX_COEFFICIENT`], naming
-/// `[table] key` (and the index in an array).
+/// `[table] key` (a PID gain; `num`/`den` go through [`check_channel`]).
 fn check_magnitude(
     path: &Path,
     text: &str,
@@ -269,12 +430,11 @@ fn check_magnitude(
     if value.is_finite() && value.abs() <= MAX_COEFFICIENT {
         return Ok(());
     }
-    let name = key.split('[').next().unwrap_or(key);
     Err(FileError::at_table_key(
         path,
         text,
         table,
-        name,
+        key,
         format!(
             "[{table}] {key} = {value:e} is beyond the coefficient limit |c| <= {MAX_COEFFICIENT:e} \
              (after dividing by the leading `den` coefficient); rescale the controller"
@@ -291,10 +451,7 @@ fn check_realized(path: &Path, text: &str, table: &str, sys: &StateSpace) -> Res
         path,
         text,
         table,
-        format!(
-            "[{table}]: its state-space realization overflows (a non-finite entry); \
-             rescale the coefficients"
-        ),
+        ChannelProblem::Overflow.message(table),
     ))
 }
 
@@ -307,40 +464,14 @@ fn rational(
     den: &[f64],
     domain: Domain,
 ) -> Result<TransferFunction, FileError> {
-    let err = |m: String| FileError::at_key(path, text, table, format!("[{table}]: {m}"));
     toml_file::check_finite_in(path, text, table, "num", num)?;
     toml_file::check_finite_in(path, text, table, "den", den)?;
-    let tf = TransferFunction::new(num, den, domain).map_err(|e| err(e.to_string()))?;
-    if !tf.is_proper() {
-        return Err(err(format!(
-            "improper: numerator degree {} exceeds denominator degree {}; \
-             write a PID table for an ideal derivative",
-            tf.num.len() - 1,
-            tf.order()
-        )));
-    }
-    if tf.order() > MAX_ORDER {
-        return Err(FileError::at_table_key(
-            path,
-            text,
-            table,
-            "den",
-            format!(
-                "[{table}] den: order {} is beyond the limit of {MAX_ORDER} per channel; \
-                 reduce the controller",
-                tf.order()
-            ),
-        ));
-    }
-    // `TransferFunction::new` found a nonzero leading `den` coefficient.
-    let lead = tf.den[0];
-    for (key, values) in [("num", num), ("den", den)] {
-        for (i, v) in values.iter().enumerate() {
-            check_magnitude(path, text, table, &format!("{key}[{i}]"), v / lead)?;
-        }
-    }
-    let sys = tf.to_state_space().map_err(|e| err(e.to_string()))?;
-    check_realized(path, text, table, &sys)?;
+    let tf = TransferFunction::new(num, den, domain)
+        .map_err(|e| FileError::at_key(path, text, table, format!("[{table}]: {e}")))?;
+    check_channel(&tf).map_err(|p| match p.key() {
+        Some(key) => FileError::at_table_key(path, text, table, key, p.message(table)),
+        None => FileError::at_key(path, text, table, p.message(table)),
+    })?;
     Ok(tf)
 }
 
@@ -427,30 +558,26 @@ impl ChannelTable {
 
 impl DiscreteTable {
     fn into_controller(self, path: &Path, text: &str) -> Result<DiscreteController, FileError> {
-        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
-            return Err(FileError::at_table_key(
-                path,
-                text,
-                "discrete",
-                "rate_hz",
-                format!(
-                    "[discrete]: `rate_hz` must be a positive number, got {}",
-                    self.rate_hz
-                ),
-            ));
-        }
-        if self.delay_samples > MAX_DELAY_SAMPLES {
-            return Err(FileError::at_table_key(
-                path,
-                text,
-                "discrete",
-                "delay_samples",
-                format!(
-                    "[discrete] delay_samples = {} is beyond the limit of {MAX_DELAY_SAMPLES} \
-                     samples (the loop applies a command one or two samples late)",
-                    self.delay_samples
-                ),
-            ));
+        match check_rate_and_delay(self.rate_hz, self.delay_samples) {
+            Err(e @ DiscreteError::Rate(_)) => {
+                return Err(FileError::at_table_key(
+                    path,
+                    text,
+                    "discrete",
+                    "rate_hz",
+                    format!("[discrete]: {e}"),
+                ));
+            }
+            Err(e) => {
+                return Err(FileError::at_table_key(
+                    path,
+                    text,
+                    "discrete",
+                    "delay_samples",
+                    format!("[discrete] {e}"),
+                ));
+            }
+            Ok(()) => {}
         }
         let domain = Domain::Discrete {
             dt_s: 1.0 / self.rate_hz,
@@ -746,6 +873,39 @@ mod tests {
             let p = f.unwrap().path();
             Controller::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
         }
+    }
+
+    /// The in-memory constructor refuses what the loader refuses.
+    #[test]
+    fn the_checked_constructor_refuses_what_a_file_may_not_hold() {
+        let d = Domain::Discrete { dt_s: 1e-3 };
+        let tf = |num: &[f64], den: &[f64]| TransferFunction::new(num, den, d).unwrap();
+        let ok = || tf(&[2.0, -1.5], &[1.0, -0.9]);
+        let k = DiscreteController::new(1000.0, 1, tf(&[0.5], &[1.0]), ok()).unwrap();
+        assert_eq!((k.rate_hz, k.delay_samples), (1000.0, 1));
+        let new = |rate: f64, delay: u32, k2: TransferFunction| {
+            DiscreteController::new(rate, delay, tf(&[0.0], &[1.0]), k2).unwrap_err()
+        };
+        assert!(new(f64::NAN, 1, ok()).to_string().contains("rate_hz"));
+        assert_eq!(new(0.0, 1, ok()), DiscreteError::Rate(0.0));
+        assert_eq!(
+            new(1000.0, MAX_DELAY_SAMPLES + 1, ok()),
+            DiscreteError::Delay(11)
+        );
+        // A channel at another period, or continuous.
+        assert!(matches!(
+            new(2000.0, 1, ok()),
+            DiscreteError::Domain { channel: "k1", .. }
+        ));
+        let e = new(1000.0, 1, tf(&[1e300], &[1.0, -1e10])).to_string();
+        assert!(
+            e.starts_with("[k2] num[0] = 1e300") && e.contains("limit"),
+            "{e}"
+        );
+        let e = new(1000.0, 1, tf(&[1.0, 0.0, 0.0], &[1.0, 0.5])).to_string();
+        assert!(e.contains("improper"), "{e}");
+        let e = new(1000.0, 1, tf(&[1.0], &vec![0.5; MAX_ORDER + 2])).to_string();
+        assert!(e.contains("[k2] den: order 13"), "{e}");
     }
 
     #[test]

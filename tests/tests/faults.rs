@@ -209,15 +209,18 @@ fn the_spring_torque_beyond_its_range() {
 
 #[test]
 fn a_non_finite_controller_state() {
-    // A law whose state overflows to infinity (no file would pass the load check).
+    // A law that passes the load checks (coefficients within the limit, a finite
+    // realization) but is wildly unstable: its pole at z = 1e23 multiplies the state by
+    // 1e23 each cycle, so it overflows to infinity within some 15 cycles of running.
     let rig = rig();
     let d = Domain::Discrete { dt_s: rig.dt_s() };
-    let k = DiscreteController {
-        rate_hz: rig.rate_hz,
-        delay_samples: 1,
-        k1: TransferFunction::new(&[0.0], &[1.0], d).unwrap(),
-        k2: TransferFunction::new(&[1e300], &[1.0, -1e10], d).unwrap(),
-    };
+    let k = DiscreteController::new(
+        rig.rate_hz,
+        1,
+        TransferFunction::new(&[0.0], &[1.0], d).unwrap(),
+        TransferFunction::new(&[1e23], &[1.0, -1e23], d).unwrap(),
+    )
+    .unwrap();
     let laws = vec![LoopLaw {
         law: ControlLaw::new(&k).unwrap(),
         zd_ratio: 0.6,
