@@ -12,6 +12,7 @@ use sea_driver::bringup::BringUpOptions;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::controller_check::load_checked;
 use sea_driver::service::{self, RealtimeOptions, ServiceConfig};
+use sea_driver::termination;
 use sea_rig::{Rig, check_rate};
 
 /// Runs the stiffness controller on the rig: brings the CANopen bus up (NMT, SDO),
@@ -97,6 +98,23 @@ struct Args {
 #[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> ExitCode {
     let args = Args::parse();
+    // From the start, so that a signal during the controller checks or the bring-up
+    // ends the process too: the first asks for the orderly stop (ramp, quick stop,
+    // disable voltage); if that has not ended within the grace, the process exits
+    // (143/130) and the drive's own RPDO deadline and consumer heartbeat, configured at
+    // bring-up, quick-stop the motor (sea_driver::termination).
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    if let Err(e) = termination::watch(
+        "sea-driver",
+        false,
+        move |_| {
+            let _ = stop_tx.send(true);
+        },
+        || {},
+    ) {
+        eprintln!("sea-driver: error: cannot watch SIGINT/SIGTERM: {e}");
+        return ExitCode::from(1);
+    }
     let cfg = match configure(&args) {
         Ok(cfg) => cfg,
         Err(e) => {
@@ -104,7 +122,7 @@ async fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run(&args, cfg).await {
+    match run(&args, cfg, stop_rx).await {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(e) => {
@@ -136,7 +154,7 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     if let Some(p) = &args.record
         && !args.overwrite
     {
-        refuse_existing_record(p)?;
+        service::refuse_existing_record(p)?;
     }
     let mut controllers = Vec::new();
     for p in &args.controllers {
@@ -200,52 +218,18 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     Ok(cfg)
 }
 
-/// Refuses an existing recording file: a recording never truncates one.
-fn refuse_existing_record(p: &std::path::Path) -> anyhow::Result<()> {
-    if std::fs::symlink_metadata(p).is_ok() {
-        anyhow::bail!(
-            "--record {}: the file exists; a recording never overwrites one: choose another name, move it away, or add --overwrite to replace it",
-            p.display()
-        );
-    }
-    Ok(())
-}
-
-/// With `--overwrite`: removes the old recording and its sidecar (the recorder never
-/// truncates, it creates the file anew). Done once the bus is open, so a run that cannot
-/// start leaves the old recording in place.
-fn remove_old_record(p: &std::path::Path) -> anyhow::Result<()> {
-    for f in [p.to_path_buf(), service::sidecar_path(p)] {
-        match std::fs::remove_file(&f) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(e).with_context(|| {
-                    format!("--record --overwrite: cannot remove {}", f.display())
-                });
-            }
-            _ => {}
-        }
-    }
-    Ok(())
-}
-
 /// Runs the service to its end; `Ok(false)` when a fault stopped the actuator.
-async fn run(args: &Args, cfg: ServiceConfig) -> anyhow::Result<bool> {
+async fn run(
+    args: &Args,
+    cfg: ServiceConfig,
+    stop_rx: tokio::sync::watch::Receiver<bool>,
+) -> anyhow::Result<bool> {
     let bus = SocketCanBus::open(&args.can)?;
     if let Some(p) = &args.record
         && args.overwrite
     {
-        remove_old_record(p)?;
+        service::remove_old_record(p)?;
     }
-    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    tokio::spawn(async move {
-        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-            .expect("SIGTERM handler");
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => {}
-            _ = term.recv() => {}
-        }
-        let _ = stop_tx.send(true);
-    });
     let report = service::run(bus, cfg, stop_rx).await?;
     println!("{report}");
     if let Some(p) = &args.summary {

@@ -15,8 +15,8 @@ use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 pub use recorder::{
-    HEADER as RECORDING_HEADER, Recorder, RecordingEnd, numbered_path, sidecar_path,
-    timestamped_path,
+    HEADER as RECORDING_HEADER, RecordFileError, Recorder, RecordingEnd, numbered_path,
+    refuse_existing_record, remove_old_record, sidecar_path, timestamped_path,
 };
 pub use socket::default_path as default_socket_path;
 

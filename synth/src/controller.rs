@@ -904,7 +904,7 @@ mod tests {
         );
         let e = new(1000.0, 1, tf(&[1.0, 0.0, 0.0], &[1.0, 0.5])).to_string();
         assert!(e.contains("improper"), "{e}");
-        let e = new(1000.0, 1, tf(&[1.0], &vec![0.5; MAX_ORDER + 2])).to_string();
+        let e = new(1000.0, 1, tf(&[1.0], &[0.5; MAX_ORDER + 2])).to_string();
         assert!(e.contains("[k2] den: order 13"), "{e}");
     }
 

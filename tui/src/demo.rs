@@ -97,6 +97,11 @@ pub struct Demo {
     scratch: Option<PathBuf>,
 }
 
+/// Where the demo writes the shipped controllers (removed when it stops).
+pub fn scratch_dir() -> PathBuf {
+    std::env::temp_dir().join(format!("sea-tui-demo-{}", std::process::id()))
+}
+
 /// Loads the controllers: the given files, or the shipped ones written to `scratch`.
 fn load(
     opts: &DemoOptions,
@@ -148,7 +153,7 @@ impl Demo {
             heartbeat_timeout_periods: 30,
             ..Rig::default()
         };
-        let scratch = std::env::temp_dir().join(format!("sea-tui-demo-{}", std::process::id()));
+        let scratch = scratch_dir();
         let controllers = load(&opts, &rig, &scratch)?;
         let cfg = ServiceConfig {
             rig: rig.clone(),

@@ -36,9 +36,13 @@ struct Args {
     /// Demo: controller files to load instead of the shipped ones (the first in use).
     #[arg(long = "controller", value_name = "K.toml", requires = "demo")]
     controllers: Vec<PathBuf>,
-    /// Demo: where `r` records.
+    /// Demo: where `r` records (refused at start if it exists, unless --overwrite; a
+    /// later recording goes to FILE-2.csv, FILE-3.csv, ...).
     #[arg(long, value_name = "FILE.csv", requires = "demo")]
     record: Option<PathBuf>,
+    /// With --record: replace an existing FILE (and its .end.json sidecar).
+    #[arg(long, requires = "record")]
+    overwrite: bool,
     /// Demo: run controllers whose passivity deficit exceeds the rig's margin.
     #[arg(long, requires = "demo")]
     allow_nonpassive: bool,
@@ -122,16 +126,36 @@ fn run(args: &Args) -> Result<(), Failure> {
         })
         .transpose()
         .map_err(Failure::Input)?;
+    // A recording never overwrites a file: refused now, not when `r` is pressed.
+    if let Some(p) = &args.record
+        && !args.overwrite
+    {
+        sea_driver::service::refuse_existing_record(p).map_err(|e| Failure::Input(e.into()))?;
+    }
+    let demo_socket = args.demo.then(|| {
+        args.socket.clone().unwrap_or_else(|| {
+            std::env::temp_dir().join(format!("sea-tui-demo-{}.sock", std::process::id()))
+        })
+    });
+    // Before anything computes: a signal during the demo's controller checks ends the
+    // process too (a hard exit removes the demo's socket and scratch files).
+    let leftovers: Vec<PathBuf> = demo_socket
+        .iter()
+        .cloned()
+        .chain(args.demo.then(sea_tui::demo::scratch_dir))
+        .collect();
+    let stop = session::termination_flag(move || {
+        for p in leftovers {
+            let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
+        }
+    })
+    .context("cannot handle signals")?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
         .build()
         .context("cannot start the runtime")?;
-    let stop = session::termination_flag(rt.handle()).context("cannot handle signals")?;
-    let demo = if args.demo {
-        let socket = args.socket.clone().unwrap_or_else(|| {
-            std::env::temp_dir().join(format!("sea-tui-demo-{}.sock", std::process::id()))
-        });
+    let demo = if let Some(socket) = demo_socket {
         let started = Demo::start(DemoOptions {
             controllers: args.controllers.clone(),
             motion: args.motion.clone(),
@@ -140,7 +164,15 @@ fn run(args: &Args) -> Result<(), Failure> {
             allow_nonpassive: args.allow_nonpassive,
         });
         Some(match started {
-            Ok(d) => d,
+            Ok(d) => {
+                // Once the demo runs: a demo that cannot start keeps the old recording.
+                if let Some(p) = &args.record
+                    && args.overwrite
+                {
+                    sea_driver::service::remove_old_record(p)?;
+                }
+                d
+            }
             // A controller file that cannot be read, or is refused.
             Err(e @ DemoError::Controller(_)) => return Err(Failure::Input(e.into())),
             Err(e) => {

@@ -84,25 +84,25 @@ fn percentiles(v: &mut [f64]) -> [f64; 3] {
     [at(0.5), at(0.99), v[v.len() - 1]]
 }
 
-/// Installs handlers that set the returned flag on SIGTERM, SIGHUP and SIGINT (the
-/// dashboard then quits normally and restores the terminal).
-pub fn termination_flag(rt: &Handle) -> std::io::Result<Arc<AtomicBool>> {
-    use tokio::signal::unix::{SignalKind, signal};
+/// Watches SIGTERM, SIGHUP and SIGINT: the first sets the returned flag (the dashboard
+/// then quits normally, restores the terminal and stops the demo); if the process has
+/// not ended [`sea_driver::termination::GRACE`] later (a thread busy computing, such as
+/// the demo's controller checks), it restores the terminal, runs `cleanup` and exits
+/// with 128 + the signal's number, saying so on stderr.
+pub fn termination_flag(
+    cleanup: impl FnOnce() + Send + 'static,
+) -> std::io::Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
-    let _guard = rt.enter();
-    for kind in [
-        SignalKind::terminate(),
-        SignalKind::hangup(),
-        SignalKind::interrupt(),
-    ] {
-        let mut s = signal(kind)?;
-        let f = flag.clone();
-        rt.spawn(async move {
-            if s.recv().await.is_some() {
-                f.store(true, Ordering::SeqCst);
-            }
-        });
-    }
+    let f = flag.clone();
+    sea_driver::termination::watch(
+        "sea-tui",
+        true,
+        move |_| f.store(true, Ordering::SeqCst),
+        move || {
+            ratatui::restore();
+            cleanup();
+        },
+    )?;
     Ok(flag)
 }
 

@@ -63,3 +63,64 @@ fn a_failed_run_exits_1_and_help_exits_0() {
     assert_eq!(o.status.code(), Some(0));
     assert!(String::from_utf8_lossy(&o.stdout).contains("--view"));
 }
+
+/// `--record FILE` on an existing FILE is refused at start (before the demo runs), as
+/// `sea-driver --record` is; `--overwrite` replaces it once the demo runs.
+#[test]
+fn an_existing_record_file_is_refused_at_start_unless_overwrite() {
+    let dir = std::env::temp_dir().join(format!("sea-tui-record-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let old = dir.join("old.csv");
+    std::fs::write(&old, "cycle\n1\n").unwrap();
+    let sock = dir.join("demo.sock");
+    let (old_s, sock_s) = (old.to_str().unwrap(), sock.to_str().unwrap());
+    let (code, err) = outcome(&[
+        "--demo",
+        "--headless",
+        "--socket",
+        sock_s,
+        "--record",
+        old_s,
+    ]);
+    assert_eq!(code, Some(2), "{err:?}");
+    assert_eq!(err.len(), 1, "{err:?}");
+    assert!(
+        err[0].starts_with("sea-tui: ") && err[0].contains(old_s) && err[0].contains("--overwrite"),
+        "{err:?}"
+    );
+    assert!(!sock.exists(), "refused before the demo served");
+    assert_eq!(std::fs::read_to_string(&old).unwrap(), "cycle\n1\n", "kept");
+
+    // With --overwrite the demo starts and the old file goes; SIGTERM ends it with 0.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sea-tui"))
+        .args([
+            "--demo",
+            "--headless",
+            "--socket",
+            sock_s,
+            "--record",
+            old_s,
+            "--overwrite",
+        ])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stderr.as_mut().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    assert!(line.contains("demo driver serving"), "{line}");
+    assert!(!old.exists(), "--overwrite removed the old recording");
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+    let _ = std::fs::remove_dir_all(&dir);
+}

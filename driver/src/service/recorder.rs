@@ -27,6 +27,49 @@ pub fn sidecar_path(csv: &Path) -> PathBuf {
     csv.with_extension("end.json")
 }
 
+/// Why a `--record` file cannot be used as given.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordFileError {
+    /// The file exists and `--overwrite` was not given.
+    #[error(
+        "--record {}: the file exists; a recording never overwrites one: choose another name, move it away, or add --overwrite to replace it",
+        .0.display()
+    )]
+    Exists(PathBuf),
+    /// With `--overwrite`: the old file or its sidecar cannot be removed.
+    #[error("--record --overwrite: cannot remove {}", path.display())]
+    Remove {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+/// Refuses an existing `--record` file (a recording never truncates one); checked at
+/// start-up, before anything runs, by `sea-driver` and `sea-tui --demo`.
+pub fn refuse_existing_record(p: &Path) -> Result<(), RecordFileError> {
+    if std::fs::symlink_metadata(p).is_ok() {
+        return Err(RecordFileError::Exists(p.to_path_buf()));
+    }
+    Ok(())
+}
+
+/// With `--overwrite`: removes the old recording and its sidecar (the recorder never
+/// truncates, it creates the file anew). Called once the run has started, so a run
+/// that cannot start leaves the old recording in place.
+pub fn remove_old_record(p: &Path) -> Result<(), RecordFileError> {
+    for f in [p.to_path_buf(), sidecar_path(p)] {
+        match std::fs::remove_file(&f) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(RecordFileError::Remove { path: f, source: e });
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// The `n`th recording to `base` in one run: `run.csv` for 1, `run-2.csv` for 2, ...
 pub fn numbered_path(base: &Path, n: u32) -> PathBuf {
     if n <= 1 {
