@@ -67,6 +67,11 @@ struct Args {
     /// min_env_damping (simulation studies only).
     #[arg(long)]
     allow_nonpassive: bool,
+    /// Run although the rig file switches off one of the drive's watchdogs
+    /// (`rpdo_timeout_ms = 0`, `heartbeat_consumer_ms = 0`, a `[[drive.sdo]]` deadline of
+    /// 0): logged as a warning. Without it such a rig is refused (exit 2).
+    #[arg(long)]
+    allow_disabled_watchdog: bool,
     /// SCHED_FIFO priority of the control thread (1..=99).
     #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
     fifo: Option<i32>,
@@ -146,6 +151,7 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     if let Some(r) = args.rate {
         rig.rate_hz = check_rate(r).map_err(|m| anyhow::anyhow!("--rate: {m}"))?;
     }
+    check_watchdogs(args, &rig)?;
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
@@ -216,6 +222,43 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
         log: !args.quiet,
     };
     Ok(cfg)
+}
+
+/// A rig file that switches off one of the drive's watchdogs is refused, naming each
+/// (file, line, key), unless `--allow-disabled-watchdog`, which logs them as warnings:
+/// without them a driver that dies leaves the drive running on its last command.
+fn check_watchdogs(args: &Args, rig: &Rig) -> anyhow::Result<()> {
+    let off = rig.disabled_watchdogs();
+    if off.is_empty() {
+        return Ok(());
+    }
+    let text = args
+        .rig
+        .as_ref()
+        .and_then(|p| std::fs::read_to_string(p).ok());
+    let lines: Vec<String> = off
+        .iter()
+        .map(|w| {
+            let at = match (&args.rig, &text) {
+                (Some(p), Some(t)) => match w.line_in(t) {
+                    Some(l) => format!("{}:{l}: ", p.display()),
+                    None => format!("{}: ", p.display()),
+                },
+                _ => String::new(),
+            };
+            format!("{at}{w}")
+        })
+        .collect();
+    if !args.allow_disabled_watchdog {
+        anyhow::bail!(
+            "{}; set it, or pass --allow-disabled-watchdog to run without it",
+            lines.join(";\nsea-driver: error: ")
+        );
+    }
+    for l in &lines {
+        eprintln!("sea-driver: WARNING: {l}; running under --allow-disabled-watchdog");
+    }
+    Ok(())
 }
 
 /// Runs the service to its end; `Ok(false)` when a fault stopped the actuator.

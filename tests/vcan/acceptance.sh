@@ -445,7 +445,7 @@ start_pydrive() {
 }
 
 check_python_drive() {
-	local rig=$WORK/rig-pydrive.toml rc=0
+	local rig=$WORK/rig-pydrive.toml rc=0 watchdog=()
 	{
 		echo '# the python canopen drive: a standard CiA 402 drive, slow guest'
 		echo '[bus]'
@@ -458,6 +458,9 @@ check_python_drive() {
 			echo 'rpdo_timeout_ms = 0'
 		fi
 	} >"$rig"
+	# The driver refuses a rig without the RPDO deadline unless told (the consumer
+	# heartbeat still watches it).
+	grep -q '^rpdo_timeout_ms = 0' "$rig" && watchdog=(--allow-disabled-watchdog)
 	echo "acceptance: note: rig for the python drive: $(grep -v '^#' "$rig" | tr '\n' ' ')"
 
 	# The peer itself, against a python canopen master on python-can's virtual bus: a
@@ -473,7 +476,7 @@ check_python_drive() {
 	# Run 1: bring-up, enable, 1.5 s of loop time (1500 cycles), stop with the drive disabled.
 	start_candump "$SHM/pydrive1.log" || return 1
 	start_pydrive pydrive1 || return 1
-	run_driver pydrive1 --rig "$rig" --controller "$CONTROLLER" --enable --lockstep --duration 1.5 \
+	run_driver pydrive1 --rig "$rig" "${watchdog[@]}" --controller "$CONTROLLER" --enable --lockstep --duration 1.5 \
 		--record "$WORK/pydrive1.csv" --summary "$WORK/pydrive1.json" || rc=$?
 	stop "$PYDRIVE" || true
 	stop_candump "$SHM/pydrive1.log" || true
@@ -497,7 +500,7 @@ check_python_drive() {
 	rc=0
 	start_candump "$SHM/pydrive2.log" || return 1
 	start_pydrive pydrive2 || return 1
-	run_driver pydrive2 --rig "$rig" --controller "$CONTROLLER" --enable --lockstep --duration 120 \
+	run_driver pydrive2 --rig "$rig" "${watchdog[@]}" --controller "$CONTROLLER" --enable --lockstep --duration 120 \
 		--record "$WORK/pydrive2.csv" --summary "$WORK/pydrive2.json" &
 	local driver=$!
 	BG+=("$driver")
@@ -533,7 +536,7 @@ check_python_drive() {
 	# lockstep) must trip, with EMCY 0x8130, and take it out of Operation enabled.
 	start_candump "$SHM/pydrive3.log" || return 1
 	start_pydrive pydrive3 || return 1
-	"$BIN/sea-driver" --can vcan0 --no-socket --rig "$rig" --controller "$CONTROLLER" --enable --lockstep \
+	"$BIN/sea-driver" --can vcan0 --no-socket --rig "$rig" "${watchdog[@]}" --controller "$CONTROLLER" --enable --lockstep \
 		--record "$WORK/pydrive3.csv" >"$WORK/pydrive3.out" 2>"$WORK/pydrive3.err" &
 	driver=$!
 	BG+=("$driver")

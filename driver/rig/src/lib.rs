@@ -767,6 +767,106 @@ impl Rig {
     }
 }
 
+/// A supervision a rig file switches off with a 0: `[drive] rpdo_timeout_ms`,
+/// `[drive] heartbeat_consumer_ms`, or a `[[drive.sdo]]` deadline (`deadline_ms = true`)
+/// of value 0. The driver refuses to start with one unless told to run without it
+/// (`sea-driver --allow-disabled-watchdog`). (`heartbeat_ms`, `master_heartbeat_ms`,
+/// `heartbeat_timeout_periods` and `missing_tpdo_ms` cannot be 0: refused at load.)
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DisabledWatchdog {
+    /// The table: `drive` or `drive.sdo`.
+    pub table: &'static str,
+    /// The key set to 0.
+    pub key: &'static str,
+    /// For `[[drive.sdo]]`: which entry, 0-based.
+    pub entry: Option<usize>,
+    /// What no longer watches the master, and what that leaves.
+    pub what: String,
+}
+
+impl std::fmt::Display for DisabledWatchdog {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.entry {
+            Some(n) => write!(f, "`[[{}]]` entry {} `{} = 0`", self.table, n + 1, self.key)?,
+            None => write!(f, "`[{}] {} = 0`", self.table, self.key)?,
+        }
+        write!(f, " switches off {}", self.what)
+    }
+}
+
+impl DisabledWatchdog {
+    /// The 1-based line of the key in the rig file's `text`, where it is written.
+    pub fn line_in(&self, text: &str) -> Option<usize> {
+        let lines: Vec<&str> = text.lines().collect();
+        let header = |l: &str| {
+            let t = l.trim();
+            t.starts_with('[')
+                .then(|| t.trim_matches(|c| c == '[' || c == ']').trim().to_string())
+        };
+        // The table's header: the entry-th `[[drive.sdo]]`, or `[drive]`.
+        let mut seen = 0;
+        let start = lines.iter().position(|l| {
+            if header(l).as_deref() != Some(self.table) {
+                return false;
+            }
+            seen += 1;
+            seen == self.entry.unwrap_or(0) + 1
+        })?;
+        lines[start + 1..]
+            .iter()
+            .take_while(|l| header(l).is_none())
+            .position(|l| {
+                l.trim_start()
+                    .strip_prefix(self.key)
+                    .is_some_and(|r| r.trim_start().starts_with('='))
+            })
+            .map(|i| start + 2 + i)
+    }
+}
+
+impl Rig {
+    /// The watchdogs this rig switches off (none at the defaults).
+    pub fn disabled_watchdogs(&self) -> Vec<DisabledWatchdog> {
+        let mut v = Vec::new();
+        if self.drive_rpdo_timeout_ms == 0 {
+            v.push(DisabledWatchdog {
+                table: "drive",
+                key: "rpdo_timeout_ms",
+                entry: None,
+                what: "the drive's RPDO deadline (RPDO1's event timer 0x1400:05 is not written): \
+                       a driver that stops sending leaves the drive running on its last command \
+                       unless the consumer heartbeat catches it (default 20 ms)"
+                    .into(),
+            });
+        }
+        if self.drive_heartbeat_consumer_ms == 0 {
+            v.push(DisabledWatchdog {
+                table: "drive",
+                key: "heartbeat_consumer_ms",
+                entry: None,
+                what: "the drive's consumer heartbeat for the master (0x1016:01 is not written): \
+                       a driver that dies leaves the drive running unless the RPDO deadline \
+                       catches it (default 150 ms)"
+                    .into(),
+            });
+        }
+        for (n, e) in self.drive_sdo.iter().enumerate() {
+            if e.deadline_ms && e.value == 0 {
+                v.push(DisabledWatchdog {
+                    table: "drive.sdo",
+                    key: "value",
+                    entry: Some(n),
+                    what: format!(
+                        "the vendor deadline {:#06x}:{:02x} (`deadline_ms = true`, written as 0)",
+                        e.addr.index, e.addr.sub
+                    ),
+                });
+            }
+        }
+        v
+    }
+}
+
 /// How the master ends a quick stop (rig file `[quick_stop]`): it holds the controlword
 /// Quick stop while the drive is in CiA 402 Quick stop active and ramps down at 0x6085,
 /// until the drive is at standstill (velocity actual 0x606C within `standstill_rpm` for
@@ -974,6 +1074,43 @@ mod tests {
         let p = dir.join(name);
         std::fs::write(&p, text).unwrap();
         p
+    }
+
+    #[test]
+    fn watchdogs_switched_off_by_a_zero_are_listed_with_their_lines() {
+        assert_eq!(Rig::default().disabled_watchdogs(), Vec::new());
+        let text = "rate_hz = 1000.0\n\
+                    [drive]\n\
+                    heartbeat_consumer_ms = 150\n\
+                    rpdo_timeout_ms = 0\n\
+                    [[drive.sdo]]\n\
+                    index = 0x2000\nsubindex = 0\nsize = 2\nvalue = 20\ndeadline_ms = true\n\
+                    [[drive.sdo]]\n\
+                    index = 0x2001\nsubindex = 0\nsize = 2\nvalue = 0\ndeadline_ms = true\n\
+                    [[drive.sdo]]\n\
+                    index = 0x2002\nsubindex = 0\nsize = 2\nvalue = 0\n";
+        let rig = Rig::from_text(Path::new("rig.toml"), text).unwrap();
+        let off = rig.disabled_watchdogs();
+        assert_eq!(off.len(), 2, "{off:?}");
+        assert_eq!(
+            (off[0].key, off[0].line_in(text)),
+            ("rpdo_timeout_ms", Some(4))
+        );
+        assert!(
+            off[0].to_string().starts_with(
+                "`[drive] rpdo_timeout_ms = 0` switches off the drive's RPDO deadline"
+            )
+        );
+        // The second vendor entry (the third is not a deadline).
+        assert_eq!((off[1].entry, off[1].line_in(text)), (Some(1), Some(15)));
+        assert!(off[1].to_string().contains("0x2001:00"), "{}", off[1]);
+        let both = Rig::from_text(
+            Path::new("rig.toml"),
+            "[drive]\nheartbeat_consumer_ms = 0\nrpdo_timeout_ms = 0\n",
+        )
+        .unwrap();
+        let keys: Vec<_> = both.disabled_watchdogs().iter().map(|w| w.key).collect();
+        assert_eq!(keys, ["rpdo_timeout_ms", "heartbeat_consumer_ms"]);
     }
 
     #[test]
