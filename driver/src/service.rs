@@ -19,6 +19,7 @@ pub use recorder::{
     refuse_existing_record, remove_old_record, sidecar_path, timestamped_path,
 };
 pub use socket::default_path as default_socket_path;
+pub use socket::{PeerCred, TrustedServer, service_directory_owner, trust_server};
 
 use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up, sync_frame};
 use crate::control_loop::{

@@ -244,6 +244,14 @@ impl App {
                 }
                 self.connection = Connection::Disconnected { reason, attempt };
             }
+            ClientEvent::Untrusted { reason, attempt } => {
+                // Said once, not at every retry.
+                if !matches!(&self.connection, Connection::Disconnected { reason: r, .. } if *r == reason)
+                {
+                    self.note(Level::Error, reason.clone());
+                }
+                self.connection = Connection::Disconnected { reason, attempt };
+            }
             ClientEvent::Malformed(why) => {
                 // A driver whose messages no longer match sends such lines many times a
                 // second: logged once, and shown until the next connection.
@@ -691,6 +699,27 @@ mod tests {
         a.on_key(key(KeyCode::Char('e')));
         assert!(a.take_outbox().is_empty());
         assert!(a.message.unwrap().text.contains("not connected"));
+    }
+
+    #[test]
+    fn an_untrusted_server_is_named_once_on_the_message_line_and_not_commanded() {
+        let mut a = App::new("/tmp/x.sock", false);
+        let why = "refusing to command the server of /tmp/x.sock: it runs as uid 1003";
+        for attempt in 1..=3 {
+            a.on_client(ClientEvent::Untrusted {
+                reason: why.into(),
+                attempt,
+            });
+        }
+        assert_eq!(a.message.as_ref().map(|m| m.text.as_str()), Some(why));
+        assert_eq!(
+            a.log.iter().filter(|l| l.text == why).count(),
+            1,
+            "said once"
+        );
+        assert!(!a.connected());
+        a.on_key(key(KeyCode::Char('e')));
+        assert!(a.take_outbox().is_empty());
     }
 
     #[test]

@@ -15,6 +15,7 @@ use tokio::runtime::Handle;
 use tokio::sync::mpsc as tmpsc;
 
 use sea_driver::protocol::{ClientCommand, PROTOCOL_VERSION, ServerMessage};
+use sea_driver::service::{PeerCred, trust_server};
 
 /// What the client tells the dashboard.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,6 +36,15 @@ pub enum ClientEvent {
     Incompatible {
         /// The driver's version.
         driver: u32,
+    },
+    /// Connected, but the server is not trusted to be a driver (it runs as another
+    /// user: [`sea_driver::service::trust_server`]): nothing was sent, the connection is
+    /// closed; retrying.
+    Untrusted {
+        /// The line that says who serves the socket and why it is refused.
+        reason: String,
+        /// Attempts since the last connection.
+        attempt: u32,
     },
     /// Not connected: the connection failed or was lost; retrying.
     Disconnected {
@@ -117,6 +127,18 @@ async fn run(
         let reason = match UnixStream::connect(&path).await {
             Err(e) => format!("cannot connect to {}: {e}", path.display()),
             Ok(stream) => {
+                // Who serves the socket, before a byte is sent (`view` included).
+                if let Err(reason) = trusted(&stream, &path) {
+                    drop(stream);
+                    if events
+                        .send(ClientEvent::Untrusted { reason, attempt })
+                        .is_err()
+                        || wait_or_gone(attempt.max(11), &mut lines).await
+                    {
+                        return;
+                    }
+                    continue;
+                }
                 attempt = 0;
                 ever = true;
                 match session(stream, view, &events, &mut lines).await {
@@ -134,14 +156,32 @@ async fn run(
         if events.send(ev).is_err() {
             return;
         }
-        // Drop what was queued while not connected, and notice the dashboard leaving.
-        let sleep = tokio::time::sleep(backoff(attempt));
-        tokio::pin!(sleep);
-        loop {
-            tokio::select! {
-                _ = &mut sleep => break,
-                l = lines.recv() => if l.is_none() { return },
-            }
+        if wait_or_gone(attempt, &mut lines).await {
+            return;
+        }
+    }
+}
+
+/// The server's credentials pass [`sea_driver::service::trust_server`].
+fn trusted(stream: &UnixStream, path: &Path) -> Result<(), String> {
+    let server = PeerCred::of(stream).map_err(|e| {
+        format!(
+            "refusing to command the server of {}: its credentials cannot be read ({e})",
+            path.display()
+        )
+    })?;
+    trust_server(&server, path).map(|_| ())
+}
+
+/// Waits out the backoff of `attempt`, dropping what was queued while not connected;
+/// true when the dashboard has gone.
+async fn wait_or_gone(attempt: u32, lines: &mut tmpsc::UnboundedReceiver<String>) -> bool {
+    let sleep = tokio::time::sleep(backoff(attempt));
+    tokio::pin!(sleep);
+    loop {
+        tokio::select! {
+            _ = &mut sleep => return false,
+            l = lines.recv() => if l.is_none() { return true },
         }
     }
 }
@@ -242,6 +282,125 @@ mod tests {
         let _user = std::os::unix::net::UnixListener::bind(&user).unwrap();
         assert_eq!(choose_socket(&user, &system), user);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A fake driver, run as another uid by
+    /// `a_server_of_another_uid_is_refused_before_any_command`: serves the socket in
+    /// `SEA_FAKE_SERVER` to one client, says hello, and prints how many bytes the client
+    /// sent before it hung up.
+    #[test]
+    #[ignore = "helper: run as another user by a_server_of_another_uid_is_refused_before_any_command"]
+    fn fake_server() {
+        use std::io::{Read, Write};
+        let path = std::env::var("SEA_FAKE_SERVER").expect("SEA_FAKE_SERVER");
+        let l = std::os::unix::net::UnixListener::bind(&path).unwrap();
+        let (mut s, _) = l.accept().unwrap();
+        let hello = serde_json::to_string(&ServerMessage::Hello(Hello {
+            version: PROTOCOL_VERSION,
+            rate_hz: 1000.0,
+            ks_nm_per_rad: 0.0484,
+            omega_max_rad_s: 44.0,
+            controllers: Vec::new(),
+            lockstep: false,
+        }))
+        .unwrap();
+        let _ = s.write_all(format!("{hello}\n").as_bytes());
+        s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+        let mut got = Vec::new();
+        match s.read_to_end(&mut got) {
+            Ok(_) => println!("server: got {} bytes", got.len()),
+            Err(e) => println!("server: got {} bytes, then {e}", got.len()),
+        }
+    }
+
+    /// The dashboard's client against a real server of another uid (the fake one, as
+    /// uid 61004 through std's `Command::uid`, and as root for the control): refused
+    /// on its credentials, with the uid and the path, before it sends anything (not even
+    /// `view`). Needs root; without it, says so and checks nothing (the rule itself is
+    /// tested in sea-driver with injected credentials).
+    #[test]
+    fn a_server_of_another_uid_is_refused_before_any_command() {
+        use std::os::unix::fs::PermissionsExt;
+        use std::os::unix::process::CommandExt;
+        if nix_uid() != 0 {
+            eprintln!("skipped: needs root to run a server as another uid");
+            return;
+        }
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let dir = std::env::temp_dir().join(format!("sea-tui-untrusted-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let run = |name: &str, uid: Option<u32>| {
+            let path = dir.join(name);
+            let mut c = std::process::Command::new(std::env::current_exe().unwrap());
+            c.args([
+                "--exact",
+                "client::tests::fake_server",
+                "--ignored",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env("SEA_FAKE_SERVER", &path)
+            .stdout(std::process::Stdio::piped());
+            if let Some(uid) = uid {
+                c.uid(uid).gid(uid);
+            }
+            let child = c.spawn().unwrap();
+            let t = std::time::Instant::now();
+            while !path.exists() {
+                assert!(
+                    t.elapsed() < Duration::from_secs(30),
+                    "the fake server did not start"
+                );
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            let (tx, rx) = mpsc::channel();
+            let client = Client::spawn(rt.handle(), path.clone(), true, tx);
+            let first = loop {
+                match rx.recv_timeout(Duration::from_secs(30)).unwrap() {
+                    ClientEvent::Connecting { .. } => continue,
+                    ev => break ev,
+                }
+            };
+            drop(client);
+            let out = child.wait_with_output().unwrap();
+            let text = String::from_utf8_lossy(&out.stdout).to_string();
+            let line = text
+                .lines()
+                .find_map(|l| l.find("server: ").map(|i| l[i..].to_string()))
+                .unwrap_or_else(|| panic!("no server line in {text:?}"));
+            (first, line, path)
+        };
+        // Control: a server of root (this process's uid) is talked to: `view` goes first.
+        let (first, line, _) = run("root.sock", None);
+        assert_eq!(first, ClientEvent::Connected);
+        assert_eq!(
+            line, "server: got 22 bytes",
+            "the view command and its newline"
+        );
+        // Another uid: refused, naming it and the path; nothing sent.
+        let (first, line, path) = run("other.sock", Some(61_004));
+        let ClientEvent::Untrusted { reason, .. } = first else {
+            panic!("not refused: {first:?}")
+        };
+        assert!(
+            reason.contains("uid 61004") && reason.contains(&path.display().to_string()),
+            "{reason}"
+        );
+        // (Closed unread, so the kernel may reset the connection: still 0 bytes.)
+        assert!(line.starts_with("server: got 0 bytes"), "{line}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    fn nix_uid() -> u32 {
+        std::fs::metadata("/proc/self").map_or(u32::MAX, |m| {
+            use std::os::unix::fs::MetadataExt;
+            m.uid()
+        })
     }
 
     #[test]

@@ -114,6 +114,77 @@ pub struct PeerCred {
     pub pid: Option<i32>,
 }
 
+impl PeerCred {
+    /// The kernel's credentials of the other end of `stream` (SO_PEERCRED, as it was at
+    /// connect time).
+    pub fn of(stream: &UnixStream) -> std::io::Result<Self> {
+        let c = stream.peer_cred()?;
+        Ok(Self {
+            uid: c.uid(),
+            gid: c.gid(),
+            pid: c.pid(),
+        })
+    }
+}
+
+/// Why a dashboard may command the server of a socket ([`trust_server`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrustedServer {
+    /// It runs as the dashboard's own uid.
+    OwnUser,
+    /// It runs as root.
+    Root,
+    /// It runs as the owner of the socket's directory, a directory that root made (its
+    /// parent is root's and closed to writes by others): the installed service's
+    /// `/run/sea-driver`, which systemd makes for user `sea`.
+    ServiceDirectory,
+}
+
+/// The owner of the directory `socket` is in, when only root can have given it that
+/// directory: the directory's parent belongs to root and nobody else may write in it
+/// (`/run`, not `/tmp`).
+pub fn service_directory_owner(socket: &Path) -> Option<u32> {
+    let dir = socket.parent()?;
+    let parent = std::fs::symlink_metadata(dir.parent()?).ok()?;
+    let d = std::fs::symlink_metadata(dir).ok()?;
+    (parent.is_dir() && parent.uid() == 0 && parent.mode() & 0o022 == 0 && d.is_dir())
+        .then(|| d.uid())
+}
+
+/// The dashboard's rule, before it sends any command: the server of the socket at
+/// `path` (its uid from the kernel, SO_PEERCRED) must run as the dashboard's own uid,
+/// as root, or as the owner of a directory root made for it
+/// ([`service_directory_owner`]). Anyone else could have put a socket where the
+/// dashboard looks and would swallow its commands (an emergency stop among them): `Err`
+/// with the line that says so.
+pub fn trust_server(server: &PeerCred, path: &Path) -> Result<TrustedServer, String> {
+    trust_rule(current_uid(), server, path, service_directory_owner(path))
+}
+
+/// [`trust_server`] with the dashboard's uid and the directory's owner given.
+fn trust_rule(
+    own_uid: u32,
+    server: &PeerCred,
+    path: &Path,
+    service_owner: Option<u32>,
+) -> Result<TrustedServer, String> {
+    if server.uid == own_uid {
+        return Ok(TrustedServer::OwnUser);
+    }
+    if server.uid == 0 {
+        return Ok(TrustedServer::Root);
+    }
+    if service_owner == Some(server.uid) {
+        return Ok(TrustedServer::ServiceDirectory);
+    }
+    let pid = server.pid.map_or(String::new(), |p| format!(", pid {p}"));
+    Err(format!(
+        "refusing to command the server of {}: it runs as uid {}{pid}, neither this dashboard's uid {own_uid}, root, nor the owner of a service directory root made; it may not be a sea-driver: stop it, or pass --socket with the driver's socket",
+        path.display(),
+        server.uid,
+    ))
+}
+
 /// Who the socket admits: the driver's own uid, root, and members of `group`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Access {
@@ -244,16 +315,8 @@ pub async fn serve(
                 group: None,
             },
         };
-        let verdict = match stream.peer_cred() {
-            Ok(c) => admit(
-                &access,
-                &PeerCred {
-                    uid: c.uid(),
-                    gid: c.gid(),
-                    pid: c.pid(),
-                },
-                database_groups,
-            ),
+        let verdict = match PeerCred::of(&stream) {
+            Ok(peer) => admit(&access, &peer, database_groups),
             Err(e) => Err(format!(
                 "refused a socket client: its credentials cannot be read ({e})"
             )),
@@ -432,6 +495,56 @@ mod tests {
             group: None,
         };
         assert!(admit(&no_group, &peer(1001, SEA), |_, _| vec![SEA]).is_err());
+    }
+
+    #[test]
+    fn a_dashboard_trusts_its_own_uid_root_and_the_service_directory_s_owner() {
+        let p = Path::new("/run/sea-driver/sea-driver.sock");
+        let server = |uid| PeerCred {
+            uid,
+            gid: uid,
+            pid: Some(77),
+        };
+        assert_eq!(
+            trust_rule(1000, &server(1000), p, None),
+            Ok(TrustedServer::OwnUser)
+        );
+        assert_eq!(
+            trust_rule(1000, &server(0), p, None),
+            Ok(TrustedServer::Root)
+        );
+        assert_eq!(
+            trust_rule(1000, &server(998), p, Some(998)),
+            Ok(TrustedServer::ServiceDirectory)
+        );
+        let e = trust_rule(1000, &server(1003), p, Some(998)).unwrap_err();
+        for part in [
+            "/run/sea-driver/sea-driver.sock",
+            "uid 1003",
+            "pid 77",
+            "uid 1000",
+        ] {
+            assert!(e.contains(part), "{part:?} missing in {e:?}");
+        }
+        assert!(trust_rule(1000, &server(1003), p, None).is_err());
+    }
+
+    #[test]
+    fn only_a_directory_root_made_names_a_service_owner() {
+        // /tmp is writable by everyone: whoever made a directory there could be anyone.
+        let dir = std::env::temp_dir().join(format!("sea-svc-dir-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(service_directory_owner(&dir.join("sea-driver.sock")), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+        // A directory in / (root's, 0755): its owner, here this process's user.
+        let m = std::fs::metadata("/").unwrap();
+        if m.uid() == 0 && m.mode() & 0o022 == 0 {
+            let etc = std::fs::metadata("/etc").unwrap();
+            assert_eq!(
+                service_directory_owner(Path::new("/etc/sea-driver.sock")),
+                Some(etc.uid())
+            );
+        }
     }
 
     /// Runs as a child process under another uid/gid (spawned by
