@@ -6,8 +6,10 @@
     reason = "test scaffolding: a failed unwrap is a failed test"
 )]
 
+use std::path::Path;
 use std::path::PathBuf;
-use std::process::Command;
+use std::process::{Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -316,21 +318,21 @@ fn sea_synth_bounded(args: &[&str]) -> std::process::Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_sea-synth"))
         .current_dir(repo())
         .args(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let start = std::time::Instant::now();
+    let start = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
             break s;
         }
-        if start.elapsed() > std::time::Duration::from_secs(60) {
+        if start.elapsed() > Duration::from_secs(60) {
             child.kill().unwrap();
             child.wait().unwrap();
             panic!("sea-synth {args:?} did not return within 60 s");
         }
-        std::thread::sleep(std::time::Duration::from_millis(50));
+        std::thread::sleep(Duration::from_millis(50));
     };
     let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
     child
@@ -376,4 +378,72 @@ fn a_huge_gain_is_refused_naming_the_key_not_hung_on() {
         assert_eq!(o.status.code(), Some(2), "{key}: {err}");
         assert!(err.contains(key), "{key}: {err}");
     }
+}
+
+/// CPU time (user + system) of `pid`, in clock ticks, from /proc.
+fn cpu_ticks(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let f: Vec<&str> = s[s.rfind(')')? + 2..].split_whitespace().collect();
+    Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+}
+
+/// Starts `cmd`, waits until it has used 0.3 s of CPU (it is computing), sends SIGTERM
+/// and waits up to 30 s for it to end (then SIGKILL: a hang, `None`). Also its stderr.
+fn sigterm_while_computing(mut cmd: Command, scratch: &Path) -> (Option<ExitStatus>, String) {
+    let err_path = scratch.join("stderr.txt");
+    let err = std::fs::File::create(&err_path).unwrap();
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(err)
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    while cpu_ticks(pid).unwrap_or(0) < 30 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "it ended before it was signalled: {}",
+            std::fs::read_to_string(&err_path).unwrap()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let kill = |sig: &str| {
+        Command::new("kill")
+            .args([sig, &pid.to_string()])
+            .status()
+            .unwrap()
+    };
+    assert!(kill("-TERM").success());
+    let t = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break Some(s);
+        }
+        if t.elapsed() > Duration::from_secs(30) {
+            kill("-KILL");
+            child.wait().unwrap();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    (status, std::fs::read_to_string(&err_path).unwrap())
+}
+
+/// sea-synth installs no signal handler: SIGTERM's default action ends it at once, even
+/// in the middle of a long synthesis (a thousand starts). Nothing to restore: no file is
+/// written before the end.
+#[test]
+fn sigterm_ends_a_long_tune_at_once() {
+    use std::os::unix::process::ExitStatusExt;
+    let dir = std::env::temp_dir().join(format!("sea-synth-signals-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("k.toml");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_sea-synth"));
+    cmd.args(["tune", "--zd", "0.6", "--starts", "1000", "--quiet", "-o"])
+        .arg(&out);
+    let (status, err) = sigterm_while_computing(cmd, &dir);
+    let status = status.unwrap_or_else(|| panic!("still running 30 s after SIGTERM: {err}"));
+    assert_eq!(status.signal(), Some(15), "{status:?}: {err}");
+    assert!(!out.exists(), "no controller file from an interrupted tune");
+    let _ = std::fs::remove_dir_all(&dir);
 }
