@@ -43,6 +43,9 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    // No signal handler: SIGINT/SIGTERM end the runner at once, whatever it computes.
+    // On the rig (`--bus rig:can0`) the drive's own RPDO deadline and consumer
+    // heartbeat, configured at bring-up, then stop the motor.
     let args = Args::parse();
     match run(&args) {
         Ok(true) => ExitCode::SUCCESS,

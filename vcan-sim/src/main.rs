@@ -215,7 +215,10 @@ fn simulate(args: &Args, iface: &str, config: SimConfig) -> Result<()> {
     Ok(())
 }
 
-/// Sets `stop` on SIGINT or SIGTERM, from a one-thread tokio runtime.
+/// Sets `stop` on SIGINT or SIGTERM, from a one-thread tokio runtime. That is enough
+/// here: the simulator's loop reads the flag at least every poll interval and computes
+/// one period's physics at a time, and before the watcher is installed (the motion file,
+/// the rig) a signal takes its default action and ends the process at once.
 fn spawn_signal_watcher(stop: Arc<AtomicBool>) -> Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
