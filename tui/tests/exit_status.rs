@@ -74,14 +74,34 @@ fn an_existing_record_file_is_refused_at_start_unless_overwrite() {
     std::fs::write(&old, "cycle\n1\n").unwrap();
     let sock = dir.join("demo.sock");
     let (old_s, sock_s) = (old.to_str().unwrap(), sock.to_str().unwrap());
-    let (code, err) = outcome(&[
-        "--demo",
-        "--headless",
-        "--socket",
-        sock_s,
-        "--record",
-        old_s,
-    ]);
+    // Bounded: a sea-tui that did not check would serve the demo until killed.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sea-tui"))
+        .args([
+            "--demo",
+            "--headless",
+            "--socket",
+            sock_s,
+            "--record",
+            old_s,
+        ])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t.elapsed() > std::time::Duration::from_secs(30) {
+            let _ = child.kill();
+            panic!("not refused: still running after 30 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let o = child.wait_with_output().unwrap();
+    let code = o.status.code();
+    let err: Vec<String> = String::from_utf8_lossy(&o.stderr)
+        .lines()
+        .map(str::to_owned)
+        .collect();
     assert_eq!(code, Some(2), "{err:?}");
     assert_eq!(err.len(), 1, "{err:?}");
     assert!(
