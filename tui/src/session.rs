@@ -99,18 +99,26 @@ pub fn termination_flag(
         true,
         move |_| f.store(true, Ordering::SeqCst),
         move || {
-            ratatui::restore();
+            if TERMINAL_IN_USE.load(Ordering::SeqCst) {
+                ratatui::restore();
+            }
             cleanup();
         },
     )?;
     Ok(flag)
 }
 
+/// The terminal is in raw mode on the alternate screen (a hard exit restores it; a
+/// headless demo has nothing to restore).
+static TERMINAL_IN_USE: AtomicBool = AtomicBool::new(false);
+
 /// Runs the dashboard until `q`, or `stop` turns true; restores the terminal.
 pub fn run(opts: &SessionOptions, rt: &Handle, stop: &AtomicBool) -> std::io::Result<FrameStats> {
     let mut terminal = ratatui::try_init()?;
+    TERMINAL_IN_USE.store(true, Ordering::SeqCst);
     let r = run_on(&mut terminal, opts, rt, stop);
     ratatui::restore();
+    TERMINAL_IN_USE.store(false, Ordering::SeqCst);
     r
 }
 
