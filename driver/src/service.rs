@@ -15,10 +15,11 @@ use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 pub use recorder::{
-    HEADER as RECORDING_HEADER, Recorder, RecordingEnd, numbered_path, sidecar_path,
-    timestamped_path,
+    HEADER as RECORDING_HEADER, RecordFileError, Recorder, RecordingEnd, numbered_path,
+    refuse_existing_record, remove_old_record, sidecar_path, timestamped_path,
 };
 pub use socket::default_path as default_socket_path;
+pub use socket::{PeerCred, TrustedServer, service_directory_owner, trust_server};
 
 use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up, sync_frame};
 use crate::control_loop::{

@@ -84,33 +84,41 @@ fn percentiles(v: &mut [f64]) -> [f64; 3] {
     [at(0.5), at(0.99), v[v.len() - 1]]
 }
 
-/// Installs handlers that set the returned flag on SIGTERM, SIGHUP and SIGINT (the
-/// dashboard then quits normally and restores the terminal).
-pub fn termination_flag(rt: &Handle) -> std::io::Result<Arc<AtomicBool>> {
-    use tokio::signal::unix::{SignalKind, signal};
+/// Watches SIGTERM, SIGHUP and SIGINT: the first sets the returned flag (the dashboard
+/// then quits normally, restores the terminal and stops the demo); if the process has
+/// not ended [`sea_driver::termination::GRACE`] later (a thread busy computing, such as
+/// the demo's controller checks), it restores the terminal, runs `cleanup` and exits
+/// with 128 + the signal's number, saying so on stderr.
+pub fn termination_flag(
+    cleanup: impl FnOnce() + Send + 'static,
+) -> std::io::Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
-    let _guard = rt.enter();
-    for kind in [
-        SignalKind::terminate(),
-        SignalKind::hangup(),
-        SignalKind::interrupt(),
-    ] {
-        let mut s = signal(kind)?;
-        let f = flag.clone();
-        rt.spawn(async move {
-            if s.recv().await.is_some() {
-                f.store(true, Ordering::SeqCst);
+    let f = flag.clone();
+    sea_driver::termination::watch(
+        "sea-tui",
+        true,
+        move |_| f.store(true, Ordering::SeqCst),
+        move || {
+            if TERMINAL_IN_USE.load(Ordering::SeqCst) {
+                ratatui::restore();
             }
-        });
-    }
+            cleanup();
+        },
+    )?;
     Ok(flag)
 }
+
+/// The terminal is in raw mode on the alternate screen (a hard exit restores it; a
+/// headless demo has nothing to restore).
+static TERMINAL_IN_USE: AtomicBool = AtomicBool::new(false);
 
 /// Runs the dashboard until `q`, or `stop` turns true; restores the terminal.
 pub fn run(opts: &SessionOptions, rt: &Handle, stop: &AtomicBool) -> std::io::Result<FrameStats> {
     let mut terminal = ratatui::try_init()?;
+    TERMINAL_IN_USE.store(true, Ordering::SeqCst);
     let r = run_on(&mut terminal, opts, rt, stop);
     ratatui::restore();
+    TERMINAL_IN_USE.store(false, Ordering::SeqCst);
     r
 }
 
