@@ -179,12 +179,8 @@ pub fn tune(
     opts: &TuneOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<TuneResult, TuneError> {
-    if !(opts.rate_hz.is_finite() && opts.rate_hz > 0.0) {
-        return Err(TuneError::BadOption(format!(
-            "rate {} Hz must be > 0",
-            opts.rate_hz
-        )));
-    }
+    crate::controller::check_rate(opts.rate_hz)
+        .map_err(|e| TuneError::BadOption(format!("rate: {e}")))?;
     if opts.starts == 0 && opts.warm_starts.is_empty() {
         return Err(TuneError::BadOption("give at least one start".into()));
     }
