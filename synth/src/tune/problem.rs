@@ -804,7 +804,7 @@ mod tests {
         let st = Structure::Order(2);
         let plant = SeaPlant::default();
         let req = Requirements::paper(0.6);
-        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0));
+        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &[]);
         let th = small_random_start(st);
         assert!(pr.is_stable(&th));
         for g in &pr.groups {
@@ -840,7 +840,7 @@ mod tests {
         let st = Structure::Order(2);
         let plant = SeaPlant::default();
         let req = Requirements::paper(0.6);
-        let pr = Problem::new(st, &plant, 0.6, &req, None);
+        let pr = Problem::new(st, &plant, 0.6, &req, None, &[]);
         let th = small_random_start(st);
         let ev = pr.evaluate(&th, false).expect("a stable start");
         let s = ev
@@ -891,7 +891,7 @@ mod tests {
         let st = Structure::Order(3);
         let plant = SeaPlant::default();
         let req = Requirements::paper(0.6);
-        let pr = Problem::new(st, &plant, 0.6, &req, None);
+        let pr = Problem::new(st, &plant, 0.6, &req, None, &[]);
         let th = st.start(
             &[0.5, 1.0, 2.0, 0.4, 1.5, 3.0],
             &[-0.3, 0.2, -0.1, 0.4],
