@@ -17,6 +17,7 @@ pub mod norms;
 pub mod plant;
 #[cfg(feature = "plot")]
 pub mod plot;
+pub mod recording;
 pub mod report;
 pub mod requirements;
 pub mod rng;
