@@ -1,6 +1,8 @@
 //! SVG plots of the paper's Fig. 5: the closed-loop frequency responses of the
 //! requirements (a)-(e) with their bounds, and the Bode plot of the rendered
-//! impedance (f); and, in [`sweep`], the figure of a sweep over stiffnesses.
+//! impedance (f); in [`sweep`], the figure of a sweep over stiffnesses; and in
+//! [`time_series`], the time-domain figures of recorded runs (the paper's Figs. 6, 7
+//! and 10).
 //!
 //! SVG only, no PNG: `plotters`' bitmap backend draws text only through a font
 //! rasterizer, either `ttf` (system fonts found through `font-kit`) or `ab_glyph`
@@ -25,6 +27,7 @@ use crate::analysis::{Analysis, Fig5Curves, SpecResult};
 use crate::requirements::SpecKind;
 
 pub mod sweep;
+pub mod time_series;
 
 /// File names of the panels (a)-(f), in order.
 pub const PANEL_FILES: [&str; 6] = [

@@ -1,0 +1,656 @@
+//! The time-domain figure of recorded runs, as the paper draws its Figs. 6, 7 and 10:
+//! four panels sharing the time axis, (a) the hand's motion `phi_h`, (b) the
+//! interaction torque `tau_h` over the desired torque `tau_d`, (c) the error
+//! `e = tau_d - tau_h` and (d) the controller's output `omega_d` with dashed lines at
+//! its saturation `+-omega_max`. Several runs are drawn side by side, one column of
+//! four panels each, titled by the run's name, on the same time and value axes per
+//! row so that they compare at a glance.
+//!
+//! Long runs are decimated for drawing by min and max per pixel column
+//! ([`min_max_decimate`]): a 10 s run at 1 kHz makes a small SVG and a one-sample
+//! peak still shows.
+
+use std::io;
+use std::ops::Range;
+use std::path::Path;
+
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+
+use super::{
+    AXIS_DESC_PX, Area, CURVE, DESIRED, DrawResult, FONT, LABEL_PX, LegendKey, LegendRow, VIOLATED,
+    draw_legend, px, render, sig,
+};
+use crate::plant::SeaPlant;
+use crate::recording::Recording;
+
+/// Size of one run's column of four panels, pixels; `n` runs make a figure `n` columns
+/// wide (plus the figure's title, when given).
+pub const COLUMN_SIZE: (u32, u32) = (800, 1000);
+
+/// Height of the figure's title, pixels.
+const FIGURE_TITLE_PX: u32 = 24;
+/// Height of a run's title above its column, pixels.
+const RUN_TITLE_PX: u32 = 21;
+/// Height of a panel's caption, pixels.
+const PANEL_TITLE_PX: u32 = 17;
+/// Colour of the desired torque `tau_d`, drawn wide under `tau_h`.
+const TAU_D: RGBColor = DESIRED;
+
+/// How the figure is drawn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimeSeriesOptions {
+    /// Title above all columns; none: only the runs' names.
+    pub title: Option<String>,
+    /// The saturation of `omega_d` drawn in (d), rad/s (the plant's `omega_max_rad_s`).
+    pub omega_max_rad_s: f64,
+}
+
+impl Default for TimeSeriesOptions {
+    /// No title; the paper's plant's saturation, 44 rad/s.
+    fn default() -> Self {
+        Self {
+            title: None,
+            omega_max_rad_s: SeaPlant::default().omega_max_rad_s,
+        }
+    }
+}
+
+/// The four panels of a column, top to bottom.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Panel {
+    /// (a) the hand's motion `phi_h`, rad.
+    PhiH,
+    /// (b) `tau_h` and `tau_d` overlaid, Nm.
+    Torque,
+    /// (c) the error `e = tau_d - tau_h`, Nm.
+    Error,
+    /// (d) `omega_d` and its saturation, rad/s.
+    OmegaD,
+}
+
+impl Panel {
+    /// The panels, top to bottom.
+    pub const ALL: [Panel; 4] = [Panel::PhiH, Panel::Torque, Panel::Error, Panel::OmegaD];
+
+    /// The panel's caption.
+    pub fn title(self) -> &'static str {
+        match self {
+            Panel::PhiH => "(a) Hand motion phi_h",
+            Panel::Torque => "(b) Interaction torque tau_h over desired torque tau_d",
+            Panel::Error => "(c) Torque error e = tau_d - tau_h",
+            Panel::OmegaD => "(d) Desired motor velocity omega_d",
+        }
+    }
+
+    /// The label of the panel's value axis, with its unit.
+    pub fn y_desc(self) -> &'static str {
+        match self {
+            Panel::PhiH => "phi_h (rad)",
+            Panel::Torque => "torque (Nm)",
+            Panel::Error => "e (Nm)",
+            Panel::OmegaD => "omega_d (rad/s)",
+        }
+    }
+
+    /// The series drawn in the panel.
+    fn series(self, r: &Recording) -> Vec<&[f64]> {
+        match self {
+            Panel::PhiH => vec![&r.phi_h],
+            Panel::Torque => vec![&r.tau_d, &r.tau_h],
+            Panel::Error => vec![&r.e],
+            Panel::OmegaD => vec![&r.omega_d],
+        }
+    }
+}
+
+/// The label of the shared time axis.
+pub const TIME_DESC: &str = "Time (s)";
+
+/// The figure of `runs` as SVG text: one column of the four [`Panel`]s per run.
+pub fn time_series_svg(runs: &[Recording], opts: &TimeSeriesOptions) -> io::Result<String> {
+    if runs.is_empty() {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            "no recording to draw: give at least one",
+        ));
+    }
+    let (w, h) = COLUMN_SIZE;
+    let extra = if opts.title.is_some() {
+        FIGURE_TITLE_PX + 20
+    } else {
+        0
+    };
+    let size = (w * runs.len() as u32, h + extra);
+    render("the time-domain figure", size, |root| {
+        draw(root, runs, opts)
+    })
+}
+
+/// Writes the figure of `runs` to `path` (its folder created if missing).
+pub fn write_time_series(
+    path: &Path,
+    runs: &[Recording],
+    opts: &TimeSeriesOptions,
+) -> io::Result<()> {
+    let svg = time_series_svg(runs, opts)?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(path, svg)
+}
+
+fn draw(root: &Area, runs: &[Recording], opts: &TimeSeriesOptions) -> DrawResult {
+    let root = match &opts.title {
+        Some(t) => root.titled(t, (FONT, FIGURE_TITLE_PX))?,
+        None => root.clone(),
+    };
+    let t = time_range(runs);
+    let ranges: Vec<Range<f64>> = Panel::ALL
+        .iter()
+        .map(|&p| value_range(p, runs, opts.omega_max_rad_s))
+        .collect();
+    for (col, run) in root.split_evenly((1, runs.len())).iter().zip(runs) {
+        let col = col.titled(&run.name, (FONT, RUN_TITLE_PX))?;
+        for ((area, &panel), y) in col
+            .split_evenly((4, 1))
+            .iter()
+            .zip(&Panel::ALL)
+            .zip(&ranges)
+        {
+            draw_panel(area, panel, run, &t, y, opts)?;
+        }
+    }
+    Ok(())
+}
+
+/// The time span of all runs: the shared time axis.
+fn time_range(runs: &[Recording]) -> Range<f64> {
+    let (lo, hi) = finite_bounds(runs.iter().map(|r| r.t_s.as_slice()));
+    match (lo, hi) {
+        (lo, hi) if lo < hi => lo..hi,
+        (lo, _) if lo.is_finite() => lo - 0.5..lo + 0.5,
+        _ => 0.0..1.0,
+    }
+}
+
+/// The value axis of `panel`, shared by all runs: their finite values (and in (d) the
+/// saturation lines), padded, with headroom at the top for the legend.
+fn value_range(panel: Panel, runs: &[Recording], omega_max: f64) -> Range<f64> {
+    let (mut lo, mut hi) = finite_bounds(runs.iter().flat_map(|r| panel.series(r)));
+    if panel == Panel::OmegaD && omega_max.is_finite() && omega_max > 0.0 {
+        lo = lo.min(-omega_max);
+        hi = hi.max(omega_max);
+    }
+    if lo > hi {
+        return -1.0..1.0;
+    }
+    if hi - lo <= f64::EPSILON * hi.abs().max(lo.abs()).max(1e-300) {
+        let d = if lo == 0.0 { 1.0 } else { 0.1 * lo.abs() };
+        (lo, hi) = (lo - d, hi + d);
+    }
+    let span = hi - lo;
+    (lo - 0.06 * span)..(hi + 0.3 * span)
+}
+
+fn finite_bounds<'a>(series: impl Iterator<Item = &'a [f64]>) -> (f64, f64) {
+    series
+        .flatten()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        })
+}
+
+/// Decimals of tick labels on an axis spanning `span`: enough for the step `plotters`
+/// picks, about a tenth of the span.
+fn decimals(span: f64) -> usize {
+    if !(span.is_finite() && span > 0.0) {
+        return 1;
+    }
+    (1.0 - span.log10().floor()).clamp(0.0, 8.0) as usize
+}
+
+/// A tick label with `d` decimals; a tick at zero computed as -1e-17 prints as 0.
+fn tick(v: f64, d: usize) -> String {
+    let v = if v.abs() < 0.5 * 10f64.powi(-(d as i32)) {
+        0.0
+    } else {
+        v
+    };
+    format!("{v:.d$}")
+}
+
+/// The points of `(t, y)` to draw in `columns` pixel columns over `t_range`: in each
+/// column the smallest and the largest value, in the order they occur, so that the
+/// line covers every sample's value (peaks stay) with at most two points per column.
+/// Samples with a non-finite time or value break the line; samples outside `t_range`
+/// are left out. Returns the polylines (each of one point or more), in time order.
+/// Series of fewer samples than columns come back whole.
+pub fn min_max_decimate(
+    t: &[f64],
+    y: &[f64],
+    t_range: &Range<f64>,
+    columns: usize,
+) -> Vec<Vec<(f64, f64)>> {
+    let columns = columns.max(1);
+    let span = t_range.end - t_range.start;
+    let column = |t: f64| {
+        if span > 0.0 {
+            (((t - t_range.start) / span * columns as f64).floor() as usize).min(columns - 1)
+        } else {
+            0
+        }
+    };
+    let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut line: Vec<(f64, f64)> = Vec::new();
+    // The current column: its index, and its first, smallest and largest points.
+    let mut cur: Option<(usize, (f64, f64), (f64, f64))> = None;
+    let flush = |cur: &mut Option<(usize, (f64, f64), (f64, f64))>, line: &mut Vec<(f64, f64)>| {
+        if let Some((_, lo, hi)) = cur.take() {
+            if lo == hi {
+                line.push(lo);
+            } else if lo.0 <= hi.0 {
+                line.extend([lo, hi]);
+            } else {
+                line.extend([hi, lo]);
+            }
+        }
+    };
+    for (&ti, &yi) in t.iter().zip(y) {
+        if !(ti.is_finite() && yi.is_finite()) {
+            flush(&mut cur, &mut line);
+            if !line.is_empty() {
+                out.push(std::mem::take(&mut line));
+            }
+            continue;
+        }
+        if ti < t_range.start || ti > t_range.end {
+            continue;
+        }
+        let c = column(ti);
+        let p = (ti, yi);
+        match &mut cur {
+            Some((cc, lo, hi)) if *cc == c => {
+                if yi < lo.1 {
+                    *lo = p;
+                }
+                if yi > hi.1 {
+                    *hi = p;
+                }
+            }
+            _ => {
+                flush(&mut cur, &mut line);
+                cur = Some((c, p, p));
+            }
+        }
+    }
+    flush(&mut cur, &mut line);
+    if !line.is_empty() {
+        out.push(line);
+    }
+    out
+}
+
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// One panel of one run.
+fn draw_panel(
+    area: &Area,
+    panel: Panel,
+    run: &Recording,
+    t: &Range<f64>,
+    y: &Range<f64>,
+    opts: &TimeSeriesOptions,
+) -> DrawResult {
+    let bottom = panel == Panel::OmegaD;
+    let mut ch = ChartBuilder::on(area)
+        .margin(6)
+        .margin_right(24)
+        .caption(panel.title(), (FONT, PANEL_TITLE_PX))
+        .x_label_area_size(if bottom { 46 } else { 24 })
+        .y_label_area_size(76)
+        .build_cartesian_2d(t.clone(), y.clone())?;
+    let (xd, yd) = (decimals(t.end - t.start), decimals(y.end - y.start));
+    let x_fmt = move |v: &f64| tick(*v, xd);
+    let y_fmt = move |v: &f64| tick(*v, yd);
+    let mut mesh = ch.configure_mesh();
+    mesh.x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt)
+        .x_labels(11)
+        .y_labels(6)
+        .y_max_light_lines(1)
+        .x_max_light_lines(1)
+        .y_desc(panel.y_desc())
+        .axis_desc_style((FONT, AXIS_DESC_PX))
+        .label_style((FONT, LABEL_PX))
+        .bold_line_style(BLACK.mix(0.18))
+        .light_line_style(BLACK.mix(0.06));
+    if bottom {
+        mesh.x_desc(TIME_DESC);
+    }
+    mesh.draw()?;
+
+    let plot = ch.plotting_area().strip_coord_spec();
+    let columns = plot.dim_in_pixel().0 as usize;
+    let mut obstacles = Vec::new();
+    let mut legend = Vec::new();
+    match panel {
+        Panel::PhiH => {
+            curve(
+                &ch,
+                &plot,
+                run,
+                &run.phi_h,
+                t,
+                columns,
+                CURVE.stroke_width(1),
+                &mut obstacles,
+            )?;
+        }
+        Panel::Torque => {
+            // tau_d wide and light under tau_h: where they coincide both still show.
+            let wide = TAU_D.mix(0.6).stroke_width(4);
+            let thin = CURVE.stroke_width(1);
+            curve(
+                &ch,
+                &plot,
+                run,
+                &run.tau_d,
+                t,
+                columns,
+                wide,
+                &mut obstacles,
+            )?;
+            curve(
+                &ch,
+                &plot,
+                run,
+                &run.tau_h,
+                t,
+                columns,
+                thin,
+                &mut obstacles,
+            )?;
+            legend.push(LegendRow {
+                label: "tau_h (actual)".into(),
+                key: LegendKey::Line(CURVE.stroke_width(2)),
+            });
+            legend.push(LegendRow {
+                label: "tau_d (desired)".into(),
+                key: LegendKey::Line(wide),
+            });
+        }
+        Panel::Error => {
+            curve(
+                &ch,
+                &plot,
+                run,
+                &run.e,
+                t,
+                columns,
+                CURVE.stroke_width(1),
+                &mut obstacles,
+            )?;
+            legend.push(LegendRow {
+                label: format!("e, max |e| = {} Nm", sig(run.max_abs_e(), 3)),
+                key: LegendKey::Line(CURVE.stroke_width(2)),
+            });
+        }
+        Panel::OmegaD => {
+            let w = opts.omega_max_rad_s;
+            if w.is_finite() && w > 0.0 {
+                for lim in [-w, w] {
+                    ch.draw_series(DashedLineSeries::new(
+                        [(t.start, lim), (t.end, lim)],
+                        10,
+                        6,
+                        VIOLATED.stroke_width(2),
+                    ))?;
+                    let n = 60;
+                    for i in 0..=n {
+                        let ti = t.start + (t.end - t.start) * i as f64 / n as f64;
+                        obstacles.push(px(&ch, plot.get_base_pixel(), (ti, lim)));
+                    }
+                }
+            }
+            curve(
+                &ch,
+                &plot,
+                run,
+                &run.omega_d,
+                t,
+                columns,
+                CURVE.stroke_width(1),
+                &mut obstacles,
+            )?;
+            let max = run.max_abs_omega_d();
+            legend.push(LegendRow {
+                label: format!("omega_d, max |omega_d| = {} rad/s", sig(max, 3)),
+                key: LegendKey::Line(CURVE.stroke_width(2)),
+            });
+            if w.is_finite() && w > 0.0 {
+                let reached = if max >= w { ": reached" } else { "" };
+                legend.push(LegendRow {
+                    label: format!("saturation +-{w} rad/s{reached}"),
+                    key: LegendKey::Dashed(VIOLATED),
+                });
+            }
+        }
+    }
+    if legend.is_empty() {
+        Ok(())
+    } else {
+        draw_legend(&plot, &legend, &obstacles)
+    }
+}
+
+/// Draws `values` of `run` over its time, decimated to `columns`, as polylines in
+/// pixel space (consecutive equal pixels merged); adds the pixels to `obstacles`.
+#[allow(clippy::too_many_arguments)]
+fn curve(
+    ch: &Chart,
+    plot: &Area,
+    run: &Recording,
+    values: &[f64],
+    t: &Range<f64>,
+    columns: usize,
+    style: ShapeStyle,
+    obstacles: &mut Vec<(i32, i32)>,
+) -> DrawResult {
+    let base = plot.get_base_pixel();
+    for line in min_max_decimate(&run.t_s, values, t, columns) {
+        let mut pixels: Vec<(i32, i32)> = line.iter().map(|&p| px(ch, base, p)).collect();
+        pixels.dedup();
+        obstacles.extend(&pixels);
+        if pixels.len() == 1 {
+            plot.draw(&Circle::new(pixels[0], 1, style.filled()))?;
+        } else {
+            plot.draw(&PathElement::new(pixels, style))?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run of `n` samples at 1 kHz: a chirp-like motion, tau_d = 0.6 phi_h, a small
+    /// error with a one-sample spike at `spike`, omega_d proportional to the motion's
+    /// rate.
+    fn run(name: &str, n: usize, spike: usize) -> Recording {
+        let mut r = Recording {
+            name: name.into(),
+            ..Recording::default()
+        };
+        for i in 0..n {
+            let t = i as f64 * 1e-3;
+            let phi = (std::f64::consts::TAU * (0.5 + t) * t).sin();
+            let e = if i == spike {
+                0.02
+            } else {
+                0.001 * (40.0 * t).sin()
+            };
+            r.t_s.push(t);
+            r.phi_h.push(phi);
+            r.tau_d.push(0.6 * phi);
+            r.tau_h.push(0.6 * phi - e);
+            r.e.push(e);
+            r.omega_d.push(10.0 * (std::f64::consts::TAU * t).cos());
+        }
+        r
+    }
+
+    fn esc(s: &str) -> String {
+        s.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
+            .replace('\'', "&apos;")
+    }
+
+    #[test]
+    fn decimation_keeps_min_and_max_of_every_column_in_time_order() {
+        let t: Vec<f64> = (0..1000).map(|i| i as f64).collect();
+        let mut y: Vec<f64> = t.iter().map(|t| (t / 50.0).sin()).collect();
+        y[537] = 9.0; // a one-sample peak
+        y[538] = -9.0;
+        let r = 0.0..999.0;
+        let lines = min_max_decimate(&t, &y, &r, 100);
+        assert_eq!(lines.len(), 1);
+        let pts = &lines[0];
+        assert!(pts.len() <= 200 && pts.len() >= 100, "{}", pts.len());
+        assert!(pts.windows(2).all(|w| w[0].0 < w[1].0), "time order");
+        assert!(pts.contains(&(537.0, 9.0)) && pts.contains(&(538.0, -9.0)));
+        // Every column's extremes are kept: the envelope equals the data's.
+        for c in 0..100 {
+            let in_col = |x: f64| ((x / 999.0 * 100.0).floor() as usize).min(99) == c;
+            let data: Vec<f64> = t
+                .iter()
+                .zip(&y)
+                .filter(|(x, _)| in_col(**x))
+                .map(|p| *p.1)
+                .collect();
+            let kept: Vec<f64> = pts.iter().filter(|p| in_col(p.0)).map(|p| p.1).collect();
+            let max = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let min = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+            assert_eq!(max(&kept), max(&data), "column {c}");
+            assert_eq!(min(&kept), min(&data), "column {c}");
+        }
+    }
+
+    #[test]
+    fn decimation_breaks_at_non_finite_values_and_keeps_short_series() {
+        let t = [0.0, 1.0, 2.0, 3.0, 4.0];
+        let y = [1.0, 2.0, f64::NAN, 4.0, 5.0];
+        let lines = min_max_decimate(&t, &y, &(0.0..4.0), 1000);
+        assert_eq!(
+            lines,
+            vec![vec![(0.0, 1.0), (1.0, 2.0)], vec![(3.0, 4.0), (4.0, 5.0)]]
+        );
+        // Outside the range: left out.
+        let lines = min_max_decimate(&t, &[1.0; 5], &(1.0..3.0), 1000);
+        assert_eq!(lines, vec![vec![(1.0, 1.0), (2.0, 1.0), (3.0, 1.0)]]);
+        assert!(min_max_decimate(&[], &[], &(0.0..1.0), 10).is_empty());
+    }
+
+    #[test]
+    fn figure_has_four_titled_panels_per_run_side_by_side() {
+        let runs = [run("paper-hinf-0.6", 600, 300), run("pid-0.6", 400, 100)];
+        let opts = TimeSeriesOptions {
+            title: Some("Zd = 0.6 Ks <chirp>".into()),
+            ..TimeSeriesOptions::default()
+        };
+        let svg = time_series_svg(&runs, &opts).unwrap();
+        let (w, h) = COLUMN_SIZE;
+        let doc = roxmltree::Document::parse(&svg).expect("well-formed XML");
+        assert_eq!(doc.root_element().tag_name().name(), "svg");
+        assert!(svg.contains(&format!(
+            "width=\"{}\" height=\"{}\"",
+            2 * w,
+            h + FIGURE_TITLE_PX + 20
+        )));
+        assert!(svg.contains(&esc("Zd = 0.6 Ks <chirp>")));
+        for name in ["paper-hinf-0.6", "pid-0.6"] {
+            assert_eq!(svg.matches(&format!(">\n{name}\n<")).count(), 1, "{name}");
+        }
+        // Whole text elements, so `e (Nm)` does not match within `torque (Nm)`.
+        let text = |s: &str| svg.matches(&format!(">\n{}\n</text>", esc(s))).count();
+        for p in Panel::ALL {
+            assert_eq!(text(p.title()), 2, "{p:?}");
+            assert_eq!(text(p.y_desc()), 2, "{p:?}");
+        }
+        assert_eq!(text(TIME_DESC), 2);
+        // Legends with the runs' own figures; the spike is the max.
+        assert!(svg.contains("e, max |e| = 0.0200 Nm"), "legend of (c)");
+        assert!(
+            svg.contains("saturation +-44 rad/s\n<"),
+            "saturation legend"
+        );
+        assert!(svg.contains("max |omega_d| = 10.0 rad/s"));
+        assert!(svg.contains("tau_d (desired)") && svg.contains("tau_h (actual)"));
+    }
+
+    #[test]
+    fn saturation_lines_follow_the_option_and_say_when_reached() {
+        let mut r = run("sat", 300, 1000);
+        r.omega_d[150] = 30.0;
+        let opts = TimeSeriesOptions {
+            title: None,
+            omega_max_rad_s: 25.0,
+        };
+        let svg = time_series_svg(&[r], &opts).unwrap();
+        assert!(svg.contains("saturation +-25 rad/s: reached"));
+        assert!(svg.contains(&format!("height=\"{}\"", COLUMN_SIZE.1)));
+        // Dashed lines are short polylines in the saturation colour.
+        let red = format!(
+            "stroke=\"#{:02X}{:02X}{:02X}\"",
+            VIOLATED.0, VIOLATED.1, VIOLATED.2
+        );
+        assert!(svg.matches(&red).count() > 10, "dashes");
+    }
+
+    #[test]
+    fn a_long_run_makes_a_small_svg_that_keeps_its_peak() {
+        // 10 s at 1 kHz.
+        let r = run("long", 10_000, 7_777);
+        let svg = time_series_svg(&[r], &TimeSeriesOptions::default()).unwrap();
+        assert!(svg.len() < 150_000, "{} bytes", svg.len());
+        assert!(svg.contains("max |e| = 0.0200 Nm"));
+        // No polyline has more points than about two per pixel column.
+        for line in svg.lines().filter(|l| l.starts_with("<polyline")) {
+            let n = line.split("points=\"").nth(1).unwrap().split(' ').count();
+            assert!(n <= 2 * COLUMN_SIZE.0 as usize, "{n} points");
+        }
+    }
+
+    #[test]
+    fn no_runs_is_an_error_and_degenerate_data_still_draws() {
+        let err = time_series_svg(&[], &TimeSeriesOptions::default()).unwrap_err();
+        assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+        // One sample, constant values, NaNs: an axis of some width, no NaN in the SVG.
+        let r = Recording {
+            name: "one".into(),
+            t_s: vec![1.0, 2.0],
+            phi_h: vec![0.5, f64::NAN],
+            tau_h: vec![0.0, 0.0],
+            tau_d: vec![0.0, 0.0],
+            e: vec![f64::NAN, f64::NAN],
+            omega_d: vec![3.0, 3.0],
+        };
+        let svg = time_series_svg(&[r], &TimeSeriesOptions::default()).unwrap();
+        assert!(!svg.contains("NaN") && !svg.contains("inf"));
+        assert_eq!(value_range(Panel::Error, &[], 44.0), -1.0..1.0);
+        let y = value_range(Panel::Torque, &[run("x", 1, 5)], 44.0);
+        assert!(y.start < 0.0 && y.end > 0.0, "{y:?}");
+    }
+
+    #[test]
+    fn tick_labels() {
+        assert_eq!(decimals(0.02), 3);
+        assert_eq!(decimals(2.0), 1);
+        assert_eq!(decimals(100.0), 0);
+        assert_eq!(tick(-1e-17, 3), "0.000");
+        assert_eq!(tick(0.005, 3), "0.005");
+    }
+}
