@@ -10,6 +10,8 @@ use sea_synth::analysis::{AnalysisOptions, analyze, fig5_curves};
 use sea_synth::controller::Controller;
 use sea_synth::plant::SeaPlant;
 use sea_synth::plot::sweep::{SWEEP_FILE, SweepPoint, write_sweep};
+use sea_synth::plot::time_series::{TimeSeriesOptions, write_time_series};
+use sea_synth::recording::Recording;
 use sea_synth::requirements::{Profile, Requirements};
 use sea_synth::sweep::{SweepError, SweepRow, parse_range, sweep};
 use sea_synth::tune::structure::Structure;
@@ -20,8 +22,9 @@ use sea_synth::tune::{Progress, TuneError, TuneOptions, tune};
     name = "sea-synth",
     version,
     about = "Stiffness controllers for a cable-driven SEA (Yu, Zou & Sun, MSSP 2019)",
-    after_help = "Exit status: 0 all checks met; 1 a requirement failed or tune/sweep found \
-                  no feasible controller; 2 an input (file, flag, value) it cannot use."
+    after_help = "Exit status: 0 all checks met (plot: the figure written); 1 a requirement \
+                  failed or tune/sweep found no feasible controller; 2 an input (file, flag, \
+                  value, a recording's column) it cannot use."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -127,6 +130,28 @@ enum Command {
         /// Directory for the controllers, the table and the plot (created if missing).
         #[arg(long, default_value = "sweep-out")]
         out_dir: PathBuf,
+    },
+    /// Draw recorded runs as the paper's time-domain figures (Figs. 6, 7, 10): phi_h,
+    /// tau_h over tau_d, e, and omega_d with its saturation; one column per recording.
+    Plot {
+        /// Recordings (CSV with a header line, as sea-driver and sea-scenario write
+        /// them; the columns t_s, phi_h_rad, tau_h_nm, tau_d_nm, e_nm, omega_d_rad_s
+        /// are read by name), drawn side by side in this order.
+        #[arg(required = true)]
+        recordings: Vec<PathBuf>,
+        /// Output SVG file (its folder is created if missing).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Title above the figure.
+        #[arg(long)]
+        title: Option<String>,
+        /// Saturation of omega_d drawn as dashed lines, rad/s (default: the plant's
+        /// omega_max_rad_s, 44 for the paper's).
+        #[arg(long)]
+        omega_max: Option<f64>,
+        /// Plant file (TOML) whose omega_max_rad_s is the saturation.
+        #[arg(long)]
+        plant: Option<PathBuf>,
     },
 }
 
@@ -380,6 +405,36 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 .with_context(|| format!("writing {}", out_dir.join(SWEEP_FILE).display()))?;
             print_stdout(&sea_synth::sweep::table_markdown(&rows))?;
             Ok(rows.iter().all(|r| r.feasible))
+        }
+        Command::Plot {
+            recordings,
+            output,
+            title,
+            omega_max,
+            plant,
+        } => {
+            let omega_max_rad_s = match (omega_max, &plant) {
+                (Some(w), _) => check_positive("--omega-max", w)?,
+                (None, Some(p)) => SeaPlant::from_file(p)?.omega_max_rad_s,
+                (None, None) => SeaPlant::default().omega_max_rad_s,
+            };
+            let runs = recordings
+                .iter()
+                .map(|p| Recording::from_file(p))
+                .collect::<Result<Vec<_>, _>>()?;
+            let opts = TimeSeriesOptions {
+                title,
+                omega_max_rad_s,
+            };
+            write_time_series(&output, &runs, &opts)
+                .with_context(|| format!("writing {}", output.display()))?;
+            eprintln!(
+                "wrote {} ({} recording{})",
+                output.display(),
+                runs.len(),
+                if runs.len() == 1 { "" } else { "s" }
+            );
+            Ok(true)
         }
     }
 }
