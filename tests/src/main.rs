@@ -36,6 +36,11 @@ struct Args {
     /// recording and its .end.json sidecar).
     #[arg(long)]
     record_dir: Option<PathBuf>,
+    /// Draw each run's time-domain figure (the paper's Figs. 6, 7, 10: phi_h, tau_h over
+    /// tau_d, e, omega_d with its saturation) as DIR/<scenario>.svg, from its recording
+    /// (in --record-dir, or a temporary one removed afterwards).
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -71,16 +76,43 @@ fn run(args: &Args) -> Result<bool, RunError> {
     if let Some(d) = &args.record_dir {
         std::fs::create_dir_all(d).map_err(|e| input("--record-dir", d, e))?;
     }
+    if let Some(d) = &args.plot {
+        std::fs::create_dir_all(d).map_err(|e| input("--plot", d, e))?;
+    }
+    // Plots need recordings: without --record-dir, into a temporary folder.
+    let scratch = (args.plot.is_some() && args.record_dir.is_none())
+        .then(|| std::env::temp_dir().join(format!("sea-scenario-plot-{}", std::process::id())));
+    if let Some(d) = &scratch {
+        std::fs::create_dir_all(d).map_err(|e| input("the temporary recording folder", d, e))?;
+    }
+    let result = run_all(
+        args,
+        &scenarios,
+        args.record_dir.as_ref().or(scratch.as_ref()),
+    );
+    if let Some(d) = &scratch {
+        let _ = std::fs::remove_dir_all(d);
+    }
+    result
+}
+
+/// Runs `scenarios`, recording into `record_dir` when given, and reports.
+fn run_all(
+    args: &Args,
+    scenarios: &[Scenario],
+    record_dir: Option<&PathBuf>,
+) -> Result<bool, RunError> {
+    let input = |what: &str, p: &std::path::Path, e: std::io::Error| {
+        RunError::Input(anyhow::anyhow!("{what} {}: {e}", p.display()))
+    };
+    let omega_max = runner::rig_of(&args.bus).plant.omega_max_rad_s;
     let mut outcomes = Vec::new();
-    for s in &scenarios {
+    for s in scenarios {
         eprintln!(
             "sea-scenario: {} ({}) on {:?}",
             s.name, s.description, args.bus
         );
-        let record = args
-            .record_dir
-            .as_ref()
-            .map(|d| d.join(format!("{}.csv", s.name)));
+        let record = record_dir.map(|d| d.join(format!("{}.csv", s.name)));
         if let Some(p) = &record {
             // The recorder never truncates: an earlier run's recording is removed here.
             for f in [p.clone(), sea_driver::service::sidecar_path(p)] {
@@ -97,8 +129,13 @@ fn run(args: &Args) -> Result<bool, RunError> {
             record,
         };
         outcomes.push(runner::run(s, &args.root, &args.bus, &opts)?);
+        if let (Some(dir), Some(csv)) = (&args.plot, &opts.record) {
+            let svg = dir.join(format!("{}.svg", s.name));
+            runner::plot_recording(s, csv, omega_max, &svg).map_err(RunError::Run)?;
+            eprintln!("sea-scenario: wrote {}", svg.display());
+        }
     }
-    runner::cross_check(&scenarios, &mut outcomes);
+    runner::cross_check(scenarios, &mut outcomes);
     let table = runner::table(&outcomes);
     print!("{table}");
     if let Some(p) = &args.table {

@@ -14,6 +14,8 @@ use sea_driver::service::{self, RunReport, ServiceConfig};
 use sea_rig::Rig;
 use sea_synth::closed_loop::{ClosedLoop, Input, Output};
 use sea_synth::controller::Controller;
+use sea_synth::plot::time_series::{TimeSeriesOptions, write_time_series};
+use sea_synth::recording::Recording;
 use sea_synth::sampled::SampledLoop;
 use sea_synth::simulate::{Chirp, simulate_chirp};
 use vcan_sim::{Motion, SimConfig, SimThread, Simulator};
@@ -131,6 +133,34 @@ pub fn run(
     })
 }
 
+/// The rig a scenario runs with on `target`: against the simulator, its own rig file
+/// (the paper's rig plus the simulated drive's vendor RPDO timeout 0x2000); on the real
+/// rig, the paper's rig.
+pub fn rig_of(target: &Target) -> Rig {
+    match target {
+        Target::Rig(_) => Rig::default(),
+        _ => vcan_sim::rig(),
+    }
+}
+
+/// Draws the recording of scenario `s` at `csv` as its time-domain figure (the paper's
+/// Figs. 6, 7 and 10, `sea-synth plot`): one column titled by the scenario's name under
+/// its description, `omega_d`'s saturation at `omega_max_rad_s`; written to `svg`.
+pub fn plot_recording(
+    s: &Scenario,
+    csv: &Path,
+    omega_max_rad_s: f64,
+    svg: &Path,
+) -> anyhow::Result<()> {
+    let mut run = Recording::from_file(csv)?;
+    run.name = s.name.clone();
+    let opts = TimeSeriesOptions {
+        title: Some(s.description.clone()),
+        omega_max_rad_s,
+    };
+    write_time_series(svg, &[run], &opts).with_context(|| format!("writing {}", svg.display()))
+}
+
 /// The driver's and the simulator's configuration for `s`, and sea-synth's references.
 #[allow(clippy::type_complexity)]
 fn prepare(
@@ -139,12 +169,7 @@ fn prepare(
     target: &Target,
     opts: &RunOptions,
 ) -> anyhow::Result<(ServiceConfig, SimConfig, Option<(f64, f64)>)> {
-    // Against the simulator, its own rig file (the paper's rig plus the simulated drive's
-    // vendor RPDO timeout 0x2000); on the real rig, the paper's rig.
-    let mut rig = match target {
-        Target::Rig(_) => Rig::default(),
-        _ => vcan_sim::rig(),
-    };
+    let mut rig = rig_of(target);
     if !matches!(target, Target::Rig(_)) {
         // A loaded host stalls threads for hundreds of ms: the simulated nodes'
         // heartbeats stay supervised, with 3 s of patience instead of 300 ms.
