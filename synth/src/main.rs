@@ -11,7 +11,7 @@ use sea_synth::controller::Controller;
 use sea_synth::plant::SeaPlant;
 use sea_synth::plot::sweep::{SWEEP_FILE, SweepPoint, write_sweep};
 use sea_synth::plot::time_series::{TimeSeriesOptions, write_time_series};
-use sea_synth::recording::Recording;
+use sea_synth::recording::{Recording, Rows};
 use sea_synth::requirements::{Profile, Requirements};
 use sea_synth::sweep::{SweepError, SweepRow, parse_range, sweep};
 use sea_synth::tune::structure::Structure;
@@ -152,6 +152,11 @@ enum Command {
         /// Plant file (TOML) whose omega_max_rad_s is the saturation.
         #[arg(long)]
         plant: Option<PathBuf>,
+        /// Draw every record; by default only those with the loop `running` (the
+        /// rendering Table 2 counts, not the bring-up or the stop), when the recording
+        /// has a `state` column.
+        #[arg(long)]
+        all_states: bool,
     },
 }
 
@@ -412,7 +417,9 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             title,
             omega_max,
             plant,
+            all_states,
         } => {
+            let rows = if all_states { Rows::All } else { Rows::Running };
             let omega_max_rad_s = match (omega_max, &plant) {
                 (Some(w), _) => check_positive("--omega-max", w)?,
                 (None, Some(p)) => SeaPlant::from_file(p)?.omega_max_rad_s,
@@ -420,7 +427,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             };
             let runs = recordings
                 .iter()
-                .map(|p| Recording::from_file(p))
+                .map(|p| Recording::from_file(p, rows))
                 .collect::<Result<Vec<_>, _>>()?;
             let opts = TimeSeriesOptions {
                 title,

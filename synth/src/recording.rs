@@ -19,6 +19,24 @@ pub const COLUMNS: [&str; 6] = [
     "omega_d_rad_s",
 ];
 
+/// The column naming the stiffness loop's state in each record (optional).
+pub const STATE_COLUMN: &str = "state";
+
+/// The state of the loop while it renders the stiffness (the driver's `running`).
+pub const RUNNING: &str = "running";
+
+/// Which records of a recording to read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Rows {
+    /// The rendering: the records whose `state` is `running`, the ones the driver's
+    /// Table 2 metrics count (not the bring-up, the stop ramp or a quick stop); every
+    /// record when the recording has no `state` column.
+    #[default]
+    Running,
+    /// Every record.
+    All,
+}
+
 /// The time series of one run, one value per recorded cycle, all of one length.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Recording {
@@ -109,11 +127,21 @@ pub enum RecordingError {
         /// The file.
         path: PathBuf,
     },
+    /// Records, but none with the loop running.
+    #[error(
+        "{}: no record in state `running` (the loop never rendered): read every record \
+         instead (sea-synth plot --all-states)",
+        path.display()
+    )]
+    NotRunning {
+        /// The file.
+        path: PathBuf,
+    },
 }
 
 impl Recording {
-    /// Reads the recording at `path`, named by the file stem.
-    pub fn from_file(path: &Path) -> Result<Self, RecordingError> {
+    /// Reads the `rows` of the recording at `path`, named by the file stem.
+    pub fn from_file(path: &Path, rows: Rows) -> Result<Self, RecordingError> {
         let text = std::fs::read_to_string(path).map_err(|cause| RecordingError::Io {
             path: path.to_path_buf(),
             cause,
@@ -121,16 +149,21 @@ impl Recording {
         let name = path
             .file_stem()
             .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
-        Self::from_csv(&text, name, path)
+        Self::from_csv(&text, name, path, rows)
     }
 
-    /// Parses CSV `text` (one header line, then one record per line) as the recording
-    /// called `name`; `path` only names the source in errors.
+    /// Parses the `rows` of CSV `text` (one header line, then one record per line) as
+    /// the recording called `name`; `path` only names the source in errors.
     ///
     /// Blank lines are skipped. An incomplete last line without its newline (a
     /// recorder killed mid-write) is dropped; any other line that cannot be read is an
     /// error naming the line and the column.
-    pub fn from_csv(text: &str, name: String, path: &Path) -> Result<Self, RecordingError> {
+    pub fn from_csv(
+        text: &str,
+        name: String,
+        path: &Path,
+        rows: Rows,
+    ) -> Result<Self, RecordingError> {
         let mut lines = text.lines().enumerate();
         let header = lines
             .by_ref()
@@ -149,7 +182,12 @@ impl Recording {
                 }
             })?;
         }
-        let needed = index.iter().max().map_or(0, |m| m + 1);
+        let state = match rows {
+            Rows::Running => names.iter().position(|n| *n == STATE_COLUMN),
+            Rows::All => None,
+        };
+        let needed = index.iter().chain(&state).max().map_or(0, |m| m + 1);
+        let mut skipped = 0usize;
         let complete = text.ends_with('\n');
         let count = text.lines().count();
         let mut series: [Vec<f64>; COLUMNS.len()] = Default::default();
@@ -169,6 +207,10 @@ impl Recording {
                     expected: names.len(),
                     got: fields.len(),
                 });
+            }
+            if state.is_some_and(|i| fields[i].trim() != RUNNING) {
+                skipped += 1;
+                continue;
             }
             let mut row = [0.0; COLUMNS.len()];
             let mut bad = None;
@@ -198,8 +240,11 @@ impl Recording {
         }
         let [t_s, phi_h, tau_h, tau_d, e, omega_d] = series;
         if t_s.is_empty() {
-            return Err(RecordingError::NoRecords {
-                path: path.to_path_buf(),
+            let path = path.to_path_buf();
+            return Err(if skipped > 0 {
+                RecordingError::NotRunning { path }
+            } else {
+                RecordingError::NoRecords { path }
             });
         }
         Ok(Self {
@@ -249,7 +294,7 @@ mod tests {
     fn line(i: usize) -> String {
         let t = i as f64 * 1e-3;
         format!(
-            "{i},{t:.6},{:.9},0.1,{:.9},{:.9},{:.9},{:.6},0.0,4663,enabled,0,0,0.0,1000.0,2.00",
+            "{i},{t:.6},{:.9},0.1,{:.9},{:.9},{:.9},{:.6},0.0,567,running,0,0,0.0,1000.0,2.00",
             0.5 * t,
             1.0 + t,
             1.5 + t,
@@ -259,7 +304,7 @@ mod tests {
     }
 
     fn parse(text: &str) -> Result<Recording, RecordingError> {
-        Recording::from_csv(text, "run".into(), Path::new("run.csv"))
+        Recording::from_csv(text, "run".into(), Path::new("run.csv"), Rows::Running)
     }
 
     #[test]
@@ -336,6 +381,31 @@ mod tests {
     }
 
     #[test]
+    fn only_the_running_records_unless_all_are_asked_for() {
+        let text = format!(
+            "{HEADER}\n{}\n{}\n{}\n{}\n",
+            line(0).replace(",running,", ",enabling,"),
+            line(1),
+            line(2),
+            line(3).replace(",running,", ",quick_stop,")
+        );
+        let path = Path::new("run.csv");
+        let running = Recording::from_csv(&text, "r".into(), path, Rows::Running).unwrap();
+        assert_eq!(running.t_s, [0.001, 0.002]);
+        let all = Recording::from_csv(&text, "r".into(), path, Rows::All).unwrap();
+        assert_eq!(all.len(), 4);
+        // Without a state column every record is the run's.
+        let text = "t_s,phi_h_rad,tau_h_nm,tau_d_nm,e_nm,omega_d_rad_s\n0,0,0,0,0,0\n1,0,0,0,0,0\n";
+        assert_eq!(parse(text).unwrap().len(), 2);
+        // Never running: said so, with what to do.
+        let text = format!("{HEADER}\n{}\n", line(0).replace(",running,", ",enabling,"));
+        let err = parse(&text).unwrap_err();
+        assert!(matches!(err, RecordingError::NotRunning { .. }), "{err:?}");
+        assert!(err.to_string().contains("--all-states"));
+        assert!(Recording::from_csv(&text, "r".into(), path, Rows::All).is_ok());
+    }
+
+    #[test]
     fn empty_and_header_only_files_are_errors() {
         assert!(matches!(parse(""), Err(RecordingError::Empty { .. })));
         assert!(matches!(parse("\n\n"), Err(RecordingError::Empty { .. })));
@@ -349,11 +419,11 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("pid-0.6.csv");
         std::fs::write(&p, format!("{HEADER}\n{}\n", line(0))).unwrap();
-        let r = Recording::from_file(&p).unwrap();
+        let r = Recording::from_file(&p, Rows::Running).unwrap();
         assert_eq!(r.name, "pid-0.6");
         assert_eq!(r.len(), 1);
         let missing = dir.join("none.csv");
-        let err = Recording::from_file(&missing).unwrap_err();
+        let err = Recording::from_file(&missing, Rows::All).unwrap_err();
         assert!(matches!(err, RecordingError::Io { .. }));
         assert!(err.to_string().contains("none.csv"));
         std::fs::remove_dir_all(&dir).unwrap();

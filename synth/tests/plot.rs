@@ -54,7 +54,7 @@ fn fixture(path: &Path, n: usize, omega_peak: f64) {
         let e = 0.005 * (std::f64::consts::TAU * 3.0 * t).sin();
         let omega = omega_peak * (std::f64::consts::TAU * 2.0 * t).cos();
         s += &format!(
-            "{i},{t:.6},{phi:.9},0.0,{:.9},{tau_d:.9},{e:.9},{omega:.6},0.0,4663,operation enabled,0,0,0.0,1000.0,2.50\n",
+            "{i},{t:.6},{phi:.9},0.0,{:.9},{tau_d:.9},{e:.9},{omega:.6},0.0,567,running,0,0,0.0,1000.0,2.50\n",
             tau_d - e
         );
     }
@@ -111,18 +111,22 @@ fn plot_writes_well_formed_svg_with_four_panels_per_recording() {
         assert_eq!(count(&t, label), 2, "{label}");
     }
     // The saturation lines of (d) at the paper's 44 rad/s; each run's own peaks.
-    assert_eq!(count(&t, "saturation +-44 rad/s"), 2);
+    assert_eq!(count(&t, "saturation +44 rad/s"), 2);
+    assert_eq!(count(&t, "saturation -44 rad/s"), 2);
     assert_eq!(count(&t, "omega_d, max |omega_d| = 16.7 rad/s"), 1);
     assert_eq!(count(&t, "omega_d, max |omega_d| = 24.0 rad/s"), 1);
     assert_eq!(count(&t, "e, max |e| = 0.00500 Nm"), 2);
-    // Curves were drawn: polylines with many points.
-    let long_lines = doc
-        .descendants()
-        .filter(|n| n.has_tag_name("polyline"))
-        .filter(|n| n.attribute("points").unwrap().split_whitespace().count() > 100)
-        .count();
-    // phi_h, tau_d, tau_h, e, omega_d in each of two columns.
-    assert!(long_lines >= 10, "{long_lines} curves");
+    // Curves were drawn: polylines of more than a few points (simplified to what
+    // shows, so not one per sample): phi_h, tau_h, e and omega_d in the curves'
+    // colour and tau_d in its own, in each of two columns.
+    let curves = |stroke: &str| {
+        doc.descendants()
+            .filter(|n| n.has_tag_name("polyline") && n.attribute("stroke") == Some(stroke))
+            .filter(|n| n.attribute("points").unwrap().split_whitespace().count() > 20)
+            .count()
+    };
+    assert_eq!(curves("#1F64B4"), 8, "phi_h, tau_h, e, omega_d");
+    assert_eq!(curves("#E67800"), 2, "tau_d");
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -146,15 +150,20 @@ fn plot_takes_the_saturation_from_the_flag_or_the_plant_file() {
         texts(&roxmltree::Document::parse(&svg).unwrap())
     };
     let t = svg_of(&["--omega-max", "30"]);
-    assert_eq!(count(&t, "saturation +-30 rad/s"), 1);
+    assert_eq!(count(&t, "saturation +30 rad/s"), 1);
     let plant = d.join("plant.toml");
     std::fs::write(&plant, "omega_max_rad_s = 8.5\n").unwrap();
     // omega_d peaks at 10 > 8.5: the legend says the saturation is reached.
     let t = svg_of(&["--plant", plant.to_str().unwrap()]);
-    assert_eq!(count(&t, "saturation +-8.5 rad/s: reached"), 1, "{t:?}");
+    assert_eq!(count(&t, "saturation +8.5 rad/s"), 1, "{t:?}");
+    assert_eq!(
+        count(&t, "omega_d, max |omega_d| = 10.0 rad/s, saturated"),
+        1,
+        "{t:?}"
+    );
     // The flag wins over the file.
     let t = svg_of(&["--plant", plant.to_str().unwrap(), "--omega-max", "12"]);
-    assert_eq!(count(&t, "saturation +-12 rad/s"), 1, "{t:?}");
+    assert_eq!(count(&t, "saturation +12 rad/s"), 1, "{t:?}");
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -222,5 +231,34 @@ fn plot_refuses_missing_files_bad_values_and_no_recording() {
     let r = sea_synth(&["plot", "-o", o]);
     assert_eq!(r.status.code(), Some(2));
     assert!(!out.exists());
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn plot_draws_the_running_records_unless_all_states_are_asked_for() {
+    let d = scratch("states");
+    let rec = d.join("run.csv");
+    fixture(&rec, 200, 10.0);
+    // The stop after the run: the loop ramps down, e jumps; Table 2 does not count it.
+    let mut text = std::fs::read_to_string(&rec).unwrap();
+    text += "200,0.200000,0.0,0.0,0.03,0.0,-0.03,0.0,0.0,567,quick_stop,0,0,0.0,1000.0,2.50\n";
+    std::fs::write(&rec, text).unwrap();
+    let out = d.join("fig.svg");
+    let max_e = |extra: &[&str]| {
+        let mut args = vec!["plot", rec.to_str().unwrap(), "-o", out.to_str().unwrap()];
+        args.extend(extra);
+        let r = sea_synth(&args);
+        assert_eq!(
+            r.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        let svg = std::fs::read_to_string(&out).unwrap();
+        let t = texts(&roxmltree::Document::parse(&svg).unwrap());
+        t.into_iter().find(|x| x.starts_with("e, max |e|")).unwrap()
+    };
+    assert_eq!(max_e(&[]), "e, max |e| = 0.00500 Nm");
+    assert_eq!(max_e(&["--all-states"]), "e, max |e| = 0.0300 Nm");
     std::fs::remove_dir_all(&d).unwrap();
 }

@@ -15,7 +15,7 @@ use sea_rig::Rig;
 use sea_synth::closed_loop::{ClosedLoop, Input, Output};
 use sea_synth::controller::Controller;
 use sea_synth::plot::time_series::{TimeSeriesOptions, write_time_series};
-use sea_synth::recording::Recording;
+use sea_synth::recording::{Recording, Rows};
 use sea_synth::sampled::SampledLoop;
 use sea_synth::simulate::{Chirp, simulate_chirp};
 use vcan_sim::{Motion, SimConfig, SimThread, Simulator};
@@ -144,15 +144,16 @@ pub fn rig_of(target: &Target) -> Rig {
 }
 
 /// Draws the recording of scenario `s` at `csv` as its time-domain figure (the paper's
-/// Figs. 6, 7 and 10, `sea-synth plot`): one column titled by the scenario's name under
-/// its description, `omega_d`'s saturation at `omega_max_rad_s`; written to `svg`.
+/// Figs. 6, 7 and 10, `sea-synth plot`) while the loop ran (the records Table 2
+/// counts): one column titled by the scenario's name under its description, `omega_d`'s
+/// saturation at `omega_max_rad_s`; written to `svg`.
 pub fn plot_recording(
     s: &Scenario,
     csv: &Path,
     omega_max_rad_s: f64,
     svg: &Path,
 ) -> anyhow::Result<()> {
-    let mut run = Recording::from_file(csv)?;
+    let mut run = Recording::from_file(csv, Rows::Running)?;
     run.name = s.name.clone();
     let opts = TimeSeriesOptions {
         title: Some(s.description.clone()),

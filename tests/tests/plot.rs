@@ -72,7 +72,8 @@ fn check_figure(svg: &Path) {
         "(c) Torque error e = tau_d - tau_h",
         "(d) Desired motor velocity omega_d",
         "Time (s)",
-        "saturation +-44 rad/s",
+        "saturation +44 rad/s",
+        "saturation -44 rad/s",
     ] {
         assert!(has(title), "{title}: {t:?}");
     }

@@ -16,10 +16,11 @@ use std::path::Path;
 
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::{
     AXIS_DESC_PX, Area, CURVE, DESIRED, DrawResult, FONT, LABEL_PX, LegendKey, LegendRow, VIOLATED,
-    draw_legend, px, render, sig,
+    draw_legend, px, render, sig, text_size,
 };
 use crate::plant::SeaPlant;
 use crate::recording::Recording;
@@ -107,6 +108,12 @@ impl Panel {
 /// The label of the shared time axis.
 pub const TIME_DESC: &str = "Time (s)";
 
+/// How (d) labels its lines at `+-omega_max`: `saturation +44 rad/s`.
+pub const SATURATION: &str = "saturation";
+
+/// What (d)'s legend adds when `omega_d` reached the saturation.
+pub const SATURATED: &str = ", saturated";
+
 /// The figure of `runs` as SVG text: one column of the four [`Panel`]s per run.
 pub fn time_series_svg(runs: &[Recording], opts: &TimeSeriesOptions) -> io::Result<String> {
     if runs.is_empty() {
@@ -190,7 +197,9 @@ fn value_range(panel: Panel, runs: &[Recording], omega_max: f64) -> Range<f64> {
         (lo, hi) = (lo - d, hi + d);
     }
     let span = hi - lo;
-    (lo - 0.06 * span)..(hi + 0.3 * span)
+    // (d)'s legend must clear the upper saturation line and its label.
+    let headroom = if panel == Panel::OmegaD { 0.4 } else { 0.3 };
+    (lo - 0.06 * span)..(hi + headroom * span)
 }
 
 fn finite_bounds<'a>(series: impl Iterator<Item = &'a [f64]>) -> (f64, f64) {
@@ -290,6 +299,53 @@ pub fn min_max_decimate(
         out.push(line);
     }
     out
+}
+
+/// How far, pixels, a drawn polyline may pass from a point it leaves out.
+const SIMPLIFY_PX: f64 = 0.5;
+
+/// The polyline `points` (pixels) with the points left out that lie within `eps`
+/// pixels of the line through their kept neighbours (Ramer-Douglas-Peucker): the
+/// drawing is the same to the pixel, peaks and corners stay, straight and gently
+/// curving runs shrink to a few points. The first and last points are kept.
+pub fn simplify(points: &[(i32, i32)], eps: f64) -> Vec<(i32, i32)> {
+    if points.len() < 3 {
+        return points.to_vec();
+    }
+    let mut keep = vec![false; points.len()];
+    keep[0] = true;
+    keep[points.len() - 1] = true;
+    let mut stack = vec![(0, points.len() - 1)];
+    while let Some((a, b)) = stack.pop() {
+        if b <= a + 1 {
+            continue;
+        }
+        let (p, q) = (points[a], points[b]);
+        let (dx, dy) = (f64::from(q.0 - p.0), f64::from(q.1 - p.1));
+        let len = dx.hypot(dy);
+        let dist = |r: (i32, i32)| {
+            let (rx, ry) = (f64::from(r.0 - p.0), f64::from(r.1 - p.1));
+            if len == 0.0 {
+                rx.hypot(ry)
+            } else {
+                (rx * dy - ry * dx).abs() / len
+            }
+        };
+        let (far, d) = (a + 1..b)
+            .map(|i| (i, dist(points[i])))
+            .fold((a, -1.0), |m, x| if x.1 > m.1 { x } else { m });
+        if d > eps {
+            keep[far] = true;
+            stack.push((a, far));
+            stack.push((far, b));
+        }
+    }
+    points
+        .iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| *p)
+        .collect()
 }
 
 type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
@@ -399,8 +455,14 @@ fn draw_panel(
         }
         Panel::OmegaD => {
             let w = opts.omega_max_rad_s;
+            let base = plot.get_base_pixel();
             if w.is_finite() && w > 0.0 {
-                for lim in [-w, w] {
+                // Each line labelled at its left end, just above it (the legend keeps
+                // to one row, so it fits above the upper line).
+                let style = TextStyle::from((FONT, LABEL_PX).into_font())
+                    .color(&VIOLATED)
+                    .pos(Pos::new(HPos::Left, VPos::Bottom));
+                for lim in [w, -w] {
                     ch.draw_series(DashedLineSeries::new(
                         [(t.start, lim), (t.end, lim)],
                         10,
@@ -410,7 +472,16 @@ fn draw_panel(
                     let n = 60;
                     for i in 0..=n {
                         let ti = t.start + (t.end - t.start) * i as f64 / n as f64;
-                        obstacles.push(px(&ch, plot.get_base_pixel(), (ti, lim)));
+                        obstacles.push(px(&ch, base, (ti, lim)));
+                    }
+                    let sign = if lim > 0.0 { '+' } else { '-' };
+                    let label = format!("{SATURATION} {sign}{w} rad/s");
+                    let (x, y) = px(&ch, base, (t.start, lim));
+                    let (x, y) = (x + 8, y - 4);
+                    let (tw, th) = text_size(&plot, &label, LABEL_PX);
+                    plot.draw(&Text::new(label, (x, y), style.clone()))?;
+                    for p in [(x, y), (x + tw, y), (x, y - th), (x + tw, y - th)] {
+                        obstacles.extend(std::iter::repeat_n(p, 50));
                     }
                 }
             }
@@ -425,17 +496,15 @@ fn draw_panel(
                 &mut obstacles,
             )?;
             let max = run.max_abs_omega_d();
+            let saturated = if w.is_finite() && w > 0.0 && max >= w {
+                SATURATED
+            } else {
+                ""
+            };
             legend.push(LegendRow {
-                label: format!("omega_d, max |omega_d| = {} rad/s", sig(max, 3)),
+                label: format!("omega_d, max |omega_d| = {} rad/s{saturated}", sig(max, 3)),
                 key: LegendKey::Line(CURVE.stroke_width(2)),
             });
-            if w.is_finite() && w > 0.0 {
-                let reached = if max >= w { ": reached" } else { "" };
-                legend.push(LegendRow {
-                    label: format!("saturation +-{w} rad/s{reached}"),
-                    key: LegendKey::Dashed(VIOLATED),
-                });
-            }
         }
     }
     if legend.is_empty() {
@@ -462,6 +531,7 @@ fn curve(
     for line in min_max_decimate(&run.t_s, values, t, columns) {
         let mut pixels: Vec<(i32, i32)> = line.iter().map(|&p| px(ch, base, p)).collect();
         pixels.dedup();
+        let pixels = simplify(&pixels, SIMPLIFY_PX);
         obstacles.extend(&pixels);
         if pixels.len() == 1 {
             plot.draw(&Circle::new(pixels[0], 1, style.filled()))?;
@@ -583,11 +653,13 @@ mod tests {
         assert_eq!(text(TIME_DESC), 2);
         // Legends with the runs' own figures; the spike is the max.
         assert!(svg.contains("e, max |e| = 0.0200 Nm"), "legend of (c)");
-        assert!(
-            svg.contains("saturation +-44 rad/s\n<"),
-            "saturation legend"
+        assert_eq!(text("saturation +44 rad/s"), 2, "upper saturation line");
+        assert_eq!(text("saturation -44 rad/s"), 2, "lower saturation line");
+        assert_eq!(
+            text("omega_d, max |omega_d| = 10.0 rad/s"),
+            2,
+            "not saturated"
         );
-        assert!(svg.contains("max |omega_d| = 10.0 rad/s"));
         assert!(svg.contains("tau_d (desired)") && svg.contains("tau_h (actual)"));
     }
 
@@ -600,7 +672,11 @@ mod tests {
             omega_max_rad_s: 25.0,
         };
         let svg = time_series_svg(&[r], &opts).unwrap();
-        assert!(svg.contains("saturation +-25 rad/s: reached"));
+        assert!(
+            svg.contains(">\nsaturation +25 rad/s\n<")
+                && svg.contains(">\nsaturation -25 rad/s\n<")
+        );
+        assert!(svg.contains("max |omega_d| = 30.0 rad/s, saturated"));
         assert!(svg.contains(&format!("height=\"{}\"", COLUMN_SIZE.1)));
         // Dashed lines are short polylines in the saturation colour.
         let red = format!(
@@ -615,7 +691,7 @@ mod tests {
         // 10 s at 1 kHz.
         let r = run("long", 10_000, 7_777);
         let svg = time_series_svg(&[r], &TimeSeriesOptions::default()).unwrap();
-        assert!(svg.len() < 150_000, "{} bytes", svg.len());
+        assert!(svg.len() < 60_000, "{} bytes", svg.len());
         assert!(svg.contains("max |e| = 0.0200 Nm"));
         // No polyline has more points than about two per pixel column.
         for line in svg.lines().filter(|l| l.starts_with("<polyline")) {
@@ -643,6 +719,58 @@ mod tests {
         assert_eq!(value_range(Panel::Error, &[], 44.0), -1.0..1.0);
         let y = value_range(Panel::Torque, &[run("x", 1, 5)], 44.0);
         assert!(y.start < 0.0 && y.end > 0.0, "{y:?}");
+    }
+
+    #[test]
+    fn simplify_keeps_what_shows_and_drops_what_does_not() {
+        // A straight run, a one-pixel spike, a corner.
+        let mut pts: Vec<(i32, i32)> = (0..50).map(|x| (x, 10)).collect();
+        pts.push((50, 30));
+        pts.extend((51..100).map(|x| (x, 10)));
+        pts.extend((1..40).map(|y| (99, 10 + y)));
+        let s = simplify(&pts, 0.5);
+        assert_eq!(
+            s,
+            vec![(0, 10), (49, 10), (50, 30), (51, 10), (99, 10), (99, 49)]
+        );
+        // Every point left out lies within 0.5 px of the polyline kept.
+        let circle: Vec<(i32, i32)> = (0..400)
+            .map(|i| {
+                let a = f64::from(i) / 400.0 * std::f64::consts::TAU;
+                (
+                    (300.0 * a.cos()).round() as i32,
+                    (80.0 * a.sin()).round() as i32,
+                )
+            })
+            .collect();
+        let s = simplify(&circle, 0.5);
+        assert!(
+            s.len() < circle.len() / 2,
+            "{} of {}",
+            s.len(),
+            circle.len()
+        );
+        let seg_dist = |r: (i32, i32), p: (i32, i32), q: (i32, i32)| {
+            let (px, py, qx, qy, rx, ry) = (
+                f64::from(p.0),
+                f64::from(p.1),
+                f64::from(q.0),
+                f64::from(q.1),
+                f64::from(r.0),
+                f64::from(r.1),
+            );
+            let (dx, dy) = (qx - px, qy - py);
+            let t = (((rx - px) * dx + (ry - py) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+            (rx - px - t * dx).hypot(ry - py - t * dy)
+        };
+        for &r in &circle {
+            let d = s
+                .windows(2)
+                .map(|w| seg_dist(r, w[0], w[1]))
+                .fold(f64::INFINITY, f64::min);
+            assert!(d <= 0.5 + 1e-9, "{r:?} is {d} px off");
+        }
+        assert_eq!(simplify(&[(1, 1), (2, 2)], 0.5), [(1, 1), (2, 2)]);
     }
 
     #[test]
