@@ -141,9 +141,15 @@ if svg:
 
 figs = sorted(Path("docs/fig5").glob("*.svg")) if Path("docs/fig5").exists() else []
 if figs:
-    print("\n## Fig. 5 of each tuned controller\n")
+    print("\n## Fig. 5 of each tuned controller and of the paper's (`paper-hinf-0.6`)\n")
     for fpath in figs:
         print(f"- [{fpath.stem}](fig5/{fpath.name})")
+
+times = sorted(Path("docs/time").glob("*.svg")) if Path("docs/time").exists() else []
+if times:
+    print("\n## Time-domain figures at 0.6 Ks (the paper's Figs. 6, 7, 10; simulated rig)\n")
+    for fpath in times:
+        print(f"- [{fpath.stem}](time/{fpath.name})")
 
 sweep = Path("docs/sweep/sweep.md")
 if sweep.exists():
