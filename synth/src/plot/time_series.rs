@@ -253,22 +253,12 @@ pub fn min_max_decimate(
     };
     let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut line: Vec<(f64, f64)> = Vec::new();
-    // The current column: its index, and its first, smallest and largest points.
-    let mut cur: Option<(usize, (f64, f64), (f64, f64))> = None;
-    let flush = |cur: &mut Option<(usize, (f64, f64), (f64, f64))>, line: &mut Vec<(f64, f64)>| {
-        if let Some((_, lo, hi)) = cur.take() {
-            if lo == hi {
-                line.push(lo);
-            } else if lo.0 <= hi.0 {
-                line.extend([lo, hi]);
-            } else {
-                line.extend([hi, lo]);
-            }
-        }
-    };
+    let mut cur: Option<Bucket> = None;
     for (&ti, &yi) in t.iter().zip(y) {
         if !(ti.is_finite() && yi.is_finite()) {
-            flush(&mut cur, &mut line);
+            if let Some(b) = cur.take() {
+                b.push_to(&mut line);
+            }
             if !line.is_empty() {
                 out.push(std::mem::take(&mut line));
             }
@@ -280,25 +270,52 @@ pub fn min_max_decimate(
         let c = column(ti);
         let p = (ti, yi);
         match &mut cur {
-            Some((cc, lo, hi)) if *cc == c => {
-                if yi < lo.1 {
-                    *lo = p;
+            Some(b) if b.column == c => {
+                if yi < b.lo.1 {
+                    b.lo = p;
                 }
-                if yi > hi.1 {
-                    *hi = p;
+                if yi > b.hi.1 {
+                    b.hi = p;
                 }
             }
             _ => {
-                flush(&mut cur, &mut line);
-                cur = Some((c, p, p));
+                if let Some(b) = cur.replace(Bucket {
+                    column: c,
+                    lo: p,
+                    hi: p,
+                }) {
+                    b.push_to(&mut line);
+                }
             }
         }
     }
-    flush(&mut cur, &mut line);
+    if let Some(b) = cur {
+        b.push_to(&mut line);
+    }
     if !line.is_empty() {
         out.push(line);
     }
     out
+}
+
+/// One pixel column of [`min_max_decimate`]: its smallest and largest points.
+struct Bucket {
+    column: usize,
+    lo: (f64, f64),
+    hi: (f64, f64),
+}
+
+impl Bucket {
+    /// Appends the column's points to `line`, in time order.
+    fn push_to(self, line: &mut Vec<(f64, f64)>) {
+        if self.lo == self.hi {
+            line.push(self.lo);
+        } else if self.lo.0 <= self.hi.0 {
+            line.extend([self.lo, self.hi]);
+        } else {
+            line.extend([self.hi, self.lo]);
+        }
+    }
 }
 
 /// How far, pixels, a drawn polyline may pass from a point it leaves out.
