@@ -196,10 +196,10 @@ fn plant_matrix(g: Complex64, ks: f64, zd_ratio: f64) -> [[Complex64; 6]; 5] {
     let zd = zd_ratio * ks;
     let o = c(0.0);
     [
-        [c(-ks), g, o, g, o, o],                          // tau_h
-        [c(ks - zd), -g, o, -g, o, o],                    // e = tau_d - tau_h
-        [o, o, o, c(1.0), o, o],                          // u
-        [c(-ks), g, c(1.0), g, c(-ks), c(ks)],            // y = tau_h + n
+        [c(-ks), g, o, g, o, o],                           // tau_h
+        [c(ks - zd), -g, o, -g, o, o],                     // e = tau_d - tau_h
+        [o, o, o, c(1.0), o, o],                           // u
+        [c(-ks), g, c(1.0), g, c(-ks), c(ks)],             // y = tau_h + n
         [c(ks - zd), -g, c(-1.0), -g, c(ks - zd), c(-ks)], // e_m = tau_d - y
     ]
 }
@@ -255,18 +255,29 @@ impl Problem {
         let dt_s = rate_hz.map_or(1e-3, |r| 1.0 / r);
         let mut models = Vec::new();
         if rate_hz.is_some() {
+            // The nominal loop first (the noise target's); a variant of the nominal
+            // drive and delay only tightens its deficit bound by its spring factor.
             let mut all = vec![PlantVariant::NOMINAL];
-            all.extend(variants.iter().filter(|v| **v != PlantVariant::NOMINAL));
+            for v in variants {
+                let nominal_drive = PlantVariant {
+                    spring: v.spring,
+                    ..PlantVariant::NOMINAL
+                };
+                if *v == nominal_drive {
+                    all[0].spring = all[0].spring.max(v.spring);
+                } else {
+                    all.push(*v);
+                }
+            }
             for variant in all {
-                let (p, zd) = variant.apply(plant, zd_ratio);
-                let path_ss = sampled_path(&p, dt_s, variant.delay_samples)
+                let path_ss = sampled_path(&variant.apply(plant), dt_s, variant.delay_samples)
                     .expect("a checked plant discretizes");
                 models.push(Model {
                     variant,
                     path: FrequencyResponse::new(&path_ss),
                     path_ss,
-                    ks: p.ks_nm_per_rad,
-                    zd_ratio: zd,
+                    ks: plant.ks_nm_per_rad,
+                    zd_ratio,
                 });
             }
         }
@@ -322,8 +333,9 @@ impl Problem {
         }
         if let Some(rate) = rate_hz {
             for m in 0..pr.models.len() {
+                let limit = pr.models[m].variant.felt_damping_limit(req.min_env_damping);
                 add(
-                    Target::SampledPassivity(req.min_env_damping),
+                    Target::SampledPassivity(limit),
                     1e-3,
                     rate / 2.0 * 0.9999,
                     if m == 0 { 400 } else { 200 },
@@ -476,26 +488,48 @@ impl Problem {
 
     /// Decay rate of the slowest closed-loop mode, rad/s: the largest real part of the
     /// continuous loop's poles and, when the sampled constraints are on, `ln |z| / dt`
-    /// of the sampled loop's largest pole; negative when stable. `None` when the
+    /// of each sampled model's largest pole; negative when stable. `None` when the
     /// parameters do not give a loop.
     pub fn slowest_decay(&self, theta: &[f64]) -> Option<f64> {
+        self.slowest_part(theta).map(|(a, _)| a)
+    }
+
+    /// [`Self::slowest_decay`] and the loop it belongs to (`None`: the continuous one,
+    /// else the sampled model's index).
+    fn slowest_part(&self, theta: &[f64]) -> Option<(f64, Option<usize>)> {
+        let mut worst = (self.decay_of(theta, None)?, None);
+        if self.rate_hz.is_some() {
+            for m in 0..self.models.len() {
+                let a = self.decay_of(theta, Some(m))?;
+                if a > worst.0 {
+                    worst = (a, Some(m));
+                }
+            }
+        }
+        worst.0.is_finite().then_some(worst)
+    }
+
+    /// The slowest decay of one loop: the continuous one (`None`) or a sampled model's.
+    fn decay_of(&self, theta: &[f64], model: Option<usize>) -> Option<f64> {
         if theta.iter().any(|v| !v.is_finite()) {
             return None;
         }
         let k = self.structure.controller(theta, "candidate", self.zd_ratio);
-        let cl = ClosedLoop::with_zd(&self.plant, &k, self.zd_ratio).ok()?;
-        let mut a = cl
-            .poles()
-            .iter()
-            .map(|p| p.re)
-            .fold(f64::NEG_INFINITY, f64::max);
-        if let Some(rate) = self.rate_hz {
-            let kd = k.discrete_at(rate);
-            for m in &self.models {
-                let sl = SampledLoop::from_path(&m.path_ss, m.ks, &kd, m.zd_ratio).ok()?;
-                a = a.max(sl.sys.spectral_abscissa().ln() * rate);
+        let a = match (model, self.rate_hz) {
+            (Some(m), Some(rate)) => {
+                let m = &self.models[m];
+                let sl = SampledLoop::from_path(&m.path_ss, m.ks, &k.discrete_at(rate), m.zd_ratio)
+                    .ok()?;
+                sl.sys.spectral_abscissa().ln() * rate
             }
-        }
+            _ => {
+                let cl = ClosedLoop::with_zd(&self.plant, &k, self.zd_ratio).ok()?;
+                cl.poles()
+                    .iter()
+                    .map(|p| p.re)
+                    .fold(f64::NEG_INFINITY, f64::max)
+            }
+        };
         a.is_finite().then_some(a)
     }
 
@@ -509,12 +543,15 @@ impl Problem {
     /// parameterization; `p + 1` eigenvalue problems of order ~10 cost well under 1 ms).
     fn stability_sample(&self, theta: &[f64], decay: f64) -> Sample {
         let value = decay + STABILITY_MARGIN_RAD_S;
+        // The gradient of the maximum is that of the loop attaining it: differences of
+        // that loop alone (one of up to 1 + the family's models).
+        let part = self.slowest_part(theta).and_then(|(_, m)| m);
         let grad = (0..theta.len())
             .map(|j| {
                 let h = 1e-7 * (1.0 + theta[j].abs());
                 let mut t = theta.to_vec();
                 t[j] += h;
-                let a = self.slowest_decay(&t).unwrap_or(decay + 1.0);
+                let a = self.decay_of(&t, part).unwrap_or(decay + 1.0);
                 (a - decay) / h
             })
             .collect();
@@ -803,11 +840,32 @@ mod tests {
     fn gradients_match_finite_differences_for_every_target() {
         let st = Structure::Order(2);
         let plant = SeaPlant::default();
-        let req = Requirements::paper(0.6);
-        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &[]);
+        // The rig profile: every kind of target, the family's models among them.
+        let req = Requirements::rig(0.6);
+        let variants = req.family.as_ref().unwrap().vertices();
+        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &variants);
+        assert_eq!(pr.variants().len(), 10);
         let th = small_random_start(st);
         assert!(pr.is_stable(&th));
         for g in &pr.groups {
+            if let Target::CommandNoise(bound) = g.target {
+                let (_, grad) = pr.noise_value(g, bound, &th, true);
+                for j in 0..st.dim() {
+                    let h = 1e-6;
+                    let (mut tp, mut tm) = (th.clone(), th.clone());
+                    tp[j] += h;
+                    tm[j] -= h;
+                    let fd = (pr.noise_value(g, bound, &tp, false).0
+                        - pr.noise_value(g, bound, &tm, false).0)
+                        / (2.0 * h);
+                    assert!(
+                        (fd - grad[j]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                        "noise j={j}: {fd} vs {}",
+                        grad[j]
+                    );
+                }
+                continue;
+            }
             for w in [3.0, 60.0, 700.0] {
                 let pp = pr.plant_point(w, g.model);
                 let (_, grad) = pr.value(g.target, &pp, &th, true);
@@ -828,6 +886,38 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The tuner's command-noise integral (a mean over a frequency grid) against the
+    /// analysis' exact discrete H2 norm from the Lyapunov equation, for the same
+    /// controller: two computations that share only the plant model.
+    #[test]
+    fn noise_integral_matches_the_exact_h2_norm() {
+        let st = Structure::Order(2);
+        let plant = SeaPlant::default();
+        let req = Requirements::rig(0.6);
+        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &[]);
+        let th = small_random_start(st);
+        let g = pr
+            .groups
+            .iter()
+            .find(|g| matches!(g.target, Target::CommandNoise(_)))
+            .unwrap();
+        let Target::CommandNoise(bound) = g.target else {
+            unreachable!()
+        };
+        let v = pr.noise_value(g, bound, &th, false).0;
+        let grid = (v + 1.0) * bound * (1.0 - BOUND_MARGIN);
+        let k = st.controller(&th, "t", 0.6).discrete_at(1000.0);
+        let exact =
+            crate::robust::command_noise(&plant, &k, 0.6, &req.command_noise.unwrap().sensors)
+                .unwrap()
+                .unwrap();
+        assert!(
+            (grid / exact.du_rms_rad_s - 1.0).abs() < 1e-3,
+            "grid {grid} vs exact {}",
+            exact.du_rms_rad_s
+        );
     }
 
     #[test]
@@ -856,10 +946,7 @@ mod tests {
         let h = pr.lagrangian_hessian(&th, &[(s, 1.0)], 1e-4);
         let g = &pr.groups[s.target];
         let peak = |t: &[f64]| {
-            let f = |w: f64| {
-                pr.value(g.target, &pr.plant_point(w, g.model), t, false)
-                    .0
-            };
+            let f = |w: f64| pr.value(g.target, &pr.plant_point(w, g.model), t, false).0;
             crate::norms::golden_max(&f, s.w / 1.02, s.w * 1.02, 80).1
         };
         let f0 = peak(&th);
