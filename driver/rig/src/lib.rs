@@ -414,8 +414,7 @@ struct BusTable {
 impl Rig {
     /// Reads a rig file; a relative `plant` path is relative to the rig file.
     pub fn from_file(path: &Path) -> Result<Self, FileError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| FileError::new(path, format!("cannot read file: {e}")))?;
+        let text = toml_file::read_text(path)?;
         Self::from_text(path, &text)
     }
 
@@ -431,7 +430,7 @@ impl Rig {
             rig.plant = SeaPlant::from_file(&p)?;
         }
         if let Some(r) = f.rate_hz {
-            rig.rate_hz = check_rate(r).map_err(|m| err("rate_hz", m))?;
+            rig.rate_hz = check_rate(r).map_err(|m| err("rate_hz", format!("`rate_hz`: {m}")))?;
         }
         if let Some(b) = f.min_env_damping {
             if !(b.is_finite() && b >= 0.0) {
