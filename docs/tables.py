@@ -130,6 +130,12 @@ if figs:
     for fpath in figs:
         print(f"- [{fpath.stem}](fig5/{fpath.name})")
 
+times = sorted(Path("docs/time").glob("*.svg")) if Path("docs/time").exists() else []
+if times:
+    print("\n## Time-domain figures at 0.6 Ks (the paper's Figs. 6, 7, 10; simulated rig)\n")
+    for fpath in times:
+        print(f"- [{fpath.stem}](time/{fpath.name})")
+
 sweep = Path("docs/sweep/sweep.md")
 if sweep.exists():
     print("\n## Sweep over 0..1 Ks (`sea-synth sweep --zd 0:1:0.05`)\n")
