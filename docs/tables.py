@@ -132,9 +132,15 @@ if figs:
 
 times = sorted(Path("docs/time").glob("*.svg")) if Path("docs/time").exists() else []
 if times:
-    print("\n## Time-domain figures at 0.6 Ks (the paper's Figs. 6, 7, 10; simulated rig)\n")
+    print("\n## Time-domain figures (the paper's Figs. 6, 7, 9, 10; the Table 2 runs)\n")
+    print("Per stiffness, the controllers side by side on the same axes:\n")
     for fpath in times:
-        print(f"- [{fpath.stem}](time/{fpath.name})")
+        if fpath.stem.startswith("compare-"):
+            print(f"- [{fpath.stem.removeprefix('compare-')} Ks](time/{fpath.name})")
+    print("\nEach run alone:\n")
+    for fpath in times:
+        if not fpath.stem.startswith("compare-"):
+            print(f"- [{fpath.stem}](time/{fpath.name})")
 
 sweep = Path("docs/sweep/sweep.md")
 if sweep.exists():

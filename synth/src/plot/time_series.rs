@@ -149,7 +149,7 @@ pub fn write_time_series(
 
 fn draw(root: &Area, runs: &[Recording], opts: &TimeSeriesOptions) -> DrawResult {
     let root = match &opts.title {
-        Some(t) => root.titled(t, (FONT, FIGURE_TITLE_PX))?,
+        Some(t) => root.titled(t, (FONT, fitted_px(&root, t, FIGURE_TITLE_PX)))?,
         None => root.clone(),
     };
     let t = time_range(runs);
@@ -158,7 +158,7 @@ fn draw(root: &Area, runs: &[Recording], opts: &TimeSeriesOptions) -> DrawResult
         .map(|&p| value_range(p, runs, opts.omega_max_rad_s))
         .collect();
     for (col, run) in root.split_evenly((1, runs.len())).iter().zip(runs) {
-        let col = col.titled(&run.name, (FONT, RUN_TITLE_PX))?;
+        let col = col.titled(&run.name, (FONT, fitted_px(col, &run.name, RUN_TITLE_PX)))?;
         for ((area, &panel), y) in col
             .split_evenly((4, 1))
             .iter()
@@ -169,6 +169,17 @@ fn draw(root: &Area, runs: &[Recording], opts: &TimeSeriesOptions) -> DrawResult
         }
     }
     Ok(())
+}
+
+/// The largest font size up to `max_px` at which `text` fits the width of `area`
+/// (a scenario's description is often longer than one column is wide); never below
+/// 8 px, where a long title is cut rather than made unreadable.
+fn fitted_px(area: &Area, text: &str, max_px: u32) -> u32 {
+    let width = area.dim_in_pixel().0 as i32 - 10;
+    (8..=max_px)
+        .rev()
+        .find(|&px| text_size(area, text, px).0 <= width)
+        .unwrap_or(8)
 }
 
 /// The time span of all runs: the shared time axis.
