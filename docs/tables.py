@@ -134,7 +134,7 @@ times = sorted(Path("docs/time").glob("*.svg")) if Path("docs/time").exists() el
 if times:
     print("\n## Time-domain figures (the paper's Figs. 6, 7, 9, 10; the Table 2 runs)\n")
     print("Per stiffness, the controllers side by side on the same axes:\n")
-    for fpath in times:
+    for fpath in sorted(times, key=lambda f: float(f.stem.split("-")[-1])):
         if fpath.stem.startswith("compare-"):
             print(f"- [{fpath.stem.removeprefix('compare-')} Ks](time/{fpath.name})")
     print("\nEach run alone:\n")

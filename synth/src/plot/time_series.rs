@@ -123,14 +123,11 @@ pub fn time_series_svg(runs: &[Recording], opts: &TimeSeriesOptions) -> io::Resu
         ));
     }
     let (w, h) = COLUMN_SIZE;
-    let extra = if opts.title.is_some() {
-        FIGURE_TITLE_PX + 20
-    } else {
-        0
-    };
-    let size = (w * runs.len() as u32, h + extra);
-    render("the time-domain figure", size, |root| {
-        draw(root, runs, opts)
+    let width = w * runs.len() as u32;
+    let title = opts.title.as_deref().map(|t| Title::wrap(t, width));
+    let extra = title.as_ref().map_or(0, Title::height_px);
+    render("the time-domain figure", (width, h + extra), |root| {
+        draw(root, runs, title.as_ref(), opts)
     })
 }
 
@@ -147,9 +144,86 @@ pub fn write_time_series(
     std::fs::write(path, svg)
 }
 
-fn draw(root: &Area, runs: &[Recording], opts: &TimeSeriesOptions) -> DrawResult {
-    let root = match &opts.title {
-        Some(t) => root.titled(t, (FONT, fitted_px(&root, t, FIGURE_TITLE_PX)))?,
+/// The figure's title in lines that fit its width: one line at [`FIGURE_TITLE_PX`]
+/// when it fits, else smaller and broken between words (a scenario's description is
+/// often longer than a column is wide).
+#[derive(Debug, Clone, PartialEq)]
+struct Title {
+    lines: Vec<String>,
+    px: u32,
+}
+
+impl Title {
+    /// Font size of a title that needs more than one line, pixels.
+    const WRAPPED_PX: u32 = 16;
+
+    fn wrap(text: &str, width_px: u32) -> Self {
+        let one_line = Self::lines(text, width_px, FIGURE_TITLE_PX);
+        if one_line.len() <= 1 {
+            return Self {
+                lines: one_line,
+                px: FIGURE_TITLE_PX,
+            };
+        }
+        Self {
+            lines: Self::lines(text, width_px, Self::WRAPPED_PX),
+            px: Self::WRAPPED_PX,
+        }
+    }
+
+    /// Greedy word wrap at an average advance of 0.6 em per character (sans-serif
+    /// averages about 0.55 em: a little room to spare).
+    fn lines(text: &str, width_px: u32, px: u32) -> Vec<String> {
+        let max_chars = ((f64::from(width_px) - 20.0) / (0.6 * f64::from(px))).max(10.0) as usize;
+        let mut lines = Vec::new();
+        let mut line = String::new();
+        for word in text.split_whitespace() {
+            let len = line.chars().count();
+            if len > 0 && len + 1 + word.chars().count() > max_chars {
+                lines.push(std::mem::take(&mut line));
+            }
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            line.push_str(word);
+        }
+        if !line.is_empty() {
+            lines.push(line);
+        }
+        lines
+    }
+
+    fn line_px(&self) -> u32 {
+        self.px * 5 / 4
+    }
+
+    /// Height of the title's band above the columns, pixels.
+    fn height_px(&self) -> u32 {
+        self.line_px() * self.lines.len() as u32 + 16
+    }
+
+    /// Draws the lines centred in the band at the top of `root`; returns the area below.
+    fn draw<'a>(&self, root: &Area<'a>) -> Result<Area<'a>, DrawingAreaErrorKind<io::Error>> {
+        let (band, rest) = root.split_vertically(self.height_px());
+        let centre = band.dim_in_pixel().0 as i32 / 2;
+        let style =
+            TextStyle::from((FONT, self.px).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+        for (i, line) in self.lines.iter().enumerate() {
+            let y = 6 + (i as u32 * self.line_px()) as i32;
+            band.draw(&Text::new(line.as_str(), (centre, y), style.clone()))?;
+        }
+        Ok(rest)
+    }
+}
+
+fn draw(
+    root: &Area,
+    runs: &[Recording],
+    title: Option<&Title>,
+    opts: &TimeSeriesOptions,
+) -> DrawResult {
+    let root = match title {
+        Some(t) => t.draw(root)?,
         None => root.clone(),
     };
     let t = time_range(runs);
@@ -172,8 +246,8 @@ fn draw(root: &Area, runs: &[Recording], opts: &TimeSeriesOptions) -> DrawResult
 }
 
 /// The largest font size up to `max_px` at which `text` fits the width of `area`
-/// (a scenario's description is often longer than one column is wide); never below
-/// 8 px, where a long title is cut rather than made unreadable.
+/// (a run's name is one word); never below 8 px, where a long name is cut rather than
+/// made unreadable.
 fn fitted_px(area: &Area, text: &str, max_px: u32) -> u32 {
     let width = area.dim_in_pixel().0 as i32 - 10;
     (8..=max_px)
@@ -663,10 +737,11 @@ mod tests {
         let (w, h) = COLUMN_SIZE;
         let doc = roxmltree::Document::parse(&svg).expect("well-formed XML");
         assert_eq!(doc.root_element().tag_name().name(), "svg");
+        // One line of title at full size: its band is one line plus the margins.
         assert!(svg.contains(&format!(
             "width=\"{}\" height=\"{}\"",
             2 * w,
-            h + FIGURE_TITLE_PX + 20
+            h + FIGURE_TITLE_PX * 5 / 4 + 16
         )));
         assert!(svg.contains(&esc("Zd = 0.6 Ks <chirp>")));
         for name in ["paper-hinf-0.6", "pid-0.6"] {
@@ -689,6 +764,32 @@ mod tests {
             "not saturated"
         );
         assert!(svg.contains("tau_d (desired)") && svg.contains("tau_h (actual)"));
+    }
+
+    #[test]
+    fn a_long_title_is_broken_between_words_into_lines_that_fit() {
+        let short = Title::wrap("Zd = 0.6 Ks", 800);
+        assert_eq!((short.lines.len(), short.px), (1, FIGURE_TITLE_PX));
+        let words: Vec<String> = (0..60).map(|i| format!("word{i}")).collect();
+        let text = words.join(" ");
+        let long = Title::wrap(&text, 800);
+        assert_eq!(long.px, Title::WRAPPED_PX);
+        assert!(long.lines.len() > 1);
+        // Every word once, in order, and no line wider than the column at 0.6 em.
+        assert_eq!(long.lines.join(" "), text);
+        let max_chars = (780.0 / (0.6 * f64::from(Title::WRAPPED_PX))) as usize;
+        assert!(long.lines.iter().all(|l| l.chars().count() <= max_chars));
+        // Drawn: each line is its own text element, and the figure grows by the band.
+        let opts = TimeSeriesOptions {
+            title: Some(text.clone()),
+            ..TimeSeriesOptions::default()
+        };
+        let svg = time_series_svg(&[run("r", 300, 100)], &opts).unwrap();
+        for line in &long.lines {
+            assert_eq!(svg.matches(&format!(">\n{line}\n<")).count(), 1, "{line}");
+        }
+        let (_, h) = COLUMN_SIZE;
+        assert!(svg.contains(&format!("height=\"{}\"", h + long.height_px())));
     }
 
     #[test]
