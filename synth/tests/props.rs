@@ -4,8 +4,8 @@
 //! within 10 s, and is `Ok` or an error that names the file. A controller that loads is
 //! also realized, discretized at 1 kHz and analysed as `sea-synth analyze` does, under
 //! the same bounds. Cases: `PROPTEST_CASES` (default in `support/file_props.rs`); the
-//! failures found are kept in `proptest-regressions/props.txt` and in
-//! `tests/bad-inputs/`, replayed by `regression_inputs_load_or_fail_cleanly`.
+//! failures found are kept as proptest seeds in `props.proptest-regressions` and as
+//! whole inputs in `regression_inputs_load_or_fail_cleanly`.
 
 #![allow(
     clippy::unwrap_used,
@@ -202,11 +202,17 @@ fn regression_inputs_load_or_fail_cleanly() {
     };
     // A huge desired stiffness: the Hamiltonian's Schur iteration never converged
     // (nalgebra's `complex_eigenvalues` has no bound), `analyze` hung.
-    let cases = [set(
-        &shipped("tuned-order3-0.3.toml"),
-        "zd_ratio",
-        "4.47955787627793e169",
-    )];
+    let cases = [
+        set(
+            &shipped("tuned-order3-0.3.toml"),
+            "zd_ratio",
+            "4.47955787627793e169",
+        ),
+        // A PID filter's time constant near f64::MAX: Tustin's map multiplied it by
+        // 2 rate before making the result monic, overflowed, and the loader's promise
+        // that a loaded controller discretizes panicked on the NaN.
+        set(&shipped("paper-hinf-pid-0.6.toml"), "tf", "1e308"),
+    ];
     for text in cases {
         let path = write_case(&dir, "regression", text.as_bytes());
         let p = path.clone();

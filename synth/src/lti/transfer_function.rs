@@ -159,8 +159,17 @@ impl TransferFunction {
             }
             out
         };
-        let num = map(&self.num);
-        let den = map(&self.den);
+        // Monic first: the loaders bound coefficients in monic form, and a large leading
+        // coefficient times c^n would overflow (`tf = 1e308` in a PID's filter).
+        let lead_s = self
+            .den
+            .iter()
+            .copied()
+            .find(|v| *v != 0.0)
+            .ok_or(TransferFunctionError::ZeroDenominator)?;
+        let monic = |p: &[f64]| p.iter().map(|v| v / lead_s).collect::<Vec<_>>();
+        let num = map(&monic(&self.num));
+        let den = map(&monic(&self.den));
         let lead = den
             .iter()
             .copied()
