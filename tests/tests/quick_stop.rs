@@ -131,13 +131,10 @@ fn unpaced() -> LoopOptions {
     }
 }
 
-/// The session of a test, on ideal sensors: these tests are about the stop sequence.
-/// With the rig file's 1 mrad of backlash the winch-side velocity 0x606C reads 0 while
-/// the motor crosses the gap at a reversal, for long enough (5 ms) that the simulated
-/// drive's standstill window can take it for rest and end a quick stop early, at a
-/// cycle that depends on when the test's stop comes.
+/// The session of a test, on the rig file's sensors (encoder noise, 1 mrad of
+/// backlash): the drive's velocity 0x606C is the motor's, so a motor crossing the gap
+/// at a reversal is not taken for standstill.
 fn start(rig: &Rig, sim: SimConfig, opts: LoopOptions) -> (Session, Arc<Tap>) {
-    let sim = sim.ideal_sensors();
     let tap = Arc::new(Tap::default());
     let t = tap.clone();
     let (drive_id, sync_id) = (rig.drive_id, rig.sync_cob_id);

@@ -249,14 +249,14 @@ impl DriveApp {
     /// ramp at zero, [`HALT_WINDOW_MS`] within [`HALT_WINDOW_RPM`] is halted, which sets
     /// target reached (bit 10) and, by 0x605A ([`state_after_halt`]), may end the quick
     /// stop in Switch on disabled.
-    pub fn observe(&mut self, od: &mut Dictionary, rig: &Rig, phi_m_rate_rad_s: f64) {
+    pub fn observe(&mut self, od: &mut Dictionary, rig: &Rig, motor_rate_rad_s: f64) {
         if self.state != State::QuickStopActive {
             self.halt_periods = 0;
             self.halted = false;
             return;
         }
         let in_window = self.reference == 0.0
-            && rig.motor_rpm(phi_m_rate_rad_s).unsigned_abs() <= HALT_WINDOW_RPM.unsigned_abs();
+            && rig.motor_rpm(motor_rate_rad_s).unsigned_abs() <= HALT_WINDOW_RPM.unsigned_abs();
         self.halt_periods = if in_window { self.halt_periods + 1 } else { 0 };
         let need = (HALT_WINDOW_MS * 1e-3 * rig.rate_hz).ceil().max(1.0) as u32;
         if self.halt_periods >= need && !self.halted {
@@ -515,14 +515,14 @@ mod tests {
             mech.step(app.command());
             app.next_command(&od, &rig, 0.0);
         }
-        let v0 = rig.motor_rpm(mech.sample().phi_m_rate_rad_s);
+        let v0 = rig.motor_rpm(mech.sample().motor_rate_rad_s);
         assert!(v0.unsigned_abs() > 5800, "{v0} rpm");
         app.apply_controlword(&mut od, Controlword::QUICK_STOP);
         let mut periods = 0;
         while app.state == State::QuickStopActive {
             mech.step(app.command());
             app.next_command(&od, &rig, 0.0);
-            app.observe(&mut od, &rig, mech.sample().phi_m_rate_rad_s);
+            app.observe(&mut od, &rig, mech.sample().motor_rate_rad_s);
             periods += 1;
             assert!(periods < 1000, "never halted");
         }
@@ -534,7 +534,7 @@ mod tests {
             halted_ms < 0.75 * timeout_ms,
             "halted after {halted_ms} ms, timeout {timeout_ms} ms"
         );
-        assert!(rig.motor_rpm(mech.sample().phi_m_rate_rad_s).abs() <= HALT_WINDOW_RPM);
+        assert!(rig.motor_rpm(mech.sample().motor_rate_rad_s).abs() <= HALT_WINDOW_RPM);
     }
 
     #[test]

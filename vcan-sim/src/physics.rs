@@ -17,11 +17,13 @@
 //!
 //! Backlash (`--backlash`, the gap between the motor output shaft and the winch of the
 //! paper's Section 5) is a dead band on the integrated angle: the winch follows the
-//! motor only once the gap is taken up. The drive reports the winch side (position
-//! 0x6064 and velocity 0x606C are of `phi_m` after the gap), so the driver's
-//! `Ks (phi_m - phi_h)` is the spring torque and its controller sees the gap as the
-//! paper's rig does ("it can be detected by the position encoder"): short oscillations
-//! of the command at each reversal.
+//! motor only once the gap is taken up. The drive reports its position 0x6064 from the
+//! winch side (`phi_m` after the gap: a load-side encoder, as the paper's "detected by
+//! the position encoder"), so the driver's `Ks (phi_m - phi_h)` is the spring torque and
+//! its controller sees the gap as short oscillations of the command at each reversal;
+//! its velocity 0x606C is the motor's own (the velocity loop's feedback, before the
+//! gap), so a motor that still turns while the winch rests in the gap is not at
+//! standstill.
 //!
 //! With the power stage off (CiA 402 Switch on disabled, Ready to switch on, Switched
 //! on, Fault) nothing drives the motor: it coasts on the plant's own friction
@@ -212,8 +214,6 @@ pub struct Mechanics {
     backlash_rad: f64,
     /// Winch angle (the load side of the dead band), rad.
     winch_rad: f64,
-    /// Winch rate over the last step, rad/s.
-    winch_rate: f64,
     dt_s: f64,
     /// The time constant of the unpowered motor's coasting, s.
     coast_tau_s: f64,
@@ -233,10 +233,10 @@ struct Coast {
 pub struct Sample {
     /// Winch angle `phi_m`, rad (the load side of the backlash).
     pub phi_m_rad: f64,
-    /// Winch rate `d phi_m/dt`, rad/s.
-    pub phi_m_rate_rad_s: f64,
     /// Motor-side angle (before the backlash), rad.
     pub motor_rad: f64,
+    /// Motor-side rate, rad/s at the winch: what the drive's velocity 0x606C reports.
+    pub motor_rate_rad_s: f64,
 }
 
 impl Mechanics {
@@ -257,7 +257,6 @@ impl Mechanics {
             u_last: 0.0,
             backlash_rad,
             winch_rad: 0.0,
-            winch_rate: 0.0,
             dt_s,
             coast_tau_s: model.coast_time_constant_s()?,
             coasting: None,
@@ -319,21 +318,12 @@ impl Mechanics {
     /// The winch after the motor has moved: through the backlash's dead band.
     fn follow_winch(&mut self) {
         let motor = self.motor_angle();
-        let before = self.winch_rad;
         let half = self.backlash_rad / 2.0;
         if motor - self.winch_rad > half {
             self.winch_rad = motor - half;
         } else if self.winch_rad - motor > half {
             self.winch_rad = motor + half;
         }
-        self.winch_rate = if self.backlash_rad == 0.0 {
-            self.motor_rate()
-        } else if self.winch_rad != before {
-            // Engaged: the winch follows the motor (its rate at the sample instant).
-            self.motor_rate()
-        } else {
-            0.0
-        };
     }
 
     fn motor_angle(&self) -> f64 {
@@ -358,8 +348,8 @@ impl Mechanics {
             } else {
                 self.winch_rad
             },
-            phi_m_rate_rad_s: self.winch_rate,
             motor_rad: self.motor_angle(),
+            motor_rate_rad_s: self.motor_rate(),
         }
     }
 
@@ -493,7 +483,7 @@ mod tests {
         }
         let s = mech.sample();
         assert!(
-            (s.phi_m_rate_rad_s - 2.0 * model.dc_gain()).abs() < 1e-6,
+            (s.motor_rate_rad_s - 2.0 * model.dc_gain()).abs() < 1e-6,
             "{s:?}"
         );
     }
@@ -512,8 +502,11 @@ mod tests {
         assert!((engaged.motor_rad - engaged.phi_m_rad - gap / 2.0).abs() < 1e-12);
         let mut held = 0;
         for _ in 0..400 {
+            let before = mech.sample();
             mech.step(1.0);
-            if mech.sample().phi_m_rate_rad_s == 0.0 {
+            let after = mech.sample();
+            // In the gap the winch rests while the motor turns (and 0x606C says so).
+            if after.phi_m_rad == before.phi_m_rad && after.motor_rate_rad_s.abs() > 1e-3 {
                 held += 1;
             }
         }
@@ -579,7 +572,7 @@ mod tests {
         }
         let mut braked = coasting.clone();
         let start = coasting.sample();
-        let w0 = start.phi_m_rate_rad_s;
+        let w0 = start.motor_rate_rad_s;
         assert!((w0 - 20.0 * model.dc_gain()).abs() < 1e-6);
         let tau = coasting.coast_time_constant_s();
         for k in 1..=40 {
@@ -589,7 +582,7 @@ mod tests {
             let s = coasting.sample();
             let want_w = w0 * (-t / tau).exp();
             let want_phi = start.phi_m_rad + w0 * tau * (1.0 - (-t / tau).exp());
-            assert!((s.phi_m_rate_rad_s - want_w).abs() < 1e-9, "k={k}: {s:?}");
+            assert!((s.motor_rate_rad_s - want_w).abs() < 1e-9, "k={k}: {s:?}");
             assert!((s.phi_m_rad - want_phi).abs() < 1e-9, "k={k}: {s:?}");
         }
         assert!(coasting.coasting());
@@ -597,10 +590,10 @@ mod tests {
         // same direction; the powered loop commanded to zero has braked through zero
         // (V's poles are underdamped): the simulator can tell the two apart.
         let (c, b) = (coasting.sample(), braked.sample());
-        assert!(c.phi_m_rate_rad_s * w0 > 0.0 && c.phi_m_rate_rad_s.abs() > 0.03 * w0.abs());
-        assert!(c.phi_m_rate_rad_s.abs() < 0.05 * w0.abs(), "{c:?}");
+        assert!(c.motor_rate_rad_s * w0 > 0.0 && c.motor_rate_rad_s.abs() > 0.03 * w0.abs());
+        assert!(c.motor_rate_rad_s.abs() < 0.05 * w0.abs(), "{c:?}");
         assert!(
-            (c.phi_m_rate_rad_s - b.phi_m_rate_rad_s).abs() > 0.02 * w0.abs(),
+            (c.motor_rate_rad_s - b.motor_rate_rad_s).abs() > 0.02 * w0.abs(),
             "{b:?}"
         );
         // Power on again: the loop takes the motor over where it is, without a jump.
@@ -608,12 +601,12 @@ mod tests {
         assert!(!coasting.coasting());
         let on = coasting.sample();
         assert!(
-            (on.phi_m_rad - c.phi_m_rad).abs() < 2.0 * c.phi_m_rate_rad_s.abs() * dt + 1e-9,
+            (on.phi_m_rad - c.phi_m_rad).abs() < 2.0 * c.motor_rate_rad_s.abs() * dt + 1e-9,
             "{c:?} -> {on:?}"
         );
         for _ in 0..2000 {
             coasting.step(0.0);
         }
-        assert!(coasting.sample().phi_m_rate_rad_s.abs() < 1e-9);
+        assert!(coasting.sample().motor_rate_rad_s.abs() < 1e-9);
     }
 }

@@ -20,7 +20,7 @@
 //! backlash_rad`) unless [`SimConfig`] overrides them (`--quantization`, `--noise`,
 //! `--backlash`, a scenario's `[sim]` keys). The motor position 0x6064 is the winch angle
 //! rounded to the rig's `[drive] increments_per_rev` (`Rig::position_inc`), the velocity
-//! 0x606C to whole motor rpm. The disturbance `d(t)` is on the same clock, held over each
+//! 0x606C the motor's own (before the backlash) in whole motor rpm. The disturbance `d(t)` is on the same clock, held over each
 //! period, and acts only in Operation enabled.
 //!
 //! Heartbeats are sent on the wall clock every 0x1017 ms of each node (0, the default
@@ -811,7 +811,7 @@ impl Simulator {
         self.app.observe(
             &mut self.drive.od,
             &self.config.rig,
-            self.sample.phi_m_rate_rad_s,
+            self.sample.motor_rate_rad_s,
         );
         let phi_ref = self.config.motion.phi_h(t);
         let in_motion = (self.motion_start.is_some() && t > 0.0).then_some(t);
@@ -839,7 +839,7 @@ impl Simulator {
         );
         od.set(
             od::VELOCITY_ACTUAL,
-            rig.motor_rpm(self.sample.phi_m_rate_rad_s).into(),
+            rig.motor_rpm(self.sample.motor_rate_rad_s).into(),
         );
     }
 
@@ -1242,7 +1242,7 @@ mod tests {
             );
             assert_eq!(
                 s.drive2.velocity_rpm,
-                rig.motor_rpm(want.phi_m_rate_rad_s),
+                rig.motor_rpm(want.motor_rate_rad_s),
                 "n={n}"
             );
         }
