@@ -68,6 +68,17 @@ pub enum RecordingError {
         /// The cause (in the message, so not also a `source`).
         cause: std::io::Error,
     },
+    /// The file is longer than [`MAX_RECORDING_BYTES`] (or endless, as `/dev/zero`).
+    #[error(
+        "{}: longer than {} MiB: not a recording this tool draws (an hour at 1 kHz is \
+         about 540 MiB; cut it, e.g. with `head -n`)",
+        path.display(),
+        MAX_RECORDING_BYTES >> 20
+    )]
+    TooLong {
+        /// The file.
+        path: PathBuf,
+    },
     /// The file has no header line.
     #[error(
         "{}: empty, no header line: give a CSV recording as sea-driver writes it (header \
@@ -139,13 +150,30 @@ pub enum RecordingError {
     },
 }
 
+/// The largest recording [`Recording::from_file`] reads, bytes: an hour at 1 kHz with
+/// every column sea-driver writes (about 150 bytes a record); an endless file such as
+/// `/dev/zero` is refused at this size instead of taking all memory.
+pub const MAX_RECORDING_BYTES: u64 = 1 << 30;
+
 impl Recording {
     /// Reads the `rows` of the recording at `path`, named by the file stem.
     pub fn from_file(path: &Path, rows: Rows) -> Result<Self, RecordingError> {
-        let text = std::fs::read_to_string(path).map_err(|cause| RecordingError::Io {
+        use std::io::Read;
+        let io = |cause| RecordingError::Io {
             path: path.to_path_buf(),
             cause,
-        })?;
+        };
+        let mut text = String::new();
+        std::fs::File::open(path)
+            .map_err(io)?
+            .take(MAX_RECORDING_BYTES + 1)
+            .read_to_string(&mut text)
+            .map_err(io)?;
+        if text.len() as u64 > MAX_RECORDING_BYTES {
+            return Err(RecordingError::TooLong {
+                path: path.to_path_buf(),
+            });
+        }
         let name = path
             .file_stem()
             .map_or_else(String::new, |s| s.to_string_lossy().into_owned());

@@ -114,6 +114,17 @@ fn bad_input_table() {
             "`--structure order:100`",
             "order:100",
         ),
+        Case::args(
+            &["plot", "/dev/zero", "-o", "out.svg"],
+            "an endless recording",
+            "/dev/zero",
+        ),
+        Case::args(
+            &["plot", "r.csv", "-o", "out.svg"],
+            "a CSV without the recording's columns",
+            "t_s",
+        )
+        .file("r.csv", "a,b\n1,2\n".to_string()),
     ];
     bad_input::table(
         "sea-synth",
