@@ -150,7 +150,7 @@ pub enum RecordingError {
     },
 }
 
-/// The largest recording [`Recording::from_file`] reads, bytes: an hour at 1 kHz with
+/// The largest recording [`Recording::from_file`] reads, bytes: two hours at 1 kHz with
 /// every column sea-driver writes (about 150 bytes a record); an endless file such as
 /// `/dev/zero` is refused at this size instead of taking all memory.
 pub const MAX_RECORDING_BYTES: u64 = 1 << 30;
