@@ -479,11 +479,17 @@ fn checks(s: &Scenario, r: &RunReport, analysis: Option<(f64, f64)>) -> Vec<Chec
     ] {
         if let (Some(tol), Some(a)) = (tol, a) {
             let rel = t.max_abs_e_nm / a - 1.0;
+            let floor = e.e_floor_nm.unwrap_or(0.0);
+            let bound = if floor > 0.0 {
+                format!("within {:.1} % + {floor:e} Nm", tol * 100.0)
+            } else {
+                format!("within {:.1} %", tol * 100.0)
+            };
             out.push(Check {
                 metric: format!("max |e| vs {what} ({a:.6} Nm)"),
-                bound: format!("within {:.1} %", tol * 100.0),
+                bound,
                 measured: format!("{:+.2} %", rel * 100.0),
-                pass: rel.abs() <= tol,
+                pass: (t.max_abs_e_nm - a).abs() <= floor + tol * a,
             });
         }
     }

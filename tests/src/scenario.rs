@@ -26,6 +26,7 @@
 //! max_du_rms_rad_s = 0.5      # RMS change of omega_d per cycle
 //! max_abs_e_vs_analysis = 0.05  # |max|e| / sea-synth's continuous-time chirp simulation - 1|
 //! max_abs_e_vs_sampled = 0.05   # the same against sea-synth's sampled-loop model
+//! e_floor_nm = 1e-4           # the absolute part of both: |max|e| - model| <= floor + tol x model
 //! better_than = "pid-0.6"     # another scenario (file stem): its max |e| and SSE must be larger
 //! sse_below = "pid-0"         # ... or only its SSE
 //! end_drive_state = "switch on disabled"
@@ -139,6 +140,10 @@ pub struct Expect {
     /// Relative tolerance of `max |e|` against sea-synth's sampled-loop model (ZOH
     /// plant, discrete controller, one-sample delay) of the same run.
     pub max_abs_e_vs_sampled: Option<f64>,
+    /// The absolute part of the two tolerances above, Nm: the sensors' floor, which the
+    /// linear models have not (quantization, noise, backlash); the run passes when
+    /// `|max|e| - model| <= e_floor_nm + tolerance x model`. Default 0.
+    pub e_floor_nm: Option<f64>,
     /// A scenario whose max |e| and SSE must both be larger than this one's.
     pub better_than: Option<String>,
     /// A scenario whose SSE (only) must be larger than this one's: where a design is
@@ -196,10 +201,11 @@ impl Scenario {
                 format!("`zd_ratio` must be a finite number >= 0 (Zd / Ks), got {z}"),
             ));
         }
-        for (key, v) in [
-            ("noise_um", s.sim.noise_um),
-            ("quantization_um", s.sim.quantization_um),
-            ("backlash_rad", s.sim.backlash_rad),
+        for (table, key, v) in [
+            ("sim", "noise_um", s.sim.noise_um),
+            ("sim", "quantization_um", s.sim.quantization_um),
+            ("sim", "backlash_rad", s.sim.backlash_rad),
+            ("expect", "e_floor_nm", s.expect.e_floor_nm),
         ] {
             if let Some(v) = v
                 && !(v.is_finite() && v >= 0.0)
@@ -208,7 +214,7 @@ impl Scenario {
                     path,
                     &text,
                     key,
-                    format!("`[sim] {key}` must be a number >= 0, got {v}"),
+                    format!("`[{table}] {key}` must be a number >= 0, got {v}"),
                 ));
             }
         }
@@ -321,6 +327,10 @@ mod tests {
             (
                 "[sim]\nbacklash_rad = -0.1\n",
                 ":6: `[sim] backlash_rad` must be",
+            ),
+            (
+                "[expect]\nfaults = 0\ne_floor_nm = -1e-4\n",
+                ":7: `[expect] e_floor_nm` must be",
             ),
         ] {
             std::fs::write(&p, format!("{head}{extra}")).unwrap();
