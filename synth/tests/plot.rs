@@ -69,6 +69,21 @@ fn texts(doc: &roxmltree::Document) -> Vec<String> {
         .collect()
 }
 
+/// `sea-synth plot REC -o OUT EXTRA...`, which must succeed; the figure's texts.
+fn plot_texts(rec: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut args = vec!["plot", rec.to_str().unwrap(), "-o", out.to_str().unwrap()];
+    args.extend(extra);
+    let r = sea_synth(&args);
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let svg = std::fs::read_to_string(out).unwrap();
+    texts(&roxmltree::Document::parse(&svg).unwrap())
+}
+
 fn count(texts: &[String], s: &str) -> usize {
     texts.iter().filter(|t| t.as_str() == s).count()
 }
@@ -135,20 +150,7 @@ fn plot_takes_the_saturation_from_the_flag_or_the_plant_file() {
     let d = scratch("sat");
     let rec = d.join("run.csv");
     fixture(&rec, 200, 10.0);
-    let svg_of = |args: &[&str]| {
-        let out = d.join("fig.svg");
-        let mut all = vec!["plot", rec.to_str().unwrap(), "-o", out.to_str().unwrap()];
-        all.extend(args);
-        let r = sea_synth(&all);
-        assert_eq!(
-            r.status.code(),
-            Some(0),
-            "{}",
-            String::from_utf8_lossy(&r.stderr)
-        );
-        let svg = std::fs::read_to_string(&out).unwrap();
-        texts(&roxmltree::Document::parse(&svg).unwrap())
-    };
+    let svg_of = |args: &[&str]| plot_texts(&rec, &d.join("fig.svg"), args);
     let t = svg_of(&["--omega-max", "30"]);
     assert_eq!(count(&t, "saturation +30 rad/s"), 1);
     let plant = d.join("plant.toml");
@@ -245,17 +247,7 @@ fn plot_draws_the_running_records_unless_all_states_are_asked_for() {
     std::fs::write(&rec, text).unwrap();
     let out = d.join("fig.svg");
     let max_e = |extra: &[&str]| {
-        let mut args = vec!["plot", rec.to_str().unwrap(), "-o", out.to_str().unwrap()];
-        args.extend(extra);
-        let r = sea_synth(&args);
-        assert_eq!(
-            r.status.code(),
-            Some(0),
-            "{}",
-            String::from_utf8_lossy(&r.stderr)
-        );
-        let svg = std::fs::read_to_string(&out).unwrap();
-        let t = texts(&roxmltree::Document::parse(&svg).unwrap());
+        let t = plot_texts(&rec, &out, extra);
         t.into_iter().find(|x| x.starts_with("e, max |e|")).unwrap()
     };
     assert_eq!(max_e(&[]), "e, max |e| = 0.00500 Nm");
