@@ -283,6 +283,23 @@ mod tests {
         let pi = TransferFunction::new(&[1.0, 1.0], &[1.0, 0.0], Domain::Continuous).unwrap();
         let pd = pi.tustin(0.01).unwrap();
         assert!(polyval(&pd.den, Complex64::new(1.0, 0.0)).norm() < 1e-14);
+        // A leading coefficient near f64::MAX (a PID filter kd s/(tf s + 1) with
+        // tf = 1e308): made monic before the map, so 2/dt times it does not overflow.
+        let big = TransferFunction::new(&[-50.0, 0.0], &[1e308, 1.0], Domain::Continuous)
+            .unwrap()
+            .tustin(dt)
+            .unwrap();
+        assert!(
+            big.num.iter().chain(&big.den).all(|v| v.is_finite()),
+            "{big:?}"
+        );
+        let w = 100.0;
+        let wc = 2.0 / dt * (w * dt / 2.0_f64).tan();
+        // The reference in monic form too (1e308 j wc itself would overflow).
+        let jw = Complex64::new(0.0, wc);
+        let want = (-50.0 / 1e308) * jw / (jw + 1e-308);
+        let got = big.eval(Complex64::from_polar(1.0, w * dt));
+        assert!((got - want).norm() <= 1e-9 * want.norm(), "{got} vs {want}");
     }
 
     #[test]
