@@ -266,6 +266,19 @@ mod tests {
     use sea_driver::protocol::Hello;
     use tokio::net::UnixListener;
 
+    /// A driver's hello (the paper's plant at 1 kHz, no controllers) as one JSON line.
+    fn hello_line() -> String {
+        serde_json::to_string(&ServerMessage::Hello(Hello {
+            version: PROTOCOL_VERSION,
+            rate_hz: 1000.0,
+            ks_nm_per_rad: 0.0484,
+            omega_max_rad_s: 44.0,
+            controllers: Vec::new(),
+            lockstep: false,
+        }))
+        .unwrap()
+    }
+
     #[test]
     fn the_per_user_socket_first_then_the_system_one() {
         let dir = std::env::temp_dir().join(format!("sea-tui-choose-{}", std::process::id()));
@@ -295,15 +308,7 @@ mod tests {
         let path = std::env::var("SEA_FAKE_SERVER").expect("SEA_FAKE_SERVER");
         let l = std::os::unix::net::UnixListener::bind(&path).unwrap();
         let (mut s, _) = l.accept().unwrap();
-        let hello = serde_json::to_string(&ServerMessage::Hello(Hello {
-            version: PROTOCOL_VERSION,
-            rate_hz: 1000.0,
-            ks_nm_per_rad: 0.0484,
-            omega_max_rad_s: 44.0,
-            controllers: Vec::new(),
-            lockstep: false,
-        }))
-        .unwrap();
+        let hello = hello_line();
         let _ = s.write_all(format!("{hello}\n").as_bytes());
         s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
         let mut got = Vec::new();
@@ -378,10 +383,9 @@ mod tests {
         // Control: a server of root (this process's uid) is talked to: `view` goes first.
         let (first, line, _) = run("root.sock", None);
         assert_eq!(first, ClientEvent::Connected);
-        assert_eq!(
-            line, "server: got 22 bytes",
-            "the view command and its newline"
-        );
+        // The view command and its newline; the client may hang up with the hello unread,
+        // and then the kernel resets the connection after the bytes arrived.
+        assert!(line.starts_with("server: got 22 bytes"), "{line}");
         // Another uid: refused, naming it and the path; nothing sent.
         let (first, line, path) = run("other.sock", Some(61_004));
         let ClientEvent::Untrusted { reason, .. } = first else {
@@ -422,15 +426,7 @@ mod tests {
 
         // A fake driver: says hello, sends a status with a renamed field and a line that
         // is not JSON, reads two lines, then hangs up.
-        let hello = serde_json::to_string(&ServerMessage::Hello(Hello {
-            version: PROTOCOL_VERSION,
-            rate_hz: 1000.0,
-            ks_nm_per_rad: 0.0484,
-            omega_max_rad_s: 44.0,
-            controllers: Vec::new(),
-            lockstep: false,
-        }))
-        .unwrap();
+        let hello = hello_line();
         let serve = move |listener: UnixListener| {
             let hello = hello.clone();
             async move {

@@ -74,20 +74,24 @@ fn an_existing_record_file_is_refused_at_start_unless_overwrite() {
     std::fs::write(&old, "cycle\n1\n").unwrap();
     let sock = dir.join("demo.sock");
     let (old_s, sock_s) = (old.to_str().unwrap(), sock.to_str().unwrap());
+    let demo = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_sea-tui"))
+            .args([
+                "--demo",
+                "--headless",
+                "--socket",
+                sock_s,
+                "--record",
+                old_s,
+            ])
+            .args(extra)
+            .stdin(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
     // Bounded: a sea-tui that did not check would serve the demo until killed.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sea-tui"))
-        .args([
-            "--demo",
-            "--headless",
-            "--socket",
-            sock_s,
-            "--record",
-            old_s,
-        ])
-        .stdin(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = demo(&[]);
     let t = std::time::Instant::now();
     while child.try_wait().unwrap().is_none() {
         if t.elapsed() > std::time::Duration::from_secs(30) {
@@ -112,20 +116,7 @@ fn an_existing_record_file_is_refused_at_start_unless_overwrite() {
     assert_eq!(std::fs::read_to_string(&old).unwrap(), "cycle\n1\n", "kept");
 
     // With --overwrite the demo starts and the old file goes; SIGTERM ends it with 0.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sea-tui"))
-        .args([
-            "--demo",
-            "--headless",
-            "--socket",
-            sock_s,
-            "--record",
-            old_s,
-            "--overwrite",
-        ])
-        .stdin(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = demo(&["--overwrite"]);
     let mut line = String::new();
     std::io::BufRead::read_line(
         &mut std::io::BufReader::new(child.stderr.as_mut().unwrap()),
