@@ -9,6 +9,7 @@ pub mod eigen;
 mod freqresp;
 mod improper;
 mod interconnect;
+pub mod root_radius;
 mod state_space;
 mod transfer_function;
 
@@ -18,4 +19,5 @@ pub use freqresp::FrequencyResponse;
 pub use improper::ImproperStateSpace;
 pub use interconnect::InterconnectError;
 pub use state_space::{Domain, StateSpace, StateSpaceError};
+pub(crate) use transfer_function::poly_add;
 pub use transfer_function::{TransferFunction, TransferFunctionError, poly_mul};

@@ -12,6 +12,7 @@
 //! `SEA_TUNE_DEBUG=1` in the environment prints each start's result on stderr.
 
 pub mod problem;
+pub mod qp;
 pub mod sqp;
 pub mod structure;
 

@@ -18,7 +18,10 @@ use num_complex::Complex64;
 
 use crate::analysis::spec_transfer;
 use crate::closed_loop::{ClosedLoop, Input, Output};
-use crate::lti::FrequencyResponse;
+use crate::controller::{Controller, DiscreteController};
+use crate::lti::root_radius::{poly_from_roots, roots_within};
+use crate::lti::{FrequencyResponse, StateSpace, poly_add, poly_mul};
+
 use crate::norms::{Band, PeakOptions, band_peak, log_grid_rad_s};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
@@ -57,6 +60,21 @@ pub const BOUND_MARGIN: f64 = 1e-3;
 /// The slowest decay rate the optimizer keeps the loop to, rad/s (a time constant of
 /// 1000 s): a margin from the imaginary axis, not a performance requirement.
 pub const STABILITY_MARGIN_RAD_S: f64 = 0.1;
+
+/// Stability enters the SQP's model as a sample once the slowest mode is within this
+/// of the axis, rad/s, so that steps steer away from the boundary instead of being
+/// rejected.
+pub const STABILITY_SAMPLE_WITHIN_RAD_S: f64 = 10.0;
+
+/// The decay rate, rad/s, below which a sampled loop's poles are not located: below the
+/// sample threshold ([`STABILITY_SAMPLE_WITHIN_RAD_S`] from the margin), where only
+/// the verdict matters. Each of the family's loops is first tested against the slowest
+/// decay found so far (or this floor) by a root-radius test on its characteristic
+/// polynomial (`O(n^2)`), and located by a Schur decomposition (`O(10 n^3)`) only when
+/// it may be slower: locating every plant's poles at every iterate was a fifth of the
+/// synthesis time.
+pub const SAMPLED_DECAY_FLOOR_RAD_S: f64 =
+    -(STABILITY_SAMPLE_WITHIN_RAD_S + STABILITY_MARGIN_RAD_S + 0.1);
 
 /// Points of the command-noise integral's grid up to Nyquist (0.83 Hz apart at 1 kHz:
 /// several points across a closed-loop resonance of 0.1 damping at 10 Hz and above,
@@ -147,7 +165,11 @@ struct Model {
     /// `G1'(e^{j w dt}) z^-delay`.
     path: FrequencyResponse,
     /// The same path as a realization, for the stability check.
-    path_ss: crate::lti::StateSpace,
+    path_ss: StateSpace,
+    /// The path as `num / den` in `z` (highest power first; `den` the characteristic
+    /// polynomial of `path_ss`, delays included), for the closed loop's characteristic
+    /// polynomial in [`Problem::sampled_decay`].
+    path_tf: (Vec<f64>, Vec<f64>),
     ks: f64,
     zd_ratio: f64,
 }
@@ -202,6 +224,52 @@ fn plant_matrix(g: Complex64, ks: f64, zd_ratio: f64) -> [[Complex64; 6]; 5] {
         [c(-ks), g, c(1.0), g, c(-ks), c(ks)],             // y = tau_h + n
         [c(ks - zd), -g, c(-1.0), -g, c(ks - zd), c(-ks)], // e_m = tau_d - y
     ]
+}
+
+/// A sampled path's transfer function `num / den` (highest power first): `den` the
+/// characteristic polynomial of its realization (so that the closed loop's
+/// characteristic polynomial has exactly the realized loop's poles), `num = G den`
+/// interpolated at the `n + 1` roots of unity (exact for a numerator of degree `<= n`).
+fn path_polynomials(
+    path_ss: &StateSpace,
+    path: &FrequencyResponse,
+    dt_s: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let poles = crate::lti::eigen::eigenvalues(&path_ss.a)
+        .expect("a checked plant's path has finite poles");
+    let den = poly_from_roots(&poles);
+    let n = den.len();
+    let eval = |c: &[f64], z: Complex64| {
+        c.iter()
+            .fold(Complex64::new(0.0, 0.0), |acc, &v| acc * z + v)
+    };
+    let values: Vec<Complex64> = (0..n)
+        .map(|k| {
+            let theta = 2.0 * PI * k as f64 / n as f64;
+            path.siso(theta / dt_s) * eval(&den, Complex64::from_polar(1.0, theta))
+        })
+        .collect();
+    // Inverse DFT: the coefficient of z^j, lowest power first.
+    let lowest_first: Vec<f64> = (0..n)
+        .map(|j| {
+            let sum: Complex64 = values
+                .iter()
+                .enumerate()
+                .map(|(k, v)| v * Complex64::from_polar(1.0, -2.0 * PI * (j * k) as f64 / n as f64))
+                .sum();
+            sum.re / n as f64
+        })
+        .collect();
+    (lowest_first.into_iter().rev().collect(), den)
+}
+
+/// `p` without its leading zero coefficients (at least one coefficient kept).
+fn strip_leading_zeros(p: &[f64]) -> &[f64] {
+    let first = p
+        .iter()
+        .position(|&c| c != 0.0)
+        .unwrap_or(p.len().saturating_sub(1));
+    &p[first..]
 }
 
 /// `T` from input `i` to output `o` and its parameter gradient (see the module docs).
@@ -272,9 +340,11 @@ impl Problem {
             for variant in all {
                 let path_ss = sampled_path(&variant.apply(plant), dt_s, variant.delay_samples)
                     .expect("a checked plant discretizes");
+                let path = FrequencyResponse::new(&path_ss);
                 models.push(Model {
                     variant,
-                    path: FrequencyResponse::new(&path_ss),
+                    path_tf: path_polynomials(&path_ss, &path, dt_s),
+                    path,
                     path_ss,
                     ks: plant.ks_nm_per_rad,
                     zd_ratio,
@@ -411,17 +481,14 @@ impl Problem {
                 w,
                 p: plant_matrix(m.path.siso(w), m.ks, m.zd_ratio),
                 we: Complex64::new(1.0, 0.0),
-                at: Point::Sampled {
-                    z: Complex64::from_polar(1.0, w * self.dt_s),
-                    dt_s: self.dt_s,
-                },
+                at: Point::sampled(Complex64::from_polar(1.0, w * self.dt_s), self.dt_s),
             }
         } else {
             PlantPoint {
                 w,
                 p: plant_matrix(self.cont.siso(w), self.ks, self.zd_ratio),
                 we: self.we.siso(w),
-                at: Point::Continuous(Complex64::new(0.0, w)),
+                at: Point::continuous(Complex64::new(0.0, w)),
             }
         }
     }
@@ -430,7 +497,8 @@ impl Problem {
     fn value(&self, target: Target, pp: &PlantPoint, theta: &[f64], grad: bool) -> (f64, Vec<f64>) {
         let k = self.structure.eval_with(theta, pp.at, grad);
         let mag = |t: Complex64, dt: Vec<Complex64>, scale: f64| {
-            let a = t.norm();
+            // |t| without hypot's overflow guard: the transfers stay far from 1e154.
+            let a = t.norm_sqr().sqrt();
             let g = if grad && a > 0.0 {
                 dt.iter().map(|d| (t.conj() * d).re / a / scale).collect()
             } else {
@@ -495,12 +563,24 @@ impl Problem {
     }
 
     /// [`Self::slowest_decay`] and the loop it belongs to (`None`: the continuous one,
-    /// else the sampled model's index).
+    /// else the sampled model's index). Exact where the slowest decay is above
+    /// [`SAMPLED_DECAY_FLOOR_RAD_S`]; below it, some value below the floor (the
+    /// sampled loops there are only tested, not located).
     fn slowest_part(&self, theta: &[f64]) -> Option<(f64, Option<usize>)> {
-        let mut worst = (self.decay_of(theta, None)?, None);
-        if self.rate_hz.is_some() {
+        let (k, dk) = self.loops_of(theta)?;
+        let mut worst = (self.continuous_decay(&k)?, None);
+        if let Some(dk) = &dk {
             for m in 0..self.models.len() {
-                let a = self.decay_of(theta, Some(m))?;
+                // A loop whose poles all decay faster than the slowest so far (or than
+                // the floor) is not the slowest: its poles need not be located. The
+                // test is made 1e-3 rad/s faster than that: near z = 1 the roots of a
+                // polynomial are resolved to about 1e-6 rad/s, and a loop that close
+                // is located.
+                let bar = worst.0.max(SAMPLED_DECAY_FLOOR_RAD_S) - 1e-3;
+                if self.sampled_poles_within(dk, m, bar) {
+                    continue;
+                }
+                let a = self.sampled_decay(dk, m)?;
                 if a > worst.0 {
                     worst = (a, Some(m));
                 }
@@ -509,8 +589,9 @@ impl Problem {
         worst.0.is_finite().then_some(worst)
     }
 
-    /// The slowest decay of one loop: the continuous one (`None`) or a sampled model's.
-    fn decay_of(&self, theta: &[f64], model: Option<usize>) -> Option<f64> {
+    /// The controller of `theta` and, when the sampled constraints are on, its Tustin
+    /// discretization at their rate; `None` when the parameters give no controller.
+    fn loops_of(&self, theta: &[f64]) -> Option<(Controller, Option<DiscreteController>)> {
         if theta.iter().any(|v| !v.is_finite()) {
             return None;
         }
@@ -518,21 +599,54 @@ impl Problem {
             .structure
             .try_controller(theta, "candidate", self.zd_ratio)
             .ok()?;
-        let a = match (model, self.rate_hz) {
-            (Some(m), Some(rate)) => {
-                let m = &self.models[m];
-                let dk = k.try_discrete_at(rate).ok()?;
-                let sl = SampledLoop::from_path(&m.path_ss, m.ks, &dk, m.zd_ratio).ok()?;
-                sl.sys.spectral_abscissa().ln() * rate
-            }
-            _ => {
-                let cl = ClosedLoop::with_zd(&self.plant, &k, self.zd_ratio).ok()?;
-                cl.poles()
-                    .iter()
-                    .map(|p| p.re)
-                    .fold(f64::NEG_INFINITY, f64::max)
-            }
+        let dk = match self.rate_hz {
+            Some(rate) => Some(k.try_discrete_at(rate).ok()?),
+            None => None,
         };
+        Some((k, dk))
+    }
+
+    /// The exact slowest decay of one loop: the continuous one (`None`) or a sampled
+    /// model's.
+    fn decay_of(&self, theta: &[f64], model: Option<usize>) -> Option<f64> {
+        let (k, dk) = self.loops_of(theta)?;
+        match (model, &dk) {
+            (Some(m), Some(dk)) => self.sampled_decay(dk, m),
+            _ => self.continuous_decay(&k),
+        }
+    }
+
+    /// The continuous loop's slowest decay, rad/s: the largest real part of its poles.
+    fn continuous_decay(&self, k: &Controller) -> Option<f64> {
+        let cl = ClosedLoop::with_zd(&self.plant, k, self.zd_ratio).ok()?;
+        let a = cl
+            .poles()
+            .iter()
+            .map(|p| p.re)
+            .fold(f64::NEG_INFINITY, f64::max);
+        a.is_finite().then_some(a)
+    }
+
+    /// True when every pole of sampled model `m`'s loop with `dk` decays faster than
+    /// `decay_rad_s`: its characteristic polynomial `D1 D2 Dg - (N1 D2 - N2 D1) Ng`
+    /// (`K_i = N_i / D_i`, the path `Ng / Dg`, the loop gain `(K1 - K2) g` of
+    /// [`plant_matrix`]) has all its roots inside `|z| < e^{decay dt}`, by the
+    /// Schur–Cohn test (`O(n^2)`; false where it cannot tell).
+    fn sampled_poles_within(&self, dk: &DiscreteController, m: usize, decay_rad_s: f64) -> bool {
+        let (ng, dg) = &self.models[m].path_tf;
+        let (n1, d1, n2, d2) = (&dk.k1.num, &dk.k1.den, &dk.k2.num, &dk.k2.den);
+        let neg = |p: Vec<f64>| -> Vec<f64> { p.into_iter().map(|c| -c).collect() };
+        let gain = poly_add(&poly_mul(n1, d2), &neg(poly_mul(n2, d1)));
+        let chi = poly_add(&poly_mul(&poly_mul(d1, d2), dg), &neg(poly_mul(&gain, ng)));
+        roots_within(strip_leading_zeros(&chi), (decay_rad_s * self.dt_s).exp())
+    }
+
+    /// Sampled model `m`'s slowest decay with `dk`, `ln |z| / dt` of its largest pole
+    /// (a Schur decomposition of the realized loop), rad/s.
+    fn sampled_decay(&self, dk: &DiscreteController, m: usize) -> Option<f64> {
+        let model = &self.models[m];
+        let sl = SampledLoop::from_path(&model.path_ss, model.ks, dk, model.zd_ratio).ok()?;
+        let a = sl.sys.spectral_abscissa().ln() / self.dt_s;
         a.is_finite().then_some(a)
     }
 
@@ -572,18 +686,27 @@ impl Problem {
         self.evaluate_with(theta, exact, true)
     }
 
-    /// [`Self::evaluate`] on the grid, without the stability sample's gradient (which
-    /// costs `p` eigenvalue problems): for line-search trials, most of which are
-    /// rejected. [`Self::accept`] completes an accepted one.
+    /// [`Self::evaluate`] on the grid, without the gradients of the stability sample
+    /// (`p` eigenvalue problems) and of the command noise (its whole grid again): for
+    /// line-search trials, most of which are rejected. [`Self::accept`] completes an
+    /// accepted one.
     pub fn trial(&self, theta: &[f64]) -> Option<Evaluation> {
         self.evaluate_with(theta, false, false)
     }
 
-    /// Completes a [`Self::trial`] evaluation with the stability sample.
+    /// Completes a [`Self::trial`] evaluation with the stability sample and the command
+    /// noise's gradient.
     pub fn accept(&self, theta: &[f64], mut eval: Evaluation) -> Evaluation {
+        for s in eval.samples.iter_mut().filter(|s| s.grad.is_empty()) {
+            if let Target::CommandNoise(bound) = self.groups[s.target].target {
+                s.grad = self
+                    .noise_value(&self.groups[s.target], bound, theta, true)
+                    .1;
+            }
+        }
         let decay = eval.per_target[self.groups.len()] - STABILITY_MARGIN_RAD_S;
         if !eval.samples.iter().any(|s| s.target == self.groups.len())
-            && decay + STABILITY_MARGIN_RAD_S > -10.0
+            && decay + STABILITY_MARGIN_RAD_S > -STABILITY_SAMPLE_WITHIN_RAD_S
         {
             eval.samples.push(self.stability_sample(theta, decay));
         }
@@ -599,7 +722,7 @@ impl Problem {
         let mut per_target = Vec::new();
         for (gi, g) in self.groups.iter().enumerate() {
             if let Target::CommandNoise(bound) = g.target {
-                let (value, grad) = self.noise_value(g, bound, theta, true);
+                let (value, grad) = self.noise_value(g, bound, theta, stability);
                 per_target.push(value);
                 samples.push(Sample {
                     target: gi,
@@ -674,10 +797,8 @@ impl Problem {
                 });
             }
         }
-        // Stability enters the model once the slowest mode is within 10 rad/s of the
-        // axis, so that steps steer away from the boundary instead of being rejected.
         per_target.push(decay + STABILITY_MARGIN_RAD_S);
-        if stability && decay + STABILITY_MARGIN_RAD_S > -10.0 {
+        if stability && decay + STABILITY_MARGIN_RAD_S > -STABILITY_SAMPLE_WITHIN_RAD_S {
             samples.push(self.stability_sample(theta, decay));
         }
         let objective = per_target[0];
@@ -694,8 +815,8 @@ impl Problem {
     }
 
     /// The given samples' targets and frequencies re-evaluated at `theta` (a stability
-    /// sample's value only).
-    pub fn resample(&self, theta: &[f64], samples: &[Sample]) -> Vec<Sample> {
+    /// sample's value only), with their gradients when `grad` (else empty).
+    pub fn resample(&self, theta: &[f64], samples: &[Sample], grad: bool) -> Vec<Sample> {
         samples
             .iter()
             .map(|s| {
@@ -710,8 +831,8 @@ impl Problem {
                 }
                 let g = &self.groups[s.target];
                 let (value, grad) = match g.target {
-                    Target::CommandNoise(bound) => self.noise_value(g, bound, theta, true),
-                    t => self.value(t, &self.plant_point(s.w, g.model), theta, true),
+                    Target::CommandNoise(bound) => self.noise_value(g, bound, theta, grad),
+                    t => self.value(t, &self.plant_point(s.w, g.model), theta, grad),
                 };
                 Sample {
                     target: s.target,
@@ -837,6 +958,47 @@ mod tests {
         let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
         let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
         st.start(&poles, &draws, 0.01)
+    }
+
+    #[test]
+    fn the_screened_slowest_decay_is_the_located_one() {
+        // Against locating every loop's poles: the same slowest decay wherever it is
+        // above the floor, on random controllers from fast to unstable.
+        let st = Structure::Order(3);
+        let plant = SeaPlant::default();
+        let req = Requirements::rig(0.6);
+        let variants = req.family.as_ref().unwrap().vertices();
+        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &variants);
+        let mut r = crate::rng::SplitMix64::new(11);
+        let mut above = 0;
+        for case in 0..300 {
+            let poles: Vec<f64> = (0..st.start_poles())
+                .map(|_| (4.0 * r.next_f64() - 2.0).exp())
+                .collect();
+            let draws: Vec<f64> = (0..st.dim()).map(|_| -r.next_f64()).collect();
+            let th = st.start(&poles, &draws, 10f64.powf(-3.0 + 3.5 * r.next_f64()));
+            let Some((k, Some(dk))) = pr.loops_of(&th) else {
+                continue;
+            };
+            let located = (0..pr.models.len())
+                .filter_map(|m| pr.sampled_decay(&dk, m))
+                .fold(pr.continuous_decay(&k).unwrap(), f64::max);
+            let screened = pr.slowest_part(&th).unwrap().0;
+            if located > SAMPLED_DECAY_FLOOR_RAD_S {
+                above += 1;
+                assert!(
+                    (screened - located).abs() <= 1e-9 * (1.0 + located.abs()),
+                    "case {case}: screened {screened} vs located {located}"
+                );
+            } else {
+                assert!(
+                    screened <= SAMPLED_DECAY_FLOOR_RAD_S,
+                    "case {case}: {screened}"
+                );
+            }
+        }
+        // Both sides of the floor were exercised, unstable loops among them.
+        assert!(above > 30 && above <= 295, "{above} of 300 above the floor");
     }
 
     #[test]

@@ -14,7 +14,7 @@
 //! Steps are accepted on the exact merit `F + rho max(0, C)` (the true peaks, not the
 //! model's), by backtracking after one second-order correction; steps that destabilize
 //! the loop are rejected, so every iterate has a stable loop. The small dense QP is
-//! solved by Clarabel.
+//! solved by the interior point of [`qp`], with Clarabel as its fallback.
 //!
 //! `SEA_SQP_DEBUG=1` in the environment traces every iteration and line-search trial
 //! on stderr.
@@ -26,6 +26,7 @@ use clarabel::solver::{
 use nalgebra::{DMatrix, DVector};
 
 use crate::tune::problem::{Evaluation, Problem, Sample, Target};
+use crate::tune::qp;
 
 /// Options of the local optimizer.
 #[derive(Debug, Clone, PartialEq)]
@@ -85,7 +86,20 @@ pub enum SqpStop {
     NonFiniteModel,
     /// No step was accepted until the trust region shrank below 1e-7.
     TrustRegionCollapsed,
+    /// Feasible, and the objective fell by less than [`STALL_REL`] over the last
+    /// [`STALL_WINDOW`] accepted steps: the iteration creeps (along a curved
+    /// constraint, typically) and more of it buys too little.
+    Stalled,
 }
+
+/// Accepted steps over which a feasible iteration must improve its objective by
+/// [`STALL_REL`] to go on.
+pub const STALL_WINDOW: usize = 30;
+
+/// Relative objective decrease over [`STALL_WINDOW`] steps below which the iteration
+/// stops as [`SqpStop::Stalled`]: polishing 0.6 Ks from 0.00228 to 0.00226 took 450
+/// iterations, a quarter of a synthesis' time for 1 % of its error.
+pub const STALL_REL: f64 = 5e-4;
 
 /// Why [`minimize`] could not start.
 #[derive(Debug, Clone, thiserror::Error, PartialEq)]
@@ -152,7 +166,7 @@ fn row_kind(target: Target, phase: Phase) -> Option<bool> {
 }
 
 /// Dense to compressed-column, dropping exact zeros.
-fn csc(m: &DMatrix<f64>, upper_only: bool) -> CscMatrix<f64> {
+pub(crate) fn csc(m: &DMatrix<f64>, upper_only: bool) -> CscMatrix<f64> {
     let (rows, cols) = m.shape();
     let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
     for j in 0..cols {
@@ -232,26 +246,11 @@ fn qp_step(
     }
     let mut pm = DMatrix::zeros(nx, nx);
     pm.view_mut((0, 0), (p, p)).copy_from(b);
-    let mut q = vec![0.0; nx];
+    let mut q = DVector::zeros(nx);
     q[it] = 1.0;
     q[is] = rho;
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .max_iter(200)
-        .build()
-        .ok()?;
-    let cones = [NonnegativeConeT(rows)];
-    let mut solver =
-        DefaultSolver::new(&csc(&pm, true), &q, &csc(&a, false), &rhs, &cones, settings).ok()?;
-    solver.solve();
-    if !matches!(
-        solver.solution.status,
-        SolverStatus::Solved | SolverStatus::AlmostSolved
-    ) {
-        return None;
-    }
-    let x = &solver.solution.x;
-    let d = DVector::from_iterator(p, x[..p].iter().copied());
+    let (x, z) = solve_qp(&pm, &q, &a, &DVector::from_vec(rhs))?;
+    let d = DVector::from_iterator(p, x.iter().take(p).copied());
     // Model merit at d (linear parts only): max_j (f_j + g_j d) + rho max(0, max_k (c_k + h_k d)).
     let (mut fm, mut cm) = (f64::NEG_INFINITY, 0.0f64);
     for s in samples {
@@ -270,8 +269,50 @@ fn qp_step(
     Some(Step {
         d,
         predicted,
-        duals: solver.solution.z[..samples.len()].to_vec(),
+        duals: z.iter().take(samples.len()).copied().collect(),
         slack: x[is],
+    })
+}
+
+/// Solves the model's QP `min x' P x / 2 + q' x` s.t. `A x <= b`, returning the
+/// minimizer and the rows' multipliers: by the dense interior point of [`qp`] from
+/// `x = 0`, and where that does not converge by Clarabel (200 iterations), which
+/// regularizes and refines its KKT system and so copes with a worse conditioned model.
+fn solve_qp(
+    pm: &DMatrix<f64>,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+) -> Option<(DVector<f64>, DVector<f64>)> {
+    let x0 = DVector::zeros(q.len());
+    if let Ok(sol) = qp::solve(pm, q, a, b, &x0, &qp::QpOptions::default()) {
+        return Some((sol.x, sol.z));
+    }
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(200)
+        .build()
+        .ok()?;
+    let cones = [NonnegativeConeT(a.nrows())];
+    let mut solver = DefaultSolver::new(
+        &csc(pm, true),
+        q.as_slice(),
+        &csc(a, false),
+        b.as_slice(),
+        &cones,
+        settings,
+    )
+    .ok()?;
+    solver.solve();
+    matches!(
+        solver.solution.status,
+        SolverStatus::Solved | SolverStatus::AlmostSolved
+    )
+    .then(|| {
+        (
+            DVector::from_column_slice(&solver.solution.x),
+            DVector::from_column_slice(&solver.solution.z),
+        )
     })
 }
 
@@ -357,6 +398,8 @@ pub fn minimize(
     // Non-monotone acceptance (Grippo, Lampariello & Lucidi 1986): a step may raise the
     // merit above the current one as long as it stays below the worst of the last few.
     let mut history: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
+    // The objective after each accepted feasible step of the optimality phase.
+    let mut trail: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
     let mut iterations = 0;
     let mut stop = SqpStop::IterationLimit;
     for it in 0..opts.max_iter {
@@ -364,7 +407,7 @@ pub fn minimize(
         // The model's samples: this iterate's peaks plus the last iterate's frequencies,
         // which keeps a peak that moved from being forgotten (and damps zig-zag).
         let mut samples = eval.samples.clone();
-        samples.extend(problem.resample(&theta, &memory));
+        samples.extend(problem.resample(&theta, &memory, true));
         // A NaN or infinite sample would reach the QP solver: stop at this iterate.
         if !finite_samples(&samples) {
             stop = SqpStop::NonFiniteModel;
@@ -467,7 +510,7 @@ pub fn minimize(
             // the constraints it ran into (the Maratos effect: a good step rejected only
             // because a curved constraint it follows is violated to second order).
             if alpha == 1.0 {
-                let at_trial = problem.resample(&trial, &samples);
+                let at_trial = problem.resample(&trial, &samples, false);
                 let corrected: Vec<Sample> = samples
                     .iter()
                     .zip(&at_trial)
@@ -553,9 +596,28 @@ pub fn minimize(
         if history.len() > 4 {
             history.pop_front();
         }
-        memory = eval.samples.clone();
+        // The command noise is an integral over its whole grid, not a peak: the new
+        // iterate's own sample of it is the only one to keep.
+        memory = eval
+            .samples
+            .iter()
+            .filter(|s| !matches!(targets[s.target], Target::CommandNoise(_)))
+            .cloned()
+            .collect();
         theta = trial;
         eval = e;
+        if phase == Phase::Optimality && eval.violation <= VIOLATION_TOL {
+            trail.push_back(eval.objective);
+            if trail.len() > STALL_WINDOW
+                && let Some(old) = trail.pop_front()
+                && old - eval.objective < STALL_REL * eval.objective.abs()
+            {
+                stop = SqpStop::Stalled;
+                break;
+            }
+        } else {
+            trail.clear();
+        }
         // Feasible with some room: optimize from here, with a fresh model.
         if phase == Phase::Feasibility && eval.violation <= 0.0 {
             phase = Phase::Optimality;

@@ -77,34 +77,37 @@ impl fmt::Display for Structure {
 /// controller the rig runs, at `z = e^{j w dt}`, whose rational parts (Tustin) equal the
 /// continuous ones at the warped point `s_w = (2/dt)(z - 1)/(z + 1)` and whose ideal
 /// derivative is the backward difference `(1 - 1/z)/dt`.
+///
+/// Both values are computed once, when the point is made: the synthesis evaluates the
+/// controller at the same grid points at every iterate.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Point {
-    /// `s` in the complex plane.
-    Continuous(Complex64),
-    /// The unit-circle point `z` with period `dt_s`.
-    Sampled {
-        /// `e^{j w dt}`.
-        z: Complex64,
-        /// Period, s.
-        dt_s: f64,
-    },
+pub struct Point {
+    /// The point where the rational (Tustin-mapped) parts are evaluated.
+    s: Complex64,
+    /// The value of an ideal derivative here.
+    derivative: Complex64,
 }
 
 impl Point {
-    /// The point where the rational (Tustin-mapped) parts are evaluated.
-    fn s(&self) -> Complex64 {
-        match *self {
-            Point::Continuous(s) => s,
-            Point::Sampled { z, dt_s } => (z - 1.0) / (z + 1.0) * (2.0 / dt_s),
+    /// `s` in the complex plane.
+    pub fn continuous(s: Complex64) -> Self {
+        Self { s, derivative: s }
+    }
+
+    /// The unit-circle point `z = e^{j w dt}` of the controller at period `dt_s`.
+    pub fn sampled(z: Complex64, dt_s: f64) -> Self {
+        Self {
+            s: (z - 1.0) / (z + 1.0) * (2.0 / dt_s),
+            derivative: (1.0 - 1.0 / z) / dt_s,
         }
     }
 
-    /// The value of an ideal derivative `s` here.
+    fn s(&self) -> Complex64 {
+        self.s
+    }
+
     fn derivative(&self) -> Complex64 {
-        match *self {
-            Point::Continuous(s) => s,
-            Point::Sampled { z, dt_s } => (1.0 - 1.0 / z) / dt_s,
-        }
+        self.derivative
     }
 }
 
@@ -487,7 +490,7 @@ mod tests {
         let th = Structure::Order(3).theta_of(&k).unwrap();
         for w in [0.3, 8.0, 500.0] {
             let s = Complex64::new(0.0, w);
-            let e = Structure::Order(3).eval(&th, Point::Continuous(s));
+            let e = Structure::Order(3).eval(&th, Point::continuous(s));
             assert!(e.k[0].norm() == 0.0);
             let want = pidf.eval(s);
             assert!(
@@ -541,7 +544,7 @@ mod tests {
             let k = st.controller(&th, "t", 0.6);
             for w in [0.5, 40.0, 3000.0] {
                 let s = Complex64::new(0.0, w);
-                let e = st.eval(&th, Point::Continuous(s));
+                let e = st.eval(&th, Point::continuous(s));
                 let want = [k.k1.eval(s), k.k2.eval(s)];
                 for (ch, (got, want)) in e.k.iter().zip(want).enumerate() {
                     assert!(
@@ -555,7 +558,7 @@ mod tests {
             let dk = k.discrete_at(1000.0);
             let w = 300.0;
             let z = Complex64::from_polar(1.0, w * dt);
-            let e = st.eval(&th, Point::Sampled { z, dt_s: dt });
+            let e = st.eval(&th, Point::sampled(z, dt));
             let f1 = FrequencyResponse::new(&dk.k1.to_state_space().unwrap()).siso(w);
             let f2 = FrequencyResponse::new(&dk.k2.to_state_space().unwrap()).siso(w);
             assert!(
@@ -578,7 +581,7 @@ mod tests {
             Structure::Pidf,
         ] {
             let th = theta_for(st, 11);
-            let at = Point::Continuous(Complex64::new(0.0, 120.0));
+            let at = Point::continuous(Complex64::new(0.0, 120.0));
             let e = st.eval(&th, at);
             for j in 0..st.dim() {
                 let h = 1e-6 * (1.0 + th[j].abs());
