@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Peer baseline for `sea-synth tune`: the same gridded synthesis problem solved the way
 a user without MATLAB would, with python-control for the plant's responses and
-`scipy.optimize.minimize(method="SLSQP")` over frequency-gridded constraints.
+`scipy.optimize.minimize(method="SLSQP")` over frequency-gridded constraints. Two
+requirement profiles, as `sea-synth --profile`: `paper` (the default here; Section 3 on
+the nominal plant) and `rig` (the default of `sea-synth`: a robust problem, below).
 
 Problem (the conventions of `synth/src/closed_loop.rs`, README "Conventions"):
 
@@ -44,9 +46,45 @@ formulation; without them (tried while writing this script) most starts end unst
 SLSQP drives t far below zero through the unstable region, where the frequency rows
 mean nothing.
 
+The rig profile (`--profile rig`: `Requirements::rig` in synth/src/requirements.rs, the
+plants and sensors of synth/src/robust.rs, the targets as synth/src/tune/problem.rs
+evaluates them) bounds |T_{phi u}| by gamma_2 = 0.8 x 44 = 35.2 rad/s instead, and
+unless --continuous adds:
+
+  - A plant family. A variant scales the drive, G1'(s) = g G1(s / a), delays the command
+    by 1 or 2 samples, and has a spring k_s Ks that the loop does not see (the torque is
+    measured with the file's Ks) but the hand feels: its loop's b_def is bounded by
+    1.0 / k_s N s/m. The two sampled rows above (b_def, decay rate) hold on each vertex
+    of the family (`PlantFamily::vertices`: g, a in {0.8, 1.25} and the centre
+    sqrt(0.8 x 1.25) = 1, k_s = 1.25, each delay). As ours, the nominal plant comes
+    first, and the centre with 1 sample of delay (the nominal drive) only tightens the
+    nominal's bound to 1.0 / 1.25 = 0.8 N s/m: 10 sampled models, the 9 others on
+    200 log pts each, 1e-3 Hz..0.9999 Nyquist. (Ours afterwards checks the dense family
+    below and re-polishes its best result with a failing plant added, up to 3 rounds;
+    the peer constrains the vertices only.)
+  - The command noise: the RMS change of u = omega_d from one cycle to the next that the
+    measurement errors of phi_h (handle encoder, 1 um resolution and 0.5 um RMS noise:
+    sigma_h = sqrt(0.5^2 + 1/12) um / r) and of phi_m (2000 increments/rev through the
+    14:1 gear: sigma_m = 2 pi / 28000 / sqrt(12) rad), white from sample to sample,
+    cause through the nominal sampled loop, a discrete H2 norm:
+
+        du_rms^2 = (1/pi) int_0^pi (sigma_h^2 |T_{e_h u}|^2 + sigma_m^2 |T_{e_m u}|^2)
+                                   |1 - e^{-j theta}|^2 d theta,    theta = w T,
+
+    taken as the mean over the 600 midpoints theta_i = (i + 1/2) pi / 600. The errors
+    enter only the measurements (the columns e_h, e_m of problem.rs's plant_matrix), so
+    T_{e_h u} = T_{phi u} and T_{e_m u} = Ks T_{n u} of the sampled loop. One row:
+
+                 du_rms <= budget(Zd) (1 - 1e-3)
+       budget(Zd) = 0.9 sqrt(0.5^2 - c^2) rad/s, c the RMS change per 1 ms cycle of the
+       command (1 - Zd/Ks) dphi_h/dt on the paper's chirp (0-6 Hz, 1 rad, 10 s):
+       0.4199 rad/s at 0.6 Ks (`rig_du_noise_budget`).
+
 How the responses are evaluated: python-control builds G1 and W_e (`ct.tf`) and the
 ZOH discretization of G1 (`ct.c2d(G1, 1/rate, "zoh")`), and `ct.frequency_response`
-evaluates them once on every grid (they do not depend on the parameters). At each
+evaluates them once on every grid (they do not depend on the parameters); a family
+variant's G1' is `ct.tf` of the scaled coefficients, discretized the same way, and a
+delay of d samples divides its response by z^d. At each
 iterate K1, K2 are evaluated directly with numpy (vectorized polynomial evaluation of
 the tf's) and the loop is closed algebraically per frequency:
 M = 1/(1 - (K1 - K2) G), T = P_oi + P_ou M (K P_yi). The Tustin controller at
@@ -58,7 +96,9 @@ for every result, `cross_check`) but costs 30-60x more per evaluation (17-40 ms 
 0.3-0.7 ms on the 2-core VM; measured for every result and reported as `per_eval_s`),
 which would make SLSQP's finite differences (15 evaluations per Jacobian) impractical. Stability:
 roots of the closed-loop characteristic polynomial D_G D_1 D_2 - N_G (N_1 D_2 - N_2 D_1)
-(continuous) and of its sampled counterpart (degree 10), with `numpy.roots`.
+(continuous) and of its sampled counterpart for each sampled model (degree 9 + its
+delay), with `numpy.roots`. Under the rig profile an evaluation costs about 4 ms (3,100
+rows) against 38 ms through `ct.interconnect`.
 
 Starts: `--starts` (default 8, as `sea-synth tune`) seeded random starts drawn like
 ours: real poles log-uniform over a decade either side of 1000 rad/s, numerators with
@@ -72,17 +112,43 @@ on `--dense` (default 20,000) log-spaced points (bands that start at 0 start at 
 infinite ones end at 1e6 Hz; the sampled loop from 1e-3 Hz to 0.9999 Nyquist), and:
 
     gamma_e       = max |W_e T_{phi e}| on [0, 6 Hz]        (the objective, unweighted by gamma_1)
-    ratio_u, _d, _n = max |T| / bound on the band
+    error_unweighted = max |T_{phi e}| on [0, 6 Hz]
+    ratio_u, _d, _n = max |T| / bound on the band (the profile's gamma_2)
     ratio_passivity = max |(Zbar - 1)/(Zbar + 1)| over all w (the scattering peak, as
                     `sea-synth analyze`; > 1 exactly where Re Zbar < 0), also min Re Zbar
-    ratio_b_def   = b_def / 1.0 N s/m, b_def = max(0, -min Re Zbar_d) / r^2 (sampled loop)
-    worst_ratio   = max of the ratios above (ratio_b_def only when the sampled loop is
-                    constrained), infinity when either loop is unstable
+    ratio_b_def   = b_def / 1.0 N s/m, b_def = max(0, -min Re Zbar_d) / r^2 (the nominal
+                    sampled loop, also its spectral radius; not with --continuous)
+  and under the rig profile (not with --continuous):
+    ratio_noise   = du_rms / budget(Zd), du_rms by the integral above on --dense
+                    midpoints (also the RMS of u itself and the handle encoder's share of
+                    du_rms; the exact Lyapunov value is in the result's cross_check)
+    ratio_family  = the worst plant's b_def / 1.0 N s/m over the 98 plants of
+                    `PlantFamily::dense` (g, a on a geometric 7 x 7 grid of [0.8, 1.25],
+                    k_s = 1.25, 1 and 2 samples of delay): each plant's spectral radius
+                    (roots of its characteristic polynomial) and b_def = k_s max(0, -min
+                    Re Zbar_d) / r^2 on the sampled grid; the worst plant as `sea-synth
+                    analyze` picks it (an unstable one first, then the larger b_def), also
+                    the largest spectral radius and the number of failing plants
+  and
+    worst_ratio   = max of the ratios above, infinity when the continuous loop, the
+                    nominal sampled loop or a family plant's is unstable
     feasible      = stable, ratio_passivity <= 1 + 1e-6, the gain ratios <= 1,
-                    b_def <= 1.0 + 1e-3 N s/m (the tolerances of `sea-synth analyze`)
+                    b_def <= 1.0 + 1e-3 N s/m (the tolerances of `sea-synth analyze`);
+                    under the rig profile also du_rms <= budget and every family plant
+                    stable with b_def <= 1.0 + 1e-3 N s/m
+The rig's check costs about 0.6 s per start (1.3 s the first time in a process), inside
+the timed run as the paper's 0.3 s is.
 
 Each result is also written as a controller file (`--out-dir`, `zd-Z.toml`) that
 `sea-synth analyze` reads, so the same exact analysis can score both tools.
+`--check FILE... --sea-synth BIN` runs the dense check on any tool's controller files
+and, with BIN, `BIN analyze FILE --json --rate RATE --profile PROFILE` beside it: each
+figure both ways and their relative difference ("analyze" in the JSON, a table on
+stderr). For controllers/tuned-order3-0.6.toml under the rig profile: du_rms, u_rms,
+gamma_e, the unweighted error and the spectral radii (nominal, the worst family
+plant's, the family's largest) agree to 1e-9 or better, b_def (nominal and the worst
+family plant's, the same plant) to 2e-8; the grid peak of |T_{d tau}| is 1.6e-5 below
+analyze's exact one.
 
 Prints one JSON object. Needs `pip install control numpy scipy` (bench/run-tune does it).
 """
@@ -90,14 +156,17 @@ Prints one JSON object. Needs `pip install control numpy scipy` (bench/run-tune 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import multiprocessing as mp
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import scipy
@@ -136,6 +205,113 @@ W_S = 1000.0
 G_S = 1000.0
 ORDER = 3
 NPAR = 2 * (2 * ORDER + 1)
+# The rig profile (synth/src/requirements.rs, synth/src/robust.rs).
+RIG_GAMMA_2_SHARE = 0.8
+MAX_DU_RMS = 0.5  # rad/s per cycle, noise and the chirp's own command together
+RIG_RATE_HZ = 1000.0  # the rate the noise budget is set at
+CHIRP_F1_HZ, CHIRP_AMPLITUDE, CHIRP_DURATION_S = 6.0, 1.0, 10.0  # from 0 Hz
+GEAR_RATIO = 14.0
+HANDLE_RESOLUTION_UM, HANDLE_NOISE_UM, MOTOR_INCREMENTS_PER_REV = 1.0, 0.5, 2000.0
+SIGMA_H = math.sqrt(HANDLE_NOISE_UM**2 + HANDLE_RESOLUTION_UM**2 / 12) * 1e-6 / R_WINCH
+SIGMA_M = 2 * math.pi / (MOTOR_INCREMENTS_PER_REV * GEAR_RATIO) / math.sqrt(12)
+FAMILY_GAIN = FAMILY_SPEED = FAMILY_SPRING = (0.8, 1.25)
+FAMILY_DELAYS = (1, 2)
+FAMILY_CHECK_POINTS = 7
+
+
+class Variant(NamedTuple):
+    """One plant of the family: G1'(s) = gain G1(s / speed), the true spring over Ks,
+    the command delay in samples (robust.rs::PlantVariant)."""
+
+    gain: float
+    speed: float
+    spring: float
+    delay: int
+
+
+NOMINAL = Variant(1.0, 1.0, 1.0, 1)
+
+
+def with_delays(points):
+    return tuple(Variant(g, a, FAMILY_SPRING[1], d) for d in FAMILY_DELAYS for g, a in points)
+
+
+def family_vertices():
+    """The centre and corners of the gain-speed box, each delay (PlantFamily::vertices)."""
+    mid = math.sqrt(FAMILY_GAIN[0] * FAMILY_GAIN[1]), math.sqrt(FAMILY_SPEED[0] * FAMILY_SPEED[1])
+    return with_delays([mid] + [(g, a) for g in FAMILY_GAIN for a in FAMILY_SPEED])
+
+
+def family_dense(n=FAMILY_CHECK_POINTS):
+    """The geometric n x n grid of the box, each delay (PlantFamily::dense)."""
+    def axis(r):
+        return [r[0] * (r[1] / r[0]) ** (i / (n - 1)) for i in range(n)]
+
+    return with_delays([(g, a) for g in axis(FAMILY_GAIN) for a in axis(FAMILY_SPEED)])
+
+
+def rig_du_noise_budget(zd):
+    """The command-noise bound, rad/s RMS per cycle (requirements.rs::rig_du_noise_budget):
+    90 % of what the paper's chirp leaves of MAX_DU_RMS at RIG_RATE_HZ."""
+    dt = 1.0 / RIG_RATE_HZ
+    t = np.arange(int(CHIRP_DURATION_S / dt)) * dt
+    f = CHIRP_F1_HZ * t / CHIRP_DURATION_S
+    phase = math.pi * CHIRP_F1_HZ * t * t / CHIRP_DURATION_S
+    rate = CHIRP_AMPLITUDE * np.cos(phase) * 2 * math.pi * f
+    du = abs(1.0 - zd) * np.diff(rate)
+    c2 = float(np.sum(du * du)) / len(du)
+    return 0.9 * math.sqrt(max(MAX_DU_RMS**2 - c2, 0.0))
+
+
+class Requirements(NamedTuple):
+    """What a profile asks beyond the paper's fixed bounds."""
+
+    gamma_2: float
+    noise_bound: float | None  # rad/s RMS per cycle; None: not bounded
+    vertices: tuple  # the family's plants the tuning constrains (besides the nominal)
+    family: tuple  # the family's plants of the dense check
+
+
+def requirements(profile, zd):
+    if profile == "paper":
+        return Requirements(GAMMA_2, None, (), ())
+    return Requirements(RIG_GAMMA_2_SHARE * GAMMA_2, rig_du_noise_budget(zd),
+                        family_vertices(), family_dense())
+
+
+@functools.lru_cache(maxsize=None)
+def sampled_model(variant, dt):
+    """One sampled plant: the variant's G1 under ZOH with its command delay, and the
+    bound on its loop's b_def (robust.rs::PlantVariant::felt_damping_limit)."""
+    n = len(G1_DEN) - 1
+
+    def scaled(c, extra):  # the coefficient of s^k times speed^(n - k)
+        deg = len(c) - 1
+        return [v * extra * variant.speed ** (n - (deg - i)) for i, v in enumerate(c)]
+
+    g1d = ct.c2d(ct.tf(scaled(G1_NUM, variant.gain), scaled(G1_DEN, 1.0)), dt, "zoh")
+    nd, dd = ct.tfdata(g1d)
+    return {
+        "variant": variant,
+        "g1d": g1d,
+        "num": np.trim_zeros(np.asarray(nd[0][0], float), "f"),
+        # z^delay D_Gd: the command delay.
+        "den": np.concatenate([np.asarray(dd[0][0], float), np.zeros(variant.delay)]),
+        "limit": MIN_ENV_DAMPING / variant.spring,
+    }
+
+
+def tuning_models(vertices, dt):
+    """The sampled plants the tuning constrains, nominal first; a vertex of the nominal
+    drive and delay only tightens the nominal's b_def bound by its spring factor
+    (tune/problem.rs::Problem::new)."""
+    plants = [NOMINAL]
+    for v in vertices:
+        if v._replace(spring=NOMINAL.spring) == NOMINAL:
+            plants[0] = plants[0]._replace(spring=max(plants[0].spring, v.spring))
+        else:
+            plants.append(v)
+    return [sampled_model(v, dt) for v in plants]
 
 
 def psub(a, b):
@@ -230,22 +406,21 @@ def read_controller(path):
 
 
 class Problem:
-    """The gridded problem for one stiffness: plant responses precomputed with
-    python-control, controller evaluated with numpy."""
+    """The gridded problem for one stiffness and profile: plant responses precomputed
+    with python-control, controller evaluated with numpy."""
 
-    def __init__(self, zd, rate, continuous, grids):
+    def __init__(self, zd, rate, continuous, grids, profile="paper"):
         self.zd = zd
         self.zdk = zd * KS
         self.scale = paper_gamma_1(zd)
+        self.req = requirements(profile, zd)
         self.rate = rate
         self.dt = 1.0 / rate
         self.continuous = continuous
         self.G1 = ct.tf(G1_NUM, G1_DEN)
         self.We = ct.tf(WE_NUM, WE_DEN)
-        self.G1d = ct.c2d(self.G1, self.dt, "zoh")
-        nd, dd = ct.tfdata(self.G1d)
-        self.g1d_num = np.trim_zeros(np.asarray(nd[0][0], float), "f")
-        self.g1d_den = np.asarray(dd[0][0], float)
+        # The sampled plants constrained, nominal first (none when continuous).
+        self.models = [] if continuous else tuning_models(self.req.vertices, self.dt)
         # G1 in x = s / W_S, descending, scaled so that the leading den coefficient is 1.
         deg = len(G1_DEN) - 1
         den_x = np.array([c * W_S ** (deg - i) for i, c in enumerate(G1_DEN)])
@@ -265,18 +440,28 @@ class Problem:
                 r = np.convolve(r, [1.0, 1.0])
             rows.append(r)
         self.tustin = np.array(rows)
-        self.g1d_den_z = np.convolve(self.g1d_den, [1.0, 0.0])  # z D_Gd: the delay
+        # The continuous groups by name; the sampled b_def groups, one per model; the
+        # command-noise integral's points on the nominal sampled loop. Without grids
+        # ({}), an evaluator only (the dense check's).
         self.groups = {}
+        self.sampled_groups = []
+        self.noise_pts = None
         for name, (lo, hi, npts) in grids.items():
-            if name == "b_def" and continuous:
-                continue
-            self.groups[name] = self.points(log_grid_hz(lo, hi, npts), sampled=(name == "b_def"))
+            if name not in SAMPLED_GRIDS:
+                self.groups[name] = self.points(log_grid_hz(lo, hi, npts))
+        if grids and self.models:
+            for i, m in enumerate(self.models):
+                lo, hi, npts = grids["b_def" if i == 0 else "b_def_variant"]
+                self.sampled_groups.append((m, self.points(log_grid_hz(lo, hi, npts), m)))
+            if self.req.noise_bound is not None:
+                self.noise_pts = self.noise_points(grids["noise"][2], self.models[0])
 
-    def points(self, f_hz, sampled):
+    def points(self, f_hz, model=None):
+        """The plant's response and the powers of x at f_hz: of the continuous loop, or
+        of a sampled model's (ZOH G1 and its command delay, Tustin's warped point)."""
         w = 2 * math.pi * np.asarray(f_hz, float)
-        if sampled:
-            z = np.exp(1j * w * self.dt)
-            g = np.array(ct.frequency_response(self.G1d, w).complex).reshape(-1) / z  # one-sample delay
+        if model is not None:
+            g = self.sampled_response(w, model)
             s = 1j * (2.0 / self.dt) * np.tan(w * self.dt / 2.0)  # Tustin's warped point
             we = np.ones_like(g)
         else:
@@ -287,16 +472,31 @@ class Problem:
         xpow = np.stack([np.ones_like(x), x, x * x, x * x * x], axis=1)
         return {"w": w, "g": g, "we": we, "xpow": xpow}
 
-    def transfers(self, theta, pts, which):
-        k1, k2 = eval_k(theta, pts["xpow"])
+    def sampled_response(self, w, model):
+        """G1d'(e^{j w dt}) z^-delay of a sampled model at w, rad/s."""
+        z = np.exp(1j * w * self.dt)
+        g = np.array(ct.frequency_response(model["g1d"], w).complex).reshape(-1)
+        return g / z ** model["variant"].delay
+
+    def noise_points(self, npts, model):
+        """Midpoints of a uniform grid in w dt over (0, pi) on a sampled model: the
+        discrete H2 integral (1/pi) int_0^pi |T|^2 d(w dt) as a mean."""
+        theta = (np.arange(npts) + 0.5) * math.pi / npts
+        return self.points(theta / (2 * math.pi * self.dt), model)
+
+    def transfers(self, theta, pts, which, k=None):
+        """The loop's responses at pts; k: K1, K2 at pts when already evaluated."""
+        k1, k2 = eval_k(theta, pts["xpow"]) if k is None else k
         g = pts["g"]
         kdiff = k1 - k2
         m = 1.0 / (1.0 - kdiff * g)
         out = {}
-        if which & {"e", "u", "tau", "zbar"}:
+        if which & {"e", "e_unweighted", "u", "tau", "zbar"}:
             kyi = -KS * k1 + (KS - self.zdk) * k2  # K P_y,phi
-            if "e" in which:
-                out["e"] = pts["we"] * ((KS - self.zdk) - g * m * kyi)
+            if which & {"e", "e_unweighted"}:
+                e = (KS - self.zdk) - g * m * kyi
+                out["e"] = pts["we"] * e
+                out["e_unweighted"] = e
             if "u" in which:
                 out["u"] = m * kyi
             if "zbar" in which:
@@ -306,44 +506,66 @@ class Problem:
             out["d"] = g * m
         if "n" in which:
             out["n"] = g * m * kdiff
+        if "nu" in which:
+            out["nu"] = m * kdiff
         return out
 
+    def command_noise(self, theta, pts):
+        """(u, du, du of the handle encoder alone), rad/s RMS, from the measurement errors
+        e_h, e_m (SIGMA_H, SIGMA_M rad RMS, white) through the sampled loop at the
+        midpoints pts (`noise_points`); du is the change per cycle, |1 - z^-1|^2 =
+        2 - 2 cos(w dt). The errors enter only the measurements (tune/problem.rs's
+        plant_matrix): e_h as phi_h does (y: -Ks, tau_d - y: Ks - Zd), so T_{e_h u} =
+        T_{phi_h u}; e_m as Ks n (y: Ks, tau_d - y: -Ks), so T_{e_m u} = Ks T_{n u}."""
+        t = self.transfers(theta, pts, {"u", "nu"})
+        p_h = SIGMA_H**2 * np.abs(t["u"]) ** 2
+        p_m = SIGMA_M**2 * np.abs(KS * t["nu"]) ** 2
+        diff = 2.0 - 2.0 * np.cos(pts["w"] * self.dt)
+        return (math.sqrt(float(np.mean(p_h + p_m))),
+                math.sqrt(float(np.mean((p_h + p_m) * diff))),
+                math.sqrt(float(np.mean(p_h * diff))))
+
     # Stability ---------------------------------------------------------------
-    def char_polys(self, theta):
+    def polys(self, theta):
+        """K1, K2 as descending polynomials in x: (N1, D1, N2, D2)."""
         (n1, d1), (n2, d2) = split(theta)
-        # Descending polynomials in x.
-        N1 = np.asarray(n1)[::-1] * G_S
-        N2 = np.asarray(n2)[::-1] * G_S
-        D1 = np.concatenate([[1.0], np.asarray(d1)[::-1]])
-        D2 = np.concatenate([[1.0], np.asarray(d2)[::-1]])
+        return (np.asarray(n1)[::-1] * G_S, np.concatenate([[1.0], np.asarray(d1)[::-1]]),
+                np.asarray(n2)[::-1] * G_S, np.concatenate([[1.0], np.asarray(d2)[::-1]]))
+
+    def char_poly(self, theta):
+        """The continuous loop's characteristic polynomial, in x."""
+        N1, D1, N2, D2 = self.polys(theta)
         conv = np.convolve
-        cont = psub(conv(self.g1_den_x, conv(D1, D2)),
+        return psub(conv(self.g1_den_x, conv(D1, D2)),
                     conv(self.g1_num_x, psub(conv(N1, D2), conv(N2, D1))))
-        disc = None
-        if not self.continuous:
-            # Tustin, x = k (z - 1)/(z + 1), through by (z + 1)^3: a fixed linear map.
-            N1z, D1z, N2z, D2z = (p @ self.tustin for p in (N1, D1, N2, D2))
-            disc = psub(conv(self.g1d_den_z, conv(D1z, D2z)),
-                        conv(self.g1d_num, psub(conv(N1z, D2z), conv(N2z, D1z))))
-        return cont, disc
+
+    def sampled_char_poly(self, theta, model):
+        """A sampled model's characteristic polynomial, in z (degree 9 + its delay)."""
+        # Tustin, x = k (z - 1)/(z + 1), through by (z + 1)^3: a fixed linear map.
+        N1z, D1z, N2z, D2z = (p @ self.tustin for p in self.polys(theta))
+        conv = np.convolve
+        return psub(conv(model["den"], conv(D1z, D2z)),
+                    conv(model["num"], psub(conv(N1z, D2z), conv(N2z, D1z))))
+
+    def spectral_radius(self, theta, model):
+        return float(np.max(np.abs(np.roots(self.sampled_char_poly(theta, model)))))
 
     def decay_rates(self, theta):
-        """(continuous max Re p, sampled ln max|z| * rate or None), rad/s."""
+        """(continuous max Re p, [ln max|z| * rate of each sampled model]), rad/s."""
+        inf = (math.inf, [math.inf] * len(self.models))
         if not np.all(np.isfinite(theta)):
-            return math.inf, math.inf
-        cont, disc = self.char_polys(theta)
+            return inf
         try:
-            a = float(np.max(np.roots(cont).real)) * W_S
-            b = None
-            if disc is not None:
-                b = float(math.log(max(np.max(np.abs(np.roots(disc))), 1e-300)) * self.rate)
+            a = float(np.max(np.roots(self.char_poly(theta)).real)) * W_S
+            b = [math.log(max(self.spectral_radius(theta, m), 1e-300)) * self.rate
+                 for m in self.models]
         except (np.linalg.LinAlgError, ValueError):
-            return math.inf, math.inf
+            return inf
         return a, b
 
     def is_stable(self, theta):
         a, b = self.decay_rates(theta)
-        return a < 0 and (b is None or b < 0)
+        return a < 0 and all(v < 0 for v in b)
 
     # The SLSQP functions -----------------------------------------------------
     def constraints(self, x):
@@ -354,7 +576,7 @@ class Problem:
         e = self.transfers(theta, gr["e"], {"e"})["e"]
         rows.append(t - np.abs(e) / self.scale)
         u = self.transfers(theta, gr["u"], {"u"})["u"]
-        rows.append(1.0 - np.abs(u) / (GAMMA_2 * (1 - BOUND_MARGIN)))
+        rows.append(1.0 - np.abs(u) / (self.req.gamma_2 * (1 - BOUND_MARGIN)))
         d = self.transfers(theta, gr["d"], {"d"})["d"]
         rows.append(1.0 - np.abs(d) / (GAMMA_3 * (1 - BOUND_MARGIN)))
         n = self.transfers(theta, gr["n"], {"n"})["n"]
@@ -363,14 +585,17 @@ class Problem:
         rows.append(np.arcsinh((zb.real / R2 + PASSIVITY_SLACK) / 1e-3))
         a, b = self.decay_rates(theta)
         rows.append(np.array([(-a - STABILITY_MARGIN) / 10.0]))
-        if not self.continuous:
-            zbd = self.transfers(theta, gr["b_def"], {"zbar"})["zbar"]
-            limit = MIN_ENV_DAMPING * (1 - BOUND_MARGIN)
+        for (m, pts), bm in zip(self.sampled_groups, b):
+            zbd = self.transfers(theta, pts, {"zbar"})["zbar"]
+            limit = m["limit"] * (1 - BOUND_MARGIN)
             rows.append(np.arcsinh((zbd.real / R2 + limit) / limit))
-            rows.append(np.array([(-b - STABILITY_MARGIN) / 10.0]))
+            rows.append(np.array([(-bm - STABILITY_MARGIN) / 10.0]))
+        if self.noise_pts is not None:
+            du = self.command_noise(theta, self.noise_pts)[1]
+            rows.append(np.array([1.0 - du / (self.req.noise_bound * (1 - BOUND_MARGIN))]))
         c = np.concatenate(rows)
         c = np.where(np.isfinite(c), c, -1e6)
-        if not (a < 0 and (b is None or b < 0)):
+        if not (a < 0 and all(v < 0 for v in b)):
             # Unstable: the frequency rows mean nothing; make the step look much worse
             # so that SLSQP's line search (an L1 merit) rejects it.
             c = c - UNSTABLE_PENALTY
@@ -381,29 +606,39 @@ class Problem:
         return float(np.max(np.abs(e)) / self.scale)
 
 
-def dense_check(zd, theta, rate, continuous, npts):
+def sampled_check(pr, theta, model, base, k):
+    """(spectral radius, b_def N s/m as the hand feels it (times the spring factor), its
+    frequency Hz) of one sampled model, b_def on the grid of base (points of a sampled
+    model: the Tustin points, shared) with K1, K2 there already evaluated (k)."""
+    rho = pr.spectral_radius(theta, model)
+    pts = dict(base, g=pr.sampled_response(base["w"], model))
+    re = pr.transfers(theta, pts, {"zbar"}, k)["zbar"].real
+    i = int(np.argmin(re))
+    bdef = max(0.0, -float(re[i])) / R2 * model["variant"].spring
+    return rho, bdef, float(pts["w"][i] / (2 * math.pi))
+
+
+def dense_check(zd, theta, rate, continuous, npts, profile="paper"):
     """The independent evaluation on dense grids (see the module docs)."""
-    pr = Problem(zd, rate, continuous, {})
-    nyq = rate / 2.0 * 0.9999
+    pr = Problem(zd, rate, continuous, {}, profile)
+    req = pr.req
     out = {}
-    a, b = pr.decay_rates(theta)
+    a = pr.decay_rates(theta)[0]
     out["max_re_pole_rad_s"] = a
     out["stable"] = bool(a < 0)
-    if b is not None:
-        out["sampled_decay_rad_s"] = b
-    sampled_stable = b is not None and b < 0
 
     def peak(f_lo, f_hi, key, scale=1.0):
-        pts = pr.points(log_grid_hz(f_lo, f_hi, npts), sampled=False)
+        pts = pr.points(log_grid_hz(f_lo, f_hi, npts))
         v = np.abs(pr.transfers(theta, pts, {key})[key]) / scale
         i = int(np.argmax(v))
         return float(v[i]), float(pts["w"][i] / (2 * math.pi))
 
     out["gamma_e"], out["gamma_e_hz"] = peak(1e-5, W_E_HZ, "e")
-    out["ratio_u"], _ = peak(1e-5, W_U_HZ, "u", GAMMA_2)
+    out["error_unweighted"], _ = peak(1e-5, W_E_HZ, "e_unweighted")
+    out["ratio_u"], _ = peak(1e-5, W_U_HZ, "u", req.gamma_2)
     out["ratio_d"], _ = peak(1e-5, 1e6, "d", GAMMA_3)
     out["ratio_n"], _ = peak(W_N_HZ, 1e6, "n", GAMMA_5)
-    pts = pr.points(log_grid_hz(1e-5, 1e6, npts), sampled=False)
+    pts = pr.points(log_grid_hz(1e-5, 1e6, npts))
     zb = pr.transfers(theta, pts, {"zbar"})["zbar"]
     out["ratio_passivity"] = float(np.max(np.abs((zb - 1) / (zb + 1))))
     out["min_re_zbar"] = float(np.min(zb.real))
@@ -413,25 +648,94 @@ def dense_check(zd, theta, rate, continuous, npts):
         and out["ratio_passivity"] <= 1 + PASSIVITY_TOL
         and max(out["ratio_u"], out["ratio_d"], out["ratio_n"]) <= 1.0
     )
-    if b is not None:
-        ptsd = pr.points(log_grid_hz(1e-3, nyq, npts), sampled=True)
-        zbd = pr.transfers(theta, ptsd, {"zbar"})["zbar"]
-        bdef = max(0.0, -float(np.min(zbd.real))) / R2
+    stable_all = out["stable"]
+    if not continuous:
+        nominal = sampled_model(NOMINAL, pr.dt)
+        base = pr.points(log_grid_hz(1e-3, rate / 2.0 * 0.9999, npts), nominal)
+        k = eval_k(theta, base["xpow"])
+        rho, bdef, _ = sampled_check(pr, theta, nominal, base, k)
+        sampled_stable = rho < 1.0
+        out["sampled_decay_rad_s"] = math.log(max(rho, 1e-300)) * rate
+        out["spectral_radius"] = rho
         out["b_def_n_s_per_m"] = bdef
         out["ratio_b_def"] = bdef / MIN_ENV_DAMPING
         out["sampled_stable"] = bool(sampled_stable)
-        if not continuous:
-            ratios.append(out["ratio_b_def"])
-            feasible = feasible and sampled_stable and bdef <= MIN_ENV_DAMPING + DAMPING_TOL
-    stable_all = out["stable"] and (continuous or sampled_stable)
+        ratios.append(out["ratio_b_def"])
+        feasible = feasible and sampled_stable and bdef <= MIN_ENV_DAMPING + DAMPING_TOL
+        stable_all = stable_all and sampled_stable
+        if req.noise_bound is not None:
+            u, du, du_h = (pr.command_noise(theta, pr.noise_points(npts, nominal))
+                           if sampled_stable else (math.inf,) * 3)
+            out["noise_u_rms_rad_s"] = u
+            out["noise_du_rms_rad_s"] = du
+            out["noise_du_rms_handle_rad_s"] = du_h
+            out["noise_bound_rad_s"] = req.noise_bound
+            out["ratio_noise"] = du / req.noise_bound
+            ratios.append(out["ratio_noise"])
+            feasible = feasible and du <= req.noise_bound
+        if req.family:
+            checks = [(v, *sampled_check(pr, theta, sampled_model(v, pr.dt), base, k))
+                      for v in req.family]
+            ok = [rho < 1.0 and bdef <= MIN_ENV_DAMPING + DAMPING_TOL
+                  for _, rho, bdef, _ in checks]
+            # The worst plant as sea-synth analyze picks it: an unstable one first, then
+            # the larger deficit, then the larger spectral radius.
+            v, rho, bdef, f = max(checks, key=lambda c: (c[2] if c[1] < 1.0 else math.inf, c[1]))
+            out["family_plants"] = len(checks)
+            out["family_failing"] = ok.count(False)
+            out["family_worst"] = v._asdict()
+            out["family_worst_stable"] = bool(rho < 1.0)
+            out["family_worst_spectral_radius"] = rho
+            out["family_worst_b_def_n_s_per_m"] = bdef
+            out["family_worst_b_def_hz"] = f
+            out["family_max_spectral_radius"] = max(c[1] for c in checks)
+            out["family_ok"] = all(ok)
+            out["ratio_family"] = bdef / MIN_ENV_DAMPING
+            ratios.append(out["ratio_family"])
+            feasible = feasible and all(ok)
+            stable_all = stable_all and all(c[1] < 1.0 for c in checks)
     out["worst_ratio"] = float(max(ratios)) if stable_all else math.inf
     out["feasible"] = bool(feasible)
     return out
 
 
-def cross_check(zd, theta, rate):
+def noise_lyapunov(zd, theta, rate):
+    """(u, du) rad/s RMS of the command noise, exactly: python-control's sampled loop
+    from the two measurement errors (ct.interconnect of ct.c2d's blocks) and the discrete
+    Lyapunov equation (scipy.linalg.solve_discrete_lyapunov), as robust.rs computes it."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    dt = 1.0 / rate
+    zdk = zd * KS
+    (n1, d1), (n2, d2) = to_tf(theta)
+
+    def gain(k, inp, out):
+        return ct.ss([], [], [], [[k]], inputs=inp, outputs=out, dt=dt)
+
+    path = ct.c2d(ct.tf(G1_NUM, G1_DEN), dt, "zoh") * ct.tf([1.0], [1.0, 0.0], dt)
+    blocks = [
+        ct.ss(path, inputs="u", outputs="g", name="G1"),
+        ct.ss(ct.c2d(ct.tf(n1, d1), dt, "tustin"), inputs="y", outputs="u1", name="K1"),
+        ct.ss(ct.c2d(ct.tf(n2, d2), dt, "tustin"), inputs="e_m", outputs="u2", name="K2"),
+        ct.ss(ct.tf([1.0, -1.0], [1.0, 0.0], dt), inputs="u", outputs="du", name="diff"),
+        # phi_h = 0: the measured tau_h = Ks (phi_m + e_m - phi_h - e_h), tau_d = -Zd e_h.
+        gain(-KS, "e_h", "y_h"), gain(KS, "e_mot", "y_m"), gain(-zdk, "e_h", "tau_d"),
+        ct.summing_junction(["g", "y_h", "y_m"], "y", name="sum_y", dt=dt),
+        ct.summing_junction(["tau_d", "-y"], "e_m", name="sum_em", dt=dt),
+        ct.summing_junction(["u1", "u2"], "u", name="sum_u", dt=dt),
+    ]
+    cl = ct.interconnect(blocks, inputs=["e_h", "e_mot"], outputs=["u", "du"], dt=dt)
+    sigma = np.diag([SIGMA_H, SIGMA_M])
+    b, d = cl.B @ sigma, cl.D @ sigma
+    p = solve_discrete_lyapunov(cl.A, b @ b.T)
+    var = np.diag(cl.C @ p @ cl.C.T + d @ d.T)
+    return float(math.sqrt(var[0])), float(math.sqrt(var[1]))
+
+
+def cross_check(zd, theta, rate, profile="paper"):
     """The numpy loop against python-control's own: ct.interconnect of the same blocks
-    (bench/python_control_freqresp.py::build_loop) and ct.c2d(K, T, 'tustin')."""
+    (bench/python_control_freqresp.py::build_loop) and ct.c2d(K, T, 'tustin'); under the
+    rig profile also the command-noise integral against its exact value."""
     sys.path.insert(0, str(HERE))
     from python_control_freqresp import build_loop  # noqa: E402
 
@@ -439,8 +743,8 @@ def cross_check(zd, theta, rate):
     cl = build_loop(KS, (G1_NUM, G1_DEN), zd, (n1, d1), (n2, d2))
     f = np.array([0.01, 0.3, 3.0, 6.0, 12.0, 20.0, 100.0, 400.0])
     w = 2 * math.pi * f
-    pr = Problem(zd, rate, False, {})
-    pts = pr.points(f, sampled=False)
+    pr = Problem(zd, rate, False, {}, profile)
+    pts = pr.points(f)
     mine = pr.transfers(theta, pts, {"zbar", "u", "d", "n"})
     ref = ct.frequency_response(cl, w, squeeze=False).complex  # [out, in, freq]
     pairs = [(-ref[0, 0] / (1j * w), mine["zbar"]), (ref[2, 0], mine["u"]),
@@ -448,8 +752,9 @@ def cross_check(zd, theta, rate):
     err_c = max(float(np.max(np.abs(a - b) / np.abs(a))) for a, b in pairs)
     # Sampled: Tustin K evaluated at the warped point vs ct.c2d.
     dt = 1.0 / rate
+    nominal = sampled_model(NOMINAL, dt)
     fd = np.array([0.3, 6.0, 15.0, 100.0, 400.0])
-    ptsd = pr.points(fd, sampled=True)
+    ptsd = pr.points(fd, nominal)
     k1, k2 = eval_k(theta, ptsd["xpow"])
     err_d = 0.0
     for kv, (nn, dd) in zip((k1, k2), ((n1, d1), (n2, d2))):
@@ -458,19 +763,80 @@ def cross_check(zd, theta, rate):
         err_d = max(err_d, float(np.max(np.abs(ref_d - kv) / np.abs(ref_d))))
     # Stability: the char. polynomials' roots vs python-control's closed loops
     # (u = (K1 - K2) y + ..., so the loop is positive feedback of (K1 - K2) G).
-    a, b = pr.decay_rates(theta)
     zinv = ct.tf([1.0], [1.0, 0.0], dt)
     kd = [ct.c2d(ct.tf(nn, dd), dt, "tustin") for nn, dd in ((n1, d1), (n2, d2))]
-    cl_d = ct.feedback(ct.ss((kd[0] - kd[1]) * pr.G1d * zinv), 1, sign=1)
-    rho_ct = float(np.max(np.abs(cl_d.poles())))
-    return {
+    cl_d = ct.feedback(ct.ss((kd[0] - kd[1]) * nominal["g1d"] * zinv), 1, sign=1)
+    out = {
         "loop_max_rel_err": err_c,
         "tustin_max_rel_err": err_d,
         "max_re_pole_ct": float(np.max(cl.poles().real)),
-        "max_re_pole_numpy": a,
-        "spectral_radius_ct": rho_ct,
-        "spectral_radius_numpy": math.exp(b / rate),
+        "max_re_pole_numpy": pr.decay_rates(theta)[0],
+        "spectral_radius_ct": float(np.max(np.abs(cl_d.poles()))),
+        "spectral_radius_numpy": pr.spectral_radius(theta, nominal),
     }
+    if pr.req.noise_bound is not None:
+        grid = pr.command_noise(theta, pr.noise_points(RIG_GRIDS["noise"][2], nominal))
+        exact = noise_lyapunov(zd, theta, rate)
+        out.update({
+            "noise_du_rms_grid": grid[1],
+            "noise_du_rms_lyapunov_ct": exact[1],
+            "noise_u_rms_grid": grid[0],
+            "noise_u_rms_lyapunov_ct": exact[0],
+        })
+    return out
+
+
+def compare_with_analyze(binary, path, rate, profile, chk):
+    """`sea-synth analyze`'s figures beside the dense check's chk, each [peer, analyze,
+    |peer / analyze - 1|], and the two verdicts (analyze's `ok` also asks e <= gamma_1
+    and a non-negative DC stiffness, which the dense check does not)."""
+    cmd = [binary, "analyze", str(path), "--json", "--rate", repr(rate), "--profile", profile]
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    if not run.stdout.strip():
+        raise RuntimeError(f"{' '.join(cmd)}: exit {run.returncode}: {run.stderr.strip()}")
+    a = json.loads(run.stdout)
+    specs = {s["name"]: s for s in a["specs"]}
+    pairs = {
+        "gamma_e": (chk["gamma_e"], specs["e"]["peak"]),
+        "error_unweighted": (chk["error_unweighted"], a["error_peak_unweighted"]),
+        "ratio_passivity": (chk["ratio_passivity"], specs["passivity"]["peak"]),
+    }
+    for k in ("u", "d", "n"):
+        pairs[f"ratio_{k}"] = (chk[f"ratio_{k}"], specs[k]["peak"] / specs[k]["bound"])
+    if "spectral_radius" in chk:
+        sm = a["sampled"]
+        pairs["spectral_radius"] = (chk["spectral_radius"], sm["spectral_radius"])
+        pairs["b_def_n_s_per_m"] = (chk["b_def_n_s_per_m"], sm["b_def_n_s_per_m"])
+    noise = (a.get("command_noise") or {}).get("noise")
+    if "noise_du_rms_rad_s" in chk and noise:
+        pairs["noise_du_rms_rad_s"] = (chk["noise_du_rms_rad_s"], noise["du_rms_rad_s"])
+        pairs["noise_u_rms_rad_s"] = (chk["noise_u_rms_rad_s"], noise["u_rms_rad_s"])
+        pairs["noise_du_rms_handle_rad_s"] = (chk["noise_du_rms_handle_rad_s"],
+                                              noise["du_rms_handle_rad_s"])
+    fam = a.get("family")
+    if "family_plants" in chk and fam:
+        w = fam["worst_report"]
+        pairs["family_worst_b_def_n_s_per_m"] = (chk["family_worst_b_def_n_s_per_m"],
+                                                 w["b_def_n_s_per_m"])
+        pairs["family_worst_spectral_radius"] = (chk["family_worst_spectral_radius"],
+                                                 w["spectral_radius"])
+        pairs["family_max_spectral_radius"] = (chk["family_max_spectral_radius"],
+                                               fam["max_spectral_radius"])
+    figures = {k: [p, q, abs(p / q - 1.0) if q else abs(p)] for k, (p, q) in pairs.items()}
+    out = {
+        "command": " ".join(cmd),
+        "figures": figures,
+        "max_rel_diff": max(v[2] for v in figures.values()),
+        "feasible_peer": chk["feasible"],
+        "ok_analyze": bool(a["ok"]),
+    }
+    if "family_plants" in chk and fam:
+        out["family_worst_peer"] = chk["family_worst"]
+        out["family_worst_analyze"] = {"gain": fam["worst"]["gain"], "speed": fam["worst"]["speed"],
+                                       "spring": fam["worst"]["spring"],
+                                       "delay": fam["worst"]["delay_samples"]}
+        out["family_failing_peer_analyze"] = [chk["family_failing"], fam["failing"]]
+    return out
 
 
 def per_eval_cost(pr, theta, reps=20):
@@ -484,7 +850,7 @@ def per_eval_cost(pr, theta, reps=20):
     from python_control_freqresp import build_loop  # noqa: E402
 
     (n1, d1), (n2, d2) = to_tf(theta)
-    wall = np.concatenate([g["w"] for k, g in pr.groups.items() if k != "b_def"])
+    wall = np.concatenate([g["w"] for g in pr.groups.values()])
     t0 = time.perf_counter()
     for _ in range(3):
         cl = build_loop(KS, (G1_NUM, G1_DEN), pr.zd, (n1, d1), (n2, d2))
@@ -500,14 +866,26 @@ GRIDS = {
     "d": (1e-4, 1e5, 250),
     "n": (W_N_HZ, 1e5, 150),
     "passivity": (1e-4, 1e5, 400),
-    "b_def": (1e-3, None, 300),  # upper end: 0.9999 Nyquist
+    "b_def": (1e-3, None, 300),  # the nominal sampled loop; upper end: 0.9999 Nyquist
 }
+# The rig profile's: b_def of each other plant of the family, and the command-noise
+# integral (midpoints in w dt over (0, pi), i.e. 0 to Nyquist).
+RIG_GRIDS = {
+    "b_def_variant": (1e-3, None, 200),
+    "noise": (0.0, None, 600),
+}
+SAMPLED_GRIDS = ("b_def", "b_def_variant", "noise")
 
 
-def grids_for(rate):
-    g = dict(GRIDS)
-    lo, _, n = g["b_def"]
-    g["b_def"] = (lo, rate / 2.0 * 0.9999, n)
+def grids_for(rate, profile, continuous):
+    """The optimization grids of a profile, Hz, upper ends filled in."""
+    g = dict(GRIDS, **(RIG_GRIDS if profile == "rig" else {}))
+    if continuous:
+        return {k: v for k, v in g.items() if k not in SAMPLED_GRIDS}
+    for k in SAMPLED_GRIDS:
+        if k in g:
+            lo, _, n = g[k]
+            g[k] = (lo, rate / 2.0 * (1.0 if k == "noise" else 0.9999), n)
     return g
 
 
@@ -533,9 +911,9 @@ def start_point(pr, seed, i):
 
 
 def run_start(job):
-    zd, rate, continuous, seed, i, maxiter, ftol, npts = job
+    zd, rate, continuous, profile, seed, i, maxiter, ftol, npts = job
     t0 = time.perf_counter()
-    pr = Problem(zd, rate, continuous, grids_for(rate))
+    pr = Problem(zd, rate, continuous, grids_for(rate, profile, continuous), profile)
     theta0 = start_point(pr, seed, i)
     if theta0 is None:
         return {"index": i, "ok": False, "message": "no stable start", "time_s": 0.0}
@@ -554,7 +932,7 @@ def run_start(job):
     )
     c = pr.constraints(res.x)
     theta = res.x[:-1]
-    chk = dense_check(zd, theta, rate, continuous, npts)
+    chk = dense_check(zd, theta, rate, continuous, npts, profile)
     return {
         "index": i,
         "ok": True,
@@ -606,6 +984,8 @@ def main():
     ap.add_argument("--zd", type=float, nargs="+", default=[0.0, 0.3, 0.6, 0.9])
     ap.add_argument("--starts", type=int, default=8)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--profile", choices=["paper", "rig"], default="paper",
+                    help="requirement profile, as sea-synth's --profile (default paper)")
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--continuous", action="store_true",
                     help="drop the sampled-loop constraints (as sea-synth tune --continuous)")
@@ -618,14 +998,25 @@ def main():
     ap.add_argument("--out", type=Path, help="also write the JSON here")
     ap.add_argument("--check", type=Path, nargs="+", metavar="TOML",
                     help="only run the dense check on these controller files (any tool's)")
+    ap.add_argument("--sea-synth", metavar="BIN",
+                    help="with --check: also run `BIN analyze FILE --json --rate RATE "
+                         "--profile PROFILE` and report its figures beside the check's")
     args = ap.parse_args()
 
     if args.check:
         res = {}
         for f in args.check:
             zd, theta = read_controller(f)
-            res[str(f)] = {"zd": zd, **dense_check(zd, theta, args.rate, args.continuous,
-                                                    args.dense)}
+            chk = dense_check(zd, theta, args.rate, args.continuous, args.dense, args.profile)
+            res[str(f)] = {"zd": zd, **chk}
+            if args.sea_synth:
+                cmp = compare_with_analyze(args.sea_synth, f, args.rate, args.profile, chk)
+                res[str(f)]["analyze"] = cmp
+                print(f"check {f} against sea-synth analyze (peer, analyze, rel. diff.):",
+                      *(f"  {k:30s} {v[0]:.9g}  {v[1]:.9g}  {v[2]:.1e}"
+                        for k, v in cmp["figures"].items()),
+                      f"  feasible: peer {cmp['feasible_peer']}, analyze {cmp['ok_analyze']}",
+                      sep="\n", file=sys.stderr)
         text = json.dumps(finite(res), indent=2)
         print(text)
         if args.out:
@@ -644,10 +1035,11 @@ def main():
         "ftol": args.ftol,
         "workers": args.workers,
         "continuous": args.continuous,
+        "profile": args.profile,
         "rate_hz": args.rate,
         "dense_points": args.dense,
-        "grids_hz": {k: list(v) for k, v in grids_for(args.rate).items()
-                     if not (args.continuous and k == "b_def")},
+        "grids_hz": {k: list(v) for k, v in
+                     grids_for(args.rate, args.profile, args.continuous).items()},
         "cases": [],
     }
     if args.out_dir:
@@ -659,8 +1051,8 @@ def main():
             times = []
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
-                jobs = [(zd, args.rate, args.continuous, args.seed, i, args.maxiter,
-                         args.ftol, args.dense) for i in range(args.starts)]
+                jobs = [(zd, args.rate, args.continuous, args.profile, args.seed, i,
+                         args.maxiter, args.ftol, args.dense) for i in range(args.starts)]
                 results = pool.map(run_start, jobs, chunksize=1)
                 best = best_of(results)
                 times.append(time.perf_counter() - t0)
@@ -669,6 +1061,8 @@ def main():
                 "times_s": times,
                 "time_median_s": float(np.median(times)),
                 "gamma_1_paper": paper_gamma_1(zd),
+                "requirements": {k: v for k, v in requirements(args.profile, zd)._asdict().items()
+                                 if k not in ("vertices", "family")},
                 "starts": [{k: v for k, v in r.items() if k != "theta"} for r in results],
                 "feasible_starts": sum(1 for r in results if r["ok"] and r["dense"]["feasible"]),
             }
@@ -685,9 +1079,11 @@ def main():
                     "dense": d,
                     "theta": best["theta"],
                     "controller": [{"num": n, "den": dd} for n, dd in to_tf(theta)],
-                    "cross_check": cross_check(zd, theta, args.rate),
+                    "cross_check": cross_check(zd, theta, args.rate, args.profile),
                     "per_eval_s": per_eval_cost(
-                        Problem(zd, args.rate, args.continuous, grids_for(args.rate)), theta),
+                        Problem(zd, args.rate, args.continuous,
+                                grids_for(args.rate, args.profile, args.continuous),
+                                args.profile), theta),
                 })
                 if args.out_dir:
                     f = args.out_dir / f"zd-{zd:g}.toml"
