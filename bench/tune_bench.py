@@ -11,10 +11,13 @@
 Worst-case hard-requirement ratio, from `sea-synth analyze --json --rate 1000`:
 max over the specs with a bound other than `e` (the objective) of peak / bound, where
 the passivity spec's peak is the scattering peak max |(Zbar - 1)/(Zbar + 1)| (> 1 exactly
-where Re Zbar < 0), and b_def / min_env_damping of the sampled loop; infinity when the
-continuous or the sampled loop is unstable. Feasible: every such spec `ok` (passivity
-within `passivity_tol` = 1e-6), the loop stable, and the sampled check `ok`
-(b_def <= min_env_damping + 1e-3 N s/m) -- the rules `sea-synth tune` refuses by.
+where Re Zbar < 0), and b_def / min_env_damping of the sampled loop; when the
+requirements (the rig profile) bound them, also the command noise du_rms / its bound and
+the plant family's worst b_def / min_env_damping; infinity when the continuous or the
+sampled loop, or the family's worst plant, is unstable. Feasible: every such spec `ok`
+(passivity within `passivity_tol` = 1e-6), the loop stable, and the sampled check `ok`
+(b_def <= min_env_damping + 1e-3 N s/m), and the command-noise and family checks `ok`
+when required -- the rules `sea-synth tune` refuses by.
 """
 
 from __future__ import annotations
@@ -57,6 +60,18 @@ def score(analysis: dict) -> dict:
         ratios["b_def"] = sm["b_def_n_s_per_m"] / sm["min_env_damping"]
         ok = ok and bool(sm["ok"])
         stable = stable and bool(sm["stable"])
+    req = analysis["requirements"]
+    cn = analysis.get("command_noise")
+    if cn is not None and req.get("command_noise") is not None:
+        n = cn["noise"]
+        ratios["noise"] = n["du_rms_rad_s"] / cn["max_du_rms_rad_s"] if n else math.inf
+        ok = ok and bool(cn["ok"])
+    fam = analysis.get("family")
+    if fam is not None and req.get("family") is not None:
+        w = fam["worst_report"]
+        ratios["family"] = w["b_def_n_s_per_m"] / w["min_env_damping"]
+        ok = ok and bool(fam["ok"])
+        stable = stable and bool(w["stable"])
     worst = max(ratios.values()) if stable else math.inf
     others = [v for k, v in ratios.items() if k != "passivity"]
     return {
@@ -161,8 +176,8 @@ def cmd_table(argv):
             "ours_dense": dense.get(str(out / f"z{key}.toml")),
         }
     print("| Zd/Ks | ours: median wall (runs) | peer: median wall (runs) | time ratio peer/ours "
-          "| ours gamma_e | ours worst ratio (u, d, n, b_def) | peer gamma_e "
-          "| peer worst ratio (u, d, n, b_def) "
+          "| ours gamma_e | ours worst ratio (u, d, n, b_def, rig: noise, family) | peer gamma_e "
+          "| peer worst ratio (u, d, n, b_def, rig: noise, family) "
           "| feasible ours / peer |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
