@@ -59,7 +59,7 @@ unless --continuous adds:
     sqrt(0.8 x 1.25) = 1, k_s = 1.25, each delay). As ours, the nominal plant comes
     first, and the centre with 1 sample of delay (the nominal drive) only tightens the
     nominal's bound to 1.0 / 1.25 = 0.8 N s/m: 10 sampled models, the 9 others on
-    200 log pts each, 1e-3 Hz..0.9999 Nyquist. (Ours afterwards checks the dense family
+    400 log pts each, 1e-3 Hz..0.9999 Nyquist. (Ours afterwards checks the dense family
     below and re-polishes its best result with a failing plant added, up to 3 rounds;
     the peer constrains the vertices only.)
   - The command noise: the RMS change of u = omega_d from one cycle to the next that the
@@ -80,6 +80,12 @@ unless --continuous adds:
        command (1 - Zd/Ks) dphi_h/dt on the paper's chirp (0-6 Hz, 1 rad, 10 s):
        0.4199 rad/s at 0.6 Ks (`rig_du_noise_budget`).
 
+The rig's grids are denser than the paper's where its constraints bind: |T_{n tau}| on
+300 points, each variant's b_def on 400. With 150 (the paper's) and 200 (ours, which
+refines each grid peak; the peer cannot), the starts that converged ended 0.01-6 % over
+those bounds between grid points by the dense check below: 0 of 8 feasible at 0 and at
+0.6 Ks.
+
 How the responses are evaluated: python-control builds G1 and W_e (`ct.tf`) and the
 ZOH discretization of G1 (`ct.c2d(G1, 1/rate, "zoh")`), and `ct.frequency_response`
 evaluates them once on every grid (they do not depend on the parameters); a family
@@ -97,8 +103,8 @@ for every result, `cross_check`) but costs 30-60x more per evaluation (17-40 ms 
 which would make SLSQP's finite differences (15 evaluations per Jacobian) impractical. Stability:
 roots of the closed-loop characteristic polynomial D_G D_1 D_2 - N_G (N_1 D_2 - N_2 D_1)
 (continuous) and of its sampled counterpart for each sampled model (degree 9 + its
-delay), with `numpy.roots`. Under the rig profile an evaluation costs about 4 ms (3,100
-rows) against 38 ms through `ct.interconnect`.
+delay), with `numpy.roots`. Under the rig profile an evaluation (5,082 rows) costs
+2.5-4 ms, against 40-50 ms through `ct.interconnect` for the continuous loop alone.
 
 Starts: `--starts` (default 8, as `sea-synth tune`) seeded random starts drawn like
 ours: real poles log-uniform over a decade either side of 1000 rad/s, numerators with
@@ -868,10 +874,11 @@ GRIDS = {
     "passivity": (1e-4, 1e5, 400),
     "b_def": (1e-3, None, 300),  # the nominal sampled loop; upper end: 0.9999 Nyquist
 }
-# The rig profile's: b_def of each other plant of the family, and the command-noise
-# integral (midpoints in w dt over (0, pi), i.e. 0 to Nyquist).
+# The rig profile's: a denser n grid, b_def of each other plant of the family, and the
+# command-noise integral (midpoints in w dt over (0, pi), i.e. 0 to Nyquist).
 RIG_GRIDS = {
-    "b_def_variant": (1e-3, None, 200),
+    "n": (W_N_HZ, 1e5, 300),
+    "b_def_variant": (1e-3, None, 400),
     "noise": (0.0, None, 600),
 }
 SAMPLED_GRIDS = ("b_def", "b_def_variant", "noise")
