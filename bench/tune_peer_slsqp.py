@@ -150,11 +150,13 @@ Each result is also written as a controller file (`--out-dir`, `zd-Z.toml`) that
 `--check FILE... --sea-synth BIN` runs the dense check on any tool's controller files
 and, with BIN, `BIN analyze FILE --json --rate RATE --profile PROFILE` beside it: each
 figure both ways and their relative difference ("analyze" in the JSON, a table on
-stderr). For controllers/tuned-order3-0.6.toml under the rig profile: du_rms, u_rms,
-gamma_e, the unweighted error and the spectral radii (nominal, the worst family
-plant's, the family's largest) agree to 1e-9 or better, b_def (nominal and the worst
-family plant's, the same plant) to 2e-8; the grid peak of |T_{d tau}| is 1.6e-5 below
-analyze's exact one.
+stderr). Under the rig profile, for controllers/tuned-order3-{0,0.3,0.6,0.9}.toml and
+four rig results of the peer: du_rms, u_rms and the spectral radii (nominal, the family's
+largest, and of the plant analyze finds worst) agree to 4e-9 or better, b_def (nominal,
+the family's worst) to 7e-5 (a grid's minimum against analyze's refined one), the gain
+ratios to 2e-5; gamma_e to 2e-9 but for one peer result at 0 Ks, where analyze's
+0.0295454 at the 6 Hz band edge is 1.6e-4 below the 0.0295501 of an interior maximum
+at 2.15 Hz (python-control's own loop gives that value too).
 
 Prints one JSON object. Needs `pip install control numpy scipy` (bench/run-tune does it).
 """
@@ -624,6 +626,19 @@ def sampled_check(pr, theta, model, base, k):
     return rho, bdef, float(pts["w"][i] / (2 * math.pi))
 
 
+def sampled_grid_hz(rate, npts):
+    """The dense check's grid of the sampled loops, Hz."""
+    return log_grid_hz(1e-3, rate / 2.0 * 0.9999, npts)
+
+
+def plant_check(zd, theta, rate, variant, npts):
+    """`sampled_check` of one plant on the dense check's grid."""
+    pr = Problem(zd, rate, False, {})
+    model = sampled_model(variant, pr.dt)
+    base = pr.points(sampled_grid_hz(rate, npts), model)
+    return sampled_check(pr, theta, model, base, eval_k(theta, base["xpow"]))
+
+
 def dense_check(zd, theta, rate, continuous, npts, profile="paper"):
     """The independent evaluation on dense grids (see the module docs)."""
     pr = Problem(zd, rate, continuous, {}, profile)
@@ -657,7 +672,7 @@ def dense_check(zd, theta, rate, continuous, npts, profile="paper"):
     stable_all = out["stable"]
     if not continuous:
         nominal = sampled_model(NOMINAL, pr.dt)
-        base = pr.points(log_grid_hz(1e-3, rate / 2.0 * 0.9999, npts), nominal)
+        base = pr.points(sampled_grid_hz(rate, npts), nominal)
         k = eval_k(theta, base["xpow"])
         rho, bdef, _ = sampled_check(pr, theta, nominal, base, k)
         sampled_stable = rho < 1.0
@@ -792,10 +807,12 @@ def cross_check(zd, theta, rate, profile="paper"):
     return out
 
 
-def compare_with_analyze(binary, path, rate, profile, chk):
-    """`sea-synth analyze`'s figures beside the dense check's chk, each [peer, analyze,
-    |peer / analyze - 1|], and the two verdicts (analyze's `ok` also asks e <= gamma_1
-    and a non-negative DC stiffness, which the dense check does not)."""
+def compare_with_analyze(binary, path, rate, profile, chk, theta, npts):
+    """`sea-synth analyze`'s figures beside the dense check's chk (of theta, on npts
+    points), each [peer, analyze, |peer / analyze - 1|], and the two verdicts (analyze's
+    `ok` also asks e <= gamma_1 and a non-negative DC stiffness, which the dense check
+    does not). The worst family plant's own figures are the peer's for the plant analyze
+    picked: where two plants sit at the bound the two may pick different ones."""
     cmd = [binary, "analyze", str(path), "--json", "--rate", repr(rate), "--profile", profile]
     run = subprocess.run(cmd, capture_output=True, text=True)
     if not run.stdout.strip():
@@ -821,13 +838,15 @@ def compare_with_analyze(binary, path, rate, profile, chk):
                                               noise["du_rms_handle_rad_s"])
     fam = a.get("family")
     if "family_plants" in chk and fam:
-        w = fam["worst_report"]
+        w, v = fam["worst_report"], fam["worst"]
+        worst = Variant(v["gain"], v["speed"], v["spring"], v["delay_samples"])
+        rho, bdef, _ = plant_check(chk["zd"], theta, rate, worst, npts)
         pairs["family_worst_b_def_n_s_per_m"] = (chk["family_worst_b_def_n_s_per_m"],
                                                  w["b_def_n_s_per_m"])
-        pairs["family_worst_spectral_radius"] = (chk["family_worst_spectral_radius"],
-                                                 w["spectral_radius"])
         pairs["family_max_spectral_radius"] = (chk["family_max_spectral_radius"],
                                                fam["max_spectral_radius"])
+        pairs["analyze_worst_plant_b_def_n_s_per_m"] = (bdef, w["b_def_n_s_per_m"])
+        pairs["analyze_worst_plant_spectral_radius"] = (rho, w["spectral_radius"])
     figures = {k: [p, q, abs(p / q - 1.0) if q else abs(p)] for k, (p, q) in pairs.items()}
     out = {
         "command": " ".join(cmd),
@@ -838,9 +857,7 @@ def compare_with_analyze(binary, path, rate, profile, chk):
     }
     if "family_plants" in chk and fam:
         out["family_worst_peer"] = chk["family_worst"]
-        out["family_worst_analyze"] = {"gain": fam["worst"]["gain"], "speed": fam["worst"]["speed"],
-                                       "spring": fam["worst"]["spring"],
-                                       "delay": fam["worst"]["delay_samples"]}
+        out["family_worst_analyze"] = worst._asdict()
         out["family_failing_peer_analyze"] = [chk["family_failing"], fam["failing"]]
     return out
 
@@ -1017,7 +1034,8 @@ def main():
             chk = dense_check(zd, theta, args.rate, args.continuous, args.dense, args.profile)
             res[str(f)] = {"zd": zd, **chk}
             if args.sea_synth:
-                cmp = compare_with_analyze(args.sea_synth, f, args.rate, args.profile, chk)
+                cmp = compare_with_analyze(args.sea_synth, f, args.rate, args.profile,
+                                           res[str(f)], theta, args.dense)
                 res[str(f)]["analyze"] = cmp
                 print(f"check {f} against sea-synth analyze (peer, analyze, rel. diff.):",
                       *(f"  {k:30s} {v[0]:.9g}  {v[1]:.9g}  {v[2]:.1e}"
