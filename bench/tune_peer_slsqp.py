@@ -424,7 +424,6 @@ class Problem:
         self.req = requirements(profile, zd)
         self.rate = rate
         self.dt = 1.0 / rate
-        self.continuous = continuous
         self.G1 = ct.tf(G1_NUM, G1_DEN)
         self.We = ct.tf(WE_NUM, WE_DEN)
         # The sampled plants constrained, nominal first (none when continuous).
@@ -1031,14 +1030,15 @@ def main():
         res = {}
         for f in args.check:
             zd, theta = read_controller(f)
-            chk = dense_check(zd, theta, args.rate, args.continuous, args.dense, args.profile)
-            res[str(f)] = {"zd": zd, **chk}
+            chk = {"zd": zd, **dense_check(zd, theta, args.rate, args.continuous, args.dense,
+                                           args.profile)}
+            res[str(f)] = chk
             if args.sea_synth:
-                cmp = compare_with_analyze(args.sea_synth, f, args.rate, args.profile,
-                                           res[str(f)], theta, args.dense)
-                res[str(f)]["analyze"] = cmp
+                cmp = compare_with_analyze(args.sea_synth, f, args.rate, args.profile, chk,
+                                           theta, args.dense)
+                chk["analyze"] = cmp
                 print(f"check {f} against sea-synth analyze (peer, analyze, rel. diff.):",
-                      *(f"  {k:30s} {v[0]:.9g}  {v[1]:.9g}  {v[2]:.1e}"
+                      *(f"  {k:36s} {v[0]:.9g}  {v[1]:.9g}  {v[2]:.1e}"
                         for k, v in cmp["figures"].items()),
                       f"  feasible: peer {cmp['feasible_peer']}, analyze {cmp['ok_analyze']}",
                       sep="\n", file=sys.stderr)
