@@ -10,9 +10,9 @@ use serde::Serialize;
 use crate::closed_loop::{ClosedLoop, Input, Output};
 use crate::controller::Controller;
 use crate::lti::{DiscretizeError, FrequencyResponse, ImproperStateSpace, InterconnectError};
-use crate::norms::{Band, PeakOptions, band_peak_improper, golden_min, log_grid_rad_s};
+use crate::norms::{Band, Peak, PeakOptions, band_peak_improper, golden_min, log_grid_rad_s};
 use crate::plant::SeaPlant;
-use crate::requirements::{Requirements, SpecKind};
+use crate::requirements::{Requirements, Spec, SpecKind};
 use crate::robust::{CommandNoise, FamilyReport, Sensors, check_family, command_noise};
 use crate::sampled::{SampledReport, analyze_sampled};
 use crate::simulate::{Chirp, simulate_chirp};
@@ -257,6 +257,35 @@ fn passivity_scan(
     Ok((rmin, w_rmin, pmin, pmax, re_min.min(0.0)))
 }
 
+/// The peak of one requirement's transfer over its band, as [`analyze`] finds it:
+/// what the synthesis needs of a result before it sets the error bound to report.
+pub fn spec_peak(
+    plant: &SeaPlant,
+    controller: &Controller,
+    zd_ratio: f64,
+    req: &Requirements,
+    kind: SpecKind,
+    opts: &AnalysisOptions,
+) -> Result<Option<f64>, AnalysisError> {
+    let cl = ClosedLoop::with_zd(plant, controller, zd_ratio)?;
+    req.specs()
+        .into_iter()
+        .find(|s| s.kind == kind)
+        .map(|spec| band_peak_of(&cl, req, &spec, opts).map(|p| p.gain))
+        .transpose()
+}
+
+fn band_peak_of(
+    cl: &ClosedLoop,
+    req: &Requirements,
+    spec: &Spec,
+    opts: &AnalysisOptions,
+) -> Result<Peak, AnalysisError> {
+    let sys = spec_transfer(cl, req, spec.kind)?;
+    band_peak_improper(&sys, spec.band, &opts.peak)
+        .map_err(|e| AnalysisError::Norm(spec.kind.name(), e))
+}
+
 /// Analyses `controller` on `plant` against `req` at stiffness `zd_ratio`.
 pub fn analyze(
     plant: &SeaPlant,
@@ -274,9 +303,7 @@ pub fn analyze(
 
     let mut specs = Vec::new();
     for spec in req.specs() {
-        let sys = spec_transfer(&cl, req, spec.kind)?;
-        let peak = band_peak_improper(&sys, spec.band, &opts.peak)
-            .map_err(|e| AnalysisError::Norm(spec.kind.name(), e))?;
+        let peak = band_peak_of(&cl, req, &spec, opts)?;
         let slack = if spec.kind == SpecKind::Passivity {
             req.passivity_tol
         } else {

@@ -1,8 +1,9 @@
 //! `sea-synth sweep`: the smallest achievable error across desired stiffnesses.
 //!
-//! The first stiffness is tuned with the usual seeded starts; each next one with a warm
-//! start from the previous result, [`WARM_RANDOM_STARTS`] random starts and
-//! [`WARM_HOPS`] hops, so the sweep follows a family of controllers.
+//! The stiffnesses are split into chains of neighbours, one per core ([`chains`]). The
+//! first stiffness of a chain is tuned with the usual seeded starts; each next one with
+//! a warm start from the previous result, [`WARM_RANDOM_STARTS`] random starts and
+//! [`WARM_HOPS`] hops, so each chain follows a family of controllers.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -107,21 +108,86 @@ pub fn parse_range(s: &str) -> Result<Vec<f64>, String> {
         .collect())
 }
 
-/// Tunes each `(zd, requirements)` in order, writing `zd-X.XX.toml` into `out_dir`
-/// (created if missing), then `sweep.csv` and `sweep.md`. `report` is called after each.
-/// The figure is drawn by the `plot` module (`plot::sweep::write_sweep`).
+/// Tunes each `(zd, requirements)`, writing `zd-X.XX.toml` into `out_dir` (created if
+/// missing), then `sweep.csv` and `sweep.md` (rows in the order of `cases`). `report`
+/// is called after each stiffness, from the thread that tuned it. The figure is drawn
+/// by the `plot` module (`plot::sweep::write_sweep`).
+///
+/// The cases run as [`chains`] of neighbours, each continuing from its own previous
+/// result: one chain per worker thread (`base.threads`, 0 for one per core), each
+/// chain's synthesis on the threads left to it. Within a synthesis the rounds after
+/// the starts have fewer jobs than cores, so independent chains keep every core busy
+/// where one chain left them idle (132 % CPU on two cores).
 pub fn sweep(
     plant: &SeaPlant,
     cases: &[(f64, Requirements)],
     base: &TuneOptions,
     out_dir: &Path,
-    report: &dyn Fn(&SweepRow),
+    report: &(dyn Fn(&SweepRow) + Sync),
 ) -> Result<Vec<SweepRow>, SweepError> {
     let io = |p: &Path, e: std::io::Error| SweepError::Io(p.to_path_buf(), e);
     std::fs::create_dir_all(out_dir).map_err(|e| io(out_dir, e))?;
-    let mut rows = Vec::new();
+    let threads = match base.threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    };
+    let plan = chains(cases.len(), threads);
+    let inner = TuneOptions {
+        threads: (threads / plan.len().max(1)).max(1),
+        ..base.clone()
+    };
+    let results: Vec<Result<Vec<(usize, SweepRow)>, SweepError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = plan
+            .iter()
+            .map(|chain| {
+                let inner = &inner;
+                scope.spawn(move || run_chain(plant, cases, chain, inner, out_dir, report))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    });
+    let mut indexed = Vec::with_capacity(cases.len());
+    for r in results {
+        indexed.extend(r?);
+    }
+    indexed.sort_by_key(|(i, _)| *i);
+    let rows: Vec<SweepRow> = indexed.into_iter().map(|(_, row)| row).collect();
+    let csv = out_dir.join("sweep.csv");
+    std::fs::write(&csv, table_csv(&rows)).map_err(|e| io(&csv, e))?;
+    let md = out_dir.join("sweep.md");
+    std::fs::write(&md, table_markdown(&rows)).map_err(|e| io(&md, e))?;
+    Ok(rows)
+}
+
+/// The order in which `n` cases are tuned by `threads` workers: one chain of
+/// neighbouring indices per worker (at most one per two cases, so that each chain has
+/// a neighbour to continue from), each ascending from its block's low end. Ascending:
+/// the stiff end `Zd = Ks` is degenerate (`e = 0` identically), and a chain run down
+/// from it held worse basins (0.9 Ks: 0.00099 Nm/rad against 0.00010 from below).
+pub fn chains(n: usize, threads: usize) -> Vec<Vec<usize>> {
+    let k = threads.clamp(1, (n / 2).max(1));
+    (0..k)
+        .map(|c| ((c * n / k)..((c + 1) * n / k)).collect::<Vec<_>>())
+        .filter(|c| !c.is_empty())
+        .collect()
+}
+
+/// Tunes the cases of one chain in its order, each from the previous feasible result.
+fn run_chain(
+    plant: &SeaPlant,
+    cases: &[(f64, Requirements)],
+    chain: &[usize],
+    base: &TuneOptions,
+    out_dir: &Path,
+    report: &(dyn Fn(&SweepRow) + Sync),
+) -> Result<Vec<(usize, SweepRow)>, SweepError> {
+    let mut rows = Vec::with_capacity(chain.len());
     let mut warm: Option<Vec<f64>> = None;
-    for (zd, req) in cases {
+    for &i in chain {
+        let (zd, req) = &cases[i];
         // With a neighbour to start from, a few random starts and hops besides it
         // suffice, one result is polished, and the filtered-PID continuation is not
         // needed.
@@ -142,7 +208,8 @@ pub fn sweep(
         };
         let r = tune(plant, req, &opts, &|_| {}).map_err(|e| SweepError::Tune(*zd, e))?;
         let file = out_dir.join(format!("zd-{zd:.2}.toml"));
-        std::fs::write(&file, r.controller.to_toml()).map_err(|e| io(&file, e))?;
+        std::fs::write(&file, r.controller.to_toml())
+            .map_err(|e| SweepError::Io(file.clone(), e))?;
         if r.feasible {
             warm = Some(r.theta.clone());
         }
@@ -160,12 +227,8 @@ pub fn sweep(
             seconds: r.elapsed.as_secs_f64(),
         };
         report(&row);
-        rows.push(row);
+        rows.push((i, row));
     }
-    let csv = out_dir.join("sweep.csv");
-    std::fs::write(&csv, table_csv(&rows)).map_err(|e| io(&csv, e))?;
-    let md = out_dir.join("sweep.md");
-    std::fs::write(&md, table_markdown(&rows)).map_err(|e| io(&md, e))?;
     Ok(rows)
 }
 
@@ -207,6 +270,23 @@ pub fn table_markdown(rows: &[SweepRow]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn chains_cover_every_case_once_in_neighbour_order() {
+        assert_eq!(
+            chains(21, 2),
+            vec![(0..10).collect::<Vec<_>>(), (10..21).collect()]
+        );
+        assert_eq!(chains(21, 1), vec![(0..21).collect::<Vec<_>>()]);
+        // No chain without a neighbour to continue from; one case, one chain.
+        assert_eq!(chains(3, 8), vec![vec![0, 1, 2]]);
+        assert_eq!(chains(1, 2), vec![vec![0]]);
+        for (n, t) in [(21, 2), (21, 3), (40, 8), (5, 2)] {
+            let mut all: Vec<usize> = chains(n, t).concat();
+            all.sort_unstable();
+            assert_eq!(all, (0..n).collect::<Vec<_>>(), "{n} cases, {t} threads");
+        }
+    }
 
     #[test]
     fn ranges() {

@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::analysis::{Analysis, AnalysisError, AnalysisOptions, analyze};
+use crate::analysis::{Analysis, AnalysisError, AnalysisOptions, analyze, spec_peak};
 use crate::controller::{Controller, Design};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
@@ -60,7 +60,10 @@ pub struct TuneOptions {
     /// Restarts from perturbations of the best start (basin hopping).
     pub hops: usize,
     /// Iterations of each start and hop before the best are polished: most starts end
-    /// far from the best one's basin, and a short run tells them apart.
+    /// far from the best one's basin, and a short run tells them apart. 60: over two
+    /// seeds at the paper's four stiffnesses, 60 and 100 iterations gave the same
+    /// errors to within the spread between seeds (which is larger), 150 no better, for
+    /// 35 % fewer iterations in all.
     pub screen_iter: usize,
     /// How many of the best screened results then run up to `sqp.max_iter` more
     /// iterations.
@@ -83,7 +86,7 @@ impl Default for TuneOptions {
             warm_starts: Vec::new(),
             pidf_warm_start: true,
             hops: 4,
-            screen_iter: 150,
+            screen_iter: 60,
             polish: 2,
             sqp: SqpOptions::default(),
         }
@@ -471,12 +474,8 @@ fn finish(
         rate_hz: Some(opts.rate_hz),
         ..AnalysisOptions::default()
     };
-    let probe = analyze(plant, &k, opts.zd_ratio, &used, &aopts)?;
-    let reached = probe
-        .specs
-        .iter()
-        .find(|s| s.name == SpecKind::E)
-        .map_or(f64::NAN, |s| s.peak);
+    let reached =
+        spec_peak(plant, &k, opts.zd_ratio, &used, SpecKind::E, &aopts)?.unwrap_or(f64::NAN);
     used.gamma_1 = match opts.gamma_e {
         Some(g) => g,
         None => round_up(reached),

@@ -263,6 +263,20 @@ fn path_polynomials(
     (lowest_first.into_iter().rev().collect(), den)
 }
 
+/// `asinh(x)` without the standard library's `hypot` (it guards an overflow that
+/// `x^2` reaches only beyond 1e154, handled apart): the passivity targets take it at
+/// every grid point, and `hypot` was 4 % of the synthesis time.
+fn asinh(x: f64) -> f64 {
+    let a = x.abs();
+    let r = if a < 1e150 {
+        // ln(a + sqrt(a^2 + 1)) = ln_1p(a + a^2 / (1 + sqrt(1 + a^2))), exact near 0.
+        (a + a * a / (1.0 + (1.0 + a * a).sqrt())).ln_1p()
+    } else {
+        a.ln() + std::f64::consts::LN_2
+    };
+    r.copysign(x)
+}
+
 /// `p` without its leading zero coefficients (at least one coefficient kept).
 fn strip_leading_zeros(p: &[f64]) -> &[f64] {
     let first = p
@@ -497,12 +511,12 @@ impl Problem {
     fn value(&self, target: Target, pp: &PlantPoint, theta: &[f64], grad: bool) -> (f64, Vec<f64>) {
         let k = self.structure.eval_with(theta, pp.at, grad);
         let mag = |t: Complex64, dt: Vec<Complex64>, scale: f64| {
-            // |t| without hypot's overflow guard: the transfers stay far from 1e154.
-            let a = t.norm_sqr().sqrt();
-            let g = if grad && a > 0.0 {
-                dt.iter().map(|d| (t.conj() * d).re / a / scale).collect()
-            } else {
-                Vec::new()
+            let a = t.norm();
+            // At |t| = 0 (e = 0 identically where Zd = Ks) the gradient is taken as 0.
+            let g = match (grad, a > 0.0) {
+                (true, true) => dt.iter().map(|d| (t.conj() * d).re / a / scale).collect(),
+                (true, false) => vec![0.0; dt.len()],
+                (false, _) => Vec::new(),
             };
             (a / scale, g)
         };
@@ -540,7 +554,7 @@ impl Problem {
                 let (t, dt) = loop_transfer(&pp.p, &k, Input::PhiH as usize, Output::TauH as usize);
                 let jw = Complex64::new(0.0, pp.w);
                 let x = ((t / jw).re / self.r2 - limit - PASSIVITY_SLACK_N_S_PER_M) / unit;
-                let v = x.asinh();
+                let v = asinh(x);
                 let g = if grad {
                     let dv = 1.0 / (1.0 + x * x).sqrt();
                     dt.iter()
@@ -633,12 +647,18 @@ impl Problem {
     /// [`plant_matrix`]) has all its roots inside `|z| < e^{decay dt}`, by the
     /// Schur–Cohn test (`O(n^2)`; false where it cannot tell).
     fn sampled_poles_within(&self, dk: &DiscreteController, m: usize, decay_rad_s: f64) -> bool {
+        let chi = self.characteristic_polynomial(dk, m);
+        roots_within(strip_leading_zeros(&chi), (decay_rad_s * self.dt_s).exp())
+    }
+
+    /// The characteristic polynomial of sampled model `m`'s loop with `dk`, highest
+    /// power first (see [`Self::sampled_poles_within`]).
+    fn characteristic_polynomial(&self, dk: &DiscreteController, m: usize) -> Vec<f64> {
         let (ng, dg) = &self.models[m].path_tf;
         let (n1, d1, n2, d2) = (&dk.k1.num, &dk.k1.den, &dk.k2.num, &dk.k2.den);
         let neg = |p: Vec<f64>| -> Vec<f64> { p.into_iter().map(|c| -c).collect() };
         let gain = poly_add(&poly_mul(n1, d2), &neg(poly_mul(n2, d1)));
-        let chi = poly_add(&poly_mul(&poly_mul(d1, d2), dg), &neg(poly_mul(&gain, ng)));
-        roots_within(strip_leading_zeros(&chi), (decay_rad_s * self.dt_s).exp())
+        poly_add(&poly_mul(&poly_mul(d1, d2), dg), &neg(poly_mul(&gain, ng)))
     }
 
     /// Sampled model `m`'s slowest decay with `dk`, `ln |z| / dt` of its largest pole
@@ -655,29 +675,87 @@ impl Problem {
         self.slowest_decay(theta).is_some_and(|a| a < 0.0)
     }
 
-    /// The stability target's value and its gradient by forward differences (the
-    /// spectral abscissa has no cheap closed-form gradient through a transfer-function
-    /// parameterization; `p + 1` eigenvalue problems of order ~10 cost well under 1 ms).
+    /// The stability target's value and its gradient. The gradient of the maximum is
+    /// that of the loop attaining it: for a sampled loop, the sensitivity of its
+    /// slowest pole `lambda` as a root of the characteristic polynomial,
+    /// `d lambda = -(d chi / d theta) / chi'(lambda)` (one eigenvalue problem, and the
+    /// controller's exact derivatives at `lambda`); for the continuous loop, or where
+    /// that root is (nearly) multiple, forward differences of the located decay (`p`
+    /// eigenvalue problems of order ~10).
     fn stability_sample(&self, theta: &[f64], decay: f64) -> Sample {
         let value = decay + STABILITY_MARGIN_RAD_S;
-        // The gradient of the maximum is that of the loop attaining it: differences of
-        // that loop alone (one of up to 1 + the family's models).
         let part = self.slowest_part(theta).and_then(|(_, m)| m);
-        let grad = (0..theta.len())
-            .map(|j| {
-                let h = 1e-7 * (1.0 + theta[j].abs());
-                let mut t = theta.to_vec();
-                t[j] += h;
-                let a = self.decay_of(&t, part).unwrap_or(decay + 1.0);
-                (a - decay) / h
-            })
-            .collect();
+        let grad = part
+            .and_then(|m| self.sampled_decay_gradient(theta, m))
+            .unwrap_or_else(|| {
+                (0..theta.len())
+                    .map(|j| {
+                        let h = 1e-7 * (1.0 + theta[j].abs());
+                        let mut t = theta.to_vec();
+                        t[j] += h;
+                        let a = self.decay_of(&t, part).unwrap_or(decay + 1.0);
+                        (a - decay) / h
+                    })
+                    .collect()
+            });
         Sample {
             target: self.groups.len(),
             w: f64::NAN,
             value,
             grad,
         }
+    }
+
+    /// The gradient of sampled model `m`'s slowest decay `ln |lambda| / dt` from the
+    /// root sensitivity of its characteristic polynomial (see [`Self::stability_sample`]);
+    /// `None` where `chi'(lambda)` is too small to trust (a multiple root).
+    fn sampled_decay_gradient(&self, theta: &[f64], m: usize) -> Option<Vec<f64>> {
+        let (_, dk) = self.loops_of(theta)?;
+        let dk = dk?;
+        let model = &self.models[m];
+        let sl = SampledLoop::from_path(&model.path_ss, model.ks, &dk, model.zd_ratio).ok()?;
+        let lambda = sl
+            .sys
+            .try_poles()
+            .ok()?
+            .into_iter()
+            .max_by(|a, b| a.norm().total_cmp(&b.norm()))?;
+        let chi = self.characteristic_polynomial(&dk, m);
+        let horner = |c: &[f64], z: Complex64| {
+            c.iter()
+                .fold(Complex64::new(0.0, 0.0), |acc, &v| acc * z + v)
+        };
+        let n = chi.len() - 1;
+        let derivative: Vec<f64> = chi[..n]
+            .iter()
+            .enumerate()
+            .map(|(i, c)| c * (n - i) as f64)
+            .collect();
+        let slope = horner(&derivative, lambda);
+        // The polynomial's scale: a slope below 1e-8 of it is a (nearly) double root.
+        let scale = chi.iter().fold(0.0f64, |a, c| a.max(c.abs()));
+        if !(slope.norm() > 1e-8 * scale) {
+            return None;
+        }
+        // At the root, chi = D1 D2 Dg (1 - L) with L = (K1 - K2) Ng / Dg, so
+        // d chi / d theta = -D1 D2 Ng d(K1 - K2)/d theta there: the structure's exact
+        // parameter derivatives at the Tustin-mapped point of lambda.
+        let (ng, _) = &model.path_tf;
+        let front = horner(&dk.k1.den, lambda) * horner(&dk.k2.den, lambda) * horner(ng, lambda);
+        let k = self
+            .structure
+            .eval_with(theta, Point::sampled(lambda, self.dt_s), true);
+        let grad: Vec<f64> =
+            k.dk.iter()
+                .map(|d| {
+                    let dchi = -front * (d[0] - d[1]);
+                    ((-dchi / slope) / lambda).re / self.dt_s
+                })
+                .collect();
+        if grad.iter().any(|g| !g.is_finite()) {
+            return None;
+        }
+        Some(grad)
     }
 
     /// Evaluates all targets: `None` when the loop is unstable. With `exact`, the grid's
@@ -961,6 +1039,20 @@ mod tests {
     }
 
     #[test]
+    fn asinh_agrees_with_the_standard_library() {
+        for &x in &[
+            0.0, 1e-300, -1e-12, 1e-4, 0.3, -1.0, 7.5, -1e4, 1e149, -1e151, 1e300,
+        ] {
+            let (ours, std) = (asinh(x), x.asinh());
+            assert!(
+                (ours - std).abs() <= 4.0 * f64::EPSILON * std.abs(),
+                "{x}: {ours} vs {std}"
+            );
+        }
+        assert!(asinh(f64::NAN).is_nan());
+    }
+
+    #[test]
     fn the_screened_slowest_decay_is_the_located_one() {
         // Against locating every loop's poles: the same slowest decay wherever it is
         // above the floor, on random controllers from fast to unstable.
@@ -999,6 +1091,53 @@ mod tests {
         }
         // Both sides of the floor were exercised, unstable loops among them.
         assert!(above > 30 && above <= 295, "{above} of 300 above the floor");
+    }
+
+    #[test]
+    fn the_slowest_pole_sensitivity_matches_differences_of_the_located_decay() {
+        let st = Structure::Order(3);
+        let plant = SeaPlant::default();
+        let req = Requirements::rig(0.6);
+        let variants = req.family.as_ref().unwrap().vertices();
+        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &variants);
+        let mut r = crate::rng::SplitMix64::new(3);
+        let mut checked = 0;
+        for _ in 0..60 {
+            let poles: Vec<f64> = (0..st.start_poles())
+                .map(|_| (4.0 * r.next_f64() - 2.0).exp())
+                .collect();
+            let draws: Vec<f64> = (0..st.dim()).map(|_| -r.next_f64()).collect();
+            let th = st.start(&poles, &draws, 10f64.powf(-2.0 + 2.0 * r.next_f64()));
+            let m = (r.next_f64() * pr.models.len() as f64) as usize;
+            let Some(decay) = pr.decay_of(&th, Some(m)) else {
+                continue;
+            };
+            let Some(grad) = pr.sampled_decay_gradient(&th, m) else {
+                continue;
+            };
+            // Central differences of the Schur-located decay, an independent route.
+            let fd: Vec<f64> = (0..st.dim())
+                .map(|j| {
+                    let h = 1e-6 * (1.0 + th[j].abs());
+                    let (mut tp, mut tm) = (th.clone(), th.clone());
+                    tp[j] += h;
+                    tm[j] -= h;
+                    (pr.decay_of(&tp, Some(m)).unwrap() - pr.decay_of(&tm, Some(m)).unwrap())
+                        / (2.0 * h)
+                })
+                .collect();
+            let size = fd.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+            for j in 0..st.dim() {
+                assert!(
+                    (fd[j] - grad[j]).abs() <= 1e-2 * size,
+                    "model {m}, decay {decay}, j={j}: differences {} vs sensitivity {}",
+                    fd[j],
+                    grad[j]
+                );
+            }
+            checked += 1;
+        }
+        assert!(checked >= 30, "{checked} loops checked");
     }
 
     #[test]

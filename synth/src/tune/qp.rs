@@ -151,19 +151,14 @@ pub fn solve(
             (dx, ds, dz)
         };
         // Near the end D spans many decades and the elimination loses digits in dz:
-        // two rounds of refinement on the unreduced system's residuals recover them.
+        // a round of refinement on the unreduced system's residuals recovers them.
         let direction = |r_c: &DVector<f64>| {
-            let (mut dx, mut ds, mut dz) = eliminate(&r_d, &r_p, r_c);
-            for _ in 0..2 {
-                let e1 = &r_d + p * &dx + &at * &dz;
-                let e2 = &r_p + &a * &dx + &ds;
-                let e3 = r_c + z.component_mul(&ds) + s.component_mul(&dz);
-                let (cx, cs, cz) = eliminate(&e1, &e2, &e3);
-                dx += cx;
-                ds += cs;
-                dz += cz;
-            }
-            (dx, ds, dz)
+            let (dx, ds, dz) = eliminate(&r_d, &r_p, r_c);
+            let e1 = &r_d + p * &dx + &at * &dz;
+            let e2 = &r_p + &a * &dx + &ds;
+            let e3 = r_c + z.component_mul(&ds) + s.component_mul(&dz);
+            let (cx, cs, cz) = eliminate(&e1, &e2, &e3);
+            (dx + cx, ds + cs, dz + cz)
         };
         let (_, ds_aff, dz_aff) = direction(&s.component_mul(&z));
         let alpha_aff = step_to_boundary(&s, &ds_aff).min(step_to_boundary(&z, &dz_aff));
