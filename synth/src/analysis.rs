@@ -484,3 +484,67 @@ pub fn fig5_curves(
         zbar_d_mag: grid.iter().map(|w| zd / w).collect(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::controller::Channel;
+    use crate::lti::{Domain, TransferFunction};
+
+    #[test]
+    fn a_flat_interior_peak_just_above_the_band_edge_is_found() {
+        // A 0 Ks controller of the SLSQP peer (bench/tune_peer_slsqp.py, rig profile),
+        // whose weighted error peaks at 2.147 Hz only 1.6e-4 above its value at the 6 Hz
+        // band edge; the Hamiltonian's two crossings around that flat peak are nearly
+        // double, and the peak search once reported the band edge.
+        let tf = |num: &[f64], den: &[f64]| {
+            Channel::Rational(TransferFunction::new(num, den, Domain::Continuous).unwrap())
+        };
+        let k = Controller::new(
+            "flat peak",
+            0.0,
+            tf(
+                &[
+                    26263.58572216321,
+                    66546047.28015158,
+                    15785292594.889853,
+                    -7652162654384.706,
+                ],
+                &[
+                    1.0,
+                    2800.5400123718186,
+                    4948386.104788968,
+                    433433260.74710006,
+                ],
+            ),
+            tf(
+                &[
+                    7175.031023148722,
+                    -30761116.373504337,
+                    -14521959278.149525,
+                    -18604977887136.99,
+                ],
+                &[1.0, 28936.744607765035, 12514431.7274509, 988002987.2664977],
+            ),
+        );
+        let plant = SeaPlant::default();
+        let req = Requirements::paper(0.0);
+        let opts = AnalysisOptions::default();
+        let peak = spec_peak(&plant, &k, 0.0, &req, SpecKind::E, &opts)
+            .unwrap()
+            .unwrap();
+        // Independent of the peak search: the largest of 20,000 log-spaced points.
+        let cl = ClosedLoop::with_zd(&plant, &k, 0.0).unwrap();
+        let fr = FrequencyResponse::improper(&spec_transfer(&cl, &req, SpecKind::E).unwrap());
+        let grid_max = log_grid_rad_s(1e-5, req.w_e_hz, 20_000)
+            .iter()
+            .map(|&w| fr.sigma_max(w))
+            .fold(0.0, f64::max);
+        assert!(grid_max > 0.02955, "the interior peak: {grid_max}");
+        assert!(
+            peak >= grid_max * (1.0 - 1e-9),
+            "peak {peak} below the grid's {grid_max}"
+        );
+    }
+}

@@ -386,15 +386,38 @@ fn hamiltonian(sys: &StateSpace, gamma: f64) -> Option<DMatrix<f64>> {
     Some(h)
 }
 
-/// Frequencies in the band where a singular value crosses `gamma`.
+/// Frequencies in the band where a singular value may cross `gamma`: the imaginary
+/// parts of the Hamiltonian's eigenvalues on or near the imaginary axis.
+///
+/// "Near" is loose on purpose (a real part up to 0.1 of the modulus): where `gamma` is
+/// just below a flat peak, the two crossings around it are a nearly double pair, which
+/// rounding moves off the axis far more than simple eigenvalues (a 0 Ks loop's pair at
+/// 13.1 and 13.9 rad/s, around a peak 1.6e-4 above its band-edge value, came out with
+/// real parts of 0.42 and was dropped by a 1e-7 filter). A candidate that is not a
+/// crossing costs only evaluations: the caller keeps a level only where the gain
+/// itself exceeds it.
 fn crossings(sys: &StateSpace, gamma: f64, band: Band) -> Result<Vec<f64>, NormError> {
     // gamma exactly a singular value of D makes R singular: nudge it.
     let h = hamiltonian(sys, gamma).or_else(|| hamiltonian(sys, gamma * (1.0 + 1e-12)));
     let Some(h) = h else { return Ok(Vec::new()) };
-    let scale = h.norm().max(1.0);
-    let mut ws: Vec<f64> = crate::lti::eigen::eigenvalues(&h)?
+    // Balanced as a matrix of its own: balancing the system's A leaves B and C, and
+    // with them the Hamiltonian's off-diagonal blocks, many decades apart; unbalanced,
+    // a 0 Ks loop's eigenvalues came out O(1) rad/s from their mirror images, and the
+    // crossings around its error peak were lost.
+    let n2 = h.nrows();
+    let hb = StateSpace {
+        a: h,
+        b: DMatrix::zeros(n2, 0),
+        c: DMatrix::zeros(0, n2),
+        d: DMatrix::zeros(0, 0),
+        domain: sys.domain,
+    }
+    .balanced()
+    .a;
+    let eig = crate::lti::eigen::eigenvalues(&hb)?;
+    let mut ws: Vec<f64> = eig
         .iter()
-        .filter(|l| l.im >= 0.0 && l.re.abs() <= 1e-7 * (l.norm() + 1e-6 * scale))
+        .filter(|l| l.im >= 0.0 && l.re.abs() <= 0.1 * l.norm())
         .map(|l| l.im)
         .filter(|w| band.contains(*w))
         .collect();
@@ -437,15 +460,22 @@ fn peak_continuous(sys: &StateSpace, band: Band, opts: &PeakOptions) -> Result<P
         let gamma = best.gain * (1.0 + 2.0 * opts.rel_tol);
         let ws = crossings(sys, gamma, band)?;
         let mut improved = false;
-        for pair in ws.windows(2) {
-            let mid = 0.5 * (pair[0] + pair[1]);
-            let g = sigma(mid);
+        // The gain between consecutive crossings, and at each candidate itself (the
+        // centre of a nearly double pair that rounding moved off the axis).
+        let mids = ws.windows(2).map(|p| (0.5 * (p[0] + p[1]), (p[0], p[1])));
+        let at = ws.iter().enumerate().map(|(i, &w)| {
+            let lo = if i > 0 { ws[i - 1] } else { w / 1.01 };
+            let hi = ws.get(i + 1).copied().unwrap_or(w * 1.01);
+            (w, (lo.max(band.lo_rad_s), hi.min(band.hi_rad_s)))
+        });
+        for (w, around) in mids.chain(at) {
+            let g = sigma(w);
             if g > best.gain * (1.0 + opts.rel_tol) {
                 best = Peak {
                     gain: g,
-                    w_rad_s: mid,
+                    w_rad_s: w,
                 };
-                bracket = Some((pair[0], pair[1]));
+                bracket = Some(around);
                 improved = true;
             }
         }

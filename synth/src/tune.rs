@@ -60,10 +60,10 @@ pub struct TuneOptions {
     /// Restarts from perturbations of the best start (basin hopping).
     pub hops: usize,
     /// Iterations of each start and hop before the best are polished: most starts end
-    /// far from the best one's basin, and a short run tells them apart. 60: over two
-    /// seeds at the paper's four stiffnesses, 60 and 100 iterations gave the same
-    /// errors to within the spread between seeds (which is larger), 150 no better, for
-    /// 35 % fewer iterations in all.
+    /// far from the best one's basin, and a short run tells them apart. Not shorter
+    /// than 150: at 60 the rig profile's errors were as good (within the spread between
+    /// seeds) for 35 % fewer iterations, but the paper profile's 0.6 Ks error was 5x
+    /// worse (0.0032 against 0.00060): its starts are still far apart at 60.
     pub screen_iter: usize,
     /// How many of the best screened results then run up to `sqp.max_iter` more
     /// iterations.
@@ -86,7 +86,7 @@ impl Default for TuneOptions {
             warm_starts: Vec::new(),
             pidf_warm_start: true,
             hops: 4,
-            screen_iter: 60,
+            screen_iter: 150,
             polish: 2,
             sqp: SqpOptions::default(),
         }

@@ -734,7 +734,8 @@ impl Problem {
         let slope = horner(&derivative, lambda);
         // The polynomial's scale: a slope below 1e-8 of it is a (nearly) double root.
         let scale = chi.iter().fold(0.0f64, |a, c| a.max(c.abs()));
-        if !(slope.norm() > 1e-8 * scale) {
+        let size = slope.norm();
+        if size.is_nan() || size <= 1e-8 * scale {
             return None;
         }
         // At the root, chi = D1 D2 Dg (1 - L) with L = (K1 - K2) Ng / Dg, so
