@@ -409,7 +409,29 @@ impl Requirements {
             self.weight_e = w;
         }
         if let Some(c) = f.command_noise {
-            check("max_du_rms_rad_s", c.max_du_rms_rad_s)?;
+            // Keys left out keep the profile's: the rig profile's bound follows the
+            // stiffness, and a file that only describes its sensors must not reset it.
+            let profile = self.command_noise;
+            let Some(max) = c.max_du_rms_rad_s.or(profile.map(|p| p.max_du_rms_rad_s)) else {
+                // The table's line: its own header, or its sensors' when it has none.
+                let table = if text.contains("[command_noise]") {
+                    "command_noise"
+                } else {
+                    "command_noise.sensors"
+                };
+                return Err(FileError::at_key(
+                    path,
+                    &text,
+                    table,
+                    "`[command_noise]` needs `max_du_rms_rad_s` (rad/s RMS per cycle) here: \
+                     this profile has no noise bound to keep (`--profile rig` has one that \
+                     follows the stiffness)",
+                ));
+            };
+            let c = CommandNoiseBound {
+                max_du_rms_rad_s: check("max_du_rms_rad_s", max)?,
+                sensors: c.sensors.or(profile.map(|p| p.sensors)).unwrap_or_default(),
+            };
             if let Some(msg) = c.sensors.problem() {
                 let key = msg
                     .split_whitespace()
@@ -452,8 +474,16 @@ struct RequirementsFile {
     passivity_tol: Option<f64>,
     min_env_damping: Option<f64>,
     weight_e: Option<ErrorWeight>,
-    command_noise: Option<CommandNoiseBound>,
+    command_noise: Option<CommandNoiseFile>,
     family: Option<PlantFamily>,
+}
+
+/// A requirements file's `[command_noise]`: each key optional, over the profile's.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CommandNoiseFile {
+    max_du_rms_rad_s: Option<f64>,
+    sensors: Option<Sensors>,
 }
 
 #[cfg(test)]
@@ -544,6 +574,29 @@ mod tests {
             "left-out keys keep defaults"
         );
         assert_eq!(p.family.unwrap().delays_samples, vec![1]);
+
+        // Only the sensors: the rig profile's bound at this stiffness stays; the paper
+        // profile has none to keep and says what to give.
+        let sensors_only = dir.join("sensors.toml");
+        std::fs::write(
+            &sensors_only,
+            "[command_noise.sensors]\nhandle_noise_um = 0.5\n",
+        )
+        .unwrap();
+        let mut rig0 = Requirements::rig(0.0);
+        rig0.apply_file(&sensors_only).unwrap();
+        assert_eq!(
+            rig0.command_noise.unwrap().max_du_rms_rad_s,
+            rig_du_noise_budget(0.0)
+        );
+        let err = Requirements::paper(0.0)
+            .apply_file(&sensors_only)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("sensors.toml:1") && err.contains("max_du_rms_rad_s"),
+            "{err}"
+        );
 
         let bad = dir.join("bad.toml");
         std::fs::write(&bad, "gamma_1 = 0.01\n[family]\ngain = [1.25, 0.8]\n").unwrap();
