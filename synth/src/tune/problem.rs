@@ -1053,23 +1053,42 @@ mod tests {
         assert!(asinh(f64::NAN).is_nan());
     }
 
-    #[test]
-    fn the_screened_slowest_decay_is_the_located_one() {
-        // Against locating every loop's poles: the same slowest decay wherever it is
-        // above the floor, on random controllers from fast to unstable.
+    /// The rig profile's 0.6 Ks problem for `order:3`, with the family's vertices.
+    fn rig_problem() -> (Structure, Problem) {
         let st = Structure::Order(3);
         let plant = SeaPlant::default();
         let req = Requirements::rig(0.6);
         let variants = req.family.as_ref().unwrap().vertices();
-        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &variants);
+        (
+            st,
+            Problem::new(st, &plant, 0.6, &req, Some(1000.0), &variants),
+        )
+    }
+
+    /// A random `st` controller drawn as the synthesis' starts are, with its gain
+    /// log-uniform over `[10^lo, 10^(lo + span)]`.
+    fn random_controller(
+        st: Structure,
+        r: &mut crate::rng::SplitMix64,
+        lo: f64,
+        span: f64,
+    ) -> Vec<f64> {
+        let poles: Vec<f64> = (0..st.start_poles())
+            .map(|_| (4.0 * r.next_f64() - 2.0).exp())
+            .collect();
+        let draws: Vec<f64> = (0..st.dim()).map(|_| -r.next_f64()).collect();
+        st.start(&poles, &draws, 10f64.powf(lo + span * r.next_f64()))
+    }
+
+    #[test]
+    fn the_screened_slowest_decay_is_the_located_one() {
+        // Against locating every loop's poles: the same slowest decay wherever it is
+        // above the floor, on random controllers from fast to unstable.
+        let (st, pr) = rig_problem();
         let mut r = crate::rng::SplitMix64::new(11);
         let mut above = 0;
         for case in 0..300 {
-            let poles: Vec<f64> = (0..st.start_poles())
-                .map(|_| (4.0 * r.next_f64() - 2.0).exp())
-                .collect();
-            let draws: Vec<f64> = (0..st.dim()).map(|_| -r.next_f64()).collect();
-            let th = st.start(&poles, &draws, 10f64.powf(-3.0 + 3.5 * r.next_f64()));
+            let th = random_controller(st, &mut r, -3.0, 3.5);
             let Some((k, Some(dk))) = pr.loops_of(&th) else {
                 continue;
             };
@@ -1090,25 +1109,17 @@ mod tests {
                 );
             }
         }
-        // Both sides of the floor were exercised, unstable loops among them.
+        // Both sides of the floor were exercised.
         assert!(above > 30 && above <= 295, "{above} of 300 above the floor");
     }
 
     #[test]
     fn the_slowest_pole_sensitivity_matches_differences_of_the_located_decay() {
-        let st = Structure::Order(3);
-        let plant = SeaPlant::default();
-        let req = Requirements::rig(0.6);
-        let variants = req.family.as_ref().unwrap().vertices();
-        let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &variants);
+        let (st, pr) = rig_problem();
         let mut r = crate::rng::SplitMix64::new(3);
         let mut checked = 0;
         for _ in 0..60 {
-            let poles: Vec<f64> = (0..st.start_poles())
-                .map(|_| (4.0 * r.next_f64() - 2.0).exp())
-                .collect();
-            let draws: Vec<f64> = (0..st.dim()).map(|_| -r.next_f64()).collect();
-            let th = st.start(&poles, &draws, 10f64.powf(-2.0 + 2.0 * r.next_f64()));
+            let th = random_controller(st, &mut r, -2.0, 2.0);
             let m = (r.next_f64() * pr.models.len() as f64) as usize;
             let Some(decay) = pr.decay_of(&th, Some(m)) else {
                 continue;

@@ -70,8 +70,9 @@ pub struct SqpResult {
 
 /// Why [`minimize`] stopped. Every loop of it is bounded: at most
 /// [`SqpOptions::max_iter`] iterations, each with at most 7 line-search trials and one
-/// second-order correction, and at most three QPs of at most 200 interior-point
-/// iterations each (Clarabel's `max_iter`).
+/// second-order correction, and at most three QPs, each at most 80 iterations of the
+/// dense interior point ([`qp::QpOptions::max_iter`]) and 200 of its fallback
+/// (Clarabel's `max_iter`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SqpStop {
     /// The model predicts no further decrease.
@@ -195,8 +196,8 @@ struct Step {
     slack: f64,
 }
 
-/// Solves the QP model at `samples`; `None` when it cannot (Clarabel fails within its
-/// 200 iterations, or the model has a NaN or infinite entry, which is not passed on).
+/// Solves the QP model at `samples`; `None` when it cannot (both solvers fail, see
+/// [`solve_qp`], or the model has a NaN or infinite entry, which is not passed on).
 fn qp_step(
     problem_targets: &[Target],
     samples: &[Sample],
