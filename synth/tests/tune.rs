@@ -160,3 +160,57 @@ fn same_seed_same_file() {
         .to_toml();
     assert_eq!(a, b);
 }
+
+#[test]
+fn a_sweep_on_two_chains_writes_every_stiffness_in_order() {
+    // Four stiffnesses on two workers: two chains (0, 0.1 | 0.2, 0.3), each started
+    // cold and continued warm; the rows come back in the order asked, every file is a
+    // controller for its own stiffness that meets the requirements on its own.
+    use sea_synth::sweep::{chains, sweep};
+    use sea_synth::tune::structure::Structure;
+    let dir = scratch("sweep-chains");
+    let plant = SeaPlant::default();
+    let zds = [0.0, 0.1, 0.2, 0.3];
+    assert_eq!(chains(zds.len(), 2), vec![vec![0, 1], vec![2, 3]]);
+    let cases: Vec<(f64, Requirements)> = zds.iter().map(|&z| (z, Requirements::rig(z))).collect();
+    let base = TuneOptions {
+        structure: Structure::Pidf,
+        starts: 2,
+        hops: 1,
+        threads: 2,
+        ..TuneOptions::default()
+    };
+    let reported = std::sync::Mutex::new(Vec::new());
+    let rows = sweep(&plant, &cases, &base, &dir, &|row| {
+        reported.lock().unwrap().push(row.zd_ratio);
+    })
+    .unwrap();
+    assert_eq!(rows.iter().map(|r| r.zd_ratio).collect::<Vec<_>>(), zds);
+    let mut seen = reported.into_inner().unwrap();
+    seen.sort_by(f64::total_cmp);
+    assert_eq!(seen, zds, "each stiffness reported once");
+    for row in &rows {
+        let k = Controller::from_file(&row.file).unwrap();
+        assert_eq!(k.zd_ratio, row.zd_ratio, "{}", row.file.display());
+        let a = sea_synth::analysis::analyze(
+            &plant,
+            &k,
+            row.zd_ratio,
+            // The requirements the file records (the error bound it reached).
+            &k.design.as_ref().unwrap().requirements,
+            &sea_synth::analysis::AnalysisOptions {
+                rate_hz: Some(1000.0),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(
+            row.feasible, a.ok,
+            "Zd = {}: the row and the analysis",
+            row.zd_ratio
+        );
+    }
+    let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + zds.len());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
