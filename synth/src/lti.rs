@@ -19,5 +19,5 @@ pub use freqresp::FrequencyResponse;
 pub use improper::ImproperStateSpace;
 pub use interconnect::InterconnectError;
 pub use state_space::{Domain, StateSpace, StateSpaceError};
-pub(crate) use transfer_function::poly_add;
 pub use transfer_function::{TransferFunction, TransferFunctionError, poly_mul};
+pub(crate) use transfer_function::{poly_add, polyval};

@@ -8,11 +8,12 @@
 
 use num_complex::Complex64;
 
-/// True when every root of `p` (coefficients highest power first, `p[0] != 0`) lies
-/// strictly inside the circle `|z| < radius`: the Schur–Cohn recursion on
-/// `p(radius z)`. A polynomial of degree 0 has no roots (true). False for non-finite
-/// coefficients or radius, and where the recursion meets a root on the circle (a zero
-/// leading coefficient), so that "true" is never the answer of a degenerate case.
+/// True when every root of `p` (coefficients highest power first; leading zeros are
+/// dropped, as a product of polynomials can leave them) lies strictly inside the
+/// circle `|z| < radius`: the Schur–Cohn recursion on `p(radius z)`. A nonzero
+/// constant has no roots (true). False for the zero polynomial, non-finite
+/// coefficients or radius, and where the recursion meets a root on the circle, so that
+/// "true" is never the answer of a degenerate case.
 ///
 /// Each step maps `q(z) = a_n z^n + ... + a_0` (lowest power first below) to
 /// `(a_n q(z) - a_0 q*(z)) / z`, `q*` the reversed polynomial: degree `n - 1`, with
@@ -23,7 +24,11 @@ pub fn roots_within(p: &[f64], radius: f64) -> bool {
     if !(radius.is_finite() && radius > 0.0) || p.iter().any(|c| !c.is_finite()) {
         return false;
     }
-    let n = p.len().saturating_sub(1);
+    let Some(first) = p.iter().position(|&c| c != 0.0) else {
+        return false;
+    };
+    let p = &p[first..];
+    let n = p.len() - 1;
     // Lowest power first, of p(radius z): coefficient of z^k times radius^k.
     let mut a: Vec<f64> = p
         .iter()
@@ -32,6 +37,7 @@ pub fn roots_within(p: &[f64], radius: f64) -> bool {
         .map(|(k, c)| c * radius.powi(k as i32))
         .collect();
     if a.last().is_none_or(|&lead| lead == 0.0) {
+        // radius^n underflowed.
         return false;
     }
     for deg in (1..=n).rev() {
@@ -121,7 +127,10 @@ mod tests {
     #[test]
     fn degenerate_input_is_never_called_inside() {
         assert!(roots_within(&[2.0], 0.5));
-        assert!(!roots_within(&[0.0, 1.0], 1.0));
+        // Leading zeros are not roots: 0 z^2 + z - 0.5 has its one root at 0.5.
+        assert!(roots_within(&[0.0, 1.0, -0.5], 0.6));
+        assert!(!roots_within(&[0.0, 1.0, -0.5], 0.4));
+        assert!(!roots_within(&[0.0, 0.0], 1.0));
         assert!(!roots_within(&[1.0, f64::NAN], 1.0));
         assert!(!roots_within(&[1.0, 0.5], f64::INFINITY));
         // A root on the circle itself.

@@ -20,7 +20,7 @@ use crate::analysis::spec_transfer;
 use crate::closed_loop::{ClosedLoop, Input, Output};
 use crate::controller::{Controller, DiscreteController};
 use crate::lti::root_radius::{poly_from_roots, roots_within};
-use crate::lti::{FrequencyResponse, StateSpace, poly_add, poly_mul};
+use crate::lti::{FrequencyResponse, StateSpace, poly_add, poly_mul, polyval};
 
 use crate::norms::{Band, PeakOptions, band_peak, log_grid_rad_s};
 use crate::plant::SeaPlant;
@@ -239,14 +239,10 @@ fn path_polynomials(
         .expect("a checked plant's path has finite poles");
     let den = poly_from_roots(&poles);
     let n = den.len();
-    let eval = |c: &[f64], z: Complex64| {
-        c.iter()
-            .fold(Complex64::new(0.0, 0.0), |acc, &v| acc * z + v)
-    };
     let values: Vec<Complex64> = (0..n)
         .map(|k| {
             let theta = 2.0 * PI * k as f64 / n as f64;
-            path.siso(theta / dt_s) * eval(&den, Complex64::from_polar(1.0, theta))
+            path.siso(theta / dt_s) * polyval(&den, Complex64::from_polar(1.0, theta))
         })
         .collect();
     // Inverse DFT: the coefficient of z^j, lowest power first.
@@ -275,15 +271,6 @@ fn asinh(x: f64) -> f64 {
         a.ln() + std::f64::consts::LN_2
     };
     r.copysign(x)
-}
-
-/// `p` without its leading zero coefficients (at least one coefficient kept).
-fn strip_leading_zeros(p: &[f64]) -> &[f64] {
-    let first = p
-        .iter()
-        .position(|&c| c != 0.0)
-        .unwrap_or(p.len().saturating_sub(1));
-    &p[first..]
 }
 
 /// `T` from input `i` to output `o` and its parameter gradient (see the module docs).
@@ -648,7 +635,7 @@ impl Problem {
     /// Schur–Cohn test (`O(n^2)`; false where it cannot tell).
     fn sampled_poles_within(&self, dk: &DiscreteController, m: usize, decay_rad_s: f64) -> bool {
         let chi = self.characteristic_polynomial(dk, m);
-        roots_within(strip_leading_zeros(&chi), (decay_rad_s * self.dt_s).exp())
+        roots_within(&chi, (decay_rad_s * self.dt_s).exp())
     }
 
     /// The characteristic polynomial of sampled model `m`'s loop with `dk`, highest
@@ -721,17 +708,13 @@ impl Problem {
             .into_iter()
             .max_by(|a, b| a.norm().total_cmp(&b.norm()))?;
         let chi = self.characteristic_polynomial(&dk, m);
-        let horner = |c: &[f64], z: Complex64| {
-            c.iter()
-                .fold(Complex64::new(0.0, 0.0), |acc, &v| acc * z + v)
-        };
         let n = chi.len() - 1;
         let derivative: Vec<f64> = chi[..n]
             .iter()
             .enumerate()
             .map(|(i, c)| c * (n - i) as f64)
             .collect();
-        let slope = horner(&derivative, lambda);
+        let slope = polyval(&derivative, lambda);
         // The polynomial's scale: a slope below 1e-8 of it is a (nearly) double root.
         let scale = chi.iter().fold(0.0f64, |a, c| a.max(c.abs()));
         let size = slope.norm();
@@ -742,7 +725,7 @@ impl Problem {
         // d chi / d theta = -D1 D2 Ng d(K1 - K2)/d theta there: the structure's exact
         // parameter derivatives at the Tustin-mapped point of lambda.
         let (ng, _) = &model.path_tf;
-        let front = horner(&dk.k1.den, lambda) * horner(&dk.k2.den, lambda) * horner(ng, lambda);
+        let front = polyval(&dk.k1.den, lambda) * polyval(&dk.k2.den, lambda) * polyval(ng, lambda);
         let k = self
             .structure
             .eval_with(theta, Point::sampled(lambda, self.dt_s), true);
