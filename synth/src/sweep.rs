@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use crate::plant::SeaPlant;
 use crate::requirements::Requirements;
-use crate::tune::{TuneError, TuneOptions, tune};
+use crate::tune::{TuneError, TuneOptions, tune, worker_threads};
 
 /// Random starts per stiffness once the previous stiffness gives a warm start.
 pub const WARM_RANDOM_STARTS: usize = 2;
@@ -127,10 +127,7 @@ pub fn sweep(
 ) -> Result<Vec<SweepRow>, SweepError> {
     let io = |p: &Path, e: std::io::Error| SweepError::Io(p.to_path_buf(), e);
     std::fs::create_dir_all(out_dir).map_err(|e| io(out_dir, e))?;
-    let threads = match base.threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        n => n,
-    };
+    let threads = worker_threads(base.threads);
     let plan = chains(cases.len(), threads);
     let inner = TuneOptions {
         threads: (threads / plan.len().max(1)).max(1),

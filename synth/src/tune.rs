@@ -225,10 +225,7 @@ pub fn tune(
         max_iter: opts.screen_iter.min(opts.sqp.max_iter),
         ..opts.sqp.clone()
     };
-    let threads = match opts.threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        n => n,
-    };
+    let threads = worker_threads(opts.threads);
     let mut results: Vec<StartResult> = Vec::with_capacity(total);
     let report = |results: &[StartResult]| {
         let feasible = results.iter().filter(|r| r.violation <= sqp::VIOLATION_TOL);
@@ -344,6 +341,15 @@ pub fn tune(
     let mut r = finish(plant, req, opts, theta, index, t0)?;
     r.runs = results.len();
     Ok(r)
+}
+
+/// The worker threads of a [`TuneOptions::threads`] value: `0` is one per available
+/// core.
+pub fn worker_threads(requested: usize) -> usize {
+    match requested {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    }
 }
 
 /// Rounds of the family's dense check and re-polish after the starts.

@@ -669,9 +669,9 @@ impl Problem {
     /// controller's exact derivatives at `lambda`); for the continuous loop, or where
     /// that root is (nearly) multiple, forward differences of the located decay (`p`
     /// eigenvalue problems of order ~10).
-    fn stability_sample(&self, theta: &[f64], decay: f64) -> Sample {
+    /// `decay` and `part` are [`Self::slowest_part`]'s at `theta`.
+    fn stability_sample(&self, theta: &[f64], decay: f64, part: Option<usize>) -> Sample {
         let value = decay + STABILITY_MARGIN_RAD_S;
-        let part = self.slowest_part(theta).and_then(|(_, m)| m);
         let grad = part
             .and_then(|m| self.sampled_decay_gradient(theta, m))
             .unwrap_or_else(|| {
@@ -770,13 +770,14 @@ impl Problem {
         if !eval.samples.iter().any(|s| s.target == self.groups.len())
             && decay + STABILITY_MARGIN_RAD_S > -STABILITY_SAMPLE_WITHIN_RAD_S
         {
-            eval.samples.push(self.stability_sample(theta, decay));
+            let part = self.slowest_part(theta).and_then(|(_, m)| m);
+            eval.samples.push(self.stability_sample(theta, decay, part));
         }
         eval
     }
 
     fn evaluate_with(&self, theta: &[f64], exact: bool, stability: bool) -> Option<Evaluation> {
-        let decay = self.slowest_decay(theta)?;
+        let (decay, part) = self.slowest_part(theta)?;
         if decay >= 0.0 {
             return None;
         }
@@ -861,7 +862,7 @@ impl Problem {
         }
         per_target.push(decay + STABILITY_MARGIN_RAD_S);
         if stability && decay + STABILITY_MARGIN_RAD_S > -STABILITY_SAMPLE_WITHIN_RAD_S {
-            samples.push(self.stability_sample(theta, decay));
+            samples.push(self.stability_sample(theta, decay, part));
         }
         let objective = per_target[0];
         let violation = per_target[1..]

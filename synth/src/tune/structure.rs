@@ -101,14 +101,6 @@ impl Point {
             derivative: (1.0 - 1.0 / z) / dt_s,
         }
     }
-
-    fn s(&self) -> Complex64 {
-        self.s
-    }
-
-    fn derivative(&self) -> Complex64 {
-        self.derivative
-    }
 }
 
 /// `K1`, `K2` at a point, and their derivatives with respect to each parameter.
@@ -150,7 +142,7 @@ impl Structure {
 
     /// [`Self::eval`], with the derivatives only when `grad` (else `dk` is empty).
     pub fn eval_with(&self, theta: &[f64], at: Point, grad: bool) -> KEval {
-        let s = at.s();
+        let s = at.s;
         let x = s / W_S;
         let p = if grad { self.dim() } else { 0 };
         let mut dk = vec![[Complex64::new(0.0, 0.0); 2]; p];
@@ -213,7 +205,7 @@ impl Structure {
                     theta[1] * PID_SCALE[1],
                     theta[2] * PID_SCALE[2],
                 );
-                let deriv = at.derivative();
+                let deriv = at.derivative;
                 let zero = Complex64::new(0.0, 0.0);
                 let mut k2 = kp + ki / s;
                 let mut dkd = PID_SCALE[2] * deriv;
