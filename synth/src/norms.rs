@@ -358,6 +358,93 @@ pub(crate) fn golden_max(
     if fc > fd { (c, fc) } else { (d, fd) }
 }
 
+/// Brent's method for the maximum of `f` on `[a, b]` from an interior point `x` no
+/// lower than either end (a grid's local maximum between its neighbours, all three with
+/// their values): parabolic interpolation through the three best points, safeguarded by
+/// golden sections (Brent 1973, ch. 5), until the maximum is located within about `tol`
+/// (absolute, in `x`'s unit) or after `max_eval` evaluations of `f`. Returns the best
+/// point and its value. A smooth peak takes 5-10 evaluations where [`golden_max`] takes
+/// 22 for the same bracket.
+pub(crate) fn brent_max(
+    f: &dyn Fn(f64) -> f64,
+    (mut a, fa): (f64, f64),
+    (mut x, fx): (f64, f64),
+    (mut b, fb): (f64, f64),
+    tol: f64,
+    max_eval: usize,
+) -> (f64, f64) {
+    const CGOLD: f64 = 0.381_966_011_250_105_1;
+    // Minimize -f; w and v are the second and third best points so far.
+    let mut fx = -fx;
+    let (mut w, mut fw, mut v, mut fv) = if fa >= fb {
+        (a, -fa, b, -fb)
+    } else {
+        (b, -fb, a, -fa)
+    };
+    // The step before last (the bracket, so that the first parabola is tried) and the
+    // last step.
+    let mut e = b - a;
+    let mut d: f64 = 0.0;
+    for _ in 0..max_eval {
+        let xm = 0.5 * (a + b);
+        if (x - xm).abs() <= 2.0 * tol - 0.5 * (b - a) {
+            break;
+        }
+        let mut golden = true;
+        if e.abs() > tol {
+            let r = (x - w) * (fx - fv);
+            let q = (x - v) * (fx - fw);
+            let mut p = (x - v) * q - (x - w) * r;
+            let mut q = 2.0 * (q - r);
+            if q > 0.0 {
+                p = -p;
+            }
+            q = q.abs();
+            let before_last = e;
+            e = d;
+            // The parabola's vertex, if it lies in the bracket and the step shrinks.
+            if p.abs() < (0.5 * q * before_last).abs() && p > q * (a - x) && p < q * (b - x) {
+                d = p / q;
+                let u = x + d;
+                if u - a < 2.0 * tol || b - u < 2.0 * tol {
+                    d = tol.copysign(xm - x);
+                }
+                golden = false;
+            }
+        }
+        if golden {
+            e = if x >= xm { a - x } else { b - x };
+            d = CGOLD * e;
+        }
+        let u = if d.abs() >= tol {
+            x + d
+        } else {
+            x + tol.copysign(d)
+        };
+        let fu = -f(u);
+        if fu <= fx {
+            if u >= x {
+                a = x;
+            } else {
+                b = x;
+            }
+            (v, fv, w, fw, x, fx) = (w, fw, x, fx, u, fu);
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || w == x {
+                (v, fv, w, fw) = (w, fw, u, fu);
+            } else if fu <= fv || v == x || v == w {
+                (v, fv) = (u, fu);
+            }
+        }
+    }
+    (x, -fx)
+}
+
 /// Golden-section search for a minimum of `f` on `[a, b]`: returns `(w, f(w))`.
 pub(crate) fn golden_min(f: &dyn Fn(f64) -> f64, a: f64, b: f64, max_iter: usize) -> (f64, f64) {
     let (w, v) = golden_max(&|x| -f(x), a, b, max_iter);
@@ -515,6 +602,55 @@ mod tests {
             .unwrap()
             .to_state_space()
             .unwrap()
+    }
+
+    /// The resonance peak of `1 / (1 - w^2 + 2 j zeta w)` is at `w = sqrt(1 - 2 zeta^2)`
+    /// with the value `1 / (2 zeta sqrt(1 - zeta^2))` (the textbook resonant peak):
+    /// Brent's method from a coarse log grid's local maximum finds both, in far fewer
+    /// evaluations than the golden section needs for the same bracket.
+    #[test]
+    fn brent_finds_a_resonance_peak_from_a_grid_bracket() {
+        use std::cell::Cell;
+        for zeta in [0.3, 0.05, 0.01] {
+            let calls = Cell::new(0);
+            let gain = |u: f64| {
+                calls.set(calls.get() + 1);
+                let w = u.exp();
+                1.0 / Complex64::new(1.0 - w * w, 2.0 * zeta * w).norm()
+            };
+            let grid: Vec<f64> = (0..60).map(|i| -3.0 + 6.0 * i as f64 / 59.0).collect();
+            let i = (1..59)
+                .find(|&i| gain(grid[i]) >= gain(grid[i - 1]) && gain(grid[i]) >= gain(grid[i + 1]))
+                .unwrap();
+            let at = |i: usize| (grid[i], gain(grid[i]));
+            calls.set(0);
+            let (u, v) = brent_max(&gain, at(i - 1), at(i), at(i + 1), 1e-6, 40);
+            let w_peak = (1.0 - 2.0 * zeta * zeta).sqrt();
+            let v_peak = 1.0 / (2.0 * zeta * (1.0 - zeta * zeta).sqrt());
+            assert!(
+                (u.exp() - w_peak).abs() <= 1e-5,
+                "zeta {zeta}: w {} vs {w_peak}",
+                u.exp()
+            );
+            assert!(
+                (v - v_peak).abs() <= 1e-9 * v_peak,
+                "zeta {zeta}: {v} vs {v_peak}"
+            );
+            assert!(
+                calls.get() <= 15,
+                "zeta {zeta}: {} evaluations",
+                calls.get()
+            );
+            let brent_calls = calls.get();
+            calls.set(0);
+            let (_, vg) = golden_max(&gain, grid[i - 1], grid[i + 1], 20);
+            assert!(
+                calls.get() > brent_calls,
+                "golden {} vs Brent {brent_calls}",
+                calls.get()
+            );
+            assert!((vg - v_peak).abs() <= 1e-6 * v_peak);
+        }
     }
 
     #[test]

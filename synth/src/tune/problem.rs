@@ -76,6 +76,13 @@ pub const STABILITY_SAMPLE_WITHIN_RAD_S: f64 = 10.0;
 pub const SAMPLED_DECAY_FLOOR_RAD_S: f64 =
     -(STABILITY_SAMPLE_WITHIN_RAD_S + STABILITY_MARGIN_RAD_S + 0.1);
 
+/// Tolerance of the peak refinement between grid points, in `ln w`: the peak's
+/// frequency to about 1e-6 relative, its value to about `f_ww 1e-12`.
+const PEAK_TOL_LN_W: f64 = 1e-6;
+
+/// Most evaluations of one peak refinement.
+const PEAK_MAX_EVALUATIONS: usize = 30;
+
 /// Points of the command-noise integral's grid up to Nyquist (0.83 Hz apart at 1 kHz:
 /// several points across a closed-loop resonance of 0.1 damping at 10 Hz and above,
 /// where the noise passes; the analysis checks the result exactly).
@@ -155,6 +162,9 @@ pub struct Evaluation {
 struct Group {
     target: Target,
     grid: Vec<PlantPoint>,
+    /// Each grid point's entry in [`Problem::k_points`] (empty for the noise's grid,
+    /// which no other group shares).
+    k_index: Vec<usize>,
     /// The sampled model of [`Problem::models`] it is evaluated on; `None`: continuous.
     model: Option<usize>,
 }
@@ -196,6 +206,8 @@ pub struct Problem {
     ks: f64,
     we: FrequencyResponse,
     groups: Vec<Group>,
+    /// The distinct points of the groups' grids where `K` is evaluated.
+    k_points: Vec<Point>,
     r2: f64,
 }
 
@@ -306,6 +318,80 @@ fn io(kind: SpecKind) -> (usize, usize) {
     }
 }
 
+/// The loop transfer a frequency target measures, `(input, output)`; `None` for the
+/// targets that are no value at one frequency.
+fn target_io(target: Target) -> Option<(usize, usize)> {
+    match target {
+        Target::Objective => Some(io(SpecKind::E)),
+        Target::Gain(kind, _) => Some(io(kind)),
+        Target::Passivity | Target::SampledPassivity(_) => {
+            Some((Input::PhiH as usize, Output::TauH as usize))
+        }
+        Target::Stability | Target::CommandNoise(_) => None,
+    }
+}
+
+/// A target's value from its scan value ([`Problem::scan_value`]): the identity, and
+/// for passivity `asinh`, which keeps the sign (feasibility), stays linear near the
+/// bound, and keeps the deficits of 1e4 N s/m that a random start renders at low
+/// frequency from swamping the model.
+fn value_of_scan(target: Target, x: f64) -> f64 {
+    match target {
+        Target::Passivity | Target::SampledPassivity(_) => asinh(x),
+        _ => x,
+    }
+}
+
+/// The slope of [`value_of_scan`] at `x`.
+fn scan_slope(target: Target, x: f64) -> f64 {
+    match target {
+        Target::Passivity | Target::SampledPassivity(_) => 1.0 / (1.0 + x * x).sqrt(),
+        _ => 1.0,
+    }
+}
+
+/// `T` from input `i` to output `o` at the controller's value `k`, without gradient:
+/// the grid scans'.
+fn loop_value(p: &[[Complex64; 6]; 5], k: &[Complex64; 2], i: usize, o: usize) -> Complex64 {
+    const U: usize = 3;
+    let m = 1.0 / (1.0 - (k[0] * p[3][U] + k[1] * p[4][U]));
+    p[o][i] + p[o][U] * m * (k[0] * p[3][i] + k[1] * p[4][i])
+}
+
+/// [`loop_transfer`] with the Hessian of `T`: with `M = (1 - K P_yu)^-1`,
+/// `r = P_yi + P_yu M (K P_yi)`, `gamma_j = dK_j r` and `beta_j = dK_j P_yu`,
+/// `d2T_jk = P_ou M (d2K_jk r + M (gamma_j beta_k + gamma_k beta_j))`.
+fn loop_hessian(
+    p: &[[Complex64; 6]; 5],
+    k: &KEval,
+    second: &[(usize, usize, [Complex64; 2])],
+    i: usize,
+    o: usize,
+) -> (Complex64, Vec<Complex64>, DMatrix<Complex64>) {
+    const U: usize = 3;
+    let (t, dt) = loop_transfer(p, k, i, o);
+    let pyu = [p[3][U], p[4][U]];
+    let pyi = [p[3][i], p[4][i]];
+    let m = 1.0 / (1.0 - (k.k[0] * pyu[0] + k.k[1] * pyu[1]));
+    let kyi = k.k[0] * pyi[0] + k.k[1] * pyi[1];
+    let r = [pyi[0] + pyu[0] * m * kyi, pyi[1] + pyu[1] * m * kyi];
+    let f = p[o][U] * m;
+    let gamma: Vec<Complex64> = k.dk.iter().map(|d| d[0] * r[0] + d[1] * r[1]).collect();
+    let beta: Vec<Complex64> = k.dk.iter().map(|d| d[0] * pyu[0] + d[1] * pyu[1]).collect();
+    let n = k.dk.len();
+    let mut h = DMatrix::from_fn(n, n, |a, b| {
+        f * m * (gamma[a] * beta[b] + gamma[b] * beta[a])
+    });
+    for &(a, b, d2) in second {
+        let v = f * (d2[0] * r[0] + d2[1] * r[1]);
+        h[(a, b)] += v;
+        if a != b {
+            h[(b, a)] += v;
+        }
+    }
+    (t, dt, h)
+}
+
 impl Problem {
     /// Sets up the problem. `rate_hz = None` is the purely continuous design; with a
     /// rate, the sampled loop is constrained on the nominal plant and on each of
@@ -367,6 +453,7 @@ impl Problem {
             ks: plant.ks_nm_per_rad,
             we,
             groups: Vec::new(),
+            k_points: Vec::new(),
             r2: plant.winch_radius_m * plant.winch_radius_m,
         };
         let mut groups = Vec::new();
@@ -378,6 +465,7 @@ impl Problem {
             groups.push(Group {
                 target,
                 grid,
+                k_index: Vec::new(),
                 model,
             });
         };
@@ -425,9 +513,30 @@ impl Problem {
                 groups.push(Group {
                     target: Target::CommandNoise(cn.max_du_rms_rad_s),
                     grid,
+                    k_index: Vec::new(),
                     model: Some(0),
                 });
             }
+        }
+        // The controller's distinct grid points: the family's sampled loops share one
+        // grid, on which `K` is evaluated once an iterate instead of once a model.
+        let mut index: std::collections::HashMap<(u64, bool), usize> = Default::default();
+        for g in groups.iter_mut() {
+            if matches!(g.target, Target::CommandNoise(_)) {
+                continue;
+            }
+            g.k_index = g
+                .grid
+                .iter()
+                .map(|pp| {
+                    *index
+                        .entry((pp.w.to_bits(), g.model.is_some()))
+                        .or_insert_with(|| {
+                            pr.k_points.push(pp.at);
+                            pr.k_points.len() - 1
+                        })
+                })
+                .collect();
         }
         pr.groups = groups;
         pr
@@ -451,6 +560,11 @@ impl Problem {
             // |1 - z^-1|^2 = 2 - 2 cos(w dt): the change from the previous sample.
             let diff = 2.0 - 2.0 * (pp.w * self.dt_s).cos();
             for (input, var) in [(4, sh2), (5, sm2)] {
+                if !grad {
+                    let t = loop_value(&pp.p, &k.k, input, Output::U as usize);
+                    s2 += var * t.norm_sqr() * diff / n;
+                    continue;
+                }
                 let (t, dt) = loop_transfer(&pp.p, &k, input, Output::U as usize);
                 s2 += var * t.norm_sqr() * diff / n;
                 for (acc, d) in ds2.iter_mut().zip(&dt) {
@@ -496,62 +610,163 @@ impl Problem {
 
     /// Value (and gradient when `grad`) of `target` at one plant point.
     fn value(&self, target: Target, pp: &PlantPoint, theta: &[f64], grad: bool) -> (f64, Vec<f64>) {
+        let Some((i, o)) = target_io(target) else {
+            // Neither stability (a spectral abscissa) nor the noise (an integral,
+            // [`Self::noise_value`]) is a value at one frequency, and no sample of
+            // either is evaluated here; a NaN would make the SQP reject the step.
+            return (f64::NAN, Vec::new());
+        };
         let k = self.structure.eval_with(theta, pp.at, grad);
-        let mag = |t: Complex64, dt: Vec<Complex64>, scale: f64| {
-            let a = t.norm();
-            // At |t| = 0 (e = 0 identically where Zd = Ks) the gradient is taken as 0.
-            let g = match (grad, a > 0.0) {
-                (true, true) => dt.iter().map(|d| (t.conj() * d).re / a / scale).collect(),
-                (true, false) => vec![0.0; dt.len()],
-                (false, _) => Vec::new(),
-            };
-            (a / scale, g)
+        if !grad {
+            let x = self.scan_value(target, pp, loop_value(&pp.p, &k.k, i, o));
+            return (value_of_scan(target, x), Vec::new());
+        }
+        let (t, dt) = loop_transfer(&pp.p, &k, i, o);
+        let x = self.scan_value(target, pp, t);
+        let slope = scan_slope(target, x);
+        let g = self
+            .scan_gradient(target, pp, t, &dt)
+            .into_iter()
+            .map(|g| g * slope)
+            .collect();
+        (value_of_scan(target, x), g)
+    }
+
+    /// A frequency target's value at one plant point with its exact gradient and
+    /// Hessian in the parameters: the chain rule through `K(theta)`'s second
+    /// derivatives and the loop's linear-fractional dependence on `K` (see
+    /// [`loop_hessian`]). `None` for the targets that are no value at a frequency.
+    fn value_hessian(
+        &self,
+        target: Target,
+        pp: &PlantPoint,
+        theta: &[f64],
+    ) -> Option<(f64, Vec<f64>, DMatrix<f64>)> {
+        let (i, o) = target_io(target)?;
+        let k = self.structure.eval_with(theta, pp.at, true);
+        let second = self.structure.second_derivatives(theta, pp.at);
+        let (t, dt, d2t) = loop_hessian(&pp.p, &k, &second, i, o);
+        let x = self.scan_value(target, pp, t);
+        let gx = self.scan_gradient(target, pp, t, &dt);
+        let p = theta.len();
+        let mut hx = DMatrix::zeros(p, p);
+        match target {
+            Target::Objective | Target::Gain(..) => {
+                // |u| / scale with u = c t: its Hessian is
+                // (Re(conj u u_jk) + Re(conj u_j u_k)) / |u| - |u|_j |u|_k / |u|, over scale.
+                let (c, scale) = match target {
+                    Target::Objective => (pp.we, self.objective_scale),
+                    Target::Gain(_, bound) => {
+                        (Complex64::new(1.0, 0.0), bound * (1.0 - BOUND_MARGIN))
+                    }
+                    _ => unreachable!("a magnitude target"),
+                };
+                let u = c * t;
+                let a = u.norm();
+                if a > 0.0 {
+                    for j in 0..p {
+                        for l in 0..p {
+                            let uj = c * dt[j];
+                            let ul = c * dt[l];
+                            let curv = (u.conj() * c * d2t[(j, l)]).re + (uj.conj() * ul).re;
+                            hx[(j, l)] = curv / a / scale - gx[j] * gx[l] * scale / a;
+                        }
+                    }
+                }
+            }
+            _ => {
+                let unit = self.deficit_scale(target).1;
+                let jw = Complex64::new(0.0, pp.w);
+                for j in 0..p {
+                    for l in 0..p {
+                        hx[(j, l)] = (d2t[(j, l)] / jw).re / self.r2 / unit;
+                    }
+                }
+            }
+        }
+        let slope = scan_slope(target, x);
+        let g: Vec<f64> = gx.iter().map(|g| g * slope).collect();
+        let h = if matches!(target, Target::Passivity | Target::SampledPassivity(_)) {
+            // asinh: v'' = -x / (1 + x^2)^(3/2).
+            let curve = -x / (1.0 + x * x).powf(1.5);
+            let gx = DVector::from_column_slice(&gx);
+            hx * slope + &gx * gx.transpose() * curve
+        } else {
+            hx
+        };
+        Some((value_of_scan(target, x), g, h))
+    }
+
+    /// `(limit, unit)` of a passivity target, N s/m: the deficit allowed (less the
+    /// margin) and the deficit per unit of the target's value.
+    fn deficit_scale(&self, target: Target) -> (f64, f64) {
+        let limit = match target {
+            Target::SampledPassivity(l) => l * (1.0 - BOUND_MARGIN),
+            _ => 0.0,
+        };
+        (limit, limit.max(PASSIVITY_UNIT_N_S_PER_M))
+    }
+
+    /// [`Self::scan_value`] of a target at frequency `w` of its loop (`model`), for the
+    /// peak refinement between grid points.
+    fn scan_at(&self, target: Target, w: f64, model: Option<usize>, theta: &[f64]) -> f64 {
+        let Some((i, o)) = target_io(target) else {
+            return f64::NAN;
+        };
+        let pp = self.plant_point(w, model);
+        let k = self.structure.eval_with(theta, pp.at, false);
+        self.scan_value(target, &pp, loop_value(&pp.p, &k.k, i, o))
+    }
+
+    /// A frequency target's scan value from its loop transfer `t` at `pp`, increasing
+    /// in the target's value ([`value_of_scan`]): the value itself for the objective
+    /// and the gains; for passivity the deficit `-Re Zbar / r^2` (with `Z = -t`,
+    /// `Zbar = Z / (j w)`, N s/m) less the allowed limit and slack, per unit of the
+    /// limit (or of [`PASSIVITY_UNIT_N_S_PER_M`] for strict passivity). The grid scans
+    /// find their peaks on it, and map only the peaks.
+    fn scan_value(&self, target: Target, pp: &PlantPoint, t: Complex64) -> f64 {
+        match target {
+            Target::Objective => (t * pp.we).norm() / self.objective_scale,
+            Target::Gain(_, bound) => t.norm() / (bound * (1.0 - BOUND_MARGIN)) - 1.0,
+            Target::Passivity | Target::SampledPassivity(_) => {
+                let (limit, unit) = self.deficit_scale(target);
+                let jw = Complex64::new(0.0, pp.w);
+                ((t / jw).re / self.r2 - limit - PASSIVITY_SLACK_N_S_PER_M) / unit
+            }
+            Target::Stability | Target::CommandNoise(_) => f64::NAN,
+        }
+    }
+
+    /// The gradient of [`Self::scan_value`] from `t`'s gradient `dt`. At `|t| = 0`
+    /// (`e = 0` identically where `Zd = Ks`) a magnitude's gradient is taken as 0.
+    fn scan_gradient(
+        &self,
+        target: Target,
+        pp: &PlantPoint,
+        t: Complex64,
+        dt: &[Complex64],
+    ) -> Vec<f64> {
+        let mag = |u: Complex64, c: Complex64, scale: f64| -> Vec<f64> {
+            let a = u.norm();
+            if a > 0.0 {
+                dt.iter()
+                    .map(|d| (u.conj() * c * d).re / a / scale)
+                    .collect()
+            } else {
+                vec![0.0; dt.len()]
+            }
         };
         match target {
-            Target::Objective => {
-                let (i, o) = io(SpecKind::E);
-                let (t, dt) = loop_transfer(&pp.p, &k, i, o);
-                let dt = dt.into_iter().map(|d| d * pp.we).collect();
-                mag(t * pp.we, dt, self.objective_scale)
-            }
-            Target::Gain(kind, bound) => {
-                let (i, o) = io(kind);
-                let (t, dt) = loop_transfer(&pp.p, &k, i, o);
-                let (v, g) = mag(t, dt, bound * (1.0 - BOUND_MARGIN));
-                (v - 1.0, g)
-            }
-            Target::Stability | Target::CommandNoise(_) => {
-                // Neither is a value at one frequency: stability is a spectral abscissa,
-                // the noise an integral ([`Self::noise_value`]). No sample of either is
-                // ever evaluated here; a NaN would make the SQP reject the step.
-                (f64::NAN, Vec::new())
+            Target::Objective => mag(t * pp.we, pp.we, self.objective_scale),
+            Target::Gain(_, bound) => {
+                mag(t, Complex64::new(1.0, 0.0), bound * (1.0 - BOUND_MARGIN))
             }
             Target::Passivity | Target::SampledPassivity(_) => {
-                // Z = -T_{phi tau}, Zbar = Z / (j w); the deficit -Re Zbar / r^2 in N s/m,
-                // less the allowed limit and slack, per unit of the limit (or of
-                // PASSIVITY_UNIT_N_S_PER_M for strict passivity), through asinh: the sign
-                // (feasibility) is kept, values near the bound stay linear, and the
-                // deficits of 1e4 N s/m that a random start renders at low frequency do
-                // not swamp the model.
-                let limit = match target {
-                    Target::SampledPassivity(l) => l * (1.0 - BOUND_MARGIN),
-                    _ => 0.0,
-                };
-                let unit = limit.max(PASSIVITY_UNIT_N_S_PER_M);
-                let (t, dt) = loop_transfer(&pp.p, &k, Input::PhiH as usize, Output::TauH as usize);
+                let unit = self.deficit_scale(target).1;
                 let jw = Complex64::new(0.0, pp.w);
-                let x = ((t / jw).re / self.r2 - limit - PASSIVITY_SLACK_N_S_PER_M) / unit;
-                let v = asinh(x);
-                let g = if grad {
-                    let dv = 1.0 / (1.0 + x * x).sqrt();
-                    dt.iter()
-                        .map(|d| (d / jw).re / self.r2 / unit * dv)
-                        .collect()
-                } else {
-                    Vec::new()
-                };
-                (v, g)
+                dt.iter().map(|d| (d / jw).re / self.r2 / unit).collect()
             }
+            Target::Stability | Target::CommandNoise(_) => Vec::new(),
         }
     }
 
@@ -783,6 +998,11 @@ impl Problem {
         }
         let mut samples = Vec::new();
         let mut per_target = Vec::new();
+        let kvals: Vec<[Complex64; 2]> = self
+            .k_points
+            .iter()
+            .map(|&at| self.structure.eval_with(theta, at, false).k)
+            .collect();
         for (gi, g) in self.groups.iter().enumerate() {
             if let Target::CommandNoise(bound) = g.target {
                 let (value, grad) = self.noise_value(g, bound, theta, stability);
@@ -795,27 +1015,37 @@ impl Problem {
                 });
                 continue;
             }
+            // The grid's local maxima (edges included) in the scan value, refined by
+            // Brent's method in ln w; only the peaks are mapped to values.
+            let (i_in, o_out) = target_io(g.target).expect("a frequency target");
             let vals: Vec<f64> = g
                 .grid
                 .iter()
-                .map(|pp| self.value(g.target, pp, theta, false).0)
+                .zip(&g.k_index)
+                .map(|(pp, &k)| {
+                    self.scan_value(g.target, pp, loop_value(&pp.p, &kvals[k], i_in, o_out))
+                })
                 .collect();
             let n = vals.len();
-            // Local maxima of the grid (edges included), refined by golden section.
+            let scan_at = |w: f64| self.scan_at(g.target, w, g.model, theta);
             let mut peaks: Vec<(f64, f64)> = Vec::new();
             for i in 0..n {
                 let left = i == 0 || vals[i] >= vals[i - 1];
                 let right = i == n - 1 || vals[i] >= vals[i + 1];
                 if left && right {
-                    let (a, b) = (g.grid[i.saturating_sub(1)].w, g.grid[(i + 1).min(n - 1)].w);
-                    let f = |w: f64| {
-                        self.value(g.target, &self.plant_point(w, g.model), theta, false)
-                            .0
-                    };
                     let (w, v) = if i == 0 || i == n - 1 {
                         (g.grid[i].w, vals[i])
                     } else {
-                        crate::norms::golden_max(&f, a, b, 20)
+                        let at = |j: usize| (g.grid[j].w.ln(), vals[j]);
+                        let (u, v) = crate::norms::brent_max(
+                            &|u: f64| scan_at(u.exp()),
+                            at(i - 1),
+                            at(i),
+                            at(i + 1),
+                            PEAK_TOL_LN_W,
+                            PEAK_MAX_EVALUATIONS,
+                        );
+                        (u.exp(), v)
                     };
                     let (w, v) = if v >= vals[i] {
                         (w, v)
@@ -827,9 +1057,7 @@ impl Problem {
             }
             // The exact peak, from the Hamiltonian, guards against one between grid points.
             if exact && let Some(w) = self.exact_peak_frequency(g.target, theta) {
-                let v = self
-                    .value(g.target, &self.plant_point(w, g.model), theta, false)
-                    .0;
+                let v = scan_at(w);
                 let best = peaks.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
                 if v > best + 1e-7 * best.abs().max(1e-12) {
                     peaks.push((w, v));
@@ -837,7 +1065,7 @@ impl Problem {
             }
             peaks.sort_by(|a, b| b.1.total_cmp(&a.1));
             let top = peaks.first().map(|p| p.1).unwrap_or(f64::NEG_INFINITY);
-            per_target.push(top);
+            per_target.push(value_of_scan(g.target, top));
             // Every local maximum of a constraint is kept: a lightly damped mode can make
             // one far below its bound cross it within a small step (seen for passivity
             // near a 0.15-damped closed-loop pair), and only a sample in the model stops
@@ -908,8 +1136,10 @@ impl Problem {
     }
 
     /// The Hessian of `sum_j lambda_j f_j` over the given samples (target, frequency,
-    /// multiplier) at `theta`, for the SQP's curvature model: each sample's Hessian in
-    /// the parameters by differences of its exact gradient, plus, at an interior peak,
+    /// multiplier) at `theta`, for the SQP's curvature model: each sample's exact
+    /// Hessian in the parameters ([`Self::value_hessian`]; differences of the gradient,
+    /// `p` gradient evaluations a sample, were a seventh of the synthesis time), plus,
+    /// at an interior peak,
     /// the term the peak's own motion adds to the Hessian of `max_w f(theta, w)`:
     /// `-(d grad f / dw)(d grad f / dw)' / f_ww`, positive semidefinite at a maximum
     /// (`f_ww < 0`). A model at fixed frequencies misses it and overestimates the
@@ -938,19 +1168,9 @@ impl Problem {
             }
             let g = &self.groups[s.target];
             let pp = self.plant_point(s.w, g.model);
-            let (v0, g0) = self.value(g.target, &pp, theta, true);
-            let mut hj = DMatrix::zeros(p, p);
-            let mut t = theta.to_vec();
-            for k in 0..p {
-                let step = 1e-6 * theta[k].abs().max(1.0);
-                t[k] = theta[k] + step;
-                let (_, gk) = self.value(g.target, &pp, &t, true);
-                t[k] = theta[k];
-                for i in 0..p {
-                    hj[(i, k)] = (gk[i] - g0[i]) / step;
-                }
-            }
-            hj = (&hj + hj.transpose()) * 0.5;
+            let Some((v0, _, mut hj)) = self.value_hessian(g.target, &pp, theta) else {
+                continue;
+            };
             let (lo, hi) = (g.grid[0].w, g.grid[g.grid.len() - 1].w);
             if s.w > lo * 1.001 && s.w < hi / 1.001 {
                 let eta = peak_stencil;
@@ -1185,6 +1405,62 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// The exact Hessian of every frequency target against central differences of its
+    /// exact gradient (itself checked against differences of the value above), on the
+    /// rational structure and the filtered PID, whose filter is the PID's only curvature.
+    #[test]
+    fn sample_hessians_match_differences_of_the_gradient() {
+        let plant = SeaPlant::default();
+        let req = Requirements::rig(0.6);
+        let variants = req.family.as_ref().unwrap().vertices();
+        for st in [Structure::Order(2), Structure::Pidf] {
+            let pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &variants);
+            let th = match st {
+                // Rounded from controllers/tuned-pidf-0.6.toml (stable on the family)
+                // in the structure's scaled parameters: kp / 1e3, ki / 1e2, kd / 10,
+                // ln(tf / 0.01 s).
+                Structure::Pidf => vec![-0.99, -1.0, -0.87, (3.8e-5f64 / 0.01).ln()],
+                _ => small_random_start(st),
+            };
+            assert!(pr.is_stable(&th));
+            let mut checked = 0;
+            for g in &pr.groups {
+                for w in [3.0, 60.0, 700.0] {
+                    let pp = pr.plant_point(w, g.model);
+                    let Some((v, grad, h)) = pr.value_hessian(g.target, &pp, &th) else {
+                        assert!(matches!(g.target, Target::CommandNoise(_)));
+                        continue;
+                    };
+                    let (v_ref, grad_ref) = pr.value(g.target, &pp, &th, true);
+                    assert!((v - v_ref).abs() <= 1e-12 * (1.0 + v_ref.abs()));
+                    assert_eq!(grad, grad_ref);
+                    for j in 0..st.dim() {
+                        let step = 1e-7 * (1.0 + th[j].abs());
+                        let (mut tp, mut tm) = (th.clone(), th.clone());
+                        tp[j] += step;
+                        tm[j] -= step;
+                        let (gp, gm) = (
+                            pr.value(g.target, &pp, &tp, true).1,
+                            pr.value(g.target, &pp, &tm, true).1,
+                        );
+                        let scale = h.iter().fold(1.0f64, |a, x| a.max(x.abs()));
+                        for l in 0..st.dim() {
+                            let fd = (gp[l] - gm[l]) / (2.0 * step);
+                            assert!(
+                                (fd - h[(j, l)]).abs() <= 1e-5 * scale,
+                                "{st} {} w={w} ({j}, {l}): {fd} vs {}",
+                                g.target.name(),
+                                h[(j, l)]
+                            );
+                        }
+                    }
+                    checked += 1;
+                }
+            }
+            assert!(checked >= 3 * 15, "{st}: {checked} samples checked");
         }
     }
 

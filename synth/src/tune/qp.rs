@@ -94,7 +94,6 @@ pub fn solve(
         row *= c[i];
     }
     let b = b.component_mul(&c);
-    let at = a.transpose();
     let mut x = x0.clone();
     // Mehrotra's starting point (Nocedal & Wright, Sec. 16.6, with z = 1 for the least
     // squares multipliers): slacks shifted positive, then both shifted to balance s'z.
@@ -109,7 +108,8 @@ pub fn solve(
     let diag_scale = 1.0 + p.diagonal().amax();
     for it in 0..opts.max_iter {
         let px = p * &x;
-        let atz = &at * &z;
+        // A' v as dot products of A's (contiguous) columns.
+        let atz = a.tr_mul(&z);
         let r_d = &px + q + &atz;
         let r_p = &a * &x + &s - &b;
         let gap = s.dot(&z);
@@ -133,7 +133,7 @@ pub fn solve(
         for (i, mut row) in ad.row_iter_mut().enumerate() {
             row *= d[i];
         }
-        normal.gemm(1.0, &at, &ad, 1.0);
+        normal.gemm_tr(1.0, &a, &ad, 1.0);
         let chol = factor(normal, diag_scale).ok_or(QpError::Singular)?;
         // One Newton direction for the complementarity residual r_c (Sec. 16.6):
         // (P + A' D A) dx = -r_d - A' ((z r_p - r_c) / s), ds = -r_p - A dx,
@@ -144,7 +144,7 @@ pub fn solve(
         // dz = (z r2 - r3 + z A dx) / s.
         let eliminate = |r1: &DVector<f64>, r2: &DVector<f64>, r3: &DVector<f64>| {
             let w = (z.component_mul(r2) - r3).component_div(&s);
-            let dx = chol.solve(&(-r1 - &at * &w));
+            let dx = chol.solve(&(-r1 - a.tr_mul(&w)));
             let adx = &a * &dx;
             let ds = -r2 - &adx;
             let dz = (z.component_mul(r2) - r3 + z.component_mul(&adx)).component_div(&s);
@@ -154,7 +154,7 @@ pub fn solve(
         // a round of refinement on the unreduced system's residuals recovers them.
         let direction = |r_c: &DVector<f64>| {
             let (dx, ds, dz) = eliminate(&r_d, &r_p, r_c);
-            let e1 = &r_d + p * &dx + &at * &dz;
+            let e1 = &r_d + p * &dx + a.tr_mul(&dz);
             let e2 = &r_p + &a * &dx + &ds;
             let e3 = r_c + z.component_mul(&ds) + s.component_mul(&dz);
             let (cx, cs, cz) = eliminate(&e1, &e2, &e3);

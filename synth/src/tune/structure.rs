@@ -233,6 +233,93 @@ impl Structure {
         }
     }
 
+    /// The nonzero second derivatives `d^2 [K1, K2] / d theta_j d theta_k` at `at`, each
+    /// pair once with `j < k` or `j = k` (the Hessian is symmetric): for the exact
+    /// curvature of the synthesis' samples. A rational channel is linear in its
+    /// numerator, so only numerator-denominator and denominator-denominator pairs
+    /// appear; a PID is linear in its gains, a filtered PID also curves in its filter.
+    pub fn second_derivatives(
+        &self,
+        theta: &[f64],
+        at: Point,
+    ) -> Vec<(usize, usize, [Complex64; 2])> {
+        let s = at.s;
+        let x = s / W_S;
+        let zero = Complex64::new(0.0, 0.0);
+        let mut pows = [Complex64::new(1.0, 0.0); 7];
+        for i in 1..7 {
+            pows[i] = pows[i - 1] * x;
+        }
+        let in_channel = |ch: usize, v: Complex64| {
+            let mut k = [zero; 2];
+            k[ch] = v;
+            k
+        };
+        let mut out = Vec::new();
+        match *self {
+            Structure::Order(n) => {
+                for ch in 0..2 {
+                    let off = ch * (2 * n + 1);
+                    let (num, den) = (
+                        &theta[off..off + n + 1],
+                        &theta[off + n + 1..off + 2 * n + 1],
+                    );
+                    let dv = poly_lo(den, x) + pows[n];
+                    let kv = poly_lo(num, x) * G_S / dv;
+                    let dv2 = dv * dv;
+                    // K = G N / D: d2K/dN_i dD_l = -G x^i x^l / D^2, d2K/dD_i dD_l = 2 K x^i x^l / D^2.
+                    for i in 0..=n {
+                        for l in 0..n {
+                            out.push((
+                                off + i,
+                                off + n + 1 + l,
+                                in_channel(ch, -pows[i] * pows[l] * G_S / dv2),
+                            ));
+                        }
+                    }
+                    for i in 0..n {
+                        for l in i..n {
+                            let v = 2.0 * kv * pows[i] * pows[l] / dv2;
+                            out.push((off + n + 1 + i, off + n + 1 + l, in_channel(ch, v)));
+                        }
+                    }
+                }
+            }
+            Structure::SharedPole(n) => {
+                let dv = poly_lo(&theta[0..n], x) + pows[n];
+                let dv2 = dv * dv;
+                let mut k = [zero; 2];
+                for (ch, k) in k.iter_mut().enumerate() {
+                    let off = n + ch * (n + 1);
+                    *k = poly_lo(&theta[off..off + n + 1], x) * G_S / dv;
+                    for l in 0..n {
+                        for i in 0..=n {
+                            out.push((l, off + i, in_channel(ch, -pows[i] * pows[l] * G_S / dv2)));
+                        }
+                    }
+                }
+                for i in 0..n {
+                    for l in i..n {
+                        let w = 2.0 * pows[i] * pows[l] / dv2;
+                        out.push((i, l, [k[0] * w, k[1] * w]));
+                    }
+                }
+            }
+            Structure::Pid => {}
+            Structure::Pidf => {
+                // kd s / (tf s + 1), tf = c e^theta3.
+                let kd = theta[2] * PID_SCALE[2];
+                let tf = TF_SCALE_S * theta[3].exp();
+                let den = tf * s + 1.0;
+                let d23 = -PID_SCALE[2] * s * s * tf / (den * den);
+                let d33 = -kd * s * s * tf * (1.0 - s * tf) / (den * den * den);
+                out.push((2, 3, [zero, d23]));
+                out.push((3, 3, [zero, d33]));
+            }
+        }
+        out
+    }
+
     /// The controller these parameters describe, for parameters known to give one: the
     /// synthesis' iterates, whose loops were evaluated ([`Self::try_controller`] for
     /// others).
@@ -561,6 +648,47 @@ mod tests {
                 (e.k[1] - f2).norm() <= 1e-7 * (1.0 + f2.norm()),
                 "{st} sampled K2"
             );
+        }
+    }
+
+    #[test]
+    fn second_derivatives_match_differences_of_the_first() {
+        for st in [
+            Structure::Order(3),
+            Structure::SharedPole(3),
+            Structure::Pid,
+            Structure::Pidf,
+        ] {
+            let th = theta_for(st, 13);
+            let p = st.dim();
+            for at in [
+                Point::continuous(Complex64::new(0.0, 120.0)),
+                Point::sampled(Complex64::from_polar(1.0, 0.3), 1e-3),
+            ] {
+                let mut h = vec![[Complex64::new(0.0, 0.0); 2]; p * p];
+                for (j, k, v) in st.second_derivatives(&th, at) {
+                    assert!(j <= k, "{st}: pair ({j}, {k}) listed below the diagonal");
+                    h[j * p + k] = v;
+                    h[k * p + j] = v;
+                }
+                for j in 0..p {
+                    let step = 1e-6 * (1.0 + th[j].abs());
+                    let mut tp = th.clone();
+                    tp[j] += step;
+                    let mut tm = th.clone();
+                    tm[j] -= step;
+                    let (ep, em) = (st.eval(&tp, at), st.eval(&tm, at));
+                    for k in 0..p {
+                        for (ch, &got) in h[j * p + k].iter().enumerate() {
+                            let fd = (ep.dk[k][ch] - em.dk[k][ch]) / (2.0 * step);
+                            assert!(
+                                (fd - got).norm() <= 1e-5 * (1.0 + fd.norm()),
+                                "{st} ({j}, {k}) ch {ch}: {fd} vs {got}"
+                            );
+                        }
+                    }
+                }
+            }
         }
     }
 
