@@ -28,7 +28,7 @@ use crate::requirements::{Requirements, SpecKind};
 use crate::rng::SplitMix64;
 use crate::robust::check_family;
 use problem::Problem;
-use sqp::{SqpOptions, minimize};
+use sqp::{SqpOptions, SqpRun};
 use structure::Structure;
 
 /// Options of [`tune`].
@@ -59,14 +59,18 @@ pub struct TuneOptions {
     pub pidf_warm_start: bool,
     /// Restarts from perturbations of the best start (basin hopping).
     pub hops: usize,
-    /// Iterations of each start and hop before the best are polished: most starts end
-    /// far from the best one's basin, and a short run tells them apart. Not shorter
-    /// than 150: at 60 the rig profile's errors were as good (within the spread between
-    /// seeds) for 35 % fewer iterations, but the paper profile's 0.6 Ks error was 5x
-    /// worse (0.0032 against 0.00060): its starts are still far apart at 60.
+    /// Iterations of each screened start and hop before the best are polished: most
+    /// starts end far from the best one's basin, and a short run tells them apart. Not
+    /// shorter than 150: at 60 the rig profile's errors were as good (within the spread
+    /// between seeds) for 35 % fewer iterations, but the paper profile's 0.6 Ks error
+    /// was 5x worse (0.0032 against 0.00060): its starts are still far apart at 60.
     pub screen_iter: usize,
-    /// How many of the best screened results then run up to `sqp.max_iter` more
-    /// iterations.
+    /// Iterations every start and hop makes before only the better half of them (by
+    /// the SQP's merit) goes on to `screen_iter`: successive halving. At 50 the
+    /// eventual best two of a 0.6 Ks round were both among the better half.
+    pub first_rung_iter: usize,
+    /// How many of the best screened results then go on, up to `sqp.max_iter`
+    /// iterations in all.
     pub polish: usize,
     /// Local optimizer options.
     pub sqp: SqpOptions,
@@ -87,6 +91,7 @@ impl Default for TuneOptions {
             pidf_warm_start: true,
             hops: 4,
             screen_iter: 150,
+            first_rung_iter: 50,
             polish: 2,
             sqp: SqpOptions::default(),
         }
@@ -151,6 +156,31 @@ struct StartResult {
     objective: f64,
     violation: f64,
     iterations: usize,
+    /// The run, to resume (`None` where the start gave no stable loop).
+    run: Option<SqpRun>,
+}
+
+impl StartResult {
+    fn of(index: usize, pr: &Problem, run: Option<SqpRun>) -> Self {
+        match run {
+            Some(run) => Self {
+                index,
+                theta: run.theta().to_vec(),
+                objective: run.eval().objective * pr.objective_scale,
+                violation: run.eval().violation,
+                iterations: run.iterations(),
+                run: Some(run),
+            },
+            None => Self {
+                index,
+                theta: Vec::new(),
+                objective: f64::INFINITY,
+                violation: f64::INFINITY,
+                iterations: 0,
+                run: None,
+            },
+        }
+    }
 }
 
 /// The start of index `i` (warm starts first, then seeded random ones): denominators
@@ -220,13 +250,13 @@ pub fn tune(
     let pr = Problem::new(st, plant, opts.zd_ratio, req, rate, &variants);
     let sign = plant.g1.dc_sign();
     let n_first = opts.warm_starts.len() + opts.starts;
-    let total = n_first + opts.hops + opts.polish;
-    let screen = SqpOptions {
-        max_iter: opts.screen_iter.min(opts.sqp.max_iter),
-        ..opts.sqp.clone()
-    };
+    let screen_iter = opts.screen_iter.min(opts.sqp.max_iter);
+    let rung = opts.first_rung_iter.min(screen_iter);
+    let halved = |n: usize| if rung < screen_iter { n.div_ceil(2) } else { 0 };
+    let total = n_first + halved(n_first) + opts.hops + halved(opts.hops) + opts.polish;
     let threads = worker_threads(opts.threads);
-    let mut results: Vec<StartResult> = Vec::with_capacity(total);
+    let mut results: Vec<StartResult> = Vec::with_capacity(n_first + opts.hops);
+    let done = AtomicUsize::new(0);
     let report = |results: &[StartResult]| {
         let feasible = results.iter().filter(|r| r.violation <= sqp::VIOLATION_TOL);
         let best_gamma_e = feasible.map(|r| r.objective).reduce(f64::min);
@@ -235,7 +265,7 @@ pub fn tune(
             .map(|r| 1.0 + r.violation)
             .fold(f64::INFINITY, f64::min);
         progress(Progress {
-            done: results.len(),
+            done: done.fetch_add(1, Ordering::Relaxed) + 1,
             total,
             best_gamma_e,
             best_worst_ratio,
@@ -250,50 +280,33 @@ pub fn tune(
             start_point(&pr, st, opts.seed, i - opts.warm_starts.len(), sign)
         }
     };
-    run_parallel(
-        &pr,
-        0..n_first,
+    let screen = Screen {
+        pr: &pr,
+        sqp: &opts.sqp,
         threads,
-        &first,
-        &screen,
-        &mut results,
-        &report,
-    );
+        rung,
+        screen_iter,
+        report: &report,
+    };
+    screen.run(0..n_first, &first, &mut results);
     // Round 2: basin hopping, restarts from random perturbations of the best so far
     // (multiplicative, 30%), which finds better local minima near a good one.
     if opts.hops > 0
         && let Some(best) = best_of(&results).map(|b| b.theta.clone())
     {
         let hop = |i: usize| perturb(&pr, &best, opts.seed, i);
-        run_parallel(
-            &pr,
-            n_first..n_first + opts.hops,
-            threads,
-            &hop,
-            &screen,
-            &mut results,
-            &report,
-        );
+        screen.run(n_first..n_first + opts.hops, &hop, &mut results);
     }
-    // Round 3: the best screened results run on, to convergence or `max_iter` more.
-    let mut ranked: Vec<&StartResult> = results.iter().filter(|r| !r.theta.is_empty()).collect();
-    ranked.sort_by(|a, b| better(a, b));
-    let polish: Vec<Vec<f64>> = ranked
-        .iter()
-        .take(opts.polish)
-        .map(|r| r.theta.clone())
+    // Round 3: the best screened results run on, to convergence or `max_iter` in all.
+    results.sort_by(better);
+    let polish: Vec<StartResult> = results
+        .drain(..opts.polish.min(results.len()))
+        .filter(|r| r.run.is_some())
         .collect();
-    let first_polish = n_first + opts.hops;
-    let again = |i: usize| polish.get(i - first_polish).cloned();
-    run_parallel(
-        &pr,
-        first_polish..first_polish + polish.len(),
-        threads,
-        &again,
-        &opts.sqp,
-        &mut results,
-        &report,
-    );
+    // Resumed, not restarted: the run keeps its curvature model and trust region (a
+    // fresh restart from the same points reached the same errors at 0 to 0.9 Ks).
+    let more = opts.sqp.max_iter.saturating_sub(screen_iter);
+    resume(&pr, polish, threads, &opts.sqp, more, &mut results, &report);
     let best = best_of(&results).ok_or(TuneError::NoStart(st))?;
     let (mut theta, mut index) = (best.theta.clone(), best.index);
     // Round 4: the family's dense check. A plant between the constrained vertices that
@@ -316,26 +329,20 @@ pub fn tune(
             }
             variants.push(check.worst);
             let pr = Problem::new(st, plant, opts.zd_ratio, req, Some(rate), &variants);
-            let at = results.len() + round;
-            let from = theta.clone();
-            let mut more = Vec::new();
-            run_parallel(
-                &pr,
-                at..at + 1,
-                1,
-                &|_| Some(from.clone()).filter(|t| pr.is_stable(t)),
-                &opts.sqp,
-                &mut more,
-                &|_| {},
-            );
-            match more.first() {
-                Some(m) if !m.theta.is_empty() && m.violation <= sqp::VIOLATION_TOL => {
-                    theta = m.theta.clone();
-                    index = m.index;
-                }
-                _ => break,
+            let run = Some(theta.clone())
+                .filter(|t| pr.is_stable(t))
+                .and_then(|t| SqpRun::start(&pr, t, &opts.sqp).ok())
+                .map(|mut run| {
+                    run.advance(&pr, &opts.sqp, opts.sqp.max_iter);
+                    run
+                });
+            let m = StartResult::of(results.len() + round, &pr, run);
+            if m.run.is_none() || m.violation > sqp::VIOLATION_TOL {
+                break;
             }
-            results.extend(more);
+            theta = m.theta.clone();
+            index = m.index;
+            results.push(m);
         }
     }
     let mut r = finish(plant, req, opts, theta, index, t0)?;
@@ -400,47 +407,109 @@ fn perturb(pr: &Problem, theta: &[f64], seed: u64, i: usize) -> Option<Vec<f64>>
     None
 }
 
-/// Optimizes the starts `jobs` (made by `make`) on `threads` workers, appending the
-/// results in completion order and calling `report` after each.
-fn run_parallel(
-    pr: &Problem,
-    jobs: std::ops::Range<usize>,
+/// The screening of a set of starts by successive halving: every start makes
+/// `rung` iterations, then the better half (by merit) goes on to `screen_iter`.
+struct Screen<'a> {
+    pr: &'a Problem,
+    sqp: &'a SqpOptions,
     threads: usize,
-    make: &(dyn Fn(usize) -> Option<Vec<f64>> + Sync),
+    rung: usize,
+    screen_iter: usize,
+    report: &'a (dyn Fn(&[StartResult]) + Sync),
+}
+
+impl Screen<'_> {
+    /// Screens the starts `jobs` (made by `make`), appending their results.
+    fn run(
+        &self,
+        jobs: std::ops::Range<usize>,
+        make: &(dyn Fn(usize) -> Option<Vec<f64>> + Sync),
+        results: &mut Vec<StartResult>,
+    ) {
+        let mut round = Vec::with_capacity(jobs.len());
+        let n = jobs.len();
+        let start = |i: usize| {
+            let run = make(i).and_then(|t| SqpRun::start(self.pr, t, self.sqp).ok());
+            let run = run.map(|mut run| {
+                run.advance(self.pr, self.sqp, self.rung);
+                run
+            });
+            StartResult::of(i, self.pr, run)
+        };
+        on_workers(
+            jobs.collect(),
+            self.threads,
+            &start,
+            &mut round,
+            self.report,
+        );
+        if self.rung < self.screen_iter {
+            // Ranked on the SQP's own merit with its initial penalty: after a few dozen
+            // iterations most starts still violate some bound by 1e-4..1e-3, and
+            // feasibility first (as for the final choice) would keep a start that is
+            // feasible but far from the best basin over one that nearly is in it.
+            let merit = |r: &StartResult| {
+                r.objective / self.pr.objective_scale + self.sqp.penalty * r.violation.max(0.0)
+            };
+            round.sort_by(|a, b| merit(a).total_cmp(&merit(b)).then(a.index.cmp(&b.index)));
+            let on: Vec<StartResult> = round.drain(..n.div_ceil(2)).collect();
+            resume(
+                self.pr,
+                on,
+                self.threads,
+                self.sqp,
+                self.screen_iter - self.rung,
+                &mut round,
+                self.report,
+            );
+        }
+        results.extend(round);
+    }
+}
+
+/// Resumes `runs` on `threads` workers for up to `more` iterations each, appending the
+/// results.
+fn resume(
+    pr: &Problem,
+    runs: Vec<StartResult>,
+    threads: usize,
     sqp: &SqpOptions,
+    more: usize,
     results: &mut Vec<StartResult>,
-    report: &dyn Fn(&[StartResult]),
+    report: &(dyn Fn(&[StartResult]) + Sync),
 ) {
-    let next = AtomicUsize::new(jobs.start);
+    let go_on = |r: StartResult| {
+        let run = r.run.map(|mut run| {
+            run.advance(pr, sqp, more);
+            run
+        });
+        StartResult::of(r.index, pr, run)
+    };
+    on_workers(runs, threads, &go_on, results, report);
+}
+
+/// Runs `work` on each of `items` on `threads` workers, appending the results in
+/// completion order and calling `report` after each.
+fn on_workers<T: Send>(
+    items: Vec<T>,
+    threads: usize,
+    work: &(dyn Fn(T) -> StartResult + Sync),
+    results: &mut Vec<StartResult>,
+    report: &(dyn Fn(&[StartResult]) + Sync),
+) {
+    let workers = threads.min(items.len()).max(1);
+    let queue = std::sync::Mutex::new(items.into_iter());
     let (tx, rx) = mpsc::channel::<StartResult>();
     std::thread::scope(|scope| {
-        for _ in 0..threads.min(jobs.len()).max(1) {
+        for _ in 0..workers {
             let tx = tx.clone();
-            let next = &next;
-            let end = jobs.end;
+            let queue = &queue;
             scope.spawn(move || {
                 loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= end {
-                        break;
-                    }
-                    let r = match make(i).and_then(|t| minimize(pr, t, sqp).ok()) {
-                        Some(r) => StartResult {
-                            index: i,
-                            objective: r.eval.objective * pr.objective_scale,
-                            violation: r.eval.violation,
-                            iterations: r.iterations,
-                            theta: r.theta,
-                        },
-                        None => StartResult {
-                            index: i,
-                            theta: Vec::new(),
-                            objective: f64::INFINITY,
-                            violation: f64::INFINITY,
-                            iterations: 0,
-                        },
-                    };
-                    if tx.send(r).is_err() {
+                    // The lock is held only to take the next item.
+                    let next = queue.lock().map(|mut q| q.next()).unwrap_or(None);
+                    let Some(item) = next else { break };
+                    if tx.send(work(item)).is_err() {
                         break;
                     }
                 }

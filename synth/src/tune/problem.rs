@@ -157,6 +157,9 @@ pub struct Evaluation {
     pub per_target: Vec<f64>,
     /// The active and near-active samples.
     pub samples: Vec<Sample>,
+    /// The loop of the slowest decay (`None`: the continuous one, else the sampled
+    /// model's index), for its stability sample.
+    pub slowest_loop: Option<usize>,
 }
 
 struct Group {
@@ -358,38 +361,67 @@ fn loop_value(p: &[[Complex64; 6]; 5], k: &[Complex64; 2], i: usize, o: usize) -
     p[o][i] + p[o][U] * m * (k[0] * p[3][i] + k[1] * p[4][i])
 }
 
-/// [`loop_transfer`] with the Hessian of `T`: with `M = (1 - K P_yu)^-1`,
-/// `r = P_yi + P_yu M (K P_yi)`, `gamma_j = dK_j r` and `beta_j = dK_j P_yu`,
-/// `d2T_jk = P_ou M (d2K_jk r + M (gamma_j beta_k + gamma_k beta_j))`.
-fn loop_hessian(
-    p: &[[Complex64; 6]; 5],
-    k: &KEval,
-    second: &[(usize, usize, [Complex64; 2])],
-    i: usize,
-    o: usize,
-) -> (Complex64, Vec<Complex64>, DMatrix<Complex64>) {
-    const U: usize = 3;
-    let (t, dt) = loop_transfer(p, k, i, o);
-    let pyu = [p[3][U], p[4][U]];
-    let pyi = [p[3][i], p[4][i]];
-    let m = 1.0 / (1.0 - (k.k[0] * pyu[0] + k.k[1] * pyu[1]));
-    let kyi = k.k[0] * pyi[0] + k.k[1] * pyi[1];
-    let r = [pyi[0] + pyu[0] * m * kyi, pyi[1] + pyu[1] * m * kyi];
-    let f = p[o][U] * m;
-    let gamma: Vec<Complex64> = k.dk.iter().map(|d| d[0] * r[0] + d[1] * r[1]).collect();
-    let beta: Vec<Complex64> = k.dk.iter().map(|d| d[0] * pyu[0] + d[1] * pyu[1]).collect();
-    let n = k.dk.len();
-    let mut h = DMatrix::from_fn(n, n, |a, b| {
-        f * m * (gamma[a] * beta[b] + gamma[b] * beta[a])
-    });
-    for &(a, b, d2) in second {
-        let v = f * (d2[0] * r[0] + d2[1] * r[1]);
-        h[(a, b)] += v;
-        if a != b {
-            h[(b, a)] += v;
+/// What the Hessian of `T` from input `i` to output `o` is made of: with
+/// `M = (1 - K P_yu)^-1`, `r = P_yi + P_yu M (K P_yi)`, `gamma_j = dK_j r` and
+/// `beta_j = dK_j P_yu`, `dT_j = P_ou M gamma_j` and
+/// `d2T_jk = P_ou M (M (gamma_j beta_k + gamma_k beta_j)) + P_ou (d2K_jk r)`.
+struct LoopCurvature {
+    t: Complex64,
+    dt: Vec<Complex64>,
+    /// `P_ou M`.
+    f: Complex64,
+    m: Complex64,
+    r: [Complex64; 2],
+    gamma: Vec<Complex64>,
+    beta: Vec<Complex64>,
+}
+
+impl LoopCurvature {
+    fn new(p: &[[Complex64; 6]; 5], k: &KEval, i: usize, o: usize) -> Self {
+        const U: usize = 3;
+        let pyu = [p[3][U], p[4][U]];
+        let pyi = [p[3][i], p[4][i]];
+        let m = 1.0 / (1.0 - (k.k[0] * pyu[0] + k.k[1] * pyu[1]));
+        let kyi = k.k[0] * pyi[0] + k.k[1] * pyi[1];
+        let r = [pyi[0] + pyu[0] * m * kyi, pyi[1] + pyu[1] * m * kyi];
+        let f = p[o][U] * m;
+        let gamma: Vec<Complex64> = k.dk.iter().map(|d| d[0] * r[0] + d[1] * r[1]).collect();
+        let beta = k.dk.iter().map(|d| d[0] * pyu[0] + d[1] * pyu[1]).collect();
+        Self {
+            t: p[o][i] + p[o][U] * m * kyi,
+            dt: gamma.iter().map(|g| f * g).collect(),
+            f,
+            m,
+            r,
+            gamma,
+            beta,
         }
     }
-    (t, dt, h)
+
+    /// `Re(w d2T)`, the Hessian of the real part of `w T` (upper triangle and
+    /// mirrored), with `second` the structure's second derivatives.
+    fn re_hessian(&self, w: Complex64, second: &[(usize, usize, [Complex64; 2])]) -> DMatrix<f64> {
+        let n = self.gamma.len();
+        let wfm = w * self.f * self.m;
+        let g: Vec<Complex64> = self.gamma.iter().map(|g| wfm * g).collect();
+        let mut h = DMatrix::zeros(n, n);
+        for a in 0..n {
+            for b in a..n {
+                let v = (g[a] * self.beta[b]).re + (g[b] * self.beta[a]).re;
+                h[(a, b)] = v;
+                h[(b, a)] = v;
+            }
+        }
+        let wf = w * self.f;
+        for &(a, b, d2) in second {
+            let v = (wf * (d2[0] * self.r[0] + d2[1] * self.r[1])).re;
+            h[(a, b)] += v;
+            if a != b {
+                h[(b, a)] += v;
+            }
+        }
+        h
+    }
 }
 
 impl Problem {
@@ -456,12 +488,24 @@ impl Problem {
             k_points: Vec::new(),
             r2: plant.winch_radius_m * plant.winch_radius_m,
         };
-        let mut groups = Vec::new();
+        let mut groups: Vec<Group> = Vec::new();
+        // A target over the same band of the same loop as one before it takes that
+        // one's grid (the error's for the command's, passivity's for the disturbance's
+        // at the paper's bands), so that `K` is evaluated there once.
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
+        let mut bands: Vec<(f64, f64, Option<usize>, usize)> = Vec::new();
         let mut add = |target: Target, lo_hz: f64, hi_hz: f64, n: usize, model: Option<usize>| {
-            let grid = log_grid_rad_s(lo_hz, hi_hz, n)
-                .into_iter()
-                .map(|w| pr.plant_point(w, model))
-                .collect();
+            let grid = match bands
+                .iter()
+                .find(|(lo, hi, m, _)| same(*lo, lo_hz) && same(*hi, hi_hz) && *m == model)
+            {
+                Some(&(.., g)) => groups[g].grid.clone(),
+                None => log_grid_rad_s(lo_hz, hi_hz, n)
+                    .into_iter()
+                    .map(|w| pr.plant_point(w, model))
+                    .collect(),
+            };
+            bands.push((lo_hz, hi_hz, model, groups.len()));
             groups.push(Group {
                 target,
                 grid,
@@ -645,12 +689,12 @@ impl Problem {
         let (i, o) = target_io(target)?;
         let k = self.structure.eval_with(theta, pp.at, true);
         let second = self.structure.second_derivatives(theta, pp.at);
-        let (t, dt, d2t) = loop_hessian(&pp.p, &k, &second, i, o);
-        let x = self.scan_value(target, pp, t);
-        let gx = self.scan_gradient(target, pp, t, &dt);
-        let p = theta.len();
-        let mut hx = DMatrix::zeros(p, p);
-        match target {
+        let lc = LoopCurvature::new(&pp.p, &k, i, o);
+        let x = self.scan_value(target, pp, lc.t);
+        let gx = self.scan_gradient(target, pp, lc.t, &lc.dt);
+        let slope = scan_slope(target, x);
+        let g: Vec<f64> = gx.iter().map(|g| g * slope).collect();
+        let h = match target {
             Target::Objective | Target::Gain(..) => {
                 // |u| / scale with u = c t: its Hessian is
                 // (Re(conj u u_jk) + Re(conj u_j u_k)) / |u| - |u|_j |u|_k / |u|, over scale.
@@ -661,38 +705,36 @@ impl Problem {
                     }
                     _ => unreachable!("a magnitude target"),
                 };
-                let u = c * t;
+                let u = c * lc.t;
                 let a = u.norm();
+                let p = theta.len();
                 if a > 0.0 {
+                    let mut h = lc.re_hessian(u.conj() * c / (a * scale), &second);
+                    let v: Vec<Complex64> = lc.dt.iter().map(|d| c * d).collect();
                     for j in 0..p {
-                        for l in 0..p {
-                            let uj = c * dt[j];
-                            let ul = c * dt[l];
-                            let curv = (u.conj() * c * d2t[(j, l)]).re + (uj.conj() * ul).re;
-                            hx[(j, l)] = curv / a / scale - gx[j] * gx[l] * scale / a;
+                        for l in j..p {
+                            let e = (v[j].re * v[l].re + v[j].im * v[l].im) / (a * scale)
+                                - gx[j] * gx[l] * scale / a;
+                            h[(j, l)] += e;
+                            if j != l {
+                                h[(l, j)] += e;
+                            }
                         }
                     }
+                    h
+                } else {
+                    DMatrix::zeros(p, p)
                 }
             }
             _ => {
+                // x = Re(t / (j w)) / (r^2 unit) - const, v = asinh(x):
+                // v'' = v'(x) x'' - x / (1 + x^2)^(3/2) x' x'.
                 let unit = self.deficit_scale(target).1;
-                let jw = Complex64::new(0.0, pp.w);
-                for j in 0..p {
-                    for l in 0..p {
-                        hx[(j, l)] = (d2t[(j, l)] / jw).re / self.r2 / unit;
-                    }
-                }
+                let w = 1.0 / (Complex64::new(0.0, pp.w) * self.r2 * unit);
+                let gx = DVector::from_column_slice(&gx);
+                let curve = -x / (1.0 + x * x).powf(1.5);
+                lc.re_hessian(w, &second) * slope + &gx * gx.transpose() * curve
             }
-        }
-        let slope = scan_slope(target, x);
-        let g: Vec<f64> = gx.iter().map(|g| g * slope).collect();
-        let h = if matches!(target, Target::Passivity | Target::SampledPassivity(_)) {
-            // asinh: v'' = -x / (1 + x^2)^(3/2).
-            let curve = -x / (1.0 + x * x).powf(1.5);
-            let gx = DVector::from_column_slice(&gx);
-            hx * slope + &gx * gx.transpose() * curve
-        } else {
-            hx
         };
         Some((value_of_scan(target, x), g, h))
     }
@@ -985,8 +1027,8 @@ impl Problem {
         if !eval.samples.iter().any(|s| s.target == self.groups.len())
             && decay + STABILITY_MARGIN_RAD_S > -STABILITY_SAMPLE_WITHIN_RAD_S
         {
-            let part = self.slowest_part(theta).and_then(|(_, m)| m);
-            eval.samples.push(self.stability_sample(theta, decay, part));
+            eval.samples
+                .push(self.stability_sample(theta, decay, eval.slowest_loop));
         }
         eval
     }
@@ -1102,28 +1144,40 @@ impl Problem {
             violation,
             per_target,
             samples,
+            slowest_loop: part,
         })
     }
 
     /// The given samples' targets and frequencies re-evaluated at `theta` (a stability
-    /// sample's value only), with their gradients when `grad` (else empty).
-    pub fn resample(&self, theta: &[f64], samples: &[Sample], grad: bool) -> Vec<Sample> {
+    /// sample's value only), with their gradients when `grad` (else empty). `at` is the
+    /// evaluation at `theta` where there is one: the stability's and the noise's values
+    /// (a spectral abscissa, an integral over a whole grid) are then taken from it.
+    pub fn resample(
+        &self,
+        theta: &[f64],
+        samples: &[Sample],
+        grad: bool,
+        at: Option<&Evaluation>,
+    ) -> Vec<Sample> {
         samples
             .iter()
             .map(|s| {
                 if s.target == self.groups.len() {
                     // The value anew, the gradient kept: a fresh one is the current
                     // evaluation's own stability sample.
-                    let decay = self.slowest_decay(theta).unwrap_or(1.0);
-                    return Sample {
-                        value: decay + STABILITY_MARGIN_RAD_S,
-                        ..s.clone()
+                    let value = match at {
+                        Some(e) => e.per_target[s.target],
+                        None => self.slowest_decay(theta).unwrap_or(1.0) + STABILITY_MARGIN_RAD_S,
                     };
+                    return Sample { value, ..s.clone() };
                 }
                 let g = &self.groups[s.target];
-                let (value, grad) = match g.target {
-                    Target::CommandNoise(bound) => self.noise_value(g, bound, theta, grad),
-                    t => self.value(t, &self.plant_point(s.w, g.model), theta, grad),
+                let (value, grad) = match (g.target, at) {
+                    (Target::CommandNoise(_), Some(e)) if !grad => {
+                        (e.per_target[s.target], Vec::new())
+                    }
+                    (Target::CommandNoise(bound), _) => self.noise_value(g, bound, theta, grad),
+                    (t, _) => self.value(t, &self.plant_point(s.w, g.model), theta, grad),
                 };
                 Sample {
                     target: s.target,

@@ -5,7 +5,8 @@
 //! conic solver (Clarabel) factors the whole `(n + m)`-square KKT system at each of
 //! its iterations, with its refinement, and spent a third of the synthesis time there.
 //! Here the rows are eliminated first: each Newton step is one Cholesky factorization
-//! of the `n`-square normal matrix `P + A' (z / s) A`, `O(m n^2)` flops, with
+//! of the `n`-square normal matrix `P + A' (z / s) A`, `O(m n^2)` flops (rows with a
+//! single entry, the bounds, only add to its diagonal), with
 //! Mehrotra's predictor-corrector (Nocedal & Wright, *Numerical Optimization*, 2nd ed.,
 //! Sec. 16.6) and rows scaled to unit norm. The SQP falls back to Clarabel when this
 //! does not converge, so the fast path needs no safety margin of its own.
@@ -82,22 +83,20 @@ pub fn solve(
     }
     // Rows scaled to unit norm: the rows' gradients span many decades, and the scaled
     // problem has the same solution with multipliers z_i / c_i.
-    let c = DVector::from_iterator(
-        m,
-        a.row_iter().map(|r| {
+    let c: Vec<f64> = a
+        .row_iter()
+        .map(|r| {
             let norm = r.norm();
             if norm > 0.0 { 1.0 / norm } else { 1.0 }
-        }),
-    );
-    let mut a = a.clone();
-    for (i, mut row) in a.row_iter_mut().enumerate() {
-        row *= c[i];
-    }
-    let b = b.component_mul(&c);
+        })
+        .collect();
+    let rows = Rows::new(a, &c);
+    // The rows in `rows`' order (dense first), and their scaled right-hand sides.
+    let b = DVector::from_iterator(m, rows.order.iter().map(|&i| b[i] * c[i]));
     let mut x = x0.clone();
     // Mehrotra's starting point (Nocedal & Wright, Sec. 16.6, with z = 1 for the least
     // squares multipliers): slacks shifted positive, then both shifted to balance s'z.
-    let mut s = &b - &a * &x;
+    let mut s = &b - rows.mul(&x);
     let shift = (-1.5 * s.min()).max(0.0);
     s.add_scalar_mut(shift);
     let mut z = DVector::from_element(m, 1.0);
@@ -108,10 +107,9 @@ pub fn solve(
     let diag_scale = 1.0 + p.diagonal().amax();
     for it in 0..opts.max_iter {
         let px = p * &x;
-        // A' v as dot products of A's (contiguous) columns.
-        let atz = a.tr_mul(&z);
+        let atz = rows.tr_mul(&z);
         let r_d = &px + q + &atz;
-        let r_p = &a * &x + &s - &b;
+        let r_p = rows.mul(&x) + &s - &b;
         let gap = s.dot(&z);
         let objective = 0.5 * x.dot(&px) + q.dot(&x);
         // Residuals relative to the terms they are made of, as Clarabel measures them.
@@ -120,32 +118,29 @@ pub fn solve(
             && r_d.amax() <= opts.tol * qnorm
             && gap <= opts.tol * (1.0 + objective.abs())
         {
+            let mut z_rows = DVector::zeros(m);
+            for (k, &i) in rows.order.iter().enumerate() {
+                z_rows[i] = z[k] * c[i];
+            }
             return Ok(QpSolution {
                 x,
-                z: z.component_mul(&c),
+                z: z_rows,
                 iterations: it,
             });
         }
         let mu = gap / m.max(1) as f64;
         let d = z.component_div(&s);
         let mut normal = p.clone();
-        let mut ad = a.clone();
-        for (i, mut row) in ad.row_iter_mut().enumerate() {
-            row *= d[i];
-        }
-        normal.gemm_tr(1.0, &a, &ad, 1.0);
+        rows.add_normal(&d, &mut normal);
         let chol = factor(normal, diag_scale).ok_or(QpError::Singular)?;
-        // One Newton direction for the complementarity residual r_c (Sec. 16.6):
-        // (P + A' D A) dx = -r_d - A' ((z r_p - r_c) / s), ds = -r_p - A dx,
-        // dz = (z r_p - r_c + z A dx) / s.
         // The Newton system for residuals (r1, r2, r3) of the blocks
         // P dx + A' dz = -r1, A dx + ds = -r2, Z ds + S dz = -r3, by elimination:
         // (P + A' D A) dx = -r1 - A' ((z r2 - r3) / s), ds = -r2 - A dx,
         // dz = (z r2 - r3 + z A dx) / s.
         let eliminate = |r1: &DVector<f64>, r2: &DVector<f64>, r3: &DVector<f64>| {
             let w = (z.component_mul(r2) - r3).component_div(&s);
-            let dx = chol.solve(&(-r1 - a.tr_mul(&w)));
-            let adx = &a * &dx;
+            let dx = chol.solve(&(-r1 - rows.tr_mul(&w)));
+            let adx = rows.mul(&dx);
             let ds = -r2 - &adx;
             let dz = (z.component_mul(r2) - r3 + z.component_mul(&adx)).component_div(&s);
             (dx, ds, dz)
@@ -154,8 +149,8 @@ pub fn solve(
         // a round of refinement on the unreduced system's residuals recovers them.
         let direction = |r_c: &DVector<f64>| {
             let (dx, ds, dz) = eliminate(&r_d, &r_p, r_c);
-            let e1 = &r_d + p * &dx + a.tr_mul(&dz);
-            let e2 = &r_p + &a * &dx + &ds;
+            let e1 = &r_d + p * &dx + rows.tr_mul(&dz);
+            let e2 = &r_p + rows.mul(&dx) + &ds;
             let e3 = r_c + z.component_mul(&ds) + s.component_mul(&dz);
             let (cx, cs, cz) = eliminate(&e1, &e2, &e3);
             (dx + cx, ds + cs, dz + cz)
@@ -176,6 +171,92 @@ pub fn solve(
         }
     }
     Err(QpError::NotConverged(opts.max_iter))
+}
+
+/// The scaled constraint rows, reordered: the dense rows (the SQP's samples) as a
+/// matrix, then the rows with a single nonzero entry (the trust region's bounds and
+/// `s >= 0`, a third of the rows) as a column and sign, which add to the normal
+/// matrix's diagonal only instead of `n^2` products each.
+struct Rows {
+    dense: DMatrix<f64>,
+    /// `(column, coefficient)` of each single-entry row.
+    single: Vec<(usize, f64)>,
+    /// The original index of each row, dense rows first.
+    order: Vec<usize>,
+}
+
+impl Rows {
+    /// `a`'s rows scaled by `c`.
+    fn new(a: &DMatrix<f64>, c: &[f64]) -> Self {
+        let mut dense_rows = Vec::new();
+        let mut single = Vec::new();
+        let mut single_rows = Vec::new();
+        for (i, row) in a.row_iter().enumerate() {
+            let mut nonzero = row.iter().enumerate().filter(|(_, v)| **v != 0.0);
+            match (nonzero.next(), nonzero.next()) {
+                (Some((j, v)), None) => {
+                    single.push((j, v * c[i]));
+                    single_rows.push(i);
+                }
+                _ => dense_rows.push(i),
+            }
+        }
+        let dense = DMatrix::from_fn(dense_rows.len(), a.ncols(), |k, j| {
+            a[(dense_rows[k], j)] * c[dense_rows[k]]
+        });
+        dense_rows.extend(single_rows);
+        Self {
+            dense,
+            single,
+            order: dense_rows,
+        }
+    }
+
+    /// `A x`, in the rows' order.
+    fn mul(&self, x: &DVector<f64>) -> DVector<f64> {
+        let md = self.dense.nrows();
+        let mut y = DVector::zeros(md + self.single.len());
+        y.rows_mut(0, md).copy_from(&(&self.dense * x));
+        for (k, &(j, v)) in self.single.iter().enumerate() {
+            y[md + k] = v * x[j];
+        }
+        y
+    }
+
+    /// `A' v`, `v` in the rows' order: dot products of the dense rows' (contiguous)
+    /// columns.
+    fn tr_mul(&self, v: &DVector<f64>) -> DVector<f64> {
+        let md = self.dense.nrows();
+        let mut y = self.dense.tr_mul(&v.rows(0, md));
+        for (k, &(j, c)) in self.single.iter().enumerate() {
+            y[j] += c * v[md + k];
+        }
+        y
+    }
+
+    /// `normal += A' diag(d) A`, `d` in the rows' order.
+    fn add_normal(&self, d: &DVector<f64>, normal: &mut DMatrix<f64>) {
+        let md = self.dense.nrows();
+        let mut ad = self.dense.clone();
+        for (k, mut row) in ad.row_iter_mut().enumerate() {
+            row *= d[k];
+        }
+        // One triangle of dot products of (contiguous) columns, mirrored.
+        let n = self.dense.ncols();
+        for i in 0..n {
+            let ai = self.dense.column(i);
+            for j in i..n {
+                let v = ai.dot(&ad.column(j));
+                normal[(i, j)] += v;
+                if i != j {
+                    normal[(j, i)] += v;
+                }
+            }
+        }
+        for (k, &(j, c)) in self.single.iter().enumerate() {
+            normal[(j, j)] += c * c * d[md + k];
+        }
+    }
 }
 
 /// The Cholesky factor of `m`, regularized on its diagonal (from 1e-14 of `scale`, the

@@ -375,264 +375,351 @@ pub fn minimize(
     theta0: Vec<f64>,
     opts: &SqpOptions,
 ) -> Result<SqpResult, SqpError> {
-    if let Some((index, &value)) = theta0.iter().enumerate().find(|(_, t)| !t.is_finite()) {
-        return Err(SqpError::NonFiniteStart { index, value });
-    }
-    let targets = problem.targets();
-    let p = theta0.len();
-    let mut theta = theta0;
-    let mut eval = problem
-        .evaluate(&theta, true)
-        .ok_or(SqpError::UnstableStart)?;
-    let mut b = initial_curvature(&theta);
-    let mut delta = opts.trust_init;
-    let mut rho = opts.penalty;
-    let mut memory: Vec<Sample> = Vec::new();
-    let mut elastic = 0;
-    let mut rechecks = 0;
-    // Far from feasible, restore feasibility first; near it, the merit handles it.
-    let mut phase = if eval.violation > FEASIBILITY_PHASE_ABOVE {
-        Phase::Feasibility
-    } else {
-        Phase::Optimality
-    };
-    // Non-monotone acceptance (Grippo, Lampariello & Lucidi 1986): a step may raise the
-    // merit above the current one as long as it stays below the worst of the last few.
-    let mut history: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
-    // The objective after each accepted feasible step of the optimality phase.
-    let mut trail: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
-    let mut iterations = 0;
-    let mut stop = SqpStop::IterationLimit;
-    for it in 0..opts.max_iter {
-        iterations = it + 1;
-        // The model's samples: this iterate's peaks plus the last iterate's frequencies,
-        // which keeps a peak that moved from being forgotten (and damps zig-zag).
-        let mut samples = eval.samples.clone();
-        samples.extend(problem.resample(&theta, &memory, true));
-        // A NaN or infinite sample would reach the QP solver: stop at this iterate.
-        if !finite_samples(&samples) {
-            stop = SqpStop::NonFiniteModel;
-            break;
+    let mut run = SqpRun::start(problem, theta0, opts)?;
+    run.advance(problem, opts, opts.max_iter);
+    Ok(run.result())
+}
+
+/// An iteration of [`minimize`] that can be stopped and resumed with its whole state
+/// (iterate, curvature model, trust region, penalty, memory of samples): the
+/// synthesis runs every start a little, then only the better ones on, and a resumed
+/// run goes on exactly as one that was never stopped.
+#[derive(Debug, Clone)]
+pub struct SqpRun {
+    theta: Vec<f64>,
+    eval: Evaluation,
+    b: DMatrix<f64>,
+    delta: f64,
+    rho: f64,
+    memory: Vec<Sample>,
+    elastic: usize,
+    rechecks: usize,
+    phase: Phase,
+    /// Non-monotone acceptance (Grippo, Lampariello & Lucidi 1986): a step may raise
+    /// the merit above the current one as long as it stays below the worst of these,
+    /// the last few merits.
+    history: std::collections::VecDeque<f64>,
+    /// The objective after each accepted feasible step of the optimality phase.
+    trail: std::collections::VecDeque<f64>,
+    iterations: usize,
+    stop: Option<SqpStop>,
+}
+
+impl SqpRun {
+    /// A run at `theta0`, not yet iterated: [`SqpError`] if its loop is unstable or
+    /// `theta0` is not finite.
+    pub fn start(problem: &Problem, theta0: Vec<f64>, opts: &SqpOptions) -> Result<Self, SqpError> {
+        if let Some((index, &value)) = theta0.iter().enumerate().find(|(_, t)| !t.is_finite()) {
+            return Err(SqpError::NonFiniteStart { index, value });
         }
-        let m0 = merit(&eval, rho, phase);
-        let scale = trust_scale(&theta);
-        let radius = |delta: f64| -> Vec<f64> { scale.iter().map(|s| delta * s).collect() };
-        let debug = std::env::var_os("SEA_SQP_DEBUG").is_some();
-        // An interior-point QP can fail on a badly conditioned model: retry with the
-        // curvature model reset to a scaled identity, then with a smaller region.
-        let step = qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
-            .or_else(|| {
-                let mean = (b.trace() / p as f64).clamp(1e-6, 1e6);
-                b = DMatrix::identity(p, p) * mean;
-                qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
-            })
-            .or_else(|| {
-                delta *= 0.1;
-                qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
-            });
-        let Some(step) = step else {
-            if debug {
-                eprintln!("it {it}: QP failed");
-            }
-            stop = SqpStop::QpFailed;
-            break;
+        let eval = problem
+            .evaluate(&theta0, true)
+            .ok_or(SqpError::UnstableStart)?;
+        // Far from feasible, restore feasibility first; near it, the merit handles it.
+        let phase = if eval.violation > FEASIBILITY_PHASE_ABOVE {
+            Phase::Feasibility
+        } else {
+            Phase::Optimality
         };
-        if debug {
-            eprintln!(
-                "it {it}: obj {:.6} viol {:.3e} pred {:.3e} delta {:.3e} |d| {:.3e} rho {:.1} nsamp {}",
-                eval.objective,
-                eval.violation,
-                step.predicted,
-                delta,
-                rel_amax(&step.d, &scale),
-                rho,
-                samples.len()
-            );
+        Ok(Self {
+            b: initial_curvature(&theta0),
+            theta: theta0,
+            eval,
+            delta: opts.trust_init,
+            rho: opts.penalty,
+            memory: Vec::new(),
+            elastic: 0,
+            rechecks: 0,
+            phase,
+            history: Default::default(),
+            trail: Default::default(),
+            iterations: 0,
+            stop: None,
+        })
+    }
+
+    /// The current iterate.
+    pub fn theta(&self) -> &[f64] {
+        &self.theta
+    }
+
+    /// The problem at the current iterate.
+    pub fn eval(&self) -> &Evaluation {
+        &self.eval
+    }
+
+    /// Iterations made so far.
+    pub fn iterations(&self) -> usize {
+        self.iterations
+    }
+
+    /// Why the run stopped, if it did (other than by the iterations given it).
+    pub fn stopped(&self) -> Option<SqpStop> {
+        self.stop
+    }
+
+    /// The run's outcome so far.
+    pub fn result(self) -> SqpResult {
+        SqpResult {
+            theta: self.theta,
+            eval: self.eval,
+            iterations: self.iterations,
+            stop: self.stop.unwrap_or(SqpStop::IterationLimit),
         }
-        if step.predicted <= opts.tol * (1.0 + m0.abs())
-            && (delta < 1e-6 || rel_amax(&step.d, &scale) < 0.5 * delta)
-        {
-            // Converged (a tiny predicted decrease with room to move). From the
-            // feasibility phase, go on to optimize if the point is feasible enough.
-            if phase == Phase::Feasibility && eval.violation <= FEASIBILITY_PHASE_ABOVE {
+    }
+
+    /// Makes up to `more` iterations, fewer if the run stops (see [`SqpStop`]); nothing
+    /// once it has stopped.
+    pub fn advance(&mut self, problem: &Problem, opts: &SqpOptions, more: usize) {
+        if self.stop.is_some() {
+            return;
+        }
+        let targets = problem.targets();
+        let p = self.theta.len();
+        let mut theta = std::mem::take(&mut self.theta);
+        let mut eval = self.eval.clone();
+        let mut b = std::mem::replace(&mut self.b, DMatrix::zeros(0, 0));
+        let (mut delta, mut rho, mut phase) = (self.delta, self.rho, self.phase);
+        let (mut elastic, mut rechecks) = (self.elastic, self.rechecks);
+        let mut memory = std::mem::take(&mut self.memory);
+        let mut history = std::mem::take(&mut self.history);
+        let mut trail = std::mem::take(&mut self.trail);
+        let mut stop = None;
+        let first = self.iterations;
+        for it in first..first + more {
+            self.iterations = it + 1;
+            // The model's samples: this iterate's peaks plus the last iterate's frequencies,
+            // which keeps a peak that moved from being forgotten (and damps zig-zag).
+            let mut samples = eval.samples.clone();
+            samples.extend(problem.resample(&theta, &memory, true, Some(&eval)));
+            // A NaN or infinite sample would reach the QP solver: stop at this iterate.
+            if !finite_samples(&samples) {
+                stop = Some(SqpStop::NonFiniteModel);
+                break;
+            }
+            let m0 = merit(&eval, rho, phase);
+            let scale = trust_scale(&theta);
+            let radius = |delta: f64| -> Vec<f64> { scale.iter().map(|s| delta * s).collect() };
+            let debug = std::env::var_os("SEA_SQP_DEBUG").is_some();
+            // An interior-point QP can fail on a badly conditioned model: retry with the
+            // curvature model reset to a scaled identity, then with a smaller region.
+            let step = qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
+                .or_else(|| {
+                    let mean = (b.trace() / p as f64).clamp(1e-6, 1e6);
+                    b = DMatrix::identity(p, p) * mean;
+                    qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
+                })
+                .or_else(|| {
+                    delta *= 0.1;
+                    qp_step(&targets, &samples, &b, &radius(delta), rho, m0, phase)
+                });
+            let Some(step) = step else {
+                if debug {
+                    eprintln!("it {it}: QP failed");
+                }
+                stop = Some(SqpStop::QpFailed);
+                break;
+            };
+            if debug {
+                eprintln!(
+                    "it {it}: obj {:.6} viol {:.3e} pred {:.3e} delta {:.3e} |d| {:.3e} rho {:.1} nsamp {}",
+                    eval.objective,
+                    eval.violation,
+                    step.predicted,
+                    delta,
+                    rel_amax(&step.d, &scale),
+                    rho,
+                    samples.len()
+                );
+            }
+            if step.predicted <= opts.tol * (1.0 + m0.abs())
+                && (delta < 1e-6 || rel_amax(&step.d, &scale) < 0.5 * delta)
+            {
+                // Converged (a tiny predicted decrease with room to move). From the
+                // feasibility phase, go on to optimize if the point is feasible enough.
+                if phase == Phase::Feasibility && eval.violation <= FEASIBILITY_PHASE_ABOVE {
+                    phase = Phase::Optimality;
+                    history.clear();
+                    b = initial_curvature(&theta);
+                    delta = opts.trust_init;
+                    continue;
+                }
+                // Before stopping, check the grid against the exact peaks: a peak the grid
+                // missed becomes a sample and the iteration goes on from it.
+                if let Some(exact) = problem.evaluate(&theta, true)
+                    && exact.violation > eval.violation.max(0.0) + 1e-9
+                    && rechecks < 3
+                {
+                    rechecks += 1;
+                    eval = exact;
+                    continue;
+                }
+                stop = Some(SqpStop::Converged);
+                break;
+            }
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            while alpha >= 1.0 / 64.0 {
+                let trial: Vec<f64> = theta
+                    .iter()
+                    .zip(step.d.iter())
+                    .map(|(t, d)| t + alpha * d)
+                    .collect();
+                let mut ev = problem.trial(&trial);
+                if debug {
+                    match &ev {
+                        None => eprintln!("   alpha {alpha}: unstable"),
+                        Some(e) => eprintln!(
+                            "   alpha {alpha}: obj {:.6} viol {:.3e} merit {:.6} vs {:.6}",
+                            e.objective,
+                            e.violation,
+                            merit(e, rho, phase),
+                            m0
+                        ),
+                    }
+                }
+                let reference = history.iter().copied().fold(m0, f64::max);
+                let sufficient = |e: &Evaluation, alpha: f64| {
+                    merit(e, rho, phase) <= reference - 1e-4 * alpha * step.predicted.max(0.0)
+                };
+                if let Some(e) = ev.take_if(|e| sufficient(e, alpha)) {
+                    accepted = Some((trial, e));
+                    break;
+                }
+                // A rejected full step gets one second-order correction (Nocedal & Wright,
+                // Sec. 18.3): the model again, with each sample's value taken at the trial
+                // point less its linear part, so that the step also cancels the curvature of
+                // the constraints it ran into (the Maratos effect: a good step rejected only
+                // because a curved constraint it follows is violated to second order).
+                if alpha == 1.0 {
+                    let at_trial = problem.resample(&trial, &samples, false, ev.as_ref());
+                    let corrected: Vec<Sample> = samples
+                        .iter()
+                        .zip(&at_trial)
+                        .map(|(s, t)| Sample {
+                            value: t.value
+                                - s.grad
+                                    .iter()
+                                    .zip(step.d.iter())
+                                    .map(|(g, d)| g * d)
+                                    .sum::<f64>(),
+                            ..s.clone()
+                        })
+                        .collect();
+                    if let Some(soc) =
+                        qp_step(&targets, &corrected, &b, &radius(delta), rho, m0, phase)
+                    {
+                        let trial: Vec<f64> =
+                            theta.iter().zip(soc.d.iter()).map(|(t, d)| t + d).collect();
+                        if let Some(e) = problem.trial(&trial) {
+                            if debug {
+                                eprintln!(
+                                    "   soc: obj {:.6} viol {:.3e} merit {:.6}",
+                                    e.objective,
+                                    e.violation,
+                                    merit(&e, rho, phase)
+                                );
+                            }
+                            if sufficient(&e, 1.0) {
+                                accepted = Some((trial, e));
+                                break;
+                            }
+                        }
+                    }
+                }
+                alpha *= 0.5;
+            }
+            let Some((trial, e)) = accepted else {
+                delta *= 0.25;
+                if delta < 1e-7 {
+                    stop = Some(SqpStop::TrustRegionCollapsed);
+                    break;
+                }
+                continue;
+            };
+            // The curvature model: the Lagrangian's Hessian at the new iterate, from the
+            // step's multipliers on its samples, made positive definite.
+            let rows: Vec<(&Sample, f64)> =
+                samples.iter().zip(step.duals.iter().copied()).collect();
+            if rows.iter().any(|r| r.1 > 1e-12) {
+                b = positive_definite(
+                    problem.lagrangian_hessian(&trial, &rows, PEAK_CURVATURE_STENCIL),
+                    &trial,
+                );
+            } else {
+                b = initial_curvature(&trial);
+            }
+            // Trust region: grow after full steps that hit it, shrink after backtracking.
+            let step_len = rel_amax(&step.d, &scale) * alpha;
+            if alpha == 1.0 && rel_amax(&step.d, &scale) >= 0.9 * delta {
+                delta = (2.0 * delta).min(opts.trust_max);
+            } else if alpha < 1.0 {
+                delta = step_len.max(1e-6);
+            }
+            // The penalty must exceed the constraint multipliers for the merit to be exact;
+            // the elastic slack caps them at rho, so grow rho only while the model keeps
+            // needing the slack (a linearization that cannot be satisfied), and boundedly.
+            if step.slack > 1e-9 {
+                elastic += 1;
+                if elastic >= 3 && rho < 1e5 {
+                    rho *= 2.0;
+                    elastic = 0;
+                }
+            } else {
+                elastic = 0;
+            }
+            // Every few iterations, check the grid against the exact peaks.
+            let e = match (it % 8 == 7)
+                .then(|| problem.evaluate(&trial, true))
+                .flatten()
+            {
+                Some(exact) => exact,
+                None => problem.accept(&trial, e),
+            };
+            history.push_back(m0);
+            if history.len() > 4 {
+                history.pop_front();
+            }
+            // The command noise is an integral over its whole grid, not a peak: the new
+            // iterate's own sample of it is the only one to keep.
+            memory = eval
+                .samples
+                .iter()
+                .filter(|s| !matches!(targets[s.target], Target::CommandNoise(_)))
+                .cloned()
+                .collect();
+            theta = trial;
+            eval = e;
+            if phase == Phase::Optimality && eval.violation <= VIOLATION_TOL {
+                trail.push_back(eval.objective);
+                if trail.len() > STALL_WINDOW
+                    && let Some(old) = trail.pop_front()
+                    && old - eval.objective < STALL_REL * eval.objective.abs()
+                {
+                    stop = Some(SqpStop::Stalled);
+                    break;
+                }
+            } else {
+                trail.clear();
+            }
+            // Feasible with some room: optimize from here, with a fresh model.
+            if phase == Phase::Feasibility && eval.violation <= 0.0 {
                 phase = Phase::Optimality;
                 history.clear();
                 b = initial_curvature(&theta);
                 delta = opts.trust_init;
-                continue;
             }
-            // Before stopping, check the grid against the exact peaks: a peak the grid
-            // missed becomes a sample and the iteration goes on from it.
-            if let Some(exact) = problem.evaluate(&theta, true)
-                && exact.violation > eval.violation.max(0.0) + 1e-9
-                && rechecks < 3
-            {
-                rechecks += 1;
-                eval = exact;
-                continue;
-            }
-            stop = SqpStop::Converged;
-            break;
         }
-        let mut alpha = 1.0;
-        let mut accepted = None;
-        while alpha >= 1.0 / 64.0 {
-            let trial: Vec<f64> = theta
-                .iter()
-                .zip(step.d.iter())
-                .map(|(t, d)| t + alpha * d)
-                .collect();
-            let ev = problem.trial(&trial);
-            if debug {
-                match &ev {
-                    None => eprintln!("   alpha {alpha}: unstable"),
-                    Some(e) => eprintln!(
-                        "   alpha {alpha}: obj {:.6} viol {:.3e} merit {:.6} vs {:.6}",
-                        e.objective,
-                        e.violation,
-                        merit(e, rho, phase),
-                        m0
-                    ),
-                }
-            }
-            let reference = history.iter().copied().fold(m0, f64::max);
-            let sufficient = |e: &Evaluation, alpha: f64| {
-                merit(e, rho, phase) <= reference - 1e-4 * alpha * step.predicted.max(0.0)
-            };
-            if let Some(e) = ev
-                && sufficient(&e, alpha)
-            {
-                accepted = Some((trial, e));
-                break;
-            }
-            // A rejected full step gets one second-order correction (Nocedal & Wright,
-            // Sec. 18.3): the model again, with each sample's value taken at the trial
-            // point less its linear part, so that the step also cancels the curvature of
-            // the constraints it ran into (the Maratos effect: a good step rejected only
-            // because a curved constraint it follows is violated to second order).
-            if alpha == 1.0 {
-                let at_trial = problem.resample(&trial, &samples, false);
-                let corrected: Vec<Sample> = samples
-                    .iter()
-                    .zip(&at_trial)
-                    .map(|(s, t)| Sample {
-                        value: t.value
-                            - s.grad
-                                .iter()
-                                .zip(step.d.iter())
-                                .map(|(g, d)| g * d)
-                                .sum::<f64>(),
-                        ..s.clone()
-                    })
-                    .collect();
-                if let Some(soc) = qp_step(&targets, &corrected, &b, &radius(delta), rho, m0, phase)
-                {
-                    let trial: Vec<f64> =
-                        theta.iter().zip(soc.d.iter()).map(|(t, d)| t + d).collect();
-                    if let Some(e) = problem.trial(&trial) {
-                        if debug {
-                            eprintln!(
-                                "   soc: obj {:.6} viol {:.3e} merit {:.6}",
-                                e.objective,
-                                e.violation,
-                                merit(&e, rho, phase)
-                            );
-                        }
-                        if sufficient(&e, 1.0) {
-                            accepted = Some((trial, e));
-                            break;
-                        }
-                    }
-                }
-            }
-            alpha *= 0.5;
-        }
-        let Some((trial, e)) = accepted else {
-            delta *= 0.25;
-            if delta < 1e-7 {
-                stop = SqpStop::TrustRegionCollapsed;
-                break;
-            }
-            continue;
-        };
-        // The curvature model: the Lagrangian's Hessian at the new iterate, from the
-        // step's multipliers on its samples, made positive definite.
-        let rows: Vec<(&Sample, f64)> = samples.iter().zip(step.duals.iter().copied()).collect();
-        if rows.iter().any(|r| r.1 > 1e-12) {
-            b = positive_definite(
-                problem.lagrangian_hessian(&trial, &rows, PEAK_CURVATURE_STENCIL),
-                &trial,
-            );
-        } else {
-            b = initial_curvature(&trial);
-        }
-        // Trust region: grow after full steps that hit it, shrink after backtracking.
-        let step_len = rel_amax(&step.d, &scale) * alpha;
-        if alpha == 1.0 && rel_amax(&step.d, &scale) >= 0.9 * delta {
-            delta = (2.0 * delta).min(opts.trust_max);
-        } else if alpha < 1.0 {
-            delta = step_len.max(1e-6);
-        }
-        // The penalty must exceed the constraint multipliers for the merit to be exact;
-        // the elastic slack caps them at rho, so grow rho only while the model keeps
-        // needing the slack (a linearization that cannot be satisfied), and boundedly.
-        if step.slack > 1e-9 {
-            elastic += 1;
-            if elastic >= 3 && rho < 1e5 {
-                rho *= 2.0;
-                elastic = 0;
-            }
-        } else {
-            elastic = 0;
-        }
-        // Every few iterations, check the grid against the exact peaks.
-        let e = match (it % 8 == 7)
-            .then(|| problem.evaluate(&trial, true))
-            .flatten()
-        {
-            Some(exact) => exact,
-            None => problem.accept(&trial, e),
-        };
-        history.push_back(m0);
-        if history.len() > 4 {
-            history.pop_front();
-        }
-        // The command noise is an integral over its whole grid, not a peak: the new
-        // iterate's own sample of it is the only one to keep.
-        memory = eval
-            .samples
-            .iter()
-            .filter(|s| !matches!(targets[s.target], Target::CommandNoise(_)))
-            .cloned()
-            .collect();
-        theta = trial;
-        eval = e;
-        if phase == Phase::Optimality && eval.violation <= VIOLATION_TOL {
-            trail.push_back(eval.objective);
-            if trail.len() > STALL_WINDOW
-                && let Some(old) = trail.pop_front()
-                && old - eval.objective < STALL_REL * eval.objective.abs()
-            {
-                stop = SqpStop::Stalled;
-                break;
-            }
-        } else {
-            trail.clear();
-        }
-        // Feasible with some room: optimize from here, with a fresh model.
-        if phase == Phase::Feasibility && eval.violation <= 0.0 {
-            phase = Phase::Optimality;
-            history.clear();
-            b = initial_curvature(&theta);
-            delta = opts.trust_init;
-        }
+        self.theta = theta;
+        self.eval = eval;
+        self.b = b;
+        (self.delta, self.rho, self.phase) = (delta, rho, phase);
+        (self.elastic, self.rechecks) = (elastic, rechecks);
+        self.memory = memory;
+        self.history = history;
+        self.trail = trail;
+        self.stop = stop;
     }
-    Ok(SqpResult {
-        theta,
-        eval,
-        iterations,
-        stop,
-    })
 }
 
 #[cfg(test)]
