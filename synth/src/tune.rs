@@ -17,7 +17,6 @@ pub mod sqp;
 pub mod structure;
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -252,23 +251,35 @@ pub fn tune(
     let n_first = opts.warm_starts.len() + opts.starts;
     let screen_iter = opts.screen_iter.min(opts.sqp.max_iter);
     let rung = opts.first_rung_iter.min(screen_iter);
-    let halved = |n: usize| if rung < screen_iter { n.div_ceil(2) } else { 0 };
-    let total = n_first + halved(n_first) + opts.hops + halved(opts.hops) + opts.polish;
+    // The runs that go on past the first rung (see [`Screen`]).
+    let halved = |n: usize, warm: usize| {
+        if rung < screen_iter {
+            n.div_ceil(2).max(warm)
+        } else {
+            0
+        }
+    };
+    let n_warm = opts.warm_starts.len();
+    let total = n_first + halved(n_first, n_warm) + opts.hops + halved(opts.hops, 0) + opts.polish;
     let threads = worker_threads(opts.threads);
     let mut results: Vec<StartResult> = Vec::with_capacity(n_first + opts.hops);
-    let done = AtomicUsize::new(0);
-    let report = |results: &[StartResult]| {
-        let feasible = results.iter().filter(|r| r.violation <= sqp::VIOLATION_TOL);
-        let best_gamma_e = feasible.map(|r| r.objective).reduce(f64::min);
-        let best_worst_ratio = results
-            .iter()
-            .map(|r| 1.0 + r.violation)
-            .fold(f64::INFINITY, f64::min);
+    // Runs finished, the best feasible error and the best worst ratio so far.
+    let so_far = std::sync::Mutex::new((0, None::<f64>, f64::INFINITY));
+    let report = |r: &StartResult| {
+        let Ok(mut so_far) = so_far.lock() else {
+            return;
+        };
+        let (done, best_gamma_e, best_worst_ratio) = &mut *so_far;
+        *done += 1;
+        if r.violation <= sqp::VIOLATION_TOL {
+            *best_gamma_e = Some(best_gamma_e.map_or(r.objective, |b: f64| b.min(r.objective)));
+        }
+        *best_worst_ratio = best_worst_ratio.min(1.0 + r.violation);
         progress(Progress {
-            done: done.fetch_add(1, Ordering::Relaxed) + 1,
+            done: *done,
             total,
-            best_gamma_e,
-            best_worst_ratio,
+            best_gamma_e: *best_gamma_e,
+            best_worst_ratio: *best_worst_ratio,
             elapsed: t0.elapsed(),
         });
     };
@@ -286,6 +297,7 @@ pub fn tune(
         threads,
         rung,
         screen_iter,
+        warm: n_warm,
         report: &report,
     };
     screen.run(0..n_first, &first, &mut results);
@@ -408,14 +420,17 @@ fn perturb(pr: &Problem, theta: &[f64], seed: u64, i: usize) -> Option<Vec<f64>>
 }
 
 /// The screening of a set of starts by successive halving: every start makes
-/// `rung` iterations, then the better half (by merit) goes on to `screen_iter`.
+/// `rung` iterations, then the warm starts and the better half (by merit) go on to
+/// `screen_iter`.
 struct Screen<'a> {
     pr: &'a Problem,
     sqp: &'a SqpOptions,
     threads: usize,
     rung: usize,
     screen_iter: usize,
-    report: &'a (dyn Fn(&[StartResult]) + Sync),
+    /// Runs of index below this are warm starts.
+    warm: usize,
+    report: &'a (dyn Fn(&StartResult) + Sync),
 }
 
 impl Screen<'_> {
@@ -451,8 +466,17 @@ impl Screen<'_> {
             let merit = |r: &StartResult| {
                 r.objective / self.pr.objective_scale + self.sqp.penalty * r.violation.max(0.0)
             };
-            round.sort_by(|a, b| merit(a).total_cmp(&merit(b)).then(a.index.cmp(&b.index)));
-            let on: Vec<StartResult> = round.drain(..n.div_ceil(2)).collect();
+            // Warm starts (a previous result, the neighbour of a sweep) always go on:
+            // they are the continuation the caller asked for.
+            let warm = |r: &StartResult| r.index < self.warm;
+            round.sort_by(|a, b| {
+                warm(b)
+                    .cmp(&warm(a))
+                    .then(merit(a).total_cmp(&merit(b)))
+                    .then(a.index.cmp(&b.index))
+            });
+            let keep = n.div_ceil(2).max(round.iter().filter(|r| warm(r)).count());
+            let on: Vec<StartResult> = round.drain(..keep).collect();
             resume(
                 self.pr,
                 on,
@@ -476,7 +500,7 @@ fn resume(
     sqp: &SqpOptions,
     more: usize,
     results: &mut Vec<StartResult>,
-    report: &(dyn Fn(&[StartResult]) + Sync),
+    report: &(dyn Fn(&StartResult) + Sync),
 ) {
     let go_on = |r: StartResult| {
         let run = r.run.map(|mut run| {
@@ -489,13 +513,13 @@ fn resume(
 }
 
 /// Runs `work` on each of `items` on `threads` workers, appending the results in
-/// completion order and calling `report` after each.
+/// completion order and reporting each.
 fn on_workers<T: Send>(
     items: Vec<T>,
     threads: usize,
     work: &(dyn Fn(T) -> StartResult + Sync),
     results: &mut Vec<StartResult>,
-    report: &(dyn Fn(&[StartResult]) + Sync),
+    report: &(dyn Fn(&StartResult) + Sync),
 ) {
     let workers = threads.min(items.len()).max(1);
     let queue = std::sync::Mutex::new(items.into_iter());
@@ -523,8 +547,8 @@ fn on_workers<T: Send>(
                     r.index, r.objective, r.violation, r.iterations
                 );
             }
+            report(&r);
             results.push(r);
-            report(results);
         }
     });
 }

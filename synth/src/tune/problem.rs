@@ -83,6 +83,11 @@ const PEAK_TOL_LN_W: f64 = 1e-6;
 /// Most evaluations of one peak refinement.
 const PEAK_MAX_EVALUATIONS: usize = 30;
 
+/// A constraint's grid peak is refined when its scan value is within this of the
+/// group's top or of the bound (0): a tenth of the bound for a gain, of the deficit's
+/// unit for passivity.
+const REFINE_WITHIN: f64 = 0.1;
+
 /// Points of the command-noise integral's grid up to Nyquist (0.83 Hz apart at 1 kHz:
 /// several points across a closed-loop resonance of 0.1 damping at 10 Hz and above,
 /// where the noise passes; the analysis checks the result exactly).
@@ -288,21 +293,32 @@ fn asinh(x: f64) -> f64 {
     r.copysign(x)
 }
 
-/// `T` from input `i` to output `o` and its parameter gradient (see the module docs).
+/// The loop's parts at one point for `T` from input `i` to output `o` (see the module
+/// docs): `T`, `M = (1 - K P_yu)^-1`, `r = P_yi + P_yu M (K P_yi)` and `f = P_ou M`,
+/// so that `dT = f (dK r)`.
+fn loop_parts(
+    p: &[[Complex64; 6]; 5],
+    k: &[Complex64; 2],
+    i: usize,
+    o: usize,
+) -> (Complex64, Complex64, [Complex64; 2], Complex64) {
+    const U: usize = 3;
+    let pyu = [p[3][U], p[4][U]];
+    let m = 1.0 / (1.0 - (k[0] * pyu[0] + k[1] * pyu[1]));
+    let kyi = k[0] * p[3][i] + k[1] * p[4][i];
+    let t = p[o][i] + p[o][U] * m * kyi;
+    let r = [p[3][i] + pyu[0] * m * kyi, p[4][i] + pyu[1] * m * kyi];
+    (t, m, r, p[o][U] * m)
+}
+
+/// `T` from input `i` to output `o` and its parameter gradient.
 fn loop_transfer(
     p: &[[Complex64; 6]; 5],
     k: &KEval,
     i: usize,
     o: usize,
 ) -> (Complex64, Vec<Complex64>) {
-    const U: usize = 3;
-    let pyu = [p[3][U], p[4][U]];
-    let pyi = [p[3][i], p[4][i]];
-    let m = 1.0 / (1.0 - (k.k[0] * pyu[0] + k.k[1] * pyu[1]));
-    let kyi = k.k[0] * pyi[0] + k.k[1] * pyi[1];
-    let t = p[o][i] + p[o][U] * m * kyi;
-    let r = [pyi[0] + pyu[0] * m * kyi, pyi[1] + pyu[1] * m * kyi];
-    let f = p[o][U] * m;
+    let (t, _, r, f) = loop_parts(p, &k.k, i, o);
     let dt =
         k.dk.iter()
             .map(|d| f * (d[0] * r[0] + d[1] * r[1]))
@@ -379,16 +395,14 @@ struct LoopCurvature {
 impl LoopCurvature {
     fn new(p: &[[Complex64; 6]; 5], k: &KEval, i: usize, o: usize) -> Self {
         const U: usize = 3;
-        let pyu = [p[3][U], p[4][U]];
-        let pyi = [p[3][i], p[4][i]];
-        let m = 1.0 / (1.0 - (k.k[0] * pyu[0] + k.k[1] * pyu[1]));
-        let kyi = k.k[0] * pyi[0] + k.k[1] * pyi[1];
-        let r = [pyi[0] + pyu[0] * m * kyi, pyi[1] + pyu[1] * m * kyi];
-        let f = p[o][U] * m;
+        let (t, m, r, f) = loop_parts(p, &k.k, i, o);
         let gamma: Vec<Complex64> = k.dk.iter().map(|d| d[0] * r[0] + d[1] * r[1]).collect();
-        let beta = k.dk.iter().map(|d| d[0] * pyu[0] + d[1] * pyu[1]).collect();
+        let beta =
+            k.dk.iter()
+                .map(|d| d[0] * p[3][U] + d[1] * p[4][U])
+                .collect();
         Self {
-            t: p[o][i] + p[o][U] * m * kyi,
+            t,
             dt: gamma.iter().map(|g| f * g).collect(),
             f,
             m,
@@ -489,23 +503,11 @@ impl Problem {
             r2: plant.winch_radius_m * plant.winch_radius_m,
         };
         let mut groups: Vec<Group> = Vec::new();
-        // A target over the same band of the same loop as one before it takes that
-        // one's grid (the error's for the command's, passivity's for the disturbance's
-        // at the paper's bands), so that `K` is evaluated there once.
-        let same = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
-        let mut bands: Vec<(f64, f64, Option<usize>, usize)> = Vec::new();
         let mut add = |target: Target, lo_hz: f64, hi_hz: f64, n: usize, model: Option<usize>| {
-            let grid = match bands
-                .iter()
-                .find(|(lo, hi, m, _)| same(*lo, lo_hz) && same(*hi, hi_hz) && *m == model)
-            {
-                Some(&(.., g)) => groups[g].grid.clone(),
-                None => log_grid_rad_s(lo_hz, hi_hz, n)
-                    .into_iter()
-                    .map(|w| pr.plant_point(w, model))
-                    .collect(),
-            };
-            bands.push((lo_hz, hi_hz, model, groups.len()));
+            let grid = log_grid_rad_s(lo_hz, hi_hz, n)
+                .into_iter()
+                .map(|w| pr.plant_point(w, model))
+                .collect();
             groups.push(Group {
                 target,
                 grid,
@@ -600,15 +602,18 @@ impl Problem {
         let mut s2 = 0.0;
         let mut ds2 = vec![0.0; if grad { theta.len() } else { 0 }];
         for pp in &g.grid {
-            let k = self.structure.eval_with(theta, pp.at, grad);
             // |1 - z^-1|^2 = 2 - 2 cos(w dt): the change from the previous sample.
             let diff = 2.0 - 2.0 * (pp.w * self.dt_s).cos();
-            for (input, var) in [(4, sh2), (5, sm2)] {
-                if !grad {
-                    let t = loop_value(&pp.p, &k.k, input, Output::U as usize);
+            if !grad {
+                let k = self.structure.k_at(theta, pp.at);
+                for (input, var) in [(4, sh2), (5, sm2)] {
+                    let t = loop_value(&pp.p, &k, input, Output::U as usize);
                     s2 += var * t.norm_sqr() * diff / n;
-                    continue;
                 }
+                continue;
+            }
+            let k = self.structure.eval_with(theta, pp.at, true);
+            for (input, var) in [(4, sh2), (5, sm2)] {
                 let (t, dt) = loop_transfer(&pp.p, &k, input, Output::U as usize);
                 s2 += var * t.norm_sqr() * diff / n;
                 for (acc, d) in ds2.iter_mut().zip(&dt) {
@@ -660,11 +665,12 @@ impl Problem {
             // either is evaluated here; a NaN would make the SQP reject the step.
             return (f64::NAN, Vec::new());
         };
-        let k = self.structure.eval_with(theta, pp.at, grad);
         if !grad {
-            let x = self.scan_value(target, pp, loop_value(&pp.p, &k.k, i, o));
+            let k = self.structure.k_at(theta, pp.at);
+            let x = self.scan_value(target, pp, loop_value(&pp.p, &k, i, o));
             return (value_of_scan(target, x), Vec::new());
         }
+        let k = self.structure.eval_with(theta, pp.at, true);
         let (t, dt) = loop_transfer(&pp.p, &k, i, o);
         let x = self.scan_value(target, pp, t);
         let slope = scan_slope(target, x);
@@ -756,8 +762,8 @@ impl Problem {
             return f64::NAN;
         };
         let pp = self.plant_point(w, model);
-        let k = self.structure.eval_with(theta, pp.at, false);
-        self.scan_value(target, &pp, loop_value(&pp.p, &k.k, i, o))
+        let k = self.structure.k_at(theta, pp.at);
+        self.scan_value(target, &pp, loop_value(&pp.p, &k, i, o))
     }
 
     /// A frequency target's scan value from its loop transfer `t` at `pp`, increasing
@@ -1043,7 +1049,7 @@ impl Problem {
         let kvals: Vec<[Complex64; 2]> = self
             .k_points
             .iter()
-            .map(|&at| self.structure.eval_with(theta, at, false).k)
+            .map(|&at| self.structure.k_at(theta, at))
             .collect();
         for (gi, g) in self.groups.iter().enumerate() {
             if let Target::CommandNoise(bound) = g.target {
@@ -1070,12 +1076,21 @@ impl Problem {
                 .collect();
             let n = vals.len();
             let scan_at = |w: f64| self.scan_at(g.target, w, g.model, theta);
+            // Only the peaks that can matter are refined: the objective's within half
+            // of its top (the others are dropped below), a constraint's near its top or
+            // its bound; a peak further down keeps its grid value, which moves it by
+            // less than the grid's resolution.
+            let grid_top = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let refine = |v: f64| match g.target {
+                Target::Objective => v >= 0.5 * grid_top,
+                _ => v >= grid_top - REFINE_WITHIN || v >= -REFINE_WITHIN,
+            };
             let mut peaks: Vec<(f64, f64)> = Vec::new();
             for i in 0..n {
                 let left = i == 0 || vals[i] >= vals[i - 1];
                 let right = i == n - 1 || vals[i] >= vals[i + 1];
                 if left && right {
-                    let (w, v) = if i == 0 || i == n - 1 {
+                    let (w, v) = if i == 0 || i == n - 1 || !refine(vals[i]) {
                         (g.grid[i].w, vals[i])
                     } else {
                         let at = |j: usize| (g.grid[j].w.ln(), vals[j]);

@@ -140,6 +140,33 @@ impl Structure {
         self.eval_with(theta, at, true)
     }
 
+    /// `[K1, K2]` at `at`, without derivatives: [`Self::eval_with`]'s value, by Horner
+    /// evaluation of each monic denominator (no powers), for the grid scans that
+    /// evaluate the controller a few thousand times per iterate.
+    pub fn k_at(&self, theta: &[f64], at: Point) -> [Complex64; 2] {
+        let x = at.s / W_S;
+        let monic = |den: &[f64]| {
+            den.iter()
+                .rev()
+                .fold(Complex64::new(1.0, 0.0), |acc, &v| acc * x + v)
+        };
+        match *self {
+            Structure::Order(n) => {
+                let m = 2 * n + 1;
+                let k = |off: usize| {
+                    poly_lo(&theta[off..off + n + 1], x) * G_S / monic(&theta[off + n + 1..off + m])
+                };
+                [k(0), k(m)]
+            }
+            Structure::SharedPole(n) => {
+                let dv = monic(&theta[0..n]);
+                let k = |off: usize| poly_lo(&theta[off..off + n + 1], x) * G_S / dv;
+                [k(n), k(2 * n + 1)]
+            }
+            Structure::Pid | Structure::Pidf => self.eval_with(theta, at, false).k,
+        }
+    }
+
     /// [`Self::eval`], with the derivatives only when `grad` (else `dk` is empty).
     pub fn eval_with(&self, theta: &[f64], at: Point, grad: bool) -> KEval {
         let s = at.s;
@@ -648,6 +675,32 @@ mod tests {
                 (e.k[1] - f2).norm() <= 1e-7 * (1.0 + f2.norm()),
                 "{st} sampled K2"
             );
+        }
+    }
+
+    #[test]
+    fn the_value_alone_is_the_evaluations_value() {
+        for st in [
+            Structure::Order(3),
+            Structure::Order(1),
+            Structure::SharedPole(2),
+            Structure::Pidf,
+        ] {
+            let th = theta_for(st, 5);
+            for at in [
+                Point::continuous(Complex64::new(0.0, 7.0)),
+                Point::sampled(Complex64::from_polar(1.0, 2.0), 1e-3),
+            ] {
+                let (fast, full) = (st.k_at(&th, at), st.eval(&th, at).k);
+                for ch in 0..2 {
+                    assert!(
+                        (fast[ch] - full[ch]).norm() <= 1e-13 * (1.0 + full[ch].norm()),
+                        "{st} ch {ch}: {} vs {}",
+                        fast[ch],
+                        full[ch]
+                    );
+                }
+            }
         }
     }
 
