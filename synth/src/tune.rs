@@ -553,6 +553,67 @@ fn on_workers<T: Send>(
     });
 }
 
+/// The hard requirements the analysis finds failed, each with its figure and bound:
+/// the gains and passivity, the closed loop's stability, the sampled loop (unless the
+/// design is `continuous`), and, where the requirements bound them, the command noise
+/// and every plant of the family. The last two were once left out here, and a 0.9 Ks
+/// result whose family corner had `b_def` 1.013 N s/m was written as feasible.
+fn hard_failures(analysis: &Analysis, continuous: bool) -> Vec<String> {
+    let mut failures = Vec::new();
+    for s in &analysis.specs {
+        if s.name != SpecKind::E && !s.ok {
+            failures.push(format!(
+                "{} peak {:.6} > bound {}",
+                s.name.name(),
+                s.peak,
+                s.bound.unwrap_or(f64::NAN)
+            ));
+        }
+    }
+    if !analysis.stable {
+        failures.push("closed loop unstable".into());
+    }
+    if let Some(sm) = &analysis.sampled
+        && !continuous
+        && !sm.ok
+    {
+        failures.push(format!(
+            "sampled loop at {} Hz: {}b_def {:.3} N s/m > {} N s/m",
+            sm.rate_hz,
+            if sm.stable { "" } else { "unstable; " },
+            sm.b_def_n_s_per_m,
+            sm.min_env_damping
+        ));
+    }
+    if let Some(c) = &analysis.command_noise
+        && let Some(bound) = c.max_du_rms_rad_s
+        && !c.ok
+    {
+        let du = c.noise.as_ref().map_or(f64::NAN, |n| n.du_rms_rad_s);
+        failures.push(format!(
+            "command noise: omega_d changes {du:.3} rad/s RMS per cycle > {bound:.3} rad/s"
+        ));
+    }
+    if let Some(f) = &analysis.family
+        && analysis.requirements.family.is_some()
+        && !f.ok
+    {
+        failures.push(format!(
+            "plant family: {} of {} plants fail, worst {} with b_def {:.3} N s/m{}",
+            f.failing,
+            f.plants,
+            f.worst,
+            f.worst_report.b_def_n_s_per_m,
+            if f.worst_report.stable {
+                ""
+            } else {
+                ", unstable"
+            }
+        ));
+    }
+    failures
+}
+
 /// Builds the controller file of a result and checks it independently of the optimizer.
 fn finish(
     plant: &SeaPlant,
@@ -580,38 +641,13 @@ fn finish(
         None => round_up(reached),
     };
     let analysis = analyze(plant, &k, opts.zd_ratio, &used, &aopts)?;
-    let mut failures = Vec::new();
+    let mut failures = hard_failures(&analysis, opts.continuous);
     // An error bound asked for is a requirement of the request: not reaching it is a
     // refusal too (the bound stays soft in the optimization, which minimizes it).
     if let Some(g) = opts.gamma_e
         && reached > g
     {
-        failures.push(format!("e peak {reached:.6} > requested --gamma-e {g}"));
-    }
-    for s in &analysis.specs {
-        if s.name != SpecKind::E && !s.ok {
-            failures.push(format!(
-                "{} peak {:.6} > bound {}",
-                s.name.name(),
-                s.peak,
-                s.bound.unwrap_or(f64::NAN)
-            ));
-        }
-    }
-    if !analysis.stable {
-        failures.push("closed loop unstable".into());
-    }
-    if let Some(sm) = &analysis.sampled
-        && !opts.continuous
-        && !sm.ok
-    {
-        failures.push(format!(
-            "sampled loop at {} Hz: {}b_def {:.3} N s/m > {} N s/m",
-            sm.rate_hz,
-            if sm.stable { "" } else { "unstable; " },
-            sm.b_def_n_s_per_m,
-            sm.min_env_damping
-        ));
+        failures.insert(0, format!("e peak {reached:.6} > requested --gamma-e {g}"));
     }
     let feasible = failures.is_empty();
     let mut peaks: BTreeMap<String, f64> = analysis
@@ -655,4 +691,51 @@ fn round_up(v: f64) -> f64 {
     let e = v.log10().floor() - 3.0;
     let scale = 10f64.powf(e);
     (v / scale).ceil() * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    /// The paper's printed 0.6 Ks controller meets every gain bound and the sampled
+    /// nominal loop's, but not the rig profile's plant family (58 of 98 plants fail),
+    /// nor a command-noise bound tighter than its 0.0745 rad/s: both must be named.
+    #[test]
+    fn the_family_and_the_command_noise_are_hard_requirements() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../controllers/paper-hinf-0.6.toml"
+        );
+        let k = Controller::from_file(Path::new(path)).unwrap();
+        let plant = SeaPlant::default();
+        let mut req = Requirements::rig(0.6);
+        req.gamma_1 = 1.0;
+        let aopts = AnalysisOptions {
+            rate_hz: Some(1000.0),
+            ..AnalysisOptions::default()
+        };
+        let a = analyze(&plant, &k, 0.6, &req, &aopts).unwrap();
+        let failures = hard_failures(&a, false);
+        assert_eq!(failures.len(), 1, "{failures:?}");
+        assert!(
+            failures[0].starts_with("plant family: 58 of 98"),
+            "{failures:?}"
+        );
+        req.command_noise.as_mut().unwrap().max_du_rms_rad_s = 0.05;
+        let a = analyze(&plant, &k, 0.6, &req, &aopts).unwrap();
+        let failures = hard_failures(&a, false);
+        assert!(
+            failures
+                .iter()
+                .any(|f| f.starts_with("command noise: omega_d changes 0.07")),
+            "{failures:?}"
+        );
+        // Without a family in the requirements it is reported, not required.
+        req.family = None;
+        req.command_noise = None;
+        let a = analyze(&plant, &k, 0.6, &req, &aopts).unwrap();
+        assert_eq!(hard_failures(&a, false), Vec::<String>::new());
+    }
 }

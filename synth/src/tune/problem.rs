@@ -6,10 +6,12 @@
 //! [`crate::closed_loop`] and `K` a 1x2 row, the loop transfer from input `i` to output
 //! `o` is `T = P_oi + P_ou M (K P_yi)`, `M = (1 - K P_yu)^-1`, and its derivative is
 //! `dT = P_ou M (dK r)`, `r = P_yi + P_yu M (K P_yi)`: the Clarke gradient of `|T(j w0)|`
-//! at an active peak `w0` used by Apkarian & Noll. Peaks are found on a fixed grid
-//! (evaluated from precomputed `P(j w)`), refined to the exact local maxima, and checked
-//! against the Hamiltonian peak of the closed loop so that no peak between grid points
-//! is missed.
+//! at an active peak `w0` used by Apkarian & Noll; its Hessian follows from `K`'s second
+//! derivatives the same way ([`LoopCurvature`]). Peaks are found on a fixed grid
+//! (evaluated from precomputed `P(j w)`, `K` once per distinct grid point), those near
+//! the top or the bound refined to the exact local maxima by Brent's method, and
+//! checked against the Hamiltonian peak of the closed loop so that no peak between grid
+//! points is missed.
 
 use std::f64::consts::PI;
 
@@ -82,11 +84,6 @@ const PEAK_TOL_LN_W: f64 = 1e-6;
 
 /// Most evaluations of one peak refinement.
 const PEAK_MAX_EVALUATIONS: usize = 30;
-
-/// A constraint's grid peak is refined when its scan value is within this of the
-/// group's top or of the bound (0): a tenth of the bound for a gain, of the deficit's
-/// unit for passivity.
-const REFINE_WITHIN: f64 = 0.1;
 
 /// Points of the command-noise integral's grid up to Nyquist (0.83 Hz apart at 1 kHz:
 /// several points across a closed-loop resonance of 0.1 damping at 10 Hz and above,
@@ -1076,14 +1073,15 @@ impl Problem {
                 .collect();
             let n = vals.len();
             let scan_at = |w: f64| self.scan_at(g.target, w, g.model, theta);
-            // Only the peaks that can matter are refined: the objective's within half
-            // of its top (the others are dropped below), a constraint's near its top or
-            // its bound; a peak further down keeps its grid value, which moves it by
-            // less than the grid's resolution.
+            // The objective's peaks below half its top are dropped below, and not
+            // refined. Every constraint peak is: a grid value far below the bound can
+            // belong to a sharp peak at it (refining only those within 0.1 of the top
+            // or the bound let a 0.9 Ks design through with a family corner's b_def at
+            // 1.013 N s/m).
             let grid_top = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             let refine = |v: f64| match g.target {
                 Target::Objective => v >= 0.5 * grid_top,
-                _ => v >= grid_top - REFINE_WITHIN || v >= -REFINE_WITHIN,
+                _ => true,
             };
             let mut peaks: Vec<(f64, f64)> = Vec::new();
             for i in 0..n {
