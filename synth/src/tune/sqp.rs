@@ -453,11 +453,6 @@ impl SqpRun {
         self.iterations
     }
 
-    /// Why the run stopped, if it did (other than by the iterations given it).
-    pub fn stopped(&self) -> Option<SqpStop> {
-        self.stop
-    }
-
     /// The run's outcome so far.
     pub fn result(self) -> SqpResult {
         SqpResult {
@@ -753,6 +748,36 @@ mod tests {
         assert!(
             matches!(r, Err(SqpError::NonFiniteStart { index: 1, value }) if value.is_nan()),
             "{r:?}"
+        );
+    }
+
+    /// A run stopped after 7 iterations and resumed for 13 more ends where one run of
+    /// 20 does, to the last bit: the synthesis' successive halving relies on it.
+    #[test]
+    fn a_resumed_run_goes_on_as_one_never_stopped() {
+        let pr = problem();
+        let st = Structure::Order(2);
+        let mut r = crate::rng::SplitMix64::new(5);
+        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
+        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
+        let theta = st.start(&poles, &draws, 0.01);
+        let opts = SqpOptions {
+            max_iter: 20,
+            ..SqpOptions::default()
+        };
+        let whole = minimize(&pr, theta.clone(), &opts).unwrap();
+        let mut run = SqpRun::start(&pr, theta, &opts).unwrap();
+        run.advance(&pr, &opts, 7);
+        assert_eq!(run.iterations(), 7);
+        run.advance(&pr, &opts, 13);
+        let resumed = run.result();
+        assert_eq!(resumed.iterations, whole.iterations);
+        assert_eq!(resumed.theta, whole.theta);
+        assert_eq!(resumed.eval.objective, whole.eval.objective);
+        assert_ne!(
+            resumed.theta,
+            st.start(&poles, &draws, 0.01),
+            "the run moved"
         );
     }
 
