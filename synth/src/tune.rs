@@ -5,11 +5,14 @@
 //! passivity over the whole axis, the control, disturbance and noise bounds, stability,
 //! and, unless purely continuous, stability and a bounded passivity deficit of the loop
 //! as it runs (ZOH plant, Tustin controller, one-sample delay). Each of several seeded
-//! starts is optimized by the SQP of [`sqp`] on the frequency samples of [`problem`];
-//! the starts run in parallel, and the best is kept by a rule that does not depend on
-//! which finished first, so a seed always gives the same controller.
+//! starts is optimized by the SQP of [`sqp`] on the frequency samples of [`problem`]:
+//! all for a few iterations, then the better half on (successive halving), then the
+//! best two to convergence. The starts run in parallel, and the best is kept by a rule
+//! that does not depend on which finished first, so a seed always gives the same
+//! controller.
 //!
-//! `SEA_TUNE_DEBUG=1` in the environment prints each start's result on stderr.
+//! `SEA_TUNE_DEBUG=1` in the environment prints each run's result on stderr, after
+//! each of its rounds.
 
 pub mod problem;
 pub mod qp;

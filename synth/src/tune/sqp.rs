@@ -735,6 +735,15 @@ mod tests {
         )
     }
 
+    /// A seeded `order:2` start with small gains, stable for [`problem`].
+    fn small_start() -> Vec<f64> {
+        let st = Structure::Order(2);
+        let mut r = crate::rng::SplitMix64::new(5);
+        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
+        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
+        st.start(&poles, &draws, 0.01)
+    }
+
     #[test]
     fn a_non_finite_start_is_refused_before_iterating() {
         // On the old code the NaN reached the closed loop's poles, whose unbounded
@@ -756,11 +765,7 @@ mod tests {
     #[test]
     fn a_resumed_run_goes_on_as_one_never_stopped() {
         let pr = problem();
-        let st = Structure::Order(2);
-        let mut r = crate::rng::SplitMix64::new(5);
-        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
-        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
-        let theta = st.start(&poles, &draws, 0.01);
+        let theta = small_start();
         let opts = SqpOptions {
             max_iter: 20,
             ..SqpOptions::default()
@@ -774,21 +779,13 @@ mod tests {
         assert_eq!(resumed.iterations, whole.iterations);
         assert_eq!(resumed.theta, whole.theta);
         assert_eq!(resumed.eval.objective, whole.eval.objective);
-        assert_ne!(
-            resumed.theta,
-            st.start(&poles, &draws, 0.01),
-            "the run moved"
-        );
+        assert_ne!(resumed.theta, small_start(), "the run moved");
     }
 
     #[test]
     fn the_iteration_stops_at_its_bound_and_says_so() {
         let pr = problem();
-        let st = Structure::Order(2);
-        let mut r = crate::rng::SplitMix64::new(5);
-        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
-        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
-        let theta = st.start(&poles, &draws, 0.01);
+        let theta = small_start();
         let opts = SqpOptions {
             max_iter: 2,
             ..SqpOptions::default()
