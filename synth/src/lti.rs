@@ -20,4 +20,6 @@ pub use improper::ImproperStateSpace;
 pub use interconnect::InterconnectError;
 pub use state_space::{Domain, StateSpace, StateSpaceError};
 pub use transfer_function::{TransferFunction, TransferFunctionError, poly_mul};
+// The synthesis' screening of the family's loops (`tune` feature) is their only user.
+#[cfg(feature = "tune")]
 pub(crate) use transfer_function::{poly_add, polyval};

@@ -365,6 +365,7 @@ pub(crate) fn golden_max(
 /// (absolute, in `x`'s unit) or after `max_eval` evaluations of `f`. Returns the best
 /// point and its value. A smooth peak takes 5-10 evaluations where [`golden_max`] takes
 /// 22 for the same bracket.
+#[cfg_attr(not(feature = "tune"), allow(dead_code))]
 pub(crate) fn brent_max(
     f: &dyn Fn(f64) -> f64,
     (mut a, fa): (f64, f64),
