@@ -257,7 +257,7 @@ pub fn tune(
     // The runs that go on past the first rung (see [`Screen`]).
     let halved = |n: usize, warm: usize| {
         if rung < screen_iter {
-            n.div_ceil(2).max(warm)
+            survivors(n, warm)
         } else {
             0
         }
@@ -478,7 +478,7 @@ impl Screen<'_> {
                     .then(merit(a).total_cmp(&merit(b)))
                     .then(a.index.cmp(&b.index))
             });
-            let keep = n.div_ceil(2).max(round.iter().filter(|r| warm(r)).count());
+            let keep = survivors(n, round.iter().filter(|r| warm(r)).count());
             let on: Vec<StartResult> = round.drain(..keep).collect();
             resume(
                 self.pr,
@@ -492,6 +492,12 @@ impl Screen<'_> {
         }
         results.extend(round);
     }
+}
+
+/// How many of `n` screened runs, `warm` of them warm starts, go on past the first
+/// rung: the warm starts and the better half.
+fn survivors(n: usize, warm: usize) -> usize {
+    n.div_ceil(2).max(warm)
 }
 
 /// Resumes `runs` on `threads` workers for up to `more` iterations each, appending the

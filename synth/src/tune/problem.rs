@@ -1079,10 +1079,7 @@ impl Problem {
             // or the bound let a 0.9 Ks design through with a family corner's b_def at
             // 1.013 N s/m).
             let grid_top = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let refine = |v: f64| match g.target {
-                Target::Objective => v >= 0.5 * grid_top,
-                _ => true,
-            };
+            let refine = |v: f64| g.target != Target::Objective || v >= 0.5 * grid_top;
             let mut peaks: Vec<(f64, f64)> = Vec::new();
             for i in 0..n {
                 let left = i == 0 || vals[i] >= vals[i - 1];
@@ -1299,11 +1296,11 @@ impl Problem {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A seeded start with small gains (stable for the open-loop stable plant).
-    fn small_random_start(st: Structure) -> Vec<f64> {
+    pub(crate) fn small_random_start(st: Structure) -> Vec<f64> {
         let mut r = crate::rng::SplitMix64::new(5);
         let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
         let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();

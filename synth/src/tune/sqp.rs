@@ -735,13 +735,8 @@ mod tests {
         )
     }
 
-    /// A seeded `order:2` start with small gains, stable for [`problem`].
     fn small_start() -> Vec<f64> {
-        let st = Structure::Order(2);
-        let mut r = crate::rng::SplitMix64::new(5);
-        let poles: Vec<f64> = (0..st.start_poles()).map(|_| 0.2 + r.next_f64()).collect();
-        let draws: Vec<f64> = (0..st.dim()).map(|_| r.next_f64() - 0.5).collect();
-        st.start(&poles, &draws, 0.01)
+        crate::tune::problem::tests::small_random_start(Structure::Order(2))
     }
 
     #[test]
