@@ -106,7 +106,7 @@ roots of the closed-loop characteristic polynomial D_G D_1 D_2 - N_G (N_1 D_2 - 
 delay), with `numpy.roots`. Under the rig profile an evaluation (5,082 rows) costs
 2.5-4 ms, against 40-50 ms through `ct.interconnect` for the continuous loop alone.
 
-Starts: `--starts` (default 8, as `sea-synth tune`) seeded random starts drawn like
+Starts: `--starts` (default 5, as `sea-synth tune`) seeded random starts drawn like
 ours: real poles log-uniform over a decade either side of 1000 rad/s, numerators with
 the sign of G1(0) times uniform draws, the whole shrunk by 0.3 until both loops are
 stable. The starts run on a multiprocessing pool of `--workers` processes (default: the
@@ -1005,7 +1005,7 @@ def finite(v):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--zd", type=float, nargs="+", default=[0.0, 0.3, 0.6, 0.9])
-    ap.add_argument("--starts", type=int, default=8)
+    ap.add_argument("--starts", type=int, default=5)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--profile", choices=["paper", "rig"], default="paper",
                     help="requirement profile, as sea-synth's --profile (default paper)")

@@ -61,7 +61,7 @@ struct Synthesis {
     #[arg(long)]
     continuous: bool,
     /// Number of random starts.
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 5)]
     starts: usize,
     /// Seed of the random starts.
     #[arg(long, default_value_t = 1)]

@@ -47,7 +47,9 @@ pub struct TuneOptions {
     /// Design in continuous time only (the paper's design); the sampled loop is still
     /// reported, not constrained.
     pub continuous: bool,
-    /// Number of random starts.
+    /// Number of random starts. 5: with the `pidf` warm start, six runs fill three
+    /// rounds of two cores. Against 8, the weighted errors over seeds 1-4 (rig profile)
+    /// were within 6 % at 0 to 0.9 Ks (geometric means) for a quarter fewer iterations.
     pub starts: usize,
     /// Seed of the starts.
     pub seed: u64,
@@ -86,7 +88,7 @@ impl Default for TuneOptions {
             gamma_e: None,
             rate_hz: 1000.0,
             continuous: false,
-            starts: 8,
+            starts: 5,
             seed: 1,
             threads: 0,
             warm_starts: Vec::new(),

@@ -31,7 +31,9 @@ use crate::tune::qp;
 /// Options of the local optimizer.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SqpOptions {
-    /// Most iterations.
+    /// Most iterations. The synthesis' polish stops here: with the curvature model of
+    /// [`CURVATURE_FLOOR`], 300 in all left the weighted errors within 4 % of those at
+    /// 600 (rig profile, seeds 1-4) and took a quarter fewer iterations at 0.9 Ks.
     pub max_iter: usize,
     /// Stop when the model predicts less merit decrease than this.
     pub tol: f64,
@@ -46,7 +48,7 @@ pub struct SqpOptions {
 impl Default for SqpOptions {
     fn default() -> Self {
         Self {
-            max_iter: 600,
+            max_iter: 300,
             tol: 1e-8,
             trust_init: 0.2,
             trust_max: 4.0,
@@ -135,6 +137,18 @@ pub const VIOLATION_TOL: f64 = 5e-4;
 /// were 0.0167, 0.00161, 0.00109 and 0.00011, against 0.0109, 0.00141, 0.00048 and
 /// 0.000048 with this stencil (about 10 % of the frequency).
 const PEAK_CURVATURE_STENCIL: f64 = 0.1;
+
+/// Floor of the curvature model's eigenvalues relative to its largest ([`positive_definite`]).
+/// The largest is set by the stiffest controller coefficients (1e4 and more), and the
+/// directions the iteration slides along a curved constraint boundary have a Lagrangian
+/// curvature of 1e-3 or less, some of it negative. A floor of 1e-6 of the largest made
+/// those directions 100x stiffer than they are: at 0.9 Ks the polish crept 450
+/// iterations at a constant 0.004 of the trust region, each step's decrease exactly the
+/// linear prediction (the model overestimated the curvature along it by 160x). At 1e-10,
+/// under the rig profile over seeds 1-4, the weighted errors were 2-2.8x lower at
+/// 0.9 Ks and 2-10 % lower at 0 to 0.6 Ks (geometric means), for as many iterations;
+/// the trust region holds the steps the model no longer does.
+const CURVATURE_FLOOR: f64 = 1e-10;
 
 /// Worst constraint value above which an iteration starts (or stays) in the feasibility
 /// phase.
@@ -342,9 +356,9 @@ fn initial_curvature(theta: &[f64]) -> DMatrix<f64> {
     ))
 }
 
-/// `h` with its eigenvalues raised to a floor: 1e-6 of the largest, and at least 1e-8 of
-/// the relative-unit identity of [`initial_curvature`], so that the QP is convex and
-/// directions of no curvature are held by the trust region.
+/// `h` with its eigenvalues raised to a floor: [`CURVATURE_FLOOR`] of the largest, and at
+/// least 1e-8 of the relative-unit identity of [`initial_curvature`], so that the QP is
+/// convex and directions of no curvature are held by the trust region.
 ///
 /// The decomposition is bounded ([`crate::lti::eigen::symmetric_eigen`]); where it fails
 /// (a non-finite `h`, or no convergence) the model falls back to [`initial_curvature`].
@@ -353,7 +367,7 @@ fn positive_definite(h: DMatrix<f64>, theta: &[f64]) -> DMatrix<f64> {
         return initial_curvature(theta);
     };
     let top = eig.eigenvalues.amax();
-    let floor = (1e-6 * top).max(1e-12);
+    let floor = (CURVATURE_FLOOR * top).max(1e-12);
     let d = DMatrix::from_diagonal(&eig.eigenvalues.map(|l| l.max(floor)));
     let b = &eig.eigenvectors * d * eig.eigenvectors.transpose();
     let b = (&b + b.transpose()) * 0.5;
