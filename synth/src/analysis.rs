@@ -17,6 +17,10 @@ use crate::robust::{CommandNoise, FamilyReport, Sensors, check_family, command_n
 use crate::sampled::{SampledReport, analyze_sampled};
 use crate::simulate::{Chirp, simulate_chirp};
 
+/// Grid points of the nominal sampled loop's passivity scan up to Nyquist (0.3 % apart
+/// at 1 kHz), refined at its least damping.
+pub const SAMPLED_GRID_POINTS: usize = 4000;
+
 /// Options of [`analyze`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct AnalysisOptions {
@@ -362,7 +366,7 @@ pub fn analyze(
                 &controller.discrete_at(r),
                 zd_ratio,
                 req.min_env_damping,
-                4000,
+                SAMPLED_GRID_POINTS,
             )
         })
         .transpose()?;

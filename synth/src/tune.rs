@@ -23,12 +23,15 @@ use std::collections::BTreeMap;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::analysis::{Analysis, AnalysisError, AnalysisOptions, analyze, spec_peak};
+use crate::analysis::{
+    Analysis, AnalysisError, AnalysisOptions, SAMPLED_GRID_POINTS, analyze, spec_peak,
+};
 use crate::controller::{Controller, Design};
 use crate::plant::SeaPlant;
 use crate::requirements::{Requirements, SpecKind};
 use crate::rng::SplitMix64;
-use crate::robust::check_family;
+use crate::robust::{PlantVariant, check_family};
+use crate::sampled::{SampledReport, analyze_sampled};
 use problem::Problem;
 use sqp::{SqpOptions, SqpRun};
 use structure::Structure;
@@ -326,26 +329,59 @@ pub fn tune(
     resume(&pr, polish, threads, &opts.sqp, more, &mut results, &report);
     let best = best_of(&results).ok_or(TuneError::NoStart(st))?;
     let (mut theta, mut index) = (best.theta.clone(), best.index);
-    // Round 4: the family's dense check. A plant between the constrained vertices that
-    // fails joins them, and the best result is polished again on the larger set.
-    if let (Some(rate), Some(family)) = (rate, req.family.as_ref()) {
-        let dense = family.dense();
-        for round in 0..MAX_FAMILY_ROUNDS {
-            let k = st.controller(&theta, "candidate", opts.zd_ratio);
-            let check = check_family(
+    // Round 4: the analysis' own checks of the sampled loops. A plant of the family's
+    // dense set that fails joins the constrained ones; a deficit peak that a
+    // constrained loop's grid missed (narrower than its spacing: a warm-started sweep
+    // point at 0.85 Ks passed the grid with a peak of 1.084 N s/m at 223 Hz) gets
+    // samples of its own. The best result is then polished again on the larger problem.
+    if let Some(rate) = rate {
+        let dense = req.family.as_ref().map(|f| f.dense());
+        let mut pins: Vec<(PlantVariant, f64)> = Vec::new();
+        for round in 0..MAX_CHECK_ROUNDS {
+            let k = st
+                .controller(&theta, "candidate", opts.zd_ratio)
+                .discrete_at(rate);
+            let nominal = analyze_sampled(
                 plant,
-                &k.discrete_at(rate),
+                &k,
                 opts.zd_ratio,
-                &dense,
                 req.min_env_damping,
-                1000,
+                SAMPLED_GRID_POINTS,
             )
             .map_err(AnalysisError::from)?;
-            if check.ok || variants.contains(&check.worst) {
+            let family = dense
+                .as_ref()
+                .map(|d| {
+                    check_family(
+                        plant,
+                        &k,
+                        opts.zd_ratio,
+                        d,
+                        req.min_env_damping,
+                        AnalysisOptions::default().family_grid_points,
+                    )
+                })
+                .transpose()
+                .map_err(AnalysisError::from)?;
+            let w = |r: &SampledReport| 2.0 * std::f64::consts::PI * r.b_def_hz;
+            if !nominal.ok {
+                if !nominal.stable {
+                    break;
+                }
+                pins.push((PlantVariant::NOMINAL, w(&nominal)));
+            } else if let Some(f) = family.filter(|f| !f.ok) {
+                if !variants.contains(&f.worst) {
+                    variants.push(f.worst);
+                } else if f.worst_report.stable {
+                    pins.push((f.worst, w(&f.worst_report)));
+                } else {
+                    break;
+                }
+            } else {
                 break;
             }
-            variants.push(check.worst);
-            let pr = Problem::new(st, plant, opts.zd_ratio, req, Some(rate), &variants);
+            let mut pr = Problem::new(st, plant, opts.zd_ratio, req, Some(rate), &variants);
+            pr.pin_sampled_frequencies(&pins);
             let run = Some(theta.clone())
                 .filter(|t| pr.is_stable(t))
                 .and_then(|t| SqpRun::start(&pr, t, &opts.sqp).ok())
@@ -376,8 +412,8 @@ pub fn worker_threads(requested: usize) -> usize {
     }
 }
 
-/// Rounds of the family's dense check and re-polish after the starts.
-const MAX_FAMILY_ROUNDS: usize = 3;
+/// Rounds of the sampled loops' check and re-polish after the starts.
+const MAX_CHECK_ROUNDS: usize = 3;
 
 /// The best result: feasible with the least objective, else the least violation; ties
 /// go to the lower index, so the choice does not depend on which thread finished first.

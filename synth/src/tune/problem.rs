@@ -78,6 +78,14 @@ pub const STABILITY_SAMPLE_WITHIN_RAD_S: f64 = 10.0;
 pub const SAMPLED_DECAY_FLOOR_RAD_S: f64 =
     -(STABILITY_SAMPLE_WITHIN_RAD_S + STABILITY_MARGIN_RAD_S + 0.1);
 
+/// Points of a cluster added around a missed deficit peak
+/// ([`Problem::pin_sampled_frequencies`]).
+const PIN_CLUSTER: usize = 5;
+
+/// Spacing of a pinned cluster, in `ln w` (0.2 %: the 4000-point scan of the analysis
+/// is 0.3 % apart up to Nyquist, so the cluster resolves what it found).
+const PIN_SPACING: f64 = 2e-3;
+
 /// Tolerance of the peak refinement between grid points, in `ln w`: the peak's
 /// frequency to about 1e-6 relative, its value to about `f_ww 1e-12`.
 const PEAK_TOL_LN_W: f64 = 1e-6;
@@ -561,10 +569,17 @@ impl Problem {
                 });
             }
         }
-        // The controller's distinct grid points: the family's sampled loops share one
-        // grid, on which `K` is evaluated once an iterate instead of once a model.
+        pr.groups = groups;
+        pr.index_k_points();
+        pr
+    }
+
+    /// Indexes the controller's distinct grid points: the family's sampled loops share
+    /// one grid, on which `K` is evaluated once an iterate instead of once a model.
+    fn index_k_points(&mut self) {
+        self.k_points.clear();
         let mut index: std::collections::HashMap<(u64, bool), usize> = Default::default();
-        for g in groups.iter_mut() {
+        for g in self.groups.iter_mut() {
             if matches!(g.target, Target::CommandNoise(_)) {
                 continue;
             }
@@ -575,14 +590,48 @@ impl Problem {
                     *index
                         .entry((pp.w.to_bits(), g.model.is_some()))
                         .or_insert_with(|| {
-                            pr.k_points.push(pp.at);
-                            pr.k_points.len() - 1
+                            self.k_points.push(pp.at);
+                            self.k_points.len() - 1
                         })
                 })
                 .collect();
         }
-        pr.groups = groups;
-        pr
+    }
+
+    /// Adds frequencies to the sampled-passivity grid of the model of each `variant`
+    /// (the nominal plant's: [`PlantVariant::NOMINAL`]): a deficit peak narrower than
+    /// the grid's spacing, found by the analysis' denser scan, then has samples of its
+    /// own (a cluster of five, 0.2 % apart). Pins of a variant that is not constrained
+    /// are ignored.
+    pub fn pin_sampled_frequencies(&mut self, pins: &[(PlantVariant, f64)]) {
+        let mut changed = false;
+        for &(variant, w) in pins {
+            let m = if variant == PlantVariant::NOMINAL {
+                Some(0)
+            } else {
+                self.models.iter().position(|m| m.variant == variant)
+            };
+            let (Some(m), true) = (m, w.is_finite() && w > 0.0) else {
+                continue;
+            };
+            let points: Vec<PlantPoint> = (0..PIN_CLUSTER)
+                .map(|i| {
+                    let k = i as f64 - (PIN_CLUSTER / 2) as f64;
+                    self.plant_point(w * (k * PIN_SPACING).exp(), Some(m))
+                })
+                .collect();
+            for g in self.groups.iter_mut() {
+                if matches!(g.target, Target::SampledPassivity(_)) && g.model == Some(m) {
+                    g.grid.extend(points.iter().cloned());
+                    g.grid.sort_by(|a, b| a.w.total_cmp(&b.w));
+                    g.grid.dedup_by(|a, b| a.w == b.w);
+                    changed = true;
+                }
+            }
+        }
+        if changed {
+            self.index_k_points();
+        }
     }
 
     /// The sampled plants constrained, nominal first.
@@ -1648,5 +1697,85 @@ pub(crate) mod tests {
         }
         let e = a.specs.iter().find(|s| s.name == SpecKind::E).unwrap();
         assert!((ev.objective * pr.objective_scale - e.peak).abs() <= 1e-7 * e.peak);
+    }
+    #[test]
+    fn pinned_frequencies_join_the_sampled_deficit_grid() {
+        // The paper's 0.6 Ks controller (order:3 holds it), its sampled loop's least
+        // damping pinned where the analysis' 4000-point scan finds it.
+        let (st, plant, req) = (
+            Structure::Order(3),
+            SeaPlant::default(),
+            Requirements::paper(0.6),
+        );
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../controllers/paper-hinf-0.6.toml"
+        );
+        let k = Controller::from_file(std::path::Path::new(path)).unwrap();
+        let th = st.theta_of(&k).unwrap();
+        let sm = crate::sampled::analyze_sampled(
+            &plant,
+            &k.discrete_at(1000.0),
+            0.6,
+            req.min_env_damping,
+            crate::analysis::SAMPLED_GRID_POINTS,
+        )
+        .unwrap();
+        let w0 = 2.0 * PI * sm.b_def_hz;
+        let before = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &[]);
+        let mut pr = Problem::new(st, &plant, 0.6, &req, Some(1000.0), &[]);
+        // A pin on a plant that is not constrained changes nothing.
+        let other = PlantVariant {
+            gain: 1.25,
+            ..PlantVariant::NOMINAL
+        };
+        pr.pin_sampled_frequencies(&[(other, w0)]);
+        assert_eq!(pr.k_points.len(), before.k_points.len());
+        pr.pin_sampled_frequencies(&[(PlantVariant::NOMINAL, w0)]);
+        let g = pr
+            .groups
+            .iter()
+            .position(|g| matches!(g.target, Target::SampledPassivity(_)) && g.model == Some(0))
+            .unwrap();
+        let grid = &pr.groups[g].grid;
+        assert_eq!(grid.len(), before.groups[g].grid.len() + PIN_CLUSTER);
+        assert!(
+            grid.windows(2).all(|p| p[0].w < p[1].w),
+            "sorted, no duplicates"
+        );
+        let near = grid
+            .iter()
+            .filter(|p| (p.w / w0).ln().abs() < 3.0 * PIN_SPACING);
+        assert!(near.count() >= PIN_CLUSTER);
+        // Every grid point's controller point is its own, after the re-indexing.
+        for g in &pr.groups {
+            for (p, &i) in g.grid.iter().zip(&g.k_index) {
+                assert_eq!(pr.k_points[i], p.at, "{} at {} rad/s", g.target.name(), p.w);
+            }
+        }
+        // Only the pinned target's value may change, and only upward; it is at least
+        // the value at the pinned frequency itself.
+        let (e0, e1) = (
+            before.evaluate(&th, true).unwrap(),
+            pr.evaluate(&th, true).unwrap(),
+        );
+        for (j, (a, b)) in e0.per_target.iter().zip(&e1.per_target).enumerate() {
+            if j == g {
+                let at_w0 = pr
+                    .value(
+                        pr.groups[g].target,
+                        &pr.plant_point(w0, Some(0)),
+                        &th,
+                        false,
+                    )
+                    .0;
+                assert!(
+                    *b >= a - 1e-12 && *b >= at_w0 - 1e-12,
+                    "{a} -> {b}, {at_w0} at w0"
+                );
+            } else {
+                assert_eq!(a, b, "{}", pr.groups[j].target.name());
+            }
+        }
     }
 }
