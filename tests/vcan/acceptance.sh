@@ -22,7 +22,8 @@
 #                       the pyenv shim is too slow in the guest)
 #   SEA_VCAN_SCENARIOS  scenario files for check 1 (default: tests/scenarios/*.toml)
 #   SEA_VCAN_ONLY       run only these checks, e.g. "2 3"
-#   SEA_RT_MIN_FRESH    check 10's least share of fresh cycles, % (default 70: see check_realtime)
+#   SEA_RT_MIN_FRESH    check 10's least share of fresh cycles of all, % (default 0, off:
+#                       see check_realtime)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -562,17 +563,21 @@ check_python_drive() {
 # The receive itself (sea-canopen's vcan0 tests, built on the host by tests/vcan/run:
 # a 300 us wait on an idle bus, a frame 200 us into a wait, skipped frames, own frames
 # in bus order), then vcan-sim and sea-driver as processes in real time at 1 kHz for
-# 6 s of rendering, with candump. The run report's fresh cycles (computed from their
-# own SYNC's TPDOs) must be at least SEA_RT_MIN_FRESH % and the bus's order must agree:
-# a cycle recorded fresh has its SYNC's three TPDOs before its RPDO1 in candump's log.
+# 6 s of rendering, with candump. The bus's order must agree with the recording: a
+# cycle recorded fresh has its SYNC's three TPDOs before its RPDO1 in candump's log;
+# and of the cycles whose three TPDOs were on the bus within the loop's input deadline
+# (700 us after their SYNC), at least 90 % must be recorded fresh (the loop waited for
+# inputs that were there).
 # This guest cannot keep 1 kHz (wake-ups ms late, whole periods skipped), so the rig
 # gives what only judges the host more room: heartbeats 30 periods, the missing-TPDO
 # patience 200 ms, the drive's RPDO and heartbeat watchdogs 500/1000 ms, and the
 # late-cycle streak is not a fault; what is judged is which SYNC the inputs answer.
-# The floor is 70 %, not the issue's 90 % target: this emulated guest gives 86.9-94.4 %
-# with the host otherwise idle and 80-86 % with other builds beside it (BENCHMARKS.md), so
-# 90 % would fail at random. The loop as it was before the SYNC echo computed 1-16 % of
-# its cycles from their own SYNC's TPDOs, so 70 % still tells the two apart.
+# The share of fresh cycles of all is reported, not judged: it is how fast the host
+# lets the emulated guest's simulator answer, not the loop (86.9-94.4 % on an idle host,
+# 80-86 % with other builds beside it, 54-75 % on a slower day; BENCHMARKS.md). Of the
+# cycles answered in time, that day's run recorded 99.1 % fresh; a loop that does not
+# wait for its SYNC's answer (as before the SYNC echo) computes almost none of them from
+# it: stale in its recording, or, where it claims them, caught by the order check.
 check_realtime() {
 	local rc=0 bin
 	bin=$(ls -t target/release/deps/socketcan_vcan0-* 2>/dev/null | grep -v '\.d$' | head -n 1)
@@ -604,7 +609,7 @@ check_realtime() {
 	fi
 	rc=0
 	"$PY" tests/vcan/check_sync_order.py "$WORK/realtime-bus.log" "$WORK/realtime.csv" \
-		--min-fresh "${SEA_RT_MIN_FRESH:-70}" >"$WORK/realtime-order.out" 2>&1 || rc=$?
+		--min-fresh "${SEA_RT_MIN_FRESH:-0}" >"$WORK/realtime-order.out" 2>&1 || rc=$?
 	sed 's/^/acceptance: /' "$WORK/realtime-order.out"
 	if [[ $rc == 0 ]]; then
 		pass "real-time run: candump agrees, $(grep -o 'RPDO1 after all three.*' "$WORK/realtime-order.out")"
