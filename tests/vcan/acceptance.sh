@@ -616,6 +616,25 @@ check_realtime() {
 	else
 		fail "real-time run against candump: $(grep FAIL "$WORK/realtime-order.out" | tr '\n' ' ')"
 	fi
+	# The in-time judgement can fail: the same run with every cycle marked as missing a
+	# TPDO (a loop that never waited for its SYNC's answer) must be refused by it.
+	"$PY" - "$WORK/realtime.csv" "$WORK/realtime-nowait.csv" <<-'EOF'
+		import csv, sys
+		rows = list(csv.DictReader(open(sys.argv[1])))
+		for r in rows:
+		    r["flags"] = str(int(r["flags"]) | 2)
+		w = csv.DictWriter(open(sys.argv[2], "w", newline=""), fieldnames=list(rows[0]))
+		w.writeheader()
+		w.writerows(rows)
+	EOF
+	rc=0
+	"$PY" tests/vcan/check_sync_order.py "$WORK/realtime-bus.log" "$WORK/realtime-nowait.csv" \
+		>"$WORK/realtime-nowait.out" 2>&1 || rc=$?
+	if [[ $rc == 1 ]] && grep -q 'answered in time are fresh' "$WORK/realtime-nowait.out"; then
+		pass "real-time check refuses the same run marked as never waiting: $(grep -o 'recorded fresh 0 of them.*' "$WORK/realtime-nowait.out")"
+	else
+		fail "real-time check did not refuse the run marked as never waiting (exit $rc): $(tail -n 2 "$WORK/realtime-nowait.out" | tr '\n' ' ')"
+	fi
 }
 
 for t in "1 check_scenarios" "2 check_decoded_run" "3 check_determinism" \
