@@ -358,7 +358,7 @@ pub fn tune(
                         opts.zd_ratio,
                         d,
                         req.min_env_damping,
-                        AnalysisOptions::default().family_grid_points,
+                        analysis_options(opts).family_grid_points,
                     )
                 })
                 .transpose()
@@ -662,6 +662,14 @@ fn hard_failures(analysis: &Analysis, continuous: bool) -> Vec<String> {
 }
 
 /// Builds the controller file of a result and checks it independently of the optimizer.
+/// The options of the result's analysis, which the last round's checks use too.
+fn analysis_options(opts: &TuneOptions) -> AnalysisOptions {
+    AnalysisOptions {
+        rate_hz: Some(opts.rate_hz),
+        ..AnalysisOptions::default()
+    }
+}
+
 fn finish(
     plant: &SeaPlant,
     req: &Requirements,
@@ -677,10 +685,7 @@ fn finish(
     // The error bound the result is checked against: the one asked for, or the one
     // reached (rounded up in the fourth digit, so the written file re-analyses as met).
     let mut used = req.clone();
-    let aopts = AnalysisOptions {
-        rate_hz: Some(opts.rate_hz),
-        ..AnalysisOptions::default()
-    };
+    let aopts = analysis_options(opts);
     let reached =
         spec_peak(plant, &k, opts.zd_ratio, &used, SpecKind::E, &aopts)?.unwrap_or(f64::NAN);
     used.gamma_1 = match opts.gamma_e {
