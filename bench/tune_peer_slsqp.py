@@ -76,9 +76,9 @@ unless --continuous adds:
     T_{e_h u} = T_{phi u} and T_{e_m u} = Ks T_{n u} of the sampled loop. One row:
 
                  du_rms <= budget(Zd) (1 - 1e-3)
-       budget(Zd) = 0.9 sqrt(0.5^2 - c^2) rad/s, c the RMS change per 1 ms cycle of the
+       budget(Zd) = 0.95 sqrt(0.5^2 - c^2) rad/s, c the RMS change per 1 ms cycle of the
        command (1 - Zd/Ks) dphi_h/dt on the paper's chirp (0-6 Hz, 1 rad, 10 s):
-       0.4199 rad/s at 0.6 Ks (`rig_du_noise_budget`).
+       0.4432 rad/s at 0.6 Ks (`rig_du_noise_budget`).
 
 The rig's grids are denser than the paper's where its constraints bind: |T_{n tau}| on
 300 points, each variant's b_def on 400. With 150 (the paper's) and 200 (ours, which
@@ -217,6 +217,7 @@ NPAR = 2 * (2 * ORDER + 1)
 RIG_GAMMA_2_SHARE = 0.8
 MAX_DU_RMS = 0.5  # rad/s per cycle, noise and the chirp's own command together
 RIG_RATE_HZ = 1000.0  # the rate the noise budget is set at
+RIG_DU_NOISE_SHARE = 0.95  # of the noise allowance; requirements.rs::RIG_DU_NOISE_SHARE
 CHIRP_F1_HZ, CHIRP_AMPLITUDE, CHIRP_DURATION_S = 6.0, 1.0, 10.0  # from 0 Hz
 GEAR_RATIO = 14.0
 HANDLE_RESOLUTION_UM, HANDLE_NOISE_UM, MOTOR_INCREMENTS_PER_REV = 1.0, 0.5, 2000.0
@@ -260,7 +261,7 @@ def family_dense(n=FAMILY_CHECK_POINTS):
 
 def rig_du_noise_budget(zd):
     """The command-noise bound, rad/s RMS per cycle (requirements.rs::rig_du_noise_budget):
-    90 % of what the paper's chirp leaves of MAX_DU_RMS at RIG_RATE_HZ."""
+    RIG_DU_NOISE_SHARE of what the paper's chirp leaves of MAX_DU_RMS at RIG_RATE_HZ."""
     dt = 1.0 / RIG_RATE_HZ
     t = np.arange(int(CHIRP_DURATION_S / dt)) * dt
     f = CHIRP_F1_HZ * t / CHIRP_DURATION_S
@@ -268,7 +269,7 @@ def rig_du_noise_budget(zd):
     rate = CHIRP_AMPLITUDE * np.cos(phase) * 2 * math.pi * f
     du = abs(1.0 - zd) * np.diff(rate)
     c2 = float(np.sum(du * du)) / len(du)
-    return 0.9 * math.sqrt(max(MAX_DU_RMS**2 - c2, 0.0))
+    return RIG_DU_NOISE_SHARE * math.sqrt(max(MAX_DU_RMS**2 - c2, 0.0))
 
 
 class Requirements(NamedTuple):

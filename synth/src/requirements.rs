@@ -234,8 +234,7 @@ pub const RIG_RATE_HZ: f64 = 1000.0;
 /// `phi_m = (1 - zd_ratio) phi_h`, so the command follows `(1 - zd_ratio) dphi_h/dt`;
 /// its RMS change per cycle at [`RIG_RATE_HZ`] on the paper's chirp (0-6 Hz, 1 rad) is
 /// `c` (0.45 rad/s at 0 Ks, 0.18 at 0.6 Ks), and noise independent of it may add
-/// `sqrt(0.5^2 - c^2)`, of which 90 % is allowed (the rest for backlash and the
-/// tuner's tolerances).
+/// `sqrt(0.5^2 - c^2)`, of which [`RIG_DU_NOISE_SHARE`] is allowed.
 pub fn rig_du_noise_budget(zd_ratio: f64) -> f64 {
     let chirp = Chirp::default();
     let dt = 1.0 / RIG_RATE_HZ;
@@ -247,8 +246,17 @@ pub fn rig_du_noise_budget(zd_ratio: f64) -> f64 {
         sum += du * du;
     }
     let c2 = sum / (n - 1) as f64;
-    0.9 * (MAX_DU_RMS_RAD_S.powi(2) - c2).max(0.0).sqrt()
+    RIG_DU_NOISE_SHARE * (MAX_DU_RMS_RAD_S.powi(2) - c2).max(0.0).sqrt()
 }
+
+/// The share of the noise allowance `sqrt(0.5^2 - c^2)` the rig profile gives the
+/// sampled loop's linear noise figure; the rest is for what that figure leaves out
+/// (the backlash, the encoders' quantization as it really falls, the tuner's
+/// tolerances). Chosen on the simulated rig (README, "Requirement profiles"): with 95 %
+/// the tuned controllers' command changes by at most 0.494 rad/s RMS a cycle on the
+/// chirp with the rig's sensors (at 0.3 Ks, where the figure falls shortest); with
+/// 90 % the 0 Ks design's max |e| is 1.2 % above the paper's PID on the same run.
+pub const RIG_DU_NOISE_SHARE: f64 = 0.95;
 
 /// The paper's rig saturates `omega_d` at 44 rad/s; the rig profile bounds the
 /// chirp's command to this share of it, leaving 20 % (8.8 rad/s at the paper's 1 rad
@@ -550,8 +558,9 @@ mod tests {
         let r = Requirements::rig(0.6);
         assert_eq!(r.gamma_2, 35.2);
         let budget = r.command_noise.unwrap().max_du_rms_rad_s;
-        // 0.9 sqrt(0.5^2 - c^2) with c = 0.4 x the chirp's rate change per ms, RMS.
-        assert!((budget - 0.42).abs() < 0.005, "{budget}");
+        // 0.95 sqrt(0.5^2 - c^2) with c = 0.4 x the chirp's rate change per ms, RMS
+        // (0.45 rad/s, differenced by hand from the chirp's formula: c = 0.18).
+        assert!((budget - 0.443).abs() < 0.005, "{budget}");
         assert!(rig_du_noise_budget(0.0) < rig_du_noise_budget(0.9));
         assert_eq!("paper".parse::<Profile>().unwrap(), Profile::Paper);
         assert!("Rig".parse::<Profile>().unwrap_err().contains("`rig`"));
