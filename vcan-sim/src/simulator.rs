@@ -1857,11 +1857,11 @@ mod tests {
             assert_eq!(state_of(&s), State::OperationEnabled);
         }
         m.inject("slow 0".parse::<Injection>().unwrap());
-        let t = Instant::now();
         m.cycle(target);
-        assert!(t.elapsed() < Duration::from_millis(400));
         let summary = m.finish();
         assert_eq!(summary.rpdo_timeouts, 0);
+        // The cycle after `slow 0` was not slowed: the simulator's own count, not the
+        // clock (a stalled host makes any cycle slow).
         assert_eq!(summary.faults.slowed_syncs, 3);
     }
 
