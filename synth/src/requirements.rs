@@ -253,9 +253,10 @@ pub fn rig_du_noise_budget(zd_ratio: f64) -> f64 {
 /// sampled loop's linear noise figure; the rest is for what that figure leaves out
 /// (the backlash, the encoders' quantization as it really falls, the tuner's
 /// tolerances). Chosen on the simulated rig (README, "Requirement profiles"): with 95 %
-/// the tuned controllers' command changes by at most 0.494 rad/s RMS a cycle on the
-/// chirp with the rig's sensors (at 0.3 Ks, where the figure falls shortest); with
-/// 90 % the 0 Ks design's max |e| is 1.2 % above the paper's PID on the same run.
+/// the tuned controllers' command changes by at most 0.497 rad/s RMS a cycle on the
+/// chirp with the rig's sensors over noise seeds 1-8 (the linear figure falls up to
+/// 2.3 % short of the run, at 0.3 Ks); with 90 % the 0 Ks design's max |e| is 1.2 %
+/// above the paper's PID on the same run.
 pub const RIG_DU_NOISE_SHARE: f64 = 0.95;
 
 /// The paper's rig saturates `omega_d` at 44 rad/s; the rig profile bounds the
@@ -558,8 +559,8 @@ mod tests {
         let r = Requirements::rig(0.6);
         assert_eq!(r.gamma_2, 35.2);
         let budget = r.command_noise.unwrap().max_du_rms_rad_s;
-        // 0.95 sqrt(0.5^2 - c^2) with c = 0.4 x the chirp's rate change per ms, RMS
-        // (0.45 rad/s, differenced by hand from the chirp's formula: c = 0.18).
+        // 0.95 sqrt(0.5^2 - c^2) with c = 0.4 x 0.449 rad/s, the RMS change per ms of
+        // the chirp's rate (differenced apart, in python, from the chirp's formula).
         assert!((budget - 0.443).abs() < 0.005, "{budget}");
         assert!(rig_du_noise_budget(0.0) < rig_du_noise_budget(0.9));
         assert_eq!("paper".parse::<Profile>().unwrap(), Profile::Paper);
