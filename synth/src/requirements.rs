@@ -255,8 +255,8 @@ pub fn rig_du_noise_budget(zd_ratio: f64) -> f64 {
 /// tolerances). Chosen on the simulated rig (README, "Requirement profiles"): with 95 %
 /// the tuned controllers' command changes by at most 0.497 rad/s RMS a cycle on the
 /// chirp with the rig's sensors over noise seeds 1-8 (the linear figure falls up to
-/// 2.3 % short of the run, at 0.3 Ks); with 90 % the 0 Ks design's max |e| is 1.2 %
-/// above the paper's PID on the same run.
+/// 3.9 % short of the run, at 0.6 Ks with seed 2); with 90 % the 0 Ks design's max |e|
+/// is 1.2 % above the paper's PID on the same run.
 pub const RIG_DU_NOISE_SHARE: f64 = 0.95;
 
 /// The paper's rig saturates `omega_d` at 44 rad/s; the rig profile bounds the
