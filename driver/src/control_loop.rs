@@ -15,6 +15,7 @@ use rtrb::{Consumer, Producer, RingBuffer};
 
 use crate::bringup::sync_frame;
 use crate::control_law::ControlLaw;
+use crate::input_prediction::PositionTrack;
 use crate::realtime::{Schedule, Wake, monotonic_ns};
 use crate::telemetry::{
     Event, FLAG_LATE, FLAG_MISSING_DRIVE, FLAG_MISSING_ENCODER, FLAG_MISSING_VELOCITY,
@@ -324,6 +325,9 @@ pub struct ControlLoop<B: Bus> {
     rendered: u64,
     drive: Option<DriveState>,
     inputs: Inputs,
+    /// The winch and handle angles as the law takes them: extrapolated on a cycle
+    /// their TPDO missed (`input_prediction`).
+    positions: PerNode<PositionTrack>,
     omega_d: f64,
     prev_controlword: u16,
     watch: Watch,
@@ -366,6 +370,7 @@ impl<B: Bus> ControlLoop<B> {
             rendered: 0,
             drive: None,
             inputs: Inputs::default(),
+            positions: PerNode::default(),
             omega_d: 0.0,
             prev_controlword: Controlword::DISABLE_VOLTAGE,
             watch: Watch {
@@ -569,10 +574,18 @@ impl<B: Bus> ControlLoop<B> {
     fn take(&mut self, f: &Frame, this_cycle: bool, got: &mut u8) -> u8 {
         let (d, e) = (self.rig.drive_id, self.rig.encoder_id);
         let id = f.id();
+        // A TPDO of an earlier SYNC is taken as the previous cycle's answer.
+        let answered = if this_cycle {
+            self.cycle
+        } else {
+            self.cycle.saturating_sub(1)
+        };
         let bit = if id == cob::tpdo1(d) {
             DriveTpdo1::decode(f.data()).map_or(0, |p| {
                 self.inputs.statusword = p.statusword;
                 self.inputs.position_inc = p.position_inc;
+                let phi_m = self.rig.phi_m_rad(p.position_inc);
+                self.positions.drive.observe(answered, phi_m);
                 FLAG_MISSING_DRIVE
             })
         } else if id == cob::tpdo2(d) {
@@ -583,6 +596,8 @@ impl<B: Bus> ControlLoop<B> {
         } else if id == cob::tpdo1(e) {
             EncoderTpdo1::decode(f.data()).map_or(0, |p| {
                 self.inputs.position_um = p.position_um;
+                let phi_h = self.rig.phi_h_rad(p.position_um);
+                self.positions.encoder.observe(answered, phi_h);
                 FLAG_MISSING_ENCODER
             })
         } else {
@@ -1018,10 +1033,13 @@ impl<B: Bus> ControlLoop<B> {
         self.go(Phase::Idle { fault_reset_cycles }, "operator reset");
     }
 
-    /// Spring torque, desired torque and error from the latest inputs.
+    /// Spring torque, desired torque and error of this cycle, from its own positions
+    /// where they came and from their extrapolation where they did not.
     fn signals(&self) -> Signals {
-        let phi_h = self.rig.phi_h_rad(self.inputs.position_um);
-        let phi_m = self.rig.phi_m_rad(self.inputs.position_inc);
+        let phi_h = (self.positions.encoder.at(self.cycle))
+            .unwrap_or_else(|| self.rig.phi_h_rad(self.inputs.position_um));
+        let phi_m = (self.positions.drive.at(self.cycle))
+            .unwrap_or_else(|| self.rig.phi_m_rad(self.inputs.position_inc));
         let ks = self.rig.plant.ks_nm_per_rad;
         let tau_h = ks * (phi_m - phi_h);
         let tau_d = -self.laws[self.active].zd_ratio * ks * phi_h;

@@ -18,9 +18,16 @@ use sea_synth::plot::time_series::{TimeSeriesOptions, write_time_series};
 use sea_synth::recording::{Recording, Rows};
 use sea_synth::sampled::SampledLoop;
 use sea_synth::simulate::{Chirp, simulate_chirp};
-use vcan_sim::{HandReport, Motion, SimConfig, SimSummary, SimThread, Simulator};
+use vcan_sim::{
+    BusFault, HandReport, Motion, ScheduledFault, SimConfig, SimSummary, SimThread, Simulator,
+    Trigger,
+};
 
 use crate::scenario::Scenario;
+
+/// The lockstep wait for a cycle's TPDOs in a scenario that drops some
+/// (`[sim] drop_rate`): each lost one costs its cycle this long.
+const LOCKSTEP_WAIT_WITH_DROPS: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// Where a scenario runs.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -123,8 +130,9 @@ pub fn run(
     target: &Target,
     opts: &RunOptions,
 ) -> Result<Outcome, RunError> {
-    let (cfg, sim_cfg, analysis) = prepare(s, root, target, opts).map_err(RunError::Input)?;
-    let (report, sim) = execute(target, cfg, sim_cfg).map_err(RunError::Run)?;
+    let (cfg, sim_cfg, drops, analysis) =
+        prepare(s, root, target, opts).map_err(RunError::Input)?;
+    let (report, sim) = execute(target, cfg, sim_cfg, drops).map_err(RunError::Run)?;
     let analysis = (!matches!(target, Target::Rig(_)))
         .then_some(analysis)
         .flatten();
@@ -208,7 +216,12 @@ fn prepare(
     root: &Path,
     target: &Target,
     opts: &RunOptions,
-) -> anyhow::Result<(ServiceConfig, SimConfig, Option<(f64, f64)>)> {
+) -> anyhow::Result<(
+    ServiceConfig,
+    SimConfig,
+    Option<ScheduledFault>,
+    Option<(f64, f64)>,
+)> {
     let mut rig = rig_of(target);
     if !matches!(target, Target::Rig(_)) {
         // A loaded host stalls threads for hundreds of ms: the simulated nodes'
@@ -239,6 +252,14 @@ fn prepare(
         loop_opts: LoopOptions {
             lockstep: !matches!(target, Target::Rig(_)),
             unpaced: !opts.realtime,
+            // A lost TPDO is waited for this long in lockstep before its cycle goes on
+            // without it (the simulator answers within microseconds on the in-memory
+            // bus and within milliseconds in the test guest).
+            lockstep_wait: if s.sim.drop_rate.is_some() {
+                LOCKSTEP_WAIT_WITH_DROPS
+            } else {
+                LoopOptions::default().lockstep_wait
+            },
             ..LoopOptions::default()
         },
         realtime: Default::default(),
@@ -251,6 +272,16 @@ fn prepare(
             s.name
         );
     }
+    if matches!(target, Target::Rig(_)) && s.sim.drop_rate.is_some() {
+        anyhow::bail!(
+            "scenario {}: `[sim] drop_rate` is injected by the simulator; on the rig the bus loses what it loses",
+            s.name
+        );
+    }
+    let drops = s.sim.drop_rate.map(|rate| ScheduledFault {
+        injection: BusFault::DropRate { rate }.into(),
+        at: Trigger::MotionTime(0.0),
+    });
     let sim_cfg = SimConfig {
         rig,
         motion,
@@ -268,7 +299,7 @@ fn prepare(
         seed: s.sim.seed.unwrap_or(1),
         free_run: false,
     };
-    Ok((cfg, sim_cfg, analysis))
+    Ok((cfg, sim_cfg, drops, analysis))
 }
 
 /// The driver's report and, unless on the rig, the simulator's summary.
@@ -276,16 +307,17 @@ fn execute(
     target: &Target,
     cfg: ServiceConfig,
     sim_cfg: SimConfig,
+    drops: Option<ScheduledFault>,
 ) -> anyhow::Result<(RunReport, Option<SimSummary>)> {
     Ok(match target {
         Target::Memory => {
             let (driver, sim) = MemoryBus::pair();
-            with_sim(driver, Box::new(sim), sim_cfg, cfg)?
+            with_sim(driver, Box::new(sim), sim_cfg, drops, cfg)?
         }
         Target::Simulated(iface) => {
             let driver = SocketCanBus::open(iface)?;
             let sim = SocketCanBus::open(iface)?;
-            with_sim(driver, Box::new(sim), sim_cfg, cfg)?
+            with_sim(driver, Box::new(sim), sim_cfg, drops, cfg)?
         }
         Target::Rig(iface) => (drive(SocketCanBus::open(iface)?, cfg)?, None),
     })
@@ -345,9 +377,14 @@ fn with_sim<B: Bus + 'static>(
     driver: B,
     sim_bus: Box<dyn Bus>,
     sim_cfg: SimConfig,
+    drops: Option<ScheduledFault>,
     cfg: ServiceConfig,
 ) -> anyhow::Result<(RunReport, Option<SimSummary>)> {
-    let sim = SimThread::spawn(Simulator::new(sim_bus, sim_cfg)?, "vcan-sim")?;
+    let sim = Simulator::new(sim_bus, sim_cfg)?;
+    if let Some(f) = drops {
+        sim.handle().schedule(f);
+    }
+    let sim = SimThread::spawn(sim, "vcan-sim")?;
     let report = drive(driver, cfg);
     let summary = sim.stop().context("the simulator failed")?;
     Ok((report?, Some(summary)))

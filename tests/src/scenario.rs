@@ -13,6 +13,7 @@
 //! quantization_um = 1.0       #   [encoder] resolution_um: 1 um,
 //! backlash_rad = 0.001        #   [sim] backlash_rad: 1 mrad)
 //! disturbance = "sine:3:0.5"  # off unless given
+//! drop_rate = 0.02            # each TPDO lost with this probability once the hand moves
 //! seed = 1
 //! [arm]                       # optional: the hand is a passive arm, not a motion source
 //! mass_kg = 1.0               #   m x'' = -b x' - k (x - x_ref) + F, x_ref = r phi(t) of
@@ -117,6 +118,10 @@ pub struct SimOptions {
     pub backlash_rad: Option<f64>,
     /// Input disturbance (`sine:HZ:RAD_S`, `step:T_S:RAD_S`).
     pub disturbance: Option<String>,
+    /// Probability that each TPDO is lost, from the first period in Operation enabled
+    /// (`vcan-sim --fault drop:RATE@t:0`): inputs missing from their cycle at random,
+    /// as a loaded host or a busy bus loses them.
+    pub drop_rate: Option<f64>,
     /// Noise seed.
     pub seed: Option<u64>,
 }
@@ -217,6 +222,16 @@ impl Scenario {
                     format!("`[{table}] {key}` must be a number >= 0, got {v}"),
                 ));
             }
+        }
+        if let Some(r) = s.sim.drop_rate
+            && !(0.0..1.0).contains(&r)
+        {
+            return Err(FileError::at_key(
+                path,
+                &text,
+                "drop_rate",
+                format!("`[sim] drop_rate` must be a probability in [0, 1), got {r}"),
+            ));
         }
         if let Some(a) = &s.arm {
             for (key, v, min, unit) in [
@@ -331,6 +346,10 @@ mod tests {
             (
                 "[expect]\nfaults = 0\ne_floor_nm = -1e-4\n",
                 ":7: `[expect] e_floor_nm` must be",
+            ),
+            (
+                "[sim]\ndrop_rate = 1.0\n",
+                ":6: `[sim] drop_rate` must be a probability in [0, 1), got 1",
             ),
         ] {
             std::fs::write(&p, format!("{head}{extra}")).unwrap();

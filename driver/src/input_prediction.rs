@@ -1,0 +1,95 @@
+//! What the loop uses for a position that did not answer this cycle's SYNC.
+//!
+//! A TPDO lost on the bus or late for its cycle's deadline leaves the loop with the
+//! position of an earlier SYNC. Held, it is a step in the controller's input at the
+//! next fresh cycle (two periods of motion at once) and a torque computed from
+//! positions of different instants: the tuned controllers pass that step to the
+//! command at their full high-frequency gain. With 2 % of the TPDOs lost at random
+//! on the paper's chirp, holding made the 0.6 Ks controller's command change by 8.9
+//! rad/s RMS a cycle and saturate (0.49 without losses; BENCHMARKS.md, "Lost
+//! inputs"). So a missing position is extrapolated from its last two known values
+//! at their rate, for at most [`MAX_PREDICTED_CYCLES`]; beyond, it is held (the
+//! missing-TPDO patience ends the run soon after on a rig).
+
+/// The most cycles a position is extrapolated over; a longer gap holds the value
+/// reached. The rig's default missing-TPDO patience (3 ms) faults before this.
+pub const MAX_PREDICTED_CYCLES: u64 = 4;
+
+/// One position as the loop knows it: the newest value, the cycle whose SYNC it
+/// answered, and the rate between it and the value before.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PositionTrack {
+    last: Option<(u64, f64)>,
+    rate_per_cycle: f64,
+}
+
+impl PositionTrack {
+    /// A value that answered the SYNC of `cycle`. An answer older than the newest
+    /// known (a TPDO delayed past a later one) is ignored.
+    pub fn observe(&mut self, cycle: u64, value: f64) {
+        match self.last {
+            Some((c, _)) if cycle <= c => return,
+            Some((c, v)) => self.rate_per_cycle = (value - v) / (cycle - c) as f64,
+            None => {}
+        }
+        self.last = Some((cycle, value));
+    }
+
+    /// The position at `cycle`: the newest value itself when it answered that cycle,
+    /// else extrapolated at the last rate over at most [`MAX_PREDICTED_CYCLES`];
+    /// `None` before any value.
+    pub fn at(&self, cycle: u64) -> Option<f64> {
+        let (c, v) = self.last?;
+        let ahead = cycle.saturating_sub(c).min(MAX_PREDICTED_CYCLES);
+        Some(if ahead == 0 {
+            v
+        } else {
+            v + self.rate_per_cycle * ahead as f64
+        })
+    }
+
+    /// Cycles since the newest value's SYNC (0: this cycle's); `None` before any.
+    pub fn age(&self, cycle: u64) -> Option<u64> {
+        self.last.map(|(c, _)| cycle.saturating_sub(c))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fresh_value_is_used_as_it_came() {
+        let mut t = PositionTrack::default();
+        assert_eq!(t.at(1), None);
+        t.observe(1, 0.1);
+        t.observe(2, 0.3);
+        assert_eq!(t.at(2), Some(0.3));
+        assert_eq!(t.age(2), Some(0));
+    }
+
+    #[test]
+    fn a_missing_value_is_extrapolated_then_held() {
+        let mut t = PositionTrack::default();
+        t.observe(10, 1.0);
+        t.observe(12, 2.0); // a cycle lost in between: 0.5 a cycle
+        assert_eq!(t.at(13), Some(2.5));
+        assert_eq!(t.at(14), Some(3.0));
+        let held = 2.0 + 0.5 * MAX_PREDICTED_CYCLES as f64;
+        assert_eq!(t.at(12 + MAX_PREDICTED_CYCLES), Some(held));
+        assert_eq!(t.at(100), Some(held));
+        assert_eq!(t.age(15), Some(3));
+    }
+
+    #[test]
+    fn an_older_answer_after_a_newer_one_changes_nothing() {
+        let mut t = PositionTrack::default();
+        t.observe(5, 1.0);
+        t.observe(6, 2.0);
+        let before = t;
+        t.observe(4, -7.0);
+        t.observe(6, 9.0);
+        assert_eq!(t, before);
+        assert_eq!(t.at(7), Some(3.0));
+    }
+}
