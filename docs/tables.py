@@ -106,7 +106,20 @@ if t2.exists():
     print("table: [table2.md](table2.md).\n")
     print(t2.read_text())
     print("Where an ordering is reproduced only narrowly or not at all, the reasons:\n")
-    print("- **max |e| at 0 Ks** is smaller than the PID's by under 1 %: the PID reaches zero")
+    # The 0 Ks margin, from the table's own cells (ours, not the paper's column).
+    cells = {}
+    for line in t2.read_text().splitlines():
+        c = [x.strip() for x in line.strip("|").split("|")]
+        if len(c) > 2 and c[0] == "0 Ks":
+            cells[c[1]] = float(c[2])
+    ours, pid = cells.get("H-inf"), cells.get("PID")
+    if ours is not None and pid:
+        rel = 100 * abs(ours - pid) / pid
+        side = "smaller" if ours < pid else "larger"
+        margin = f"is {side} than the PID's by {rel:.1f} % ({ours} against {pid} Nm)"
+    else:
+        margin = "is not in docs/table2.md"
+    print(f"- **max |e| at 0 Ks** {margin}: the PID reaches zero")
     print("  DC stiffness with integral action and in doing so breaks passivity at DC (its")
     print("  scattering peak is 3 at 0 Hz) and gamma_5 (0.645 > 0.3, its ideal derivative).")
     print("  Under the rig profile no design found keeps integral action at 0 Ks: the sampled")
