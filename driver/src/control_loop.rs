@@ -340,6 +340,8 @@ pub struct ControlLoop<B: Bus> {
     /// An echo the socket lost (a receive-queue overrun) would leave every later TPDO
     /// stale: the missing-TPDO patience then stops the actuator, the safe side.
     syncs_in_flight: u32,
+    /// The last cycle's inputs lacked a TPDO (see [`ControlLoop::collect`]).
+    missed_last_cycle: bool,
     /// When this cycle's SYNC was sent, ns.
     sync_ns: u64,
     period_ns: u64,
@@ -384,6 +386,7 @@ impl<B: Bus> ControlLoop<B> {
             next_master_heartbeat_ns: now,
             sync_echo: false,
             syncs_in_flight: 0,
+            missed_last_cycle: false,
             sync_ns: now,
             period_ns,
         }
@@ -510,6 +513,12 @@ impl<B: Bus> ControlLoop<B> {
     /// kept as the newest known but the cycle not counted as having it. Only frames
     /// after the echo are this cycle's. A TPDO delayed past a later SYNC cannot be told
     /// from that SYNC's answer by any master of a standard drive; it is not claimed.
+    ///
+    /// After a cycle that missed a TPDO, the first answer after this SYNC's echo may be
+    /// the previous SYNC's, late (a node that fell behind answers every SYNC, in order):
+    /// in real time such a cycle takes answers until its deadline, the newest of each
+    /// TPDO winning. Its RPDO still goes out before the next SYNC, where the drive
+    /// applies it.
     fn collect(&mut self, woke_ns: u64, period_ns: u64) -> u8 {
         let mut got = 0u8;
         let mut stale = 0u8;
@@ -518,7 +527,8 @@ impl<B: Bus> ControlLoop<B> {
         } else {
             woke_ns + (period_ns as f64 * self.opts.tpdo_deadline_fraction) as u64
         };
-        while got != ALL_TPDOS {
+        let until_deadline = !self.opts.lockstep && self.missed_last_cycle;
+        while got != ALL_TPDOS || until_deadline {
             let left = deadline_ns.saturating_sub(monotonic_ns());
             let f = match self.bus.recv(Duration::from_nanos(left)) {
                 Ok(Some(Incoming::Frame(f))) => f,
@@ -539,7 +549,9 @@ impl<B: Bus> ControlLoop<B> {
             let this_cycle = self.syncs_in_flight == 0;
             stale |= self.take(&f, this_cycle, &mut got);
         }
-        (ALL_TPDOS & !got) | stale
+        let missing = ALL_TPDOS & !got;
+        self.missed_last_cycle = missing != 0;
+        missing | stale
     }
 
     /// Without the SYNC's echo: takes what is queued before the SYNC goes out, so that

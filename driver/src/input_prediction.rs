@@ -15,42 +15,40 @@
 /// reached. The rig's default missing-TPDO patience (3 ms) faults before this.
 pub const MAX_PREDICTED_CYCLES: u64 = 4;
 
-/// One position as the loop knows it: the newest value, the cycle whose SYNC it
-/// answered, and the rate between it and the value before.
+/// One position as the loop knows it: the newest value with the cycle whose SYNC it
+/// answered, and the value before it with its cycle (for the rate).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PositionTrack {
     last: Option<(u64, f64)>,
-    rate_per_cycle: f64,
+    before: Option<(u64, f64)>,
 }
 
 impl PositionTrack {
-    /// A value that answered the SYNC of `cycle`. An answer older than the newest
-    /// known (a TPDO delayed past a later one) is ignored.
+    /// A value that answered the SYNC of `cycle`. A second value for the same cycle
+    /// replaces the first (after a missed cycle the loop takes answers until its
+    /// deadline: the first may have been the previous SYNC's, late); one older than
+    /// the newest known (a TPDO delayed past a later one) is ignored.
     pub fn observe(&mut self, cycle: u64, value: f64) {
         match self.last {
-            Some((c, _)) if cycle <= c => return,
-            Some((c, v)) => self.rate_per_cycle = (value - v) / (cycle - c) as f64,
-            None => {}
+            Some((c, _)) if cycle < c => {}
+            Some((c, _)) if cycle == c => self.last = Some((c, value)),
+            _ => {
+                self.before = self.last;
+                self.last = Some((cycle, value));
+            }
         }
-        self.last = Some((cycle, value));
     }
 
     /// The position at `cycle`: the newest value itself when it answered that cycle,
-    /// else extrapolated at the last rate over at most [`MAX_PREDICTED_CYCLES`];
-    /// `None` before any value.
+    /// else extrapolated at the rate between the two newest over at most
+    /// [`MAX_PREDICTED_CYCLES`] (held when there is only one); `None` before any value.
     pub fn at(&self, cycle: u64) -> Option<f64> {
         let (c, v) = self.last?;
         let ahead = cycle.saturating_sub(c).min(MAX_PREDICTED_CYCLES);
-        Some(if ahead == 0 {
-            v
-        } else {
-            v + self.rate_per_cycle * ahead as f64
+        Some(match self.before {
+            Some((b, w)) if ahead > 0 => v + (v - w) / (c - b) as f64 * ahead as f64,
+            _ => v,
         })
-    }
-
-    /// Cycles since the newest value's SYNC (0: this cycle's); `None` before any.
-    pub fn age(&self, cycle: u64) -> Option<u64> {
-        self.last.map(|(c, _)| cycle.saturating_sub(c))
     }
 }
 
@@ -65,7 +63,7 @@ mod tests {
         t.observe(1, 0.1);
         t.observe(2, 0.3);
         assert_eq!(t.at(2), Some(0.3));
-        assert_eq!(t.age(2), Some(0));
+        assert_eq!(t.at(3), Some(0.5));
     }
 
     #[test]
@@ -78,7 +76,6 @@ mod tests {
         let held = 2.0 + 0.5 * MAX_PREDICTED_CYCLES as f64;
         assert_eq!(t.at(12 + MAX_PREDICTED_CYCLES), Some(held));
         assert_eq!(t.at(100), Some(held));
-        assert_eq!(t.age(15), Some(3));
     }
 
     #[test]
@@ -88,8 +85,17 @@ mod tests {
         t.observe(6, 2.0);
         let before = t;
         t.observe(4, -7.0);
-        t.observe(6, 9.0);
         assert_eq!(t, before);
+        assert_eq!(t.at(7), Some(3.0));
+    }
+
+    #[test]
+    fn a_second_answer_for_the_same_cycle_replaces_the_first() {
+        let mut t = PositionTrack::default();
+        t.observe(5, 1.0);
+        t.observe(6, 1.0); // the late answer to 5, taken as 6's ...
+        t.observe(6, 2.0); // ... and 6's own, after it
+        assert_eq!(t.at(6), Some(2.0));
         assert_eq!(t.at(7), Some(3.0));
     }
 }

@@ -66,7 +66,9 @@ pub struct Sample {
     pub state: LoopState,
     /// Index of the controller in use.
     pub controller: u8,
-    /// `FLAG_*` bits.
+    /// `FLAG_*` bits. With a position's TPDO missing, `phi_h` or `phi_m` (and the
+    /// torques and error computed from it) is the loop's extrapolation
+    /// ([`crate::input_prediction`]), which the controller took.
     pub flags: u8,
     /// How late the cycle woke, us.
     #[serde(deserialize_with = "field::f32")]

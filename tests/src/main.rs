@@ -26,6 +26,11 @@ struct Args {
     /// Pace the loop in real time (default: lockstep as fast as the bus answers).
     #[arg(long)]
     realtime: bool,
+    /// Run the loop as on the rig, in real time with its input deadline (0.7 of the
+    /// period) instead of lockstep: a cycle whose TPDOs are late goes on without them.
+    /// Its figures follow the host's timing: for measuring, not for judging.
+    #[arg(long)]
+    deadlines: bool,
     /// Write the checks as a Markdown table here.
     #[arg(long)]
     table: Option<PathBuf>,
@@ -136,6 +141,7 @@ fn run_all(
         }
         let opts = RunOptions {
             realtime: args.realtime,
+            deadlines: args.deadlines,
             record,
         };
         outcomes.push(runner::run(s, &args.root, &args.bus, &opts)?);

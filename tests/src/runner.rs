@@ -25,6 +25,13 @@ use vcan_sim::{
 
 use crate::scenario::Scenario;
 
+/// With `deadlines`: how long a TPDO may stay missing (the rig's 3 ms would end a run
+/// at a host's first stall of a few periods).
+pub const DEADLINE_MISSING_TPDO_MS: u32 = 200;
+
+/// With `deadlines`: late wake-ups in a row before a fault (the rig's 10).
+pub const DEADLINE_LATE_STREAK_LIMIT: u32 = 1000;
+
 /// The lockstep wait for a cycle's TPDOs in a scenario that drops some
 /// (`[sim] drop_rate`): each lost one costs its cycle this long.
 const LOCKSTEP_WAIT_WITH_DROPS: std::time::Duration = std::time::Duration::from_millis(50);
@@ -61,6 +68,11 @@ impl std::str::FromStr for Target {
 pub struct RunOptions {
     /// Pace the loop at its rate (otherwise lockstep runs as fast as the bus answers).
     pub realtime: bool,
+    /// Against the simulator: the loop as on the rig, in real time with its input
+    /// deadline instead of lockstep (implies `realtime`). What it records then follows
+    /// the host's timing, so the supervision is given a loaded host's room
+    /// ([`DEADLINE_MISSING_TPDO_MS`], [`DEADLINE_LATE_STREAK_LIMIT`]).
+    pub deadlines: bool,
     /// Record the run to this CSV file.
     pub record: Option<PathBuf>,
 }
@@ -227,6 +239,9 @@ fn prepare(
         // A loaded host stalls threads for hundreds of ms: the simulated nodes'
         // heartbeats stay supervised, with 3 s of patience instead of 300 ms.
         rig.heartbeat_timeout_periods = 30;
+        if opts.deadlines {
+            rig.missing_tpdo_ms = DEADLINE_MISSING_TPDO_MS;
+        }
     }
     if let Some(r) = s.rate_hz {
         rig.rate_hz = r;
@@ -250,8 +265,13 @@ fn prepare(
         duration_s: Some(s.duration_s),
         enable_at_start: true,
         loop_opts: LoopOptions {
-            lockstep: !matches!(target, Target::Rig(_)),
-            unpaced: !opts.realtime,
+            lockstep: !(matches!(target, Target::Rig(_)) || opts.deadlines),
+            unpaced: !(opts.realtime || opts.deadlines),
+            late_streak_limit: if opts.deadlines {
+                DEADLINE_LATE_STREAK_LIMIT
+            } else {
+                LoopOptions::default().late_streak_limit
+            },
             // A lost TPDO is waited for this long in lockstep before its cycle goes on
             // without it (the simulator answers within microseconds on the in-memory
             // bus and within milliseconds in the test guest).

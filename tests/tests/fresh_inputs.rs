@@ -2,8 +2,8 @@
 //! a hand-written standard drive on the in-memory bus: a peer that answers each SYNC
 //! with process data naming the SYNC's number (motor position = SYNC count), and
 //! nothing of the SYNC otherwise, as a CiA 402 drive does. The peer can answer twice
-//! (a leftover in the queue at the next SYNC), late (after the deadline, before the
-//! next SYNC) or not at all (the patience, a time).
+//! (a leftover in the queue at the next SYNC), late (after the deadline, before or
+//! after the next SYNC) or not at all (the patience, a time).
 
 #![allow(
     clippy::unwrap_used,
@@ -276,6 +276,33 @@ fn a_late_answer_is_missing_in_its_cycle_and_stale_in_the_next() {
         "cycle 4 uses SYNC 4's answer"
     );
     assert_eq!(r.stale_tpdos, 3);
+    assert!(faults(&r).is_empty(), "{:?}", faults(&r));
+}
+
+#[test]
+fn after_a_missed_cycle_the_newest_answer_wins() {
+    // Real time at 5 Hz (200 ms periods, TPDOs due by 140 ms): the peer answers SYNC 3
+    // 240 ms after it, so 40 ms after SYNC 4, and SYNC 4 right after that. Cycle 4's
+    // first answer is SYNC 3's; having missed cycle 3, the loop takes answers until its
+    // deadline and computes from SYNC 4's (before, it took SYNC 3's as cycle 4's).
+    let rig = quiet_rig(5.0, 10_000);
+    let r = run(false, rig.clone(), LoopOptions::default(), 6, |k| {
+        if k == 3 {
+            Answer::After(Duration::from_millis(240))
+        } else {
+            Answer::Once
+        }
+    });
+    let at = |c: u64| r.samples.iter().find(|s| s.cycle == c).unwrap();
+    assert_eq!(at(3).flags & FLAGS_MISSING, FLAGS_MISSING, "cycle 3: late");
+    for c in [4, 5] {
+        assert_eq!(at(c).flags & FLAGS_MISSING, 0, "cycle {c}");
+        assert_eq!(
+            at(c).phi_m,
+            rig.phi_m_rad(c as i32),
+            "cycle {c}: its own SYNC's"
+        );
+    }
     assert!(faults(&r).is_empty(), "{:?}", faults(&r));
 }
 

@@ -36,10 +36,7 @@ fn table2_shows_the_runs_and_judges_the_papers_ordering() {
         )
         .unwrap();
         let s = Scenario::from_file(&path).unwrap();
-        let opts = RunOptions {
-            realtime: false,
-            record: None,
-        };
+        let opts = RunOptions::default();
         outcomes.push(runner::run(&s, &root, &Target::Memory, &opts).unwrap());
     }
     let md = markdown(&outcomes);
