@@ -587,17 +587,19 @@ impl<B: Bus> ControlLoop<B> {
         let (d, e) = (self.rig.drive_id, self.rig.encoder_id);
         let id = f.id();
         // A TPDO of an earlier SYNC is taken as the previous cycle's answer.
-        let answered = if this_cycle {
-            self.cycle
-        } else {
-            self.cycle.saturating_sub(1)
+        let observe = |track: &mut PositionTrack, cycle: u64, value: f64| {
+            if this_cycle {
+                track.observe(cycle, value);
+            } else {
+                track.observe_stale(cycle.saturating_sub(1), value);
+            }
         };
         let bit = if id == cob::tpdo1(d) {
             DriveTpdo1::decode(f.data()).map_or(0, |p| {
                 self.inputs.statusword = p.statusword;
                 self.inputs.position_inc = p.position_inc;
                 let phi_m = self.rig.phi_m_rad(p.position_inc);
-                self.positions.drive.observe(answered, phi_m);
+                observe(&mut self.positions.drive, self.cycle, phi_m);
                 FLAG_MISSING_DRIVE
             })
         } else if id == cob::tpdo2(d) {
@@ -609,7 +611,7 @@ impl<B: Bus> ControlLoop<B> {
             EncoderTpdo1::decode(f.data()).map_or(0, |p| {
                 self.inputs.position_um = p.position_um;
                 let phi_h = self.rig.phi_h_rad(p.position_um);
-                self.positions.encoder.observe(answered, phi_h);
+                observe(&mut self.positions.encoder, self.cycle, phi_h);
                 FLAG_MISSING_ENCODER
             })
         } else {

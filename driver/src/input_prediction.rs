@@ -24,19 +24,31 @@ pub struct PositionTrack {
 }
 
 impl PositionTrack {
-    /// A value that answered the SYNC of `cycle`. A second value for the same cycle
-    /// replaces the first (after a missed cycle the loop takes answers until its
-    /// deadline: the first may have been the previous SYNC's, late); one older than
-    /// the newest known (a TPDO delayed past a later one) is ignored.
+    /// This cycle's answer (after its SYNC's echo), for the SYNC of `cycle`. A second
+    /// one for the same cycle replaces the first: after a missed cycle the loop takes
+    /// answers until its deadline, and the first may have been the previous SYNC's,
+    /// late. One older than the newest known is ignored.
     pub fn observe(&mut self, cycle: u64, value: f64) {
         match self.last {
             Some((c, _)) if cycle < c => {}
             Some((c, _)) if cycle == c => self.last = Some((c, value)),
-            _ => {
-                self.before = self.last;
-                self.last = Some((cycle, value));
-            }
+            _ => self.push(cycle, value),
         }
+    }
+
+    /// An answer that came before this cycle's SYNC's echo, taken as the SYNC of
+    /// `cycle` before it: it fills that cycle if nothing is known of it, and never
+    /// replaces a value (on vcan a node's answer can overtake the loop's own SYNC echo
+    /// across CPUs, so a "stale" frame may be the current SYNC's, not the earlier one's).
+    pub fn observe_stale(&mut self, cycle: u64, value: f64) {
+        if self.last.is_none_or(|(c, _)| cycle > c) {
+            self.push(cycle, value);
+        }
+    }
+
+    fn push(&mut self, cycle: u64, value: f64) {
+        self.before = self.last;
+        self.last = Some((cycle, value));
     }
 
     /// The position at `cycle`: the newest value itself when it answered that cycle,
@@ -87,6 +99,19 @@ mod tests {
         t.observe(4, -7.0);
         assert_eq!(t, before);
         assert_eq!(t.at(7), Some(3.0));
+    }
+
+    #[test]
+    fn a_stale_answer_fills_a_missed_cycle_and_replaces_nothing() {
+        let mut t = PositionTrack::default();
+        t.observe(5, 1.0);
+        t.observe_stale(6, 2.0); // cycle 6 was missed: its late answer fills it
+        assert_eq!(t.at(7), Some(3.0));
+        t.observe(7, 3.0);
+        t.observe_stale(7, 9.0); // already known: kept
+        t.observe_stale(6, 9.0);
+        assert_eq!(t.at(7), Some(3.0));
+        assert_eq!(t.at(8), Some(4.0));
     }
 
     #[test]
