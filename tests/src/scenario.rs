@@ -120,7 +120,7 @@ pub struct SimOptions {
     pub disturbance: Option<String>,
     /// Probability that each TPDO is lost, from the first period in Operation enabled
     /// (`vcan-sim --fault drop:RATE@t:0`): inputs missing from their cycle at random,
-    /// as a loaded host or a busy bus loses them.
+    /// as when a node or the bus is too slow for the cycle.
     pub drop_rate: Option<f64>,
     /// Noise seed.
     pub seed: Option<u64>,
