@@ -340,8 +340,6 @@ pub struct ControlLoop<B: Bus> {
     /// An echo the socket lost (a receive-queue overrun) would leave every later TPDO
     /// stale: the missing-TPDO patience then stops the actuator, the safe side.
     syncs_in_flight: u32,
-    /// The last cycle's inputs lacked a TPDO (see [`ControlLoop::collect`]).
-    missed_last_cycle: bool,
     /// When this cycle's SYNC was sent, ns.
     sync_ns: u64,
     period_ns: u64,
@@ -386,7 +384,6 @@ impl<B: Bus> ControlLoop<B> {
             next_master_heartbeat_ns: now,
             sync_echo: false,
             syncs_in_flight: 0,
-            missed_last_cycle: false,
             sync_ns: now,
             period_ns,
         }
@@ -527,7 +524,9 @@ impl<B: Bus> ControlLoop<B> {
         } else {
             woke_ns + (period_ns as f64 * self.opts.tpdo_deadline_fraction) as u64
         };
-        let until_deadline = !self.opts.lockstep && self.missed_last_cycle;
+        // The supervisor's miss counts are still the last cycle's here.
+        let missed_last_cycle = self.watch.missing.iter().any(|&m| m > 0);
+        let until_deadline = !self.opts.lockstep && missed_last_cycle;
         while got != ALL_TPDOS || until_deadline {
             let left = deadline_ns.saturating_sub(monotonic_ns());
             let f = match self.bus.recv(Duration::from_nanos(left)) {
@@ -549,9 +548,7 @@ impl<B: Bus> ControlLoop<B> {
             let this_cycle = self.syncs_in_flight == 0;
             stale |= self.take(&f, this_cycle, &mut got);
         }
-        let missing = ALL_TPDOS & !got;
-        self.missed_last_cycle = missing != 0;
-        missing | stale
+        (ALL_TPDOS & !got) | stale
     }
 
     /// Without the SYNC's echo: takes what is queued before the SYNC goes out, so that
