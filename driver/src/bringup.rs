@@ -24,6 +24,7 @@
 use std::time::{Duration, Instant};
 
 use sea_canopen::bus::{Bus, BusError, Incoming};
+use sea_canopen::cob;
 use sea_canopen::frame::Frame;
 use sea_canopen::nmt::{NmtCommand, NmtState};
 use sea_canopen::od::{self, Address};
@@ -67,6 +68,15 @@ pub struct Operational {
 /// Why start-up failed. The driver refuses to enable and says this.
 #[derive(Debug, thiserror::Error)]
 pub enum BringUpError {
+    /// Another master is on the bus: its SYNC or its heartbeat was heard before the
+    /// NMT reset, which was therefore not sent.
+    #[error(
+        "another CANopen master is on this bus (COB-ID {cob_id:#05x}: its SYNC or heartbeat was heard before start-up): stop it first, or give this driver another bus; nothing was sent"
+    )]
+    OtherMaster {
+        /// The COB-ID heard.
+        cob_id: u16,
+    },
     /// A node did not announce itself after the reset.
     #[error(
         "the {role} (node {node}) sent no boot-up message within {timeout:?} after NMT reset communication: is it powered, on this bus, and configured as node {node}?"
@@ -181,14 +191,47 @@ pub struct BringUpOptions {
     pub sdo: SdoClient,
     /// A lockstep (simulation) run: the drive's watchdogs get lockstep timeouts.
     pub lockstep: bool,
+    /// How long to listen for another master (its SYNC or its heartbeat) before the
+    /// NMT reset, which would reset the nodes under it.
+    pub other_master_window: Duration,
 }
 
 impl Default for BringUpOptions {
+    /// 3 s for the boot-ups; 100 ms of listening, a hundred SYNCs of a master running
+    /// at 1 kHz and at least one heartbeat of one whose heartbeat period is 100 ms or
+    /// less.
     fn default() -> Self {
         Self {
             boot_timeout: Duration::from_secs(3),
             sdo: SdoClient::default(),
             lockstep: false,
+            other_master_window: Duration::from_millis(100),
+        }
+    }
+}
+
+/// Listens for `window` for frames only a master sends (the rig's SYNC COB-ID, the
+/// master's heartbeat 0x700 + `master_id`): a second driver must not reset the nodes
+/// under one that runs.
+pub fn check_no_other_master(
+    bus: &mut dyn Bus,
+    rig: &Rig,
+    window: Duration,
+    other: &mut dyn FnMut(Incoming),
+) -> Result<(), BringUpError> {
+    let deadline = Instant::now() + window;
+    let heartbeat = cob::heartbeat(rig.master_id);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Ok(());
+        }
+        match bus.recv(left)? {
+            Some(Incoming::Frame(f)) if f.id() == rig.sync_cob_id || f.id() == heartbeat => {
+                return Err(BringUpError::OtherMaster { cob_id: f.id() });
+            }
+            Some(i) => other(i),
+            None => return Ok(()),
         }
     }
 }
@@ -204,6 +247,7 @@ pub fn bring_up(
     other: &mut dyn FnMut(Incoming),
 ) -> Result<Operational, BringUpError> {
     let nodes = [(rig.drive_id, "drive"), (rig.encoder_id, "encoder")];
+    check_no_other_master(bus, rig, opts.other_master_window, other)?;
     bus.send(&NmtCommand::ResetCommunication.frame(0))?;
     log(format!("NMT reset communication sent on {}", bus.name()));
     let mut booted = [false; 2];
@@ -364,7 +408,7 @@ fn pdos(rig: &Rig) -> [PdoPlan; 4] {
             "TPDO1",
             od::tpdo_communication(1),
             od::tpdo_mapping(1),
-            sea_canopen::cob::tpdo1(d),
+            cob::tpdo1(d),
             &rig.pdo.drive_tpdo1,
         ),
         plan(
@@ -373,7 +417,7 @@ fn pdos(rig: &Rig) -> [PdoPlan; 4] {
             "TPDO2",
             od::tpdo_communication(2),
             od::tpdo_mapping(2),
-            sea_canopen::cob::tpdo2(d),
+            cob::tpdo2(d),
             &rig.pdo.drive_tpdo2,
         ),
         plan(
@@ -382,7 +426,7 @@ fn pdos(rig: &Rig) -> [PdoPlan; 4] {
             "RPDO1",
             od::rpdo_communication(1),
             od::rpdo_mapping(1),
-            sea_canopen::cob::rpdo1(d),
+            cob::rpdo1(d),
             &rig.pdo.drive_rpdo1,
         ),
         plan(
@@ -391,7 +435,7 @@ fn pdos(rig: &Rig) -> [PdoPlan; 4] {
             "TPDO1",
             od::tpdo_communication(1),
             od::tpdo_mapping(1),
-            sea_canopen::cob::tpdo1(e),
+            cob::tpdo1(e),
             &rig.pdo.encoder_tpdo1,
         ),
     ]

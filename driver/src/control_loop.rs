@@ -89,9 +89,21 @@ pub struct LoopLaw {
     pub zd_ratio: f64,
 }
 
+/// A cycle that wakes more than this many periods late is a stall ([`Event::Stall`]).
+pub const STALL_PERIODS: u64 = 10;
+
 /// Counters the non-real-time side reads while the loop runs.
 #[derive(Debug, Default)]
 pub struct LoopCounters {
+    /// Emergency stops asked (a count, bumped by whoever reads one from a client: no
+    /// queue, no lock, nothing it could wait behind). The loop acts on a new count at
+    /// the next cycle ([`EstopLine`]).
+    pub estop_requests: AtomicU64,
+    /// The request count the loop has acted on (its quick stop started, or it was
+    /// already stopping).
+    pub estops_done: AtomicU64,
+    /// The cycle in which the loop acted on the last request.
+    pub estop_cycle: AtomicU64,
     /// Samples dropped because the telemetry ring was full.
     pub samples_lost: AtomicU64,
     /// Events dropped because the event ring was full.
@@ -103,6 +115,53 @@ pub struct LoopCounters {
     pub stale_tpdos: AtomicU64,
     /// `CLOCK_MONOTONIC` of the last heartbeat of each slave, ns (0: none yet).
     pub heartbeat_ns: PerNode<AtomicU64>,
+}
+
+/// The e-stop's own line to the loop, beside the command ring: any task may pull it.
+#[derive(Debug, Clone)]
+pub struct EstopLine(Arc<LoopCounters>);
+
+impl EstopLine {
+    /// The line over these counters.
+    pub fn new(counters: Arc<LoopCounters>) -> Self {
+        Self(counters)
+    }
+
+    /// Asks for an emergency stop; returns the ticket [`done`](Self::done) waits for,
+    /// and the cycle the loop was at when it was asked.
+    pub fn pull(&self) -> (u64, u64) {
+        let cycle = self.0.cycles.load(Ordering::Acquire);
+        (
+            self.0.estop_requests.fetch_add(1, Ordering::AcqRel) + 1,
+            cycle,
+        )
+    }
+
+    /// The loop's cycle count now.
+    pub fn cycle(&self) -> u64 {
+        self.0.cycles.load(Ordering::Acquire)
+    }
+
+    /// The loop's side, once a cycle: whether an e-stop was pulled since the loop last
+    /// looked (`seen`, the count it acted on); if so it is marked as acted on in
+    /// `cycle`, and the loop quick-stops in this cycle.
+    pub fn take(&self, seen: &mut u64, cycle: u64) -> bool {
+        let c = &self.0;
+        let asked = c.estop_requests.load(Ordering::Acquire);
+        if asked == *seen {
+            return false;
+        }
+        *seen = asked;
+        c.estop_cycle.store(cycle, Ordering::Release);
+        c.estops_done.store(asked, Ordering::Release);
+        true
+    }
+
+    /// The cycle in which the loop acted on `ticket`, once it has.
+    pub fn done(&self, ticket: u64) -> Option<u64> {
+        (self.0.estops_done.load(Ordering::Acquire) >= ticket)
+            .then(|| self.0.estop_cycle.load(Ordering::Acquire))
+    }
 }
 
 /// How many entries each ring between the loop and the service holds.
@@ -343,6 +402,11 @@ pub struct ControlLoop<B: Bus> {
     /// When this cycle's SYNC was sent, ns.
     sync_ns: u64,
     period_ns: u64,
+    /// When the loop started, ns (a real-time sample's `t_s` counts from it).
+    start_ns: u64,
+    /// The e-stop line, and the requests acted on ([`LoopCounters::estop_requests`]).
+    estop: EstopLine,
+    estops_seen: u64,
 }
 
 impl<B: Bus> ControlLoop<B> {
@@ -352,6 +416,7 @@ impl<B: Bus> ControlLoop<B> {
         assert!(!laws.is_empty(), "at least one controller");
         let now = monotonic_ns();
         let period_ns = (1e9 / rig.rate_hz).round() as u64;
+        let estop = EstopLine::new(ch.counters.clone());
         Self {
             bus,
             rig,
@@ -386,6 +451,9 @@ impl<B: Bus> ControlLoop<B> {
             syncs_in_flight: 0,
             sync_ns: now,
             period_ns,
+            start_ns: now,
+            estop,
+            estops_seen: 0,
         }
     }
 
@@ -407,6 +475,7 @@ impl<B: Bus> ControlLoop<B> {
             self.warn("the bus cannot return the SYNC: inputs are judged fresh by draining the queue before it");
         }
         let mut schedule = Schedule::start(period_ns);
+        self.start_ns = monotonic_ns();
         let sync = sync_frame(&self.rig);
         let rpdo_cob = cob::rpdo1(self.rig.drive_id);
         loop {
@@ -425,7 +494,13 @@ impl<B: Bus> ControlLoop<B> {
                 0
             };
             self.cycle += 1;
-            self.ch.counters.cycles.store(self.cycle, Ordering::Relaxed);
+            self.ch.counters.cycles.store(self.cycle, Ordering::Release);
+            if wake.late_ns > STALL_PERIODS * period_ns {
+                self.event(Event::Stall {
+                    cycle: self.cycle,
+                    late_ms: (wake.late_ns / 1_000_000).min(u64::from(u32::MAX)) as u32,
+                });
+            }
             if !self.sync_echo {
                 flags |= self.drain_before_sync();
             }
@@ -438,6 +513,7 @@ impl<B: Bus> ControlLoop<B> {
             flags |= self.collect(wake.now_ns, period_ns);
             let inputs_ns = monotonic_ns();
             self.supervise(flags);
+            self.estop_line();
             while let Ok(cmd) = self.ch.commands.pop() {
                 self.command(cmd);
             }
@@ -471,6 +547,7 @@ impl<B: Bus> ControlLoop<B> {
             }
             self.publish(
                 flags,
+                wake.now_ns,
                 wake.late_ns,
                 done_ns.saturating_sub(wake.now_ns),
                 done_ns.saturating_sub(inputs_ns),
@@ -785,6 +862,14 @@ impl<B: Bus> ControlLoop<B> {
         }
     }
 
+    /// Acts on e-stop requests pulled since the last cycle ([`EstopLine`]): one quick
+    /// stop, however many were pulled.
+    fn estop_line(&mut self) {
+        if self.estop.take(&mut self.estops_seen, self.cycle) {
+            self.command(LoopCommand::EmergencyStop);
+        }
+    }
+
     fn command(&mut self, cmd: LoopCommand) {
         let refused = self.apply(cmd).err();
         self.event(Event::Command {
@@ -1063,11 +1148,18 @@ impl<B: Bus> ControlLoop<B> {
         }
     }
 
-    fn publish(&mut self, flags: u8, late_ns: u64, cycle_ns: u64, compute_ns: u64) {
+    fn publish(&mut self, flags: u8, woke_ns: u64, late_ns: u64, cycle_ns: u64, compute_ns: u64) {
         let s = self.signals();
+        // Lockstep: the physics time, SYNC-counted. Real time: the clock's, which a
+        // stall or skipped periods advance as they did the hand's.
+        let t_s = if self.opts.lockstep {
+            self.cycle as f64 / self.rig.rate_hz
+        } else {
+            woke_ns.saturating_sub(self.start_ns) as f64 / 1e9
+        };
         let sample = Sample {
             cycle: self.cycle,
-            t_s: self.cycle as f64 / self.rig.rate_hz,
+            t_s,
             phi_h: s.phi_h,
             phi_m: s.phi_m,
             tau_h: s.tau_h,

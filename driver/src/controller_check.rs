@@ -7,6 +7,13 @@
 //! [`RIG_DELAY_SAMPLES`] late. A file's `[discrete] delay_samples` may only make the
 //! check stricter (a larger delay is checked as stated); a smaller one is raised to the
 //! rig's.
+//!
+//! A file's `[discrete]` table holds at its own `rate_hz` only: a controller whose table
+//! is for another rate than the loop's is refused ([`ControllerRefused::OtherRate`]),
+//! not re-discretized from its continuous channels behind the user's back (which ran
+//! another controller than the file's, and checked it with a one-sample delay whatever
+//! the file's `delay_samples`). A file without a `[discrete]` table is discretized at
+//! the loop's rate (Tustin, one-sample delay), as it always was.
 
 use std::path::{Path, PathBuf};
 
@@ -58,6 +65,24 @@ pub enum ControllerRefused {
         path: PathBuf,
         /// Why.
         message: String,
+    },
+    /// Its `[discrete]` table is for another rate than the loop's.
+    #[error(
+        "{path}: its `[discrete]` table is for {file_rate_hz} Hz (`rate_hz` = {file_rate_hz}, `delay_samples` = {delay_samples}), the loop runs at {loop_rate_hz} Hz: refused (the discrete controller and its delay hold at {file_rate_hz} Hz only; the loop would run another controller than the file's); {remedy}",
+        path = path.display()
+    )]
+    OtherRate {
+        /// The file.
+        path: PathBuf,
+        /// The rate of the file's `[discrete]` table.
+        file_rate_hz: f64,
+        /// The loop's rate.
+        loop_rate_hz: f64,
+        /// The file's `[discrete] delay_samples`.
+        delay_samples: u32,
+        /// What to run instead: a `sea-synth` command that makes a controller for the
+        /// loop's rate, or the loop at the file's rate.
+        remedy: String,
     },
     /// Unstable in the loop as it runs.
     #[error(
@@ -116,6 +141,19 @@ pub fn check(
         path: path.to_path_buf(),
         message: e.to_string(),
     };
+    if let Some(d) = &controller.discrete
+        && d.rate_hz != rig.rate_hz
+    {
+        return Err(ControllerRefused::OtherRate {
+            path: path.to_path_buf(),
+            file_rate_hz: d.rate_hz,
+            loop_rate_hz: rig.rate_hz,
+            delay_samples: d.delay_samples,
+            remedy: remedy(&controller, path, d.rate_hz, rig.rate_hz),
+        });
+    }
+    // The file's own table at this rate, its `delay_samples` as stated (at least the
+    // rig's), or without a table the continuous channels discretized at this rate.
     let mut discrete = controller.discrete_at(rig.rate_hz);
     discrete.delay_samples = checked_delay_samples(discrete.delay_samples);
     let delay_samples = discrete.delay_samples;
@@ -153,6 +191,35 @@ pub fn check(
         law,
         sampled,
     })
+}
+
+/// What to do about `controller` (from `path`), whose `[discrete]` table is for
+/// `file_rate_hz`, on a loop at `loop_rate_hz`: make one for the loop's rate with
+/// `sea-synth` (a tuned controller is tuned again at that rate, started from this one; a
+/// hand-made one is analysed there and run without its table), or run the loop at the
+/// file's rate.
+fn remedy(controller: &Controller, path: &Path, file_rate_hz: f64, loop_rate_hz: f64) -> String {
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "controller".into(), |s| s.to_string_lossy().into_owned());
+    let out = path.with_file_name(format!("{stem}-{loop_rate_hz}hz.toml"));
+    let make = match &controller.design {
+        Some(d) => format!(
+            "tune one for {loop_rate_hz} Hz, started from this one: `sea-synth tune --zd {} --structure {}{} --rate {loop_rate_hz} --start {} -o {}`",
+            controller.zd_ratio,
+            d.structure,
+            if d.continuous { " --continuous" } else { "" },
+            path.display(),
+            out.display()
+        ),
+        None => format!(
+            "check its continuous channels at {loop_rate_hz} Hz with `sea-synth analyze {} --rate {loop_rate_hz}` and remove its `[discrete]` tables to run them discretized at the loop's rate (Tustin, one-sample delay)",
+            path.display()
+        ),
+    };
+    format!(
+        "{make}; or run the loop at {file_rate_hz} Hz (`--rate {file_rate_hz}` or the rig file's `rate_hz`)"
+    )
 }
 
 #[cfg(test)]
@@ -253,6 +320,73 @@ mod tests {
         if let Ok(c) = c {
             assert_eq!(c.sampled.delay_samples, 3);
         }
+    }
+
+    /// A `[discrete]` table at 1 kHz on a 500 Hz loop used to be re-discretized from
+    /// the continuous channels and checked with one sample of delay instead of the
+    /// file's three: refused now, naming both rates and what to run.
+    #[test]
+    fn a_discrete_table_for_another_rate_is_refused_naming_both_rates() {
+        let p = pid_fixture("kp-10-d3.toml", -10.0, 3);
+        let at_500 = Rig {
+            rate_hz: 500.0,
+            ..Rig::default()
+        };
+        let e = load_checked(&p, &at_500, true).unwrap_err();
+        let ControllerRefused::OtherRate {
+            file_rate_hz,
+            loop_rate_hz,
+            delay_samples,
+            ..
+        } = &e
+        else {
+            panic!("{e}");
+        };
+        assert_eq!(
+            (*file_rate_hz, *loop_rate_hz, *delay_samples),
+            (1000.0, 500.0, 3)
+        );
+        let text = e.to_string();
+        assert!(
+            text.starts_with(&format!(
+                "{}: its `[discrete]` table is for 1000 Hz (`rate_hz` = 1000, `delay_samples` = 3), the loop runs at 500 Hz: refused",
+                p.display()
+            )) && text.contains(&format!("`sea-synth analyze {} --rate 500`", p.display()))
+                && text.ends_with("or run the loop at 1000 Hz (`--rate 1000` or the rig file's `rate_hz`)"),
+            "{text}"
+        );
+    }
+
+    /// A tuned controller is told the `sea-synth tune` command that makes one for the
+    /// loop's rate, with its own stiffness and structure.
+    #[test]
+    fn a_tuned_controller_for_another_rate_is_told_how_to_tune_one() {
+        let p = shipped("tuned-pidf-0.6.toml");
+        let at_2k = Rig {
+            rate_hz: 2000.0,
+            ..Rig::default()
+        };
+        let e = load_checked(&p, &at_2k, false).unwrap_err().to_string();
+        let out = p.with_file_name("tuned-pidf-0.6-2000hz.toml");
+        assert!(
+            e.contains(&format!(
+                "tune one for 2000 Hz, started from this one: `sea-synth tune --zd 0.6 --structure pidf --rate 2000 --start {} -o {}`",
+                p.display(),
+                out.display()
+            )),
+            "{e}"
+        );
+        // At its own rate it runs; a controller without a table runs at any rate.
+        assert!(load_checked(&p, &Rig::default(), false).is_ok());
+        assert!(load_checked(&shipped("paper-hinf-0.6.toml"), &at_2k, false).is_ok());
+    }
+
+    /// At the table's own rate the delay checked is the file's `delay_samples`.
+    #[test]
+    fn the_file_s_delay_is_what_is_checked_at_its_rate() {
+        let p = pid_fixture("kp-10-d3-ok.toml", -10.0, 3);
+        let c = load_checked(&p, &Rig::default(), true).unwrap();
+        assert_eq!(c.sampled.delay_samples, 3);
     }
 
     #[test]

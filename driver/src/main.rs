@@ -92,6 +92,10 @@ struct Args {
     /// Write the run report as JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
+    /// Socket connections served at once (default 16; lowered to fit the process's
+    /// file limit, RLIMIT_NOFILE, less 32 descriptors the driver keeps for itself).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    max_clients: Option<u16>,
     /// No log lines on stderr.
     #[arg(long)]
     quiet: bool,
@@ -157,11 +161,10 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     {
         anyhow::bail!("--duration must be a positive number of seconds, got {d}");
     }
-    if let Some(p) = &args.record
-        && !args.overwrite
-    {
-        service::refuse_existing_record(p)?;
+    if let Some(p) = &args.record {
+        service::check_record_path(p, args.overwrite)?;
     }
+    let socket_limits = socket_limits(args)?;
     let mut controllers = Vec::new();
     for p in &args.controllers {
         let c = load_checked(p, &rig, args.allow_nonpassive)?;
@@ -200,6 +203,7 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
         controllers,
         record: args.record.clone(),
         socket,
+        socket_limits,
         duration_s: args.duration,
         enable_at_start: args.enable,
         loop_opts: LoopOptions {
@@ -222,6 +226,21 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
         log: !args.quiet,
     };
     Ok(cfg)
+}
+
+/// The socket's limits: `--max-clients`, under the process's file limit.
+fn socket_limits(args: &Args) -> anyhow::Result<service::SocketLimits> {
+    let mut limits = service::SocketLimits::default();
+    if let Some(n) = args.max_clients {
+        limits.max_clients = usize::from(n);
+    }
+    let (fitted, warning) = limits.fitted_to_process().map_err(anyhow::Error::msg)?;
+    if let Some(w) = warning
+        && !args.quiet
+    {
+        eprintln!("sea-driver: warning: {w}");
+    }
+    Ok(fitted)
 }
 
 /// A rig file that switches off one of the drive's watchdogs is refused, naming each
@@ -275,9 +294,13 @@ async fn run(
     }
     let report = service::run(bus, cfg, stop_rx).await?;
     println!("{report}");
+    for p in &report.recording_problems {
+        eprintln!("sea-driver: error: {p}");
+    }
     if let Some(p) = &args.summary {
         std::fs::write(p, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("cannot write the summary {}", p.display()))?;
     }
-    Ok(report.faults.is_empty())
+    // A recording that lost records is a failed run too, once its report is out.
+    Ok(report.faults.is_empty() && report.recording_problems.is_empty())
 }

@@ -3,9 +3,13 @@
 //! Client to driver: `{"cmd": "enable"}`, `"stop"`, `"estop"`, `"reset"`,
 //! `{"cmd": "controller", "index": N}`, `{"cmd": "record", "on": true}`, `"view"` (this
 //! connection becomes read-only), `"status"`; an optional `"id"` is echoed in the reply.
+//! A client sends its first line within [`FIRST_LINE_S`] of connecting (a `status` or a
+//! `view` will do), or the driver closes the connection.
 //! Driver to client: `hello` on connect, `samples` batches (every cycle), `status` at
-//! 10 Hz, `event`s, a `reply` to every command (`ok`, or `error` with the reason), and
-//! `lagged` when a connection fell behind and missed messages.
+//! 10 Hz and in answer to `status`, `event`s, a `reply` to every command (`ok`, or
+//! `error` with the reason), `lagged` when a connection fell behind and missed
+//! messages, `recording_stopped` when a recording ended by itself (a write error), and
+//! `bye` with the reason just before the driver closes a connection.
 //!
 //! These types are the protocol's one definition: the driver serializes them and its
 //! clients (`sea-tui`) deserialize them. Every field the driver sends is required: a
@@ -21,7 +25,11 @@ use crate::telemetry::{Event, LoopState, Sample};
 /// The wire format's version, sent in [`ServerMessage::Hello`]; bumped whenever a
 /// message changes in a way an older peer cannot read. A client that finds another
 /// version does not command the driver.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
+
+/// Seconds a new connection has to send its first line before the driver closes it
+/// (so that connections left idle cannot take every slot of the connection limit).
+pub const FIRST_LINE_S: u64 = 10;
 
 /// Largest accepted command line, bytes.
 pub const MAX_COMMAND_BYTES: usize = 4096;
@@ -234,11 +242,36 @@ pub enum ServerMessage {
         /// Why not.
         #[serde(deserialize_with = "field::option")]
         error: Option<String>,
+        /// The loop's cycle count when the driver read the command (`null`: not a loop
+        /// command, or not read whole).
+        #[serde(deserialize_with = "field::option")]
+        read_cycle: Option<u64>,
+        /// The loop's cycle in which it took effect (`null`: it did not reach the loop).
+        #[serde(deserialize_with = "field::option")]
+        done_cycle: Option<u64>,
     },
     /// This connection fell behind: the driver dropped this many messages for it.
     Lagged {
         /// Messages dropped.
         messages: u64,
+    },
+    /// A recording ended by itself: a write to its file failed (a full disk, an I/O
+    /// error, a file system turned read-only). The file holds whole records only; the
+    /// control loop runs on.
+    RecordingStopped {
+        /// The file.
+        path: String,
+        /// Records in the file.
+        records: u64,
+        /// Records that could not be written.
+        lost: u64,
+        /// The OS error.
+        cause: String,
+    },
+    /// The driver closes this connection now, for this reason.
+    Bye {
+        /// Why.
+        reason: String,
     },
 }
 
@@ -279,8 +312,17 @@ pub struct Status {
     pub recording: Option<String>,
     /// Records written.
     pub records: u64,
+    /// Records of the current (or the last failed) recording that are not in its file.
+    pub records_lost: u64,
+    /// Why the last recording stopped by itself, while that cause holds (a new one is
+    /// refused meanwhile); `null` when recordings may start.
+    #[serde(deserialize_with = "field::option")]
+    pub recording_error: Option<String>,
     /// Samples lost between the loop and the writer.
     pub samples_lost: u64,
+    /// Long stalls of the loop: cycles that woke more than
+    /// [`STALL_PERIODS`](crate::control_loop::STALL_PERIODS) periods late.
+    pub long_stalls: u64,
     /// Faults so far, with loop time.
     pub faults: Vec<String>,
 }
@@ -458,7 +500,10 @@ mod tests {
                 },
                 recording: Some("/tmp/run.csv".into()),
                 records: 9000,
+                records_lost: 0,
+                recording_error: None,
                 samples_lost: 2,
+                long_stalls: 1,
                 faults: vec!["t=1.000s FAULT: heartbeat of node 2 timed out".into()],
             })),
             event(Event::State {
@@ -476,6 +521,10 @@ mod tests {
                 cycle: 102,
                 state: None,
                 statusword: 0xffff,
+            }),
+            event(Event::Stall {
+                cycle: 2100,
+                late_ms: 2001,
             }),
             event(Event::Nmt {
                 cycle: 0,
@@ -526,11 +575,24 @@ mod tests {
                 id: Some(4),
                 ok: false,
                 error: Some("not at rest".into()),
+                read_cycle: Some(10),
+                done_cycle: Some(11),
             },
             ServerMessage::Reply {
                 id: None,
                 ok: true,
                 error: None,
+                read_cycle: None,
+                done_cycle: None,
+            },
+            ServerMessage::RecordingStopped {
+                path: "run.csv".into(),
+                records: 532,
+                lost: 72,
+                cause: "No space left on device (os error 28)".into(),
+            },
+            ServerMessage::Bye {
+                reason: "too many connections".into(),
             },
             ServerMessage::Lagged { messages: 7 },
         ]

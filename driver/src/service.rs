@@ -15,15 +15,19 @@ use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 pub use recorder::{
-    HEADER as RECORDING_HEADER, RecordFileError, Recorder, RecordingEnd, numbered_path,
-    refuse_existing_record, remove_old_record, sidecar_path, timestamped_path,
+    HEADER as RECORDING_HEADER, RecordFileError, Recorder, RecordingClosed, RecordingEnd,
+    check_record_path, numbered_path, remove_old_record, sidecar_path, timestamped_path,
 };
 pub use socket::default_path as default_socket_path;
-pub use socket::{PeerCred, TrustedServer, service_directory_owner, trust_server};
+pub use socket::{
+    InstanceLock, PeerCred, SocketLimits, TrustedServer, remove_if_stale_or_ours,
+    service_directory_owner, trust_server,
+};
 
 use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up, sync_frame};
 use crate::control_loop::{
-    ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
+    ControlLoop, EstopLine, LoopChannels, LoopLaw, LoopOptions, RingCapacity, STALL_PERIODS,
+    ServiceChannels,
 };
 use crate::controller_check::CheckedController;
 use crate::metrics::{Histogram, Percentiles, Table2, Table2Accumulator};
@@ -42,7 +46,7 @@ use sea_canopen::emcy::Emcy;
 use sea_canopen::frame::Frame;
 use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
 use sea_rig::{NodeRole, PerNode, Rig};
-use socket::CommandRequest;
+use socket::{CommandRequest, Responder, Shared};
 
 /// What the control thread asks of the OS.
 #[derive(Debug, Clone, Copy, Default)]
@@ -66,6 +70,8 @@ pub struct ServiceConfig {
     pub record: Option<PathBuf>,
     /// Serve the dashboard on this Unix socket.
     pub socket: Option<PathBuf>,
+    /// What the socket's clients may do ([`SocketLimits`]).
+    pub socket_limits: SocketLimits,
     /// Stop after this much loop time of rendering, s (counted in cycles by the loop).
     pub duration_s: Option<f64>,
     /// Enable as soon as the bus is up (scripted runs) instead of waiting for a client.
@@ -86,6 +92,9 @@ pub enum ServiceError {
     /// Start-up of the bus failed: the drive was never enabled.
     #[error("start-up failed, the drive was not enabled")]
     BringUp(#[from] BringUpError),
+    /// Another service holds the socket path's lock.
+    #[error(transparent)]
+    Locked(#[from] socket::LockError),
     /// A file or socket could not be created.
     #[error("{what} {path}", path = path.display())]
     Io {
@@ -139,8 +148,13 @@ pub struct RunReport {
     pub longest_stall_cycles: u64,
     /// Samples lost between the loop and the service.
     pub samples_lost: u64,
-    /// Records written / lost by the recording.
+    /// Records written / lost by the last recording.
     pub records: Option<(u64, u64)>,
+    /// What went wrong with recordings during the run (each stopped by a write
+    /// error, or a sidecar that could not be written), one line each.
+    pub recording_problems: Vec<String>,
+    /// Cycles that woke more than [`STALL_PERIODS`] periods late ([`Event::Stall`]).
+    pub long_stalls: u64,
     /// Faults, as text.
     pub faults: Vec<String>,
     /// The drive's state at the end.
@@ -229,6 +243,10 @@ pub fn describe(e: &Event, rate_hz: f64) -> String {
             Some(r) => format!("t={:.3}s command {command:?} refused: {r}", t(*cycle)),
         },
         Event::Warning { cycle, what } => format!("t={:.3}s warning: {what}", t(*cycle)),
+        Event::Stall { cycle, late_ms } => format!(
+            "t={:.3}s STALL: the loop woke {late_ms} ms late (more than {STALL_PERIODS} periods): the host did not run it; the drive held its last command meanwhile",
+            t(*cycle)
+        ),
         Event::Ended { cycle, drive } => match drive {
             Some(s) => format!("t={:.3}s loop ended, drive {s}", t(*cycle)),
             None => format!("t={:.3}s loop ended, drive state unknown", t(*cycle)),
@@ -276,7 +294,10 @@ pub async fn run<B: Bus + 'static>(
     cfg: ServiceConfig,
     shutdown: watch::Receiver<bool>,
 ) -> Result<RunReport, ServiceError> {
+    // One service per socket, before the socket is touched or a frame is sent.
+    let lock = cfg.socket.as_deref().map(InstanceLock::take).transpose()?;
     let (channels, ends) = LoopChannels::new(RingCapacity::default());
+    let estop = EstopLine::new(ends.counters.clone());
     let mut control = ControlThread::spawn(bus, &cfg, channels)?;
     let nodes = control.operational().await?;
     let recorder = match &cfg.record {
@@ -287,17 +308,18 @@ pub async fn run<B: Bus + 'static>(
         })?),
         None => None,
     };
-    let (out, commands) = serve_clients(&cfg)?;
+    let (out, commands) = serve_clients(&cfg, estop)?;
     let mut monitor = Monitor::new(&cfg, ends, out, recorder);
     monitor.follow(&control.thread, commands, shutdown).await;
     control
         .thread
         .join()
         .map_err(|_| ServiceError::LoopPanicked)?;
-    if let Some(p) = &cfg.socket {
+    // Ours to remove: the lock says no other service serves this path.
+    if let (Some(p), Some(_)) = (&cfg.socket, &lock) {
         let _ = std::fs::remove_file(p);
     }
-    monitor.report(nodes)
+    Ok(monitor.report(nodes))
 }
 
 /// The control thread: bring-up (blocking, may allocate), then the loop, then the
@@ -418,6 +440,7 @@ fn release_drive<B: Bus>(mut bus: B, rig: &Rig, opts: &BringUpOptions, log: bool
 /// lines, and the clients' commands (a closed channel without a socket).
 fn serve_clients(
     cfg: &ServiceConfig,
+    estop: EstopLine,
 ) -> Result<
     (
         broadcast::Sender<Arc<String>>,
@@ -426,7 +449,8 @@ fn serve_clients(
     ServiceError,
 > {
     let (out_tx, _) = broadcast::channel::<Arc<String>>(1024);
-    let (cmd_tx, cmd_rx) = mpsc::channel::<CommandRequest>(64);
+    let limits = cfg.socket_limits;
+    let (cmd_tx, cmd_rx) = mpsc::channel::<CommandRequest>(limits.max_clients * limits.in_flight);
     if let Some(path) = &cfg.socket {
         let listener = socket::bind(path).map_err(|source| ServiceError::Io {
             what: "cannot serve the socket",
@@ -442,8 +466,13 @@ fn serve_clients(
             controllers: cfg.controllers.iter().map(controller_info).collect(),
             lockstep: cfg.loop_opts.lockstep,
         });
-        let hello = Arc::new(serde_json::to_string(&hello).expect("serializable"));
-        tokio::spawn(socket::serve(listener, hello, out_tx.clone(), cmd_tx));
+        let shared = Shared {
+            hello: Arc::new(serde_json::to_string(&hello).expect("serializable")),
+            commands: cmd_tx,
+            estop,
+            limits,
+        };
+        tokio::spawn(socket::serve(listener, out_tx.clone(), shared));
         if cfg.log {
             eprintln!("sea-driver: dashboard socket {}", path.display());
         }
@@ -475,7 +504,9 @@ enum Route {
     Loop(LoopCommand),
     /// To the recording, on or off.
     Record(bool),
-    /// Answered by the connection itself (status, view): acknowledged here.
+    /// Answered with a `status` message.
+    Status,
+    /// Answered by the connection itself (view, estop): acknowledged if it comes here.
     Acknowledge,
 }
 
@@ -490,7 +521,8 @@ impl ClientCommand {
                 Route::Loop(LoopCommand::SetController(index))
             }
             ClientCommand::Record { on, .. } => Route::Record(on),
-            ClientCommand::Status { .. } | ClientCommand::View { .. } => Route::Acknowledge,
+            ClientCommand::Status { .. } => Route::Status,
+            ClientCommand::View { .. } => Route::Acknowledge,
         }
     }
 }
@@ -508,7 +540,17 @@ struct Monitor {
     /// timestamped name's), 0 before the first.
     recordings: u32,
     /// Replies owed for commands sent to the loop, in the order the loop answers.
-    pending: VecDeque<oneshot::Sender<Result<(), String>>>,
+    pending: VecDeque<(LoopCommand, Responder)>,
+    /// A command routed longer than this after it was read is refused as stale.
+    stale: Duration,
+    /// Why the last recording stopped by itself (`record on` tries again, and is
+    /// refused while the cause holds), with its counts.
+    recording_error: Option<String>,
+    /// Records lost by the current recording, or by the last failed one.
+    records_lost: u64,
+    /// See [`RunReport::recording_problems`].
+    recording_problems: Vec<String>,
+    long_stalls: u64,
     batch: Vec<Sample>,
     bus_load_percent: f64,
     table2: Table2Accumulator,
@@ -528,6 +570,8 @@ struct Monitor {
     drive: Option<cia402::State>,
     nmt: PerNode<Option<String>>,
     faults: Vec<String>,
+    /// Records written / lost by the last recording closed.
+    last_records: Option<(u64, u64)>,
 }
 
 impl Monitor {
@@ -549,6 +593,11 @@ impl Monitor {
             recorder,
             record_path: cfg.record.clone(),
             pending: VecDeque::new(),
+            stale: cfg.socket_limits.stale,
+            recording_error: None,
+            records_lost: 0,
+            recording_problems: Vec::new(),
+            long_stalls: 0,
             batch: Vec::with_capacity(256),
             late_us: Histogram::default(),
             cycle_us: Histogram::default(),
@@ -565,6 +614,7 @@ impl Monitor {
             drive: None,
             nmt: PerNode::default(),
             faults: Vec::new(),
+            last_records: None,
         }
     }
 
@@ -583,9 +633,10 @@ impl Monitor {
             tokio::select! {
                 _ = tick.tick() => {}
                 _ = shutdown.changed() => {}
-                Some((cmd, reply)) = commands.recv(), if !loop_done => self.command(cmd, reply),
+                Some(request) = commands.recv(), if !loop_done => self.command(request),
             }
             self.drain();
+            self.check_recording();
             ticks += 1;
             if ticks % 20 == 0 && self.out.receiver_count() > 0 {
                 self.broadcast(&ServerMessage::Status(Box::new(self.status())));
@@ -600,27 +651,73 @@ impl Monitor {
             // One more drain after the thread ends, so its last samples are kept.
             loop_done = thread.is_finished();
         }
-        for r in self.pending.drain(..) {
-            let _ = r.send(Err("the driver shut down".into()));
+        for (_, r) in self.pending.drain(..) {
+            r.answer(Err("the driver shut down".into()), None);
         }
     }
 
-    fn command(&mut self, cmd: ClientCommand, reply: oneshot::Sender<Result<(), String>>) {
+    fn command(&mut self, request: CommandRequest) {
+        let CommandRequest {
+            cmd,
+            read_at,
+            reply,
+        } = request;
+        let age = read_at.elapsed();
+        if age > self.stale && cmd.acts() {
+            return reply.answer(
+                Err(format!(
+                    "stale: read {} ms ago, before the driver could act on it (the host stalled the service); send it again if it still holds",
+                    age.as_millis()
+                )),
+                None,
+            );
+        }
         match cmd.route() {
-            Route::Record(on) => {
-                let _ = reply.send(self.record(on));
+            Route::Record(on) => reply.answer(self.record(on), None),
+            Route::Status => {
+                let m = ServerMessage::Status(Box::new(self.status()));
+                let line = Arc::new(serde_json::to_string(&m).expect("serializable"));
+                reply.answer_after(Some(line), Ok(()), None);
             }
-            Route::Acknowledge => {
-                let _ = reply.send(Ok(()));
-            }
+            Route::Acknowledge => reply.answer(Ok(()), None),
             Route::Loop(c) => {
                 if self.loop_ends.commands.push(c).is_ok() {
-                    self.pending.push_back(reply);
+                    self.pending.push_back((c, reply));
                 } else {
-                    let _ = reply.send(Err("the loop's command queue is full".into()));
+                    reply.answer(Err("the loop's command queue is full".into()), None);
                 }
             }
         }
+    }
+
+    /// A recording whose writer stopped by itself is closed (its file holds whole
+    /// records), and every client is told.
+    fn check_recording(&mut self) {
+        let Some(cause) = self
+            .recorder
+            .as_ref()
+            .and_then(|r| r.failure().map(str::to_owned))
+        else {
+            return;
+        };
+        let Some(r) = self.recorder.take() else {
+            return;
+        };
+        let closed = r.close();
+        let problem = closed.problem().unwrap_or_else(|| cause.clone());
+        if self.log {
+            eprintln!("sea-driver: {problem}; the loop runs on, `record on` tries again");
+        }
+        self.recording_error = Some(cause.clone());
+        self.records_lost = closed.end.lost;
+        self.recording_problems.push(problem);
+        self.last_records = Some((closed.end.records, closed.end.lost));
+        self.broadcast(&ServerMessage::RecordingStopped {
+            path: closed.path.display().to_string(),
+            records: closed.end.records,
+            lost: closed.end.lost,
+            cause,
+        });
     }
 
     /// Takes everything the loop has published since the last call.
@@ -684,9 +781,18 @@ impl Monitor {
                 }
             }
             Event::Fault { .. } => self.faults.push(text.clone()),
-            Event::Command { refused, .. } => {
-                if let Some(r) = self.pending.pop_front() {
-                    let _ = r.send(refused.map_or(Ok(()), |s| Err(s.to_string())));
+            Event::Stall { .. } => self.long_stalls += 1,
+            // The loop answers the ring's commands in order; its own (an e-stop from
+            // the e-stop line, the end of a `--duration`) owe no reply here.
+            Event::Command {
+                cycle,
+                command,
+                refused,
+            } => {
+                if self.pending.front().is_some_and(|(c, _)| *c == command)
+                    && let Some((_, r)) = self.pending.pop_front()
+                {
+                    r.answer(refused.map_or(Ok(()), |s| Err(s.to_string())), Some(cycle));
                 }
             }
             _ => {}
@@ -719,10 +825,15 @@ impl Monitor {
             }
             (false, None) => Ok(()),
             (false, Some(r)) => {
-                let path = r.path.clone();
-                r.close()
-                    .map(|_| ())
-                    .map_err(|e| format!("closing the recording {}: {e}", path.display()))
+                let closed = r.close();
+                self.last_records = Some((closed.end.records, closed.end.lost));
+                match closed.problem() {
+                    Some(p) => {
+                        self.recording_problems.push(p.clone());
+                        Err(p)
+                    }
+                    None => Ok(()),
+                }
             }
             (true, None) => {
                 let mut n = self.recordings + 1;
@@ -733,9 +844,16 @@ impl Monitor {
                         Recorder::create_next(&mut n, |n| timestamped_path(t, n))
                     }
                 }
-                .map_err(|e| format!("cannot start a recording: {e}"))?;
+                .map_err(|e| match &self.recording_error {
+                    Some(before) => {
+                        format!("cannot start a recording: {e} (the last one stopped: {before})")
+                    }
+                    None => format!("cannot start a recording: {e}"),
+                })?;
                 self.recordings = n;
                 self.recorder = Some(r);
+                self.recording_error = None;
+                self.records_lost = 0;
                 Ok(())
             }
         }
@@ -769,26 +887,31 @@ impl Monitor {
             metrics: self.table2.running(),
             recording: recorder.map(|r| r.path.display().to_string()),
             records: recorder.map_or(0, |r| r.counters.written.load(Ordering::Relaxed)),
+            records_lost: recorder.map_or(self.records_lost, |r| {
+                r.counters.lost.load(Ordering::Relaxed)
+            }),
+            recording_error: self.recording_error.clone(),
             samples_lost: counters.samples_lost.load(Ordering::Relaxed),
+            long_stalls: self.long_stalls,
             faults: self.faults.clone(),
         }
     }
 
-    /// The run's report, once the loop has ended; the recording is closed.
-    fn report(self, nodes: Operational) -> Result<RunReport, ServiceError> {
-        let records = match self.recorder {
-            Some(r) => {
-                let path = r.path.clone();
-                Some(r.close().map_err(|source| ServiceError::Io {
-                    what: "cannot finish the recording",
-                    path,
-                    source,
-                })?)
+    /// The run's report, once the loop has ended; the recording is closed. Written
+    /// whatever happened to the recording: its problems are in the report.
+    fn report(mut self, nodes: Operational) -> RunReport {
+        if let Some(r) = self.recorder.take() {
+            let closed = r.close();
+            self.last_records = Some((closed.end.records, closed.end.lost));
+            if let Some(p) = closed.problem() {
+                if self.log {
+                    eprintln!("sea-driver: {p}");
+                }
+                self.recording_problems.push(p);
             }
-            None => None,
-        };
+        }
         let counters = &self.loop_ends.counters;
-        Ok(RunReport {
+        RunReport {
             nodes,
             table2: self.table2.finish(),
             late_us: self.late_us.percentiles(),
@@ -804,12 +927,14 @@ impl Monitor {
             stall_cycles: self.stall_cycles,
             longest_stall_cycles: self.longest_stall_cycles,
             samples_lost: counters.samples_lost.load(Ordering::Relaxed),
-            records,
+            records: self.last_records,
+            recording_problems: self.recording_problems,
+            long_stalls: self.long_stalls,
             faults: self.faults,
             final_drive_state: self.drive,
             final_loop_state: self.last.map_or(LoopState::Idle, |s| s.state),
             bus_load_percent: self.bus_load_percent,
-        })
+        }
     }
 }
 
@@ -881,8 +1006,16 @@ impl std::fmt::Display for RunReport {
             self.stalls, self.stall_cycles, self.longest_stall_cycles, self.skipped_periods
         )?;
         writeln!(f, "  bus load {:.1} % (worst case)", self.bus_load_percent)?;
+        writeln!(
+            f,
+            "  long stalls (woke more than {STALL_PERIODS} periods late) {}",
+            self.long_stalls
+        )?;
         if let Some((w, l)) = self.records {
             writeln!(f, "Recording: {w} records, {l} lost")?;
+        }
+        for p in &self.recording_problems {
+            writeln!(f, "Recording problem: {p}")?;
         }
         for x in &self.faults {
             writeln!(f, "Fault: {x}")?;
@@ -915,6 +1048,7 @@ mod tests {
             controllers: Vec::new(),
             record: Some(record.to_path_buf()),
             socket: None,
+            socket_limits: SocketLimits::default(),
             duration_s: None,
             enable_at_start: false,
             loop_opts: LoopOptions::default(),
@@ -962,7 +1096,8 @@ mod tests {
                     n as usize,
                     RecordingEnd {
                         records: n,
-                        lost: 0
+                        lost: 0,
+                        stopped_by: None
                     }
                 ),
                 "{}",

@@ -271,6 +271,16 @@ pub enum Event {
         #[serde(deserialize_with = "static_text")]
         what: Text,
     },
+    /// The loop woke this late, more than
+    /// [`STALL_PERIODS`](crate::control_loop::STALL_PERIODS) periods: the host did not
+    /// run it (a stopped process, a stalled VM, swapping). The drive held the last
+    /// command meanwhile; the physics time of a lockstep run did not advance.
+    Stall {
+        /// The first cycle after the stall.
+        cycle: u64,
+        /// How late it woke, ms.
+        late_ms: u32,
+    },
     /// The loop ended (after shutdown): the drive is disabled.
     Ended {
         /// Cycle.

@@ -51,6 +51,7 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
         controllers: vec![k],
         record: None,
         socket: None,
+        socket_limits: Default::default(),
         duration_s: Some(seconds),
         enable_at_start: true,
         loop_opts: LoopOptions::default(),

@@ -262,6 +262,7 @@ fn prepare(
         controllers: vec![checked],
         record: opts.record.clone(),
         socket: None,
+        socket_limits: Default::default(),
         duration_s: Some(s.duration_s),
         enable_at_start: true,
         loop_opts: LoopOptions {

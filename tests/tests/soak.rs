@@ -54,6 +54,7 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
         controllers: vec![k],
         record: Some(record.clone()),
         socket: None,
+        socket_limits: Default::default(),
         duration_s: Some(seconds),
         enable_at_start: true,
         loop_opts: LoopOptions {
@@ -104,7 +105,8 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
         end,
         RecordingEnd {
             records: report.cycles,
-            lost: 0
+            lost: 0,
+            stopped_by: None
         }
     );
     // Every cycle number once, in order.

@@ -115,6 +115,7 @@ fn split_commands_run_once_whole_and_an_oversize_line_never_runs() {
         controllers: vec![k],
         record: None,
         socket: Some(socket.clone()),
+        socket_limits: Default::default(),
         duration_s: None,
         enable_at_start: false,
         loop_opts: LoopOptions {
@@ -168,7 +169,7 @@ fn split_commands_run_once_whole_and_an_oversize_line_never_runs() {
         "one answer to the oversize line: {on_the_way:?}"
     );
     assert!(
-        matches!(&on_the_way[0], ServerMessage::Reply { id: None, ok: false, error: Some(e) } if e.contains("longer than")),
+        matches!(&on_the_way[0], ServerMessage::Reply { id: None, ok: false, error: Some(e), .. } if e.contains("longer than")),
         "{on_the_way:?}"
     );
     let (state, _) = c.until(|m| match m {

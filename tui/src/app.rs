@@ -260,6 +260,10 @@ impl App {
                     self.unreadable = Some(why);
                 }
             }
+            ClientEvent::Dropped { messages } => self.note(
+                Level::Warn,
+                format!("this dashboard fell behind: {messages} driver messages dropped (the charts have a gap)"),
+            ),
             ClientEvent::Incompatible { driver } => {
                 self.incompatible = Some(driver);
                 if let Some(line) = self.protocol_problem() {
@@ -322,7 +326,21 @@ impl App {
                 }
                 self.log_line(level, text);
             }
-            ServerMessage::Reply { id, ok, error } => {
+            ServerMessage::RecordingStopped {
+                path,
+                records,
+                lost,
+                cause,
+            } => self.note(
+                Level::Error,
+                format!(
+                    "recording {path} STOPPED: {cause}; it holds {records} whole records, {lost} lost; the actuator runs on (r starts a new one once the cause is fixed)"
+                ),
+            ),
+            ServerMessage::Bye { reason } => {
+                self.note(Level::Error, format!("the driver closes this connection: {reason}"));
+            }
+            ServerMessage::Reply { id, ok, error, .. } => {
                 let Some(cmd) = id.and_then(|id| self.pending.remove(&id)) else {
                     if id == Some(0) {
                         let text = if ok {
@@ -624,6 +642,8 @@ mod tests {
             id,
             ok: false,
             error: Some("switching only at rest".into()),
+            read_cycle: Some(10),
+            done_cycle: Some(11),
         });
         let m = a.message.clone().unwrap();
         assert_eq!(m.level, Level::Error);

@@ -3,7 +3,12 @@
 //! driver goes away says so and reconnects. Runs on a tokio runtime; the dashboard's
 //! thread gets [`ClientEvent`]s on a std channel. A driver whose hello announces
 //! another protocol version is reported as [`ClientEvent::Incompatible`] and its lines
-//! are not decoded (they would be read with the wrong meaning).
+//! are not decoded (they would be read with the wrong meaning); a second hello on one
+//! connection is a protocol error, and the connection is made anew.
+//!
+//! The channel to the dashboard is bounded ([`EVENT_QUEUE`]): a dashboard that does not
+//! keep up (a terminal nobody reads) loses driver messages, counted and told with
+//! [`ClientEvent::Dropped`], never the connection's own events.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
@@ -46,6 +51,11 @@ pub enum ClientEvent {
         /// Attempts since the last connection.
         attempt: u32,
     },
+    /// The dashboard fell behind: this many driver messages were dropped for it.
+    Dropped {
+        /// Messages dropped.
+        messages: u64,
+    },
     /// Not connected: the connection failed or was lost; retrying.
     Disconnected {
         /// Why.
@@ -68,10 +78,10 @@ impl Client {
         rt: &Handle,
         path: PathBuf,
         view: bool,
-        events: mpsc::Sender<ClientEvent>,
+        events: mpsc::SyncSender<ClientEvent>,
     ) -> Self {
         let (tx, rx) = tmpsc::unbounded_channel();
-        rt.spawn(run(path, view, events, rx));
+        rt.spawn(run(path, view, Sink::new(events), rx));
         Self { lines: tx }
     }
 
@@ -79,6 +89,54 @@ impl Client {
     /// disconnected are dropped (the dashboard does not send then).
     pub fn send(&self, line: String) {
         let _ = self.lines.send(line);
+    }
+}
+
+/// Events the dashboard may fall behind by before driver messages are dropped: about
+/// 4 s of the driver's ~1000 lines a second.
+pub const EVENT_QUEUE: usize = 4096;
+
+/// The dashboard's end of the events, bounded.
+struct Sink {
+    tx: mpsc::SyncSender<ClientEvent>,
+    dropped: u64,
+}
+
+/// The dashboard has gone.
+struct Gone;
+
+impl Sink {
+    fn new(tx: mpsc::SyncSender<ClientEvent>) -> Self {
+        Self { tx, dropped: 0 }
+    }
+
+    /// Sends `ev`: a driver message is dropped (and counted) when the queue is full,
+    /// any other event waits for room.
+    async fn send(&mut self, ev: ClientEvent) -> Result<(), Gone> {
+        if self.dropped > 0 {
+            match self.tx.try_send(ClientEvent::Dropped {
+                messages: self.dropped,
+            }) {
+                Ok(()) => self.dropped = 0,
+                Err(mpsc::TrySendError::Full(_)) => {}
+                Err(mpsc::TrySendError::Disconnected(_)) => return Err(Gone),
+            }
+        }
+        let mut ev = ev;
+        loop {
+            match self.tx.try_send(ev) {
+                Ok(()) => return Ok(()),
+                Err(mpsc::TrySendError::Disconnected(_)) => return Err(Gone),
+                Err(mpsc::TrySendError::Full(back)) => {
+                    if matches!(back, ClientEvent::Message(_) | ClientEvent::Malformed(_)) {
+                        self.dropped += 1;
+                        return Ok(());
+                    }
+                    ev = back;
+                    tokio::time::sleep(Duration::from_millis(5)).await;
+                }
+            }
+        }
     }
 }
 
@@ -117,7 +175,7 @@ fn backoff(attempt: u32) -> Duration {
 async fn run(
     path: PathBuf,
     view: bool,
-    events: mpsc::Sender<ClientEvent>,
+    mut events: Sink,
     mut lines: tmpsc::UnboundedReceiver<String>,
 ) {
     let mut attempt: u32 = 0;
@@ -132,6 +190,7 @@ async fn run(
                     drop(stream);
                     if events
                         .send(ClientEvent::Untrusted { reason, attempt })
+                        .await
                         .is_err()
                         || wait_or_gone(attempt.max(11), &mut lines).await
                     {
@@ -141,7 +200,7 @@ async fn run(
                 }
                 attempt = 0;
                 ever = true;
-                match session(stream, view, &events, &mut lines).await {
+                match session(stream, view, &mut events, &mut lines).await {
                     Ok(End::AppGone) => return,
                     Ok(End::Closed) => "the driver closed the connection".to_string(),
                     Err(e) => format!("connection lost: {e}"),
@@ -153,7 +212,7 @@ async fn run(
         } else {
             ClientEvent::Connecting { attempt }
         };
-        if events.send(ev).is_err() {
+        if events.send(ev).await.is_err() {
             return;
         }
         if wait_or_gone(attempt, &mut lines).await {
@@ -194,17 +253,21 @@ enum End {
 async fn session(
     stream: UnixStream,
     view: bool,
-    events: &mpsc::Sender<ClientEvent>,
+    events: &mut Sink,
     lines: &mut tmpsc::UnboundedReceiver<String>,
 ) -> std::io::Result<End> {
     let (r, mut w) = stream.into_split();
-    if view {
-        let mut l = serde_json::to_string(&ClientCommand::View { id: Some(0) })
-            .expect("a command serializes");
-        l.push('\n');
-        w.write_all(l.as_bytes()).await?;
-    }
-    if events.send(ClientEvent::Connected).is_err() {
+    // The first line at once (the driver closes a connection that says nothing): the
+    // view command, or a status request, whose answer fills the panels at once.
+    let first_line = if view {
+        ClientCommand::View { id: Some(0) }
+    } else {
+        ClientCommand::Status { id: None }
+    };
+    let mut l = serde_json::to_string(&first_line).expect("a command serializes");
+    l.push('\n');
+    w.write_all(l.as_bytes()).await?;
+    if events.send(ClientEvent::Connected).await.is_err() {
         return Ok(End::AppGone);
     }
     let mut input = BufReader::with_capacity(1 << 16, r).lines();
@@ -215,20 +278,23 @@ async fn session(
             // `next_line` is cancel-safe: a command does not lose a partial line.
             l = input.next_line() => {
                 let Some(l) = l? else { return Ok(End::Closed) };
-                // The driver says hello first; only that line is probed for its version.
-                let ev = match std::mem::take(&mut first)
-                    .then(|| ServerMessage::hello_version(&l))
-                    .flatten()
-                {
-                    Some(v) if v != PROTOCOL_VERSION => {
+                // The driver says hello first, and once.
+                let hello = ServerMessage::hello_version(&l);
+                let ev = match (std::mem::take(&mut first), hello) {
+                    (true, Some(v)) if v != PROTOCOL_VERSION => {
                         incompatible = true;
                         ClientEvent::Incompatible { driver: v }
+                    }
+                    (false, Some(v)) => {
+                        return Err(std::io::Error::other(format!(
+                            "protocol error: the driver said hello again (protocol {v}) on one connection; connecting anew"
+                        )));
                     }
                     // Still read, so that the driver does not see this client lagging.
                     _ if incompatible => continue,
                     _ => decode(&l),
                 };
-                if events.send(ev).is_err() {
+                if events.send(ev).await.is_err() {
                     return Ok(End::AppGone);
                 }
             }
@@ -363,7 +429,7 @@ mod tests {
                 );
                 std::thread::sleep(Duration::from_millis(10));
             }
-            let (tx, rx) = mpsc::channel();
+            let (tx, rx) = mpsc::sync_channel(EVENT_QUEUE);
             let client = Client::spawn(rt.handle(), path.clone(), true, tx);
             let first = loop {
                 match rx.recv_timeout(Duration::from_secs(30)).unwrap() {
@@ -418,7 +484,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("d.sock");
         let _ = std::fs::remove_file(&path);
-        let (tx, rx) = mpsc::channel();
+        let (tx, rx) = mpsc::sync_channel(EVENT_QUEUE);
         let client = Client::spawn(rt.handle(), path.clone(), true, tx);
         let next = || rx.recv_timeout(Duration::from_secs(5)).unwrap();
         // No driver yet: connecting.

@@ -44,6 +44,18 @@ pub const SHIPPED: [(&str, &str); 6] = [
     ),
 ];
 
+/// The socket's default limits under this process's file limit (a warning on stderr
+/// when they had to be lowered).
+fn socket_limits() -> Result<service::SocketLimits, DemoError> {
+    let (limits, warning) = service::SocketLimits::default()
+        .fitted_to_process()
+        .map_err(DemoError::Limits)?;
+    if let Some(w) = warning {
+        eprintln!("sea-tui: warning: {w}");
+    }
+    Ok(limits)
+}
+
 /// The demo's default motion: the paper's 0-6 Hz chirp of 1 rad over 10 s, repeated.
 pub const DEFAULT_MOTION: &str = "chirp-repeat:0:6:1.0:10";
 
@@ -67,6 +79,9 @@ pub enum DemoError {
     /// The driver failed.
     #[error("the driver failed")]
     Driver(#[from] ServiceError),
+    /// The process's file limit leaves no room for a client.
+    #[error("{0}")]
+    Limits(String),
     /// A thread could not be started or panicked.
     #[error("the demo's {0} thread failed")]
     Thread(&'static str),
@@ -160,6 +175,7 @@ impl Demo {
             controllers,
             record: opts.record.clone(),
             socket: Some(opts.socket.clone()),
+            socket_limits: socket_limits()?,
             duration_s: None,
             enable_at_start: false,
             loop_opts: LoopOptions {
@@ -312,6 +328,7 @@ mod tests {
                     id: Some(1),
                     ok: accepted,
                     error,
+                    ..
                 } => {
                     assert!(accepted, "{error:?}");
                     ok = true;

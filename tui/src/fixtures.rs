@@ -79,7 +79,10 @@ pub fn status(state: LoopState, drive: &str, faults: Vec<String>) -> Status {
         },
         recording: Some("/tmp/run.csv".into()),
         records: 9000,
+        records_lost: 0,
+        recording_error: None,
         samples_lost: 0,
+        long_stalls: 0,
         faults,
     }
 }

@@ -127,10 +127,9 @@ fn run(args: &Args) -> Result<(), Failure> {
         .transpose()
         .map_err(Failure::Input)?;
     // A recording never overwrites a file: refused now, not when `r` is pressed.
-    if let Some(p) = &args.record
-        && !args.overwrite
-    {
-        sea_driver::service::refuse_existing_record(p).map_err(|e| Failure::Input(e.into()))?;
+    if let Some(p) = &args.record {
+        sea_driver::service::check_record_path(p, args.overwrite)
+            .map_err(|e| Failure::Input(e.into()))?;
     }
     let demo_socket = args.demo.then(|| {
         args.socket.clone().unwrap_or_else(|| {
@@ -138,15 +137,16 @@ fn run(args: &Args) -> Result<(), Failure> {
         })
     });
     // Before anything computes: a signal during the demo's controller checks ends the
-    // process too (a hard exit removes the demo's socket and scratch files).
-    let leftovers: Vec<PathBuf> = demo_socket
-        .iter()
-        .cloned()
-        .chain(args.demo.then(sea_tui::demo::scratch_dir))
-        .collect();
+    // process too (a hard exit removes the demo's scratch files, and its socket if it is
+    // its own or stale: never another demo's that runs on the same path).
+    let socket = demo_socket.clone();
+    let scratch = args.demo.then(sea_tui::demo::scratch_dir);
     let stop = session::termination_flag(move || {
-        for p in leftovers {
-            let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
+        if let Some(p) = &socket {
+            sea_driver::service::remove_if_stale_or_ours(p);
+        }
+        if let Some(p) = &scratch {
+            let _ = std::fs::remove_dir_all(p);
         }
     })
     .context("cannot handle signals")?;

@@ -129,7 +129,7 @@ fn run_on(
     stop: &AtomicBool,
 ) -> std::io::Result<FrameStats> {
     let input = spawn_input()?;
-    let (tx, rx) = mpsc::channel();
+    let (tx, rx) = mpsc::sync_channel(crate::client::EVENT_QUEUE);
     let client = Client::spawn(rt, opts.socket.clone(), opts.view_only, tx);
     let mut app = App::new(opts.source.clone(), opts.view_only);
     let period = Duration::from_secs_f64(1.0 / opts.fps.max(1.0));

@@ -79,7 +79,7 @@ fn against_a_driver_of(version: u32) -> Outcome {
         got
     });
 
-    let (tx, rx) = mpsc::channel();
+    let (tx, rx) = mpsc::sync_channel(sea_tui::client::EVENT_QUEUE);
     let client = Client::spawn(rt.handle(), path.clone(), false, tx);
     let mut app = App::new("fake driver", false);
     let next = || {

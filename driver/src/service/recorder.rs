@@ -5,16 +5,22 @@
 //! ([`sidecar_path`]), so the CSV itself stays plain data that pandas or polars read
 //! without options. No sidecar: the recording did not end cleanly.
 //!
+//! A write error (a full disk, EIO, a file system turned read-only) stops the recording
+//! at the last whole record: the file is cut back to it, the writer thread ends and
+//! says why ([`RecordCounters::failure`]), and the service closes the recording, tells
+//! every client and carries the cause in its status and run report. The control loop
+//! is not touched: a recording is not a safety function.
+//!
 //! A recording never overwrites another: [`Recorder::create`] opens with `create_new`,
 //! a later recording of the same run goes to [`numbered_path`] (`run.csv`, `run-2.csv`,
 //! ...) and one without a file name to [`timestamped_path`].
 
 use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use crate::telemetry::Sample;
@@ -36,6 +42,9 @@ pub enum RecordFileError {
         .0.display()
     )]
     Exists(PathBuf),
+    /// The path cannot take a recording.
+    #[error("--record {}: {}", .0.display(), .1)]
+    Unusable(PathBuf, String),
     /// With `--overwrite`: the old file or its sidecar cannot be removed.
     #[error("--record --overwrite: cannot remove {}", path.display())]
     Remove {
@@ -46,20 +55,85 @@ pub enum RecordFileError {
     },
 }
 
-/// Refuses an existing `--record` file (a recording never truncates one); checked at
-/// start-up, before anything runs, by `sea-driver` and `sea-tui --demo`.
-pub fn refuse_existing_record(p: &Path) -> Result<(), RecordFileError> {
-    if std::fs::symlink_metadata(p).is_ok() {
-        return Err(RecordFileError::Exists(p.to_path_buf()));
+/// Checks a `--record` path before anything runs (`sea-driver` and `sea-tui --demo`,
+/// exit 2 on `Err`): its directory exists and this process may write there; the file
+/// is absent, or exists and `overwrite` is given and it is a regular file (a recording
+/// never truncates one without `--overwrite`, and never replaces a device, a FIFO, a
+/// directory or a socket).
+pub fn check_record_path(p: &Path, overwrite: bool) -> Result<(), RecordFileError> {
+    let dir = match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let bad = |why: String| RecordFileError::Unusable(p.to_path_buf(), why);
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => {}
+        Ok(_) => return Err(bad(format!("{} is not a directory", dir.display()))),
+        Err(e) => return Err(bad(format!("its directory {}: {e}", dir.display()))),
     }
-    Ok(())
+    if !writable(dir) {
+        return Err(bad(format!(
+            "this user may not create files in {}",
+            dir.display()
+        )));
+    }
+    match std::fs::symlink_metadata(p) {
+        Err(_) => Ok(()),
+        Ok(m) if !m.file_type().is_file() => Err(bad(format!(
+            "it exists and is not a regular file ({}): a recording replaces only a regular file",
+            kind_of(&m.file_type())
+        ))),
+        Ok(_) if !overwrite => Err(RecordFileError::Exists(p.to_path_buf())),
+        Ok(_) => Ok(()),
+    }
+}
+
+/// What kind of file `t` is, for a message.
+fn kind_of(t: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_symlink() {
+        "a symbolic link"
+    } else if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "not a regular file"
+    }
+}
+
+/// access(2) W_OK|X_OK: this process may create files in `dir` (root included, and a
+/// read-only mount refused).
+fn writable(dir: &Path) -> bool {
+    use nix::unistd::AccessFlags;
+    nix::unistd::access(dir, AccessFlags::W_OK | AccessFlags::X_OK).is_ok()
 }
 
 /// With `--overwrite`: removes the old recording and its sidecar (the recorder never
-/// truncates, it creates the file anew). Called once the run has started, so a run
-/// that cannot start leaves the old recording in place.
+/// truncates, it creates the file anew), each only if it is a regular file. Called
+/// once the run has started, so a run that cannot start leaves the old recording in
+/// place.
 pub fn remove_old_record(p: &Path) -> Result<(), RecordFileError> {
     for f in [p.to_path_buf(), sidecar_path(p)] {
+        match std::fs::symlink_metadata(&f) {
+            Err(_) => continue,
+            Ok(m) if !m.file_type().is_file() => {
+                return Err(RecordFileError::Unusable(
+                    f,
+                    format!(
+                        "it is {}, not a recording: not removed",
+                        kind_of(&m.file_type())
+                    ),
+                ));
+            }
+            Ok(_) => {}
+        }
         match std::fs::remove_file(&f) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
                 return Err(RecordFileError::Remove { path: f, source: e });
@@ -119,16 +193,22 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
 const NAME_ATTEMPTS: u32 = 10_000;
 
 /// What the sidecar says of a recording that ended cleanly.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RecordingEnd {
     /// Records (CSV lines after the header) written.
     pub records: u64,
     /// Records lost (queue full or a write error).
     pub lost: u64,
+    /// Why the recording stopped by itself (a write error), `null` when it was closed.
+    pub stopped_by: Option<String>,
 }
 
 /// Batches the writer may fall behind by before batches count as lost.
 const QUEUE_BATCHES: usize = 4096;
+
+/// Free space a recording needs to start, bytes: about a minute at 1 kHz (a line is
+/// about 130 bytes), so that one does not start on a disk that is about to be full.
+pub const MIN_FREE_BYTES: u64 = 8 << 20;
 
 /// One CSV line of a sample.
 pub fn csv_line(s: &Sample, out: &mut impl std::fmt::Write) -> std::fmt::Result {
@@ -161,17 +241,19 @@ pub fn csv_line(s: &Sample, out: &mut impl std::fmt::Write) -> std::fmt::Result 
 /// Counters of a recording.
 #[derive(Debug, Default)]
 pub struct RecordCounters {
-    /// Records written.
+    /// Records in the file (written by the OS; after a failure, what the file keeps).
     pub written: AtomicU64,
     /// Records lost (queue full or a write error).
     pub lost: AtomicU64,
+    /// Why the writer stopped, once it has by itself: set once, read without a lock.
+    pub failure: OnceLock<String>,
 }
 
 /// The handle the service keeps: send batches, close at the end.
 #[derive(Debug)]
 pub struct Recorder {
     tx: Option<SyncSender<Vec<Sample>>>,
-    thread: Option<std::thread::JoinHandle<std::io::Result<()>>>,
+    thread: Option<std::thread::JoinHandle<()>>,
     /// The file.
     pub path: PathBuf,
     /// Shared counters.
@@ -180,22 +262,49 @@ pub struct Recorder {
 
 impl Recorder {
     /// Creates `path`, which must not exist (`create_new`: an existing file is never
-    /// truncated, the error is `AlreadyExists`), writes the header and starts the writer
-    /// thread. A sidecar left beside a `path` that no longer exists is removed first.
+    /// truncated, the error is `AlreadyExists`), writes the header through to the disk
+    /// and starts the writer thread. Refused when the file system has less than
+    /// [`MIN_FREE_BYTES`] free, or cannot take the header: a recording that cannot be
+    /// kept does not start. A sidecar left beside a `path` that no longer exists is
+    /// removed first.
     pub fn create(path: &Path) -> std::io::Result<Self> {
-        let file = OpenOptions::new().write(true).create_new(true).open(path)?;
-        match std::fs::remove_file(sidecar_path(path)) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
-            _ => {}
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let free = free_bytes(dir)?;
+        if free < MIN_FREE_BYTES {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::StorageFull,
+                format!(
+                    "{} has {} KiB free, a recording needs {} KiB to start: free some space",
+                    dir.display(),
+                    free >> 10,
+                    MIN_FREE_BYTES >> 10
+                ),
+            ));
         }
-        let mut file = BufWriter::with_capacity(1 << 16, file);
-        writeln!(file, "{HEADER}")?;
+        let mut file = OpenOptions::new().write(true).create_new(true).open(path)?;
+        let started = (|| {
+            match std::fs::remove_file(sidecar_path(path)) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+                _ => {}
+            }
+            file.write_all(format!("{HEADER}\n").as_bytes())?;
+            file.sync_data()
+        })();
+        if let Err(e) = started {
+            drop(file);
+            let _ = std::fs::remove_file(path);
+            return Err(e);
+        }
+        let header_len = HEADER.len() as u64 + 1;
         let (tx, rx) = sync_channel(QUEUE_BATCHES);
         let counters = Arc::new(RecordCounters::default());
         let c = counters.clone();
         let thread = std::thread::Builder::new()
             .name("sea-recorder".into())
-            .spawn(move || write_loop(file, rx, &c))?;
+            .spawn(move || Writer::new(file, header_len).run(rx, &c))?;
         Ok(Self {
             tx: Some(tx),
             thread: Some(thread),
@@ -229,7 +338,8 @@ impl Recorder {
         ))
     }
 
-    /// Queues a batch; counted as lost if the writer is this far behind.
+    /// Queues a batch; counted as lost if the writer is this far behind or has
+    /// stopped.
     pub fn push(&self, batch: Vec<Sample>) {
         let n = batch.len() as u64;
         if let Some(tx) = &self.tx {
@@ -242,63 +352,187 @@ impl Recorder {
         }
     }
 
-    /// Flushes, fsyncs and closes, then writes the sidecar. Returns (written, lost).
-    pub fn close(mut self) -> std::io::Result<(u64, u64)> {
+    /// Why the writer stopped by itself, once it has.
+    pub fn failure(&self) -> Option<&str> {
+        self.counters.failure.get().map(String::as_str)
+    }
+
+    /// Ends the writer (its last records flushed and fsynced), then writes the
+    /// sidecar. Never fails as a whole: what went wrong is in the returned end, so that
+    /// the run's report is written whatever happened to its recording.
+    pub fn close(mut self) -> RecordingClosed {
         drop(self.tx.take());
-        if let Some(t) = self.thread.take() {
-            t.join()
-                .map_err(|_| std::io::Error::other("recorder thread panicked"))??;
+        let panicked = self.thread.take().is_some_and(|t| t.join().is_err());
+        if panicked {
+            let _ = self
+                .counters
+                .failure
+                .set("the recorder thread panicked".into());
         }
         let end = RecordingEnd {
             records: self.counters.written.load(Ordering::Relaxed),
             lost: self.counters.lost.load(Ordering::Relaxed),
+            stopped_by: self.counters.failure.get().cloned(),
         };
-        let json = serde_json::to_string(&end).map_err(std::io::Error::other)?;
-        let sidecar = sidecar_path(&self.path);
-        std::fs::write(&sidecar, json + "\n")?;
-        File::open(&sidecar)?.sync_all()?;
-        Ok((end.records, end.lost))
+        let sidecar = write_sidecar(&self.path, &end)
+            .err()
+            .map(|e| format!("cannot write {}: {e}", sidecar_path(&self.path).display()));
+        RecordingClosed {
+            path: self.path.clone(),
+            end,
+            sidecar_error: sidecar,
+        }
     }
 }
 
-fn write_loop(
-    mut file: BufWriter<File>,
-    rx: Receiver<Vec<Sample>>,
-    c: &RecordCounters,
-) -> std::io::Result<()> {
-    let mut last_flush = Instant::now();
-    let mut last_sync = Instant::now();
-    // Each line goes to the file in one write, so a flush (or a kill after one) never
-    // leaves half a line.
-    let mut line = String::with_capacity(256);
-    loop {
-        match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(batch) => {
-                for s in &batch {
-                    line.clear();
-                    let ok =
-                        csv_line(s, &mut line).is_ok() && file.write_all(line.as_bytes()).is_ok();
-                    if ok {
-                        c.written.fetch_add(1, Ordering::Relaxed);
-                    } else {
-                        c.lost.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-            }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
-        }
-        if last_flush.elapsed() >= Duration::from_millis(100) {
-            file.flush()?;
-            last_flush = Instant::now();
-        }
-        if last_sync.elapsed() >= Duration::from_secs(1) {
-            file.get_ref().sync_data()?;
-            last_sync = Instant::now();
+/// A recording once closed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordingClosed {
+    /// The file.
+    pub path: PathBuf,
+    /// What its sidecar says.
+    pub end: RecordingEnd,
+    /// The sidecar could not be written (the disk that stopped the recording is full).
+    pub sidecar_error: Option<String>,
+}
+
+impl RecordingClosed {
+    /// The line for the log and the run's report when something went wrong.
+    pub fn problem(&self) -> Option<String> {
+        let stopped = self.end.stopped_by.as_ref().map(|c| {
+            format!(
+                "the recording {} stopped at {} whole records ({} lost): {c}",
+                self.path.display(),
+                self.end.records,
+                self.end.lost
+            )
+        });
+        match (stopped, &self.sidecar_error) {
+            (Some(a), Some(b)) => Some(format!("{a}; {b}")),
+            (Some(a), None) => Some(a),
+            (None, b) => b.clone(),
         }
     }
-    file.flush()?;
-    file.get_ref().sync_all()
+}
+
+fn write_sidecar(csv: &Path, end: &RecordingEnd) -> std::io::Result<()> {
+    let json = serde_json::to_string(end).map_err(std::io::Error::other)?;
+    let sidecar = sidecar_path(csv);
+    std::fs::write(&sidecar, json + "\n")?;
+    File::open(&sidecar)?.sync_all()
+}
+
+/// Free bytes for an unprivileged writer on the file system of `dir` (statvfs).
+pub fn free_bytes(dir: &Path) -> std::io::Result<u64> {
+    let st = nix::sys::statvfs::statvfs(dir).map_err(std::io::Error::from)?;
+    Ok(u64::from(st.blocks_available()).saturating_mul(u64::from(st.fragment_size())))
+}
+
+/// Writes whole lines only: the lines of a flush go to the file in one `write_all`,
+/// and after a failed write or fsync the file is cut back to the last whole record the
+/// disk is known to hold.
+struct Writer {
+    file: File,
+    /// Lines not yet written, and how many records they are.
+    buf: Vec<u8>,
+    buf_records: u64,
+    /// Bytes and records written to the file.
+    written: (u64, u64),
+    /// Bytes and records the last successful fsync made durable.
+    synced: (u64, u64),
+}
+
+impl Writer {
+    fn new(file: File, header_len: u64) -> Self {
+        Self {
+            file,
+            buf: Vec::with_capacity(1 << 17),
+            buf_records: 0,
+            written: (header_len, 0),
+            synced: (header_len, 0),
+        }
+    }
+
+    fn run(mut self, rx: Receiver<Vec<Sample>>, c: &RecordCounters) {
+        let mut last_flush = Instant::now();
+        let mut last_sync = Instant::now();
+        let mut line = String::with_capacity(256);
+        let result = loop {
+            let open = match rx.recv_timeout(Duration::from_millis(100)) {
+                Ok(batch) => {
+                    for s in &batch {
+                        line.clear();
+                        if csv_line(s, &mut line).is_ok() {
+                            self.buf.extend_from_slice(line.as_bytes());
+                            self.buf_records += 1;
+                        } else {
+                            c.lost.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                    true
+                }
+                Err(RecvTimeoutError::Timeout) => true,
+                Err(RecvTimeoutError::Disconnected) => false,
+            };
+            let flush = !open
+                || self.buf.len() >= 1 << 16
+                || last_flush.elapsed() >= Duration::from_millis(100);
+            if flush {
+                if let Err(e) = self.flush(c) {
+                    break Err(e);
+                }
+                last_flush = Instant::now();
+            }
+            if !open || last_sync.elapsed() >= Duration::from_secs(1) {
+                if let Err(e) = self.sync(c) {
+                    break Err(e);
+                }
+                last_sync = Instant::now();
+            }
+            if !open {
+                break Ok(());
+            }
+        };
+        if let Err(e) = result {
+            let _ = c.failure.set(e.to_string());
+            // The batches still queued are lost too; counted as the service pushes
+            // into the closed queue from now on.
+            drop(rx);
+        }
+    }
+
+    fn flush(&mut self, c: &RecordCounters) -> std::io::Result<()> {
+        if self.buf.is_empty() {
+            return Ok(());
+        }
+        if let Err(e) = self.file.write_all(&self.buf) {
+            c.lost.fetch_add(self.buf_records, Ordering::Relaxed);
+            // A part of the batch may have gone in: cut back to whole records.
+            let _ = self.file.set_len(self.written.0);
+            return Err(e);
+        }
+        self.written.0 += self.buf.len() as u64;
+        self.written.1 += self.buf_records;
+        c.written.store(self.written.1, Ordering::Relaxed);
+        self.buf.clear();
+        self.buf_records = 0;
+        Ok(())
+    }
+
+    fn sync(&mut self, c: &RecordCounters) -> std::io::Result<()> {
+        if let Err(e) = self.file.sync_data() {
+            // What was written since the last fsync may not be on the disk (a delayed
+            // allocation that failed): cut back to what is known to be.
+            let unsure = self.written.1 - self.synced.1;
+            c.lost.fetch_add(unsure, Ordering::Relaxed);
+            let _ = self.file.set_len(self.synced.0);
+            self.written = self.synced;
+            c.written.store(self.written.1, Ordering::Relaxed);
+            return Err(e);
+        }
+        self.synced = self.written;
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -333,7 +567,9 @@ mod tests {
         let rec = Recorder::create(&path).unwrap();
         rec.push((1..=3).map(sample).collect());
         rec.push(vec![sample(4)]);
-        assert_eq!(rec.close().unwrap(), (4, 0));
+        let closed = rec.close();
+        assert_eq!((closed.end.records, closed.end.lost), (4, 0));
+        assert_eq!(closed.problem(), None);
         let text = std::fs::read_to_string(&path).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines[0], HEADER);
@@ -351,7 +587,8 @@ mod tests {
             end,
             RecordingEnd {
                 records: 4,
-                lost: 0
+                lost: 0,
+                stopped_by: None
             }
         );
         let _ = std::fs::remove_file(sidecar_path(&path));
@@ -364,7 +601,7 @@ mod tests {
         let path = std::env::temp_dir().join(format!("sea-rec-keep-{}.csv", std::process::id()));
         let rec = Recorder::create(&path).unwrap();
         rec.push((1..=3).map(sample).collect());
-        assert_eq!(rec.close().unwrap(), (3, 0));
+        assert_eq!(rec.close().end.records, 3);
         let before = std::fs::read_to_string(&path).unwrap();
         let e = Recorder::create(&path).unwrap_err();
         assert_eq!(e.kind(), std::io::ErrorKind::AlreadyExists, "{e}");
@@ -375,7 +612,7 @@ mod tests {
         let rec = Recorder::create_next(&mut n, |n| numbered_path(&path, n)).unwrap();
         assert_eq!(n, 2);
         assert_eq!(rec.path, numbered_path(&path, 2));
-        rec.close().unwrap();
+        rec.close();
         for p in [path.clone(), numbered_path(&path, 2)] {
             let _ = std::fs::remove_file(sidecar_path(&p));
             let _ = std::fs::remove_file(&p);

@@ -14,24 +14,25 @@ use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use tokio::net::{UnixListener, UnixStream};
-use tokio::sync::{broadcast, mpsc, oneshot};
+use tokio::sync::broadcast;
 
 mod command_lines;
+mod connection;
+mod lock;
 #[cfg(test)]
 mod props;
 
-use command_lines::{CommandLines, Line};
+pub use connection::{CommandRequest, Responder, Shared, SocketLimits};
+pub use lock::{InstanceLock, LockError, remove_if_stale_or_ours};
 
-use crate::protocol::{ClientCommand, ServerMessage};
-
-/// A command on its way to the service, with the way back for the reply.
-pub type CommandRequest = (ClientCommand, oneshot::Sender<Result<(), String>>);
-
-/// Binds `path` with 0660 permissions (replacing a stale socket file). The default
-/// directory without `$XDG_RUNTIME_DIR` is created 0700, or checked to be this user's
-/// and closed to others, so that nobody else can put a socket where the dashboard looks.
+/// Binds `path` with 0660 permissions (replacing a stale socket file: call it holding
+/// the path's [`InstanceLock`], under which a file there is one no live service serves).
+/// The default directory without `$XDG_RUNTIME_DIR` is created 0700, or checked to be
+/// this user's and closed to others, so that nobody else can put a socket where the
+/// dashboard looks.
 pub fn bind(path: &Path) -> std::io::Result<UnixListener> {
     if let Some(dir) = path.parent()
         && Some(dir) == fallback_dir().as_deref()
@@ -277,17 +278,17 @@ fn group_name(gid: u32) -> String {
     }
 }
 
-/// Accepts clients until the broadcast closes.
-pub async fn serve(
-    listener: UnixListener,
-    hello: Arc<String>,
-    out: broadcast::Sender<Arc<String>>,
-    commands: mpsc::Sender<CommandRequest>,
-) {
+/// Accepts clients until the broadcast closes: at most `limits.max_clients` at once
+/// (one more gets a `bye` and is closed), and an accept that fails for want of a file
+/// descriptor still answers the connection waiting, with a descriptor held in reserve
+/// for just that.
+pub async fn serve(listener: UnixListener, out: broadcast::Sender<Arc<String>>, shared: Shared) {
     let path = listener
         .local_addr()
         .ok()
         .and_then(|a| a.as_pathname().map(Path::to_path_buf));
+    let clients = Arc::new(AtomicUsize::new(0));
+    let mut reserve = FdReserve::take();
     let mut failing = false;
     loop {
         let stream = match listener.accept().await {
@@ -295,9 +296,25 @@ pub async fn serve(
                 failing = false;
                 stream
             }
+            Err(e) if is_out_of_descriptors(&e) => {
+                if !failing {
+                    eprintln!(
+                        "sea-driver: cannot accept a dashboard connection: {e}; answering it from the reserve descriptor (raise LimitNOFILE, or close other clients)"
+                    );
+                    failing = true;
+                }
+                reserve.release();
+                if let Ok((s, _)) = listener.accept().await {
+                    refuse(
+                        &s,
+                        "the driver is out of file descriptors: close other clients of its socket, or raise its file limit (LimitNOFILE); to stop the actuator without the socket, stop the service (SIGTERM ramps down and disables the drive)",
+                    );
+                }
+                reserve = FdReserve::take();
+                tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+                continue;
+            }
             Err(e) => {
-                // Out of file descriptors (EMFILE) and the like: say so once, and wait
-                // instead of spinning a core on an accept that fails at once.
                 if !failing {
                     eprintln!(
                         "sea-driver: cannot accept a dashboard connection: {e} (retrying every 100 ms)"
@@ -317,8 +334,9 @@ pub async fn serve(
                 group: None,
             },
         };
-        let verdict = match PeerCred::of(&stream) {
-            Ok(peer) => admit(&access, &peer, database_groups),
+        let peer = PeerCred::of(&stream);
+        let verdict = match &peer {
+            Ok(peer) => admit(&access, peer, database_groups),
             Err(e) => Err(format!(
                 "refused a socket client: its credentials cannot be read ({e})"
             )),
@@ -327,100 +345,76 @@ pub async fn serve(
             eprintln!("sea-driver: {line}");
             continue;
         }
+        let max = shared.limits.max_clients;
+        let Some(slot) = ClientSlot::take(&clients, max) else {
+            refuse(
+                &stream,
+                &format!(
+                    "the driver serves {max} connections already: close one (another dashboard, a logger) and connect again; to stop the actuator without the socket, stop the service (SIGTERM ramps down and disables the drive)"
+                ),
+            );
+            continue;
+        };
+        let who = peer
+            .ok()
+            .and_then(|p| p.pid)
+            .map_or(String::new(), |p| format!(" (pid {p})"));
         let rx = out.subscribe();
-        tokio::spawn(client(stream, hello.clone(), rx, commands.clone()));
-    }
-}
-
-async fn send(w: &mut tokio::net::unix::OwnedWriteHalf, line: &str) -> std::io::Result<()> {
-    w.write_all(line.as_bytes()).await?;
-    w.write_all(b"\n").await
-}
-
-fn reply(id: Option<u64>, r: Result<(), String>) -> String {
-    let (ok, error) = match r {
-        Ok(()) => (true, None),
-        Err(e) => (false, Some(e)),
-    };
-    serde_json::to_string(&ServerMessage::Reply { id, ok, error }).expect("serializable")
-}
-
-async fn client(
-    stream: UnixStream,
-    hello: Arc<String>,
-    mut rx: broadcast::Receiver<Arc<String>>,
-    commands: mpsc::Sender<CommandRequest>,
-) {
-    let (mut r, mut w) = stream.into_split();
-    if send(&mut w, &hello).await.is_err() {
-        return;
-    }
-    let mut read_only = false;
-    let mut lines = CommandLines::default();
-    let mut chunk = [0u8; 1024];
-    loop {
-        tokio::select! {
-            msg = rx.recv() => match msg {
-                Ok(line) => if send(&mut w, &line).await.is_err() { return },
-                Err(broadcast::error::RecvError::Lagged(n)) => {
-                    let lagged = ServerMessage::Lagged { messages: n };
-                    let note = serde_json::to_string(&lagged).expect("serializable");
-                    if send(&mut w, &note).await.is_err() { return }
-                }
-                Err(broadcast::error::RecvError::Closed) => return,
-            },
-            // `read` is cancel safe: when the telemetry branch wins, nothing was read.
-            n = r.read(&mut chunk) => {
-                match n {
-                    Ok(0) | Err(_) => return,
-                    Ok(n) => lines.push(&chunk[..n]),
-                }
-                while let Some(text) = lines.pop() {
-                    let answer = match handle(&text, &mut read_only, &commands).await {
-                        Ok((id, r)) => reply(id, r),
-                        Err(e) => reply(None, Err(e)),
-                    };
-                    if send(&mut w, &answer).await.is_err() { return }
-                }
+        let shared = shared.clone();
+        tokio::spawn(async move {
+            let _slot = slot;
+            if let Some(reason) = connection::client(stream, rx, shared).await {
+                eprintln!("sea-driver: closed a socket client{who}: {reason}");
             }
-        }
+        });
     }
 }
 
-/// The command a line holds, or the error reply's text (the reader's own error for an
-/// oversize or non-UTF-8 line).
-fn decode(line: &Line) -> Result<ClientCommand, String> {
-    let text = line.as_ref().map_err(Clone::clone)?;
-    if text.is_empty() {
-        return Err("empty command line".into());
-    }
-    serde_json::from_str(text)
-        .map_err(|e| format!("malformed command ({e}); expected e.g. {{\"cmd\":\"stop\"}}"))
+/// EMFILE or ENFILE: no descriptor for the connection the kernel has queued.
+fn is_out_of_descriptors(e: &std::io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::EMFILE | libc::ENFILE))
 }
 
-async fn handle(
-    text: &Line,
-    read_only: &mut bool,
-    commands: &mpsc::Sender<CommandRequest>,
-) -> Result<(Option<u64>, Result<(), String>), String> {
-    let cmd = decode(text)?;
-    let id = cmd.id();
-    if matches!(cmd, ClientCommand::View { .. }) {
-        *read_only = true;
-        return Ok((id, Ok(())));
+/// A `bye` written to a connection that will not be served, without waiting (a new
+/// connection's send buffer is empty), then closed.
+fn refuse(stream: &UnixStream, reason: &str) {
+    let mut line = connection::bye_line(reason);
+    line.push('\n');
+    let _ = stream.try_write(line.as_bytes());
+}
+
+/// One descriptor kept open so that a refusal can be accepted and written when the
+/// process is out of them.
+struct FdReserve(Option<std::fs::File>);
+
+impl FdReserve {
+    fn take() -> Self {
+        Self(std::fs::File::open("/dev/null").ok())
     }
-    if *read_only && cmd.acts() {
-        return Ok((id, Err("this connection is read-only (view mode)".into())));
+
+    fn release(&mut self) {
+        self.0 = None;
     }
-    let (tx, rx) = oneshot::channel();
-    if commands.send((cmd, tx)).await.is_err() {
-        return Ok((id, Err("the driver is shutting down".into())));
+}
+
+/// A connection's place among the `max_clients`; freed on drop.
+struct ClientSlot(Arc<AtomicUsize>);
+
+impl ClientSlot {
+    fn take(clients: &Arc<AtomicUsize>, max: usize) -> Option<Self> {
+        clients
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < max).then_some(n + 1)
+            })
+            .ok()
+            .map(|_| Self(clients.clone()))
     }
-    Ok((
-        id,
-        rx.await
-            .unwrap_or_else(|_| Err("the driver is shutting down".into())),
-    ))
+}
+
+impl Drop for ClientSlot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
 }
 
 #[cfg(test)]
@@ -698,9 +692,14 @@ mod tests {
         // credentials must meet the driver's own rule, not only the permission bits.
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o666)).unwrap();
         let (out, _) = broadcast::channel(4);
-        let (commands, _rx) = mpsc::channel(4);
-        let hello = Arc::new("{\"type\":\"hello\"}".to_string());
-        rt.spawn(serve(listener, hello, out.clone(), commands));
+        let (commands, _rx) = tokio::sync::mpsc::channel(4);
+        let shared = Shared {
+            hello: Arc::new("{\"type\":\"hello\"}".to_string()),
+            commands,
+            estop: crate::control_loop::EstopLine::new(Default::default()),
+            limits: SocketLimits::default(),
+        };
+        rt.spawn(serve(listener, out.clone(), shared));
         let worker = std::thread::spawn(move || rt.block_on(std::future::pending::<()>()));
         let _ = worker;
 

@@ -7,7 +7,11 @@
 //!   runs; garbage never decodes to a command; an unterminated tail is never a line.
 //! - The client task on a real socket pair, with telemetry broadcast every millisecond
 //!   while the writes come in pieces and pauses: the service receives exactly the
-//!   valid commands, in order, and every line gets one reply.
+//!   valid commands, in order (the e-stops go to the loop's own line instead), and
+//!   every line gets one reply.
+//! - Several clients at once, slow, stalled, flooding and well-behaved: every e-stop is
+//!   executed, a stalled client's while it still reads nothing, within one loop cycle
+//!   of being read.
 //!
 //! Cases: `PROPTEST_CASES` (default 256) for the reader; for the client task, whose
 //! cases take tens of ms, a quarter of it (default 24). Failures found are kept in `proptest-regressions/`.
@@ -17,12 +21,16 @@ use std::time::Duration;
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, FileFailurePersistence};
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use std::sync::atomic::Ordering;
+
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::UnixStream;
 use tokio::sync::{broadcast, mpsc};
 
 use super::command_lines::{CommandLines, Line};
-use super::{CommandRequest, client, decode};
+use super::connection::{client, decode};
+use super::{CommandRequest, Shared, SocketLimits};
+use crate::control_loop::{EstopLine, LoopCounters};
 use crate::protocol::{ClientCommand, MAX_COMMAND_BYTES, ServerMessage};
 
 /// `PROPTEST_CASES / divisor` cases when it is set (at least one), else `default_cases`.
@@ -263,14 +271,66 @@ proptest! {
     }
 }
 
+/// A stand-in for the control loop on the socket's side: one "cycle" a millisecond,
+/// acting on the e-stop line as the loop does ([`EstopLine::take`]).
+fn fake_loop(counters: Arc<LoopCounters>) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let line = EstopLine::new(counters.clone());
+        let mut seen = 0;
+        loop {
+            let cycle = counters.cycles.fetch_add(1, Ordering::AcqRel) + 1;
+            line.take(&mut seen, cycle);
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+    })
+}
+
+/// Limits for the tests: no status rate limit to trip over, nothing closed for being
+/// slow within a case.
+fn test_limits() -> SocketLimits {
+    SocketLimits {
+        status_per_s: 1_000_000,
+        in_flight: 1_000,
+        write_stall: Duration::from_secs(60),
+        ..SocketLimits::default()
+    }
+}
+
+/// The service's stand-in: answers every command in order, `delay` after it came.
+fn fake_service(
+    mut service: mpsc::Receiver<CommandRequest>,
+    delay: Duration,
+) -> tokio::task::JoinHandle<Vec<ClientCommand>> {
+    tokio::spawn(async move {
+        let mut got = Vec::new();
+        while let Some(r) = service.recv().await {
+            got.push(r.cmd);
+            if !delay.is_zero() {
+                tokio::time::sleep(delay).await;
+            }
+            r.reply.answer(Ok(()), None);
+        }
+        got
+    })
+}
+
+fn shared(commands: mpsc::Sender<CommandRequest>, counters: &Arc<LoopCounters>) -> Shared {
+    Shared {
+        hello: Arc::new(r#"{"type":"hello"}"#.to_string()),
+        commands,
+        estop: EstopLine::new(counters.clone()),
+        limits: test_limits(),
+    }
+}
+
 /// Runs the client task on a socket pair with telemetry every millisecond, writes
-/// `pieces` with `pauses_us` between them, and returns the commands the service got and
-/// the replies the client read.
+/// `pieces` with `pauses_us` between them, and returns the commands the service got,
+/// the e-stops the loop acted on, and the replies the client read.
 fn over_the_socket(
     pieces: Vec<Vec<u8>>,
     pauses_us: Vec<u64>,
     lines: usize,
-) -> (Vec<ClientCommand>, usize) {
+) -> (Vec<ClientCommand>, u64, usize) {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -278,23 +338,17 @@ fn over_the_socket(
     rt.block_on(async move {
         let (ours, theirs) = UnixStream::pair().unwrap_or_else(|e| panic!("pair: {e}"));
         let (telemetry, rx) = broadcast::channel(64);
-        let (commands, mut service) = mpsc::channel::<CommandRequest>(16);
-        let hello = Arc::new(r#"{"type":"hello"}"#.to_string());
-        let task = tokio::spawn(client(theirs, hello, rx, commands));
+        let (commands, service) = mpsc::channel::<CommandRequest>(16);
+        let counters = Arc::new(LoopCounters::default());
+        let lp = fake_loop(counters.clone());
+        let task = tokio::spawn(client(theirs, rx, shared(commands, &counters)));
         let spam = tokio::spawn(async move {
             loop {
                 let _ = telemetry.send(Arc::new(r#"{"type":"status"}"#.to_string()));
                 tokio::time::sleep(Duration::from_millis(1)).await;
             }
         });
-        let got = tokio::spawn(async move {
-            let mut got = Vec::new();
-            while let Some((cmd, reply)) = service.recv().await {
-                got.push(cmd);
-                let _ = reply.send(Ok(()));
-            }
-            got
-        });
+        let got = fake_service(service, Duration::ZERO);
         let (r, mut w) = ours.into_split();
         let replies = tokio::spawn(async move {
             let mut r = BufReader::new(r).lines();
@@ -327,7 +381,9 @@ fn over_the_socket(
         drop(w);
         let _ = task.await;
         spam.abort();
-        (got.await.unwrap_or_default(), replied)
+        lp.abort();
+        let estops = counters.estops_done.load(Ordering::Acquire);
+        (got.await.unwrap_or_default(), estops, replied)
     })
 }
 
@@ -343,15 +399,187 @@ proptest! {
     ) {
         let bytes = stream(&segments, &tail);
         let pieces: Vec<Vec<u8>> = chunks(&bytes, &cuts).into_iter().map(<[u8]>::to_vec).collect();
-        let (got, replied) = over_the_socket(pieces, pauses_us, segments.len());
-        let want: Vec<ClientCommand> = segments
+        let (got, estops, replied) = over_the_socket(pieces, pauses_us, segments.len());
+        let valid: Vec<ClientCommand> = segments
             .iter()
             .filter_map(|s| match s {
                 Segment::Command(c, _) => Some(*c),
                 _ => None,
             })
             .collect();
-        prop_assert_eq!(got, want, "the service must get exactly the valid commands, in order");
+        let (e_stops, want): (Vec<_>, Vec<_>) = valid
+            .into_iter()
+            .partition(|c| matches!(c, ClientCommand::Estop { .. }));
+        prop_assert_eq!(got, want, "the service must get exactly the valid commands but the e-stops, in order");
+        prop_assert_eq!(estops, e_stops.len() as u64, "each e-stop pulled the loop's line once");
         prop_assert_eq!(replied, segments.len(), "one reply per line");
+    }
+}
+
+/// How a client of the adversarial case behaves.
+#[derive(Debug, Clone, Copy)]
+enum Behaviour {
+    /// Reads everything.
+    Good,
+    /// Reads nothing until its e-stop has been executed.
+    Stalled,
+    /// Reads a few bytes now and then.
+    Slow,
+    /// Sends status, enable and garbage without pause, reading everything.
+    Flooding,
+}
+
+fn behaviour() -> impl Strategy<Value = Behaviour> {
+    prop_oneof![
+        Just(Behaviour::Good),
+        Just(Behaviour::Stalled),
+        Just(Behaviour::Slow),
+        Just(Behaviour::Flooding),
+    ]
+}
+
+/// Reads `r` until the reply with `id` comes; its (read_cycle, done_cycle).
+async fn reply_cycles(
+    r: &mut tokio::io::Lines<BufReader<tokio::net::unix::OwnedReadHalf>>,
+    id: u64,
+) -> Option<(Option<u64>, Option<u64>)> {
+    loop {
+        let l = tokio::time::timeout(Duration::from_secs(20), r.next_line())
+            .await
+            .ok()?
+            .ok()??;
+        if let Ok(ServerMessage::Reply {
+            id: Some(i),
+            read_cycle,
+            done_cycle,
+            ..
+        }) = serde_json::from_str(&l)
+            && i == id
+        {
+            return Some((read_cycle, done_cycle));
+        }
+    }
+}
+
+/// One case: the clients connect, behave, and each sends an e-stop after `delays_ms`;
+/// telemetry lines of 2 kB go out every millisecond (a client that reads nothing has a
+/// full socket within a fraction of a second), and the service answers its commands
+/// 2 ms late. Returns, per client, whether its e-stop was executed while it still read
+/// nothing (for the stalled ones; true for the others), and read/done cycles.
+fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Option<(Option<u64>, Option<u64>)>)> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap_or_else(|e| panic!("runtime: {e}"));
+    rt.block_on(async move {
+        let (telemetry, _) = broadcast::channel::<Arc<String>>(256);
+        let (commands, service) = mpsc::channel::<CommandRequest>(64);
+        let counters = Arc::new(LoopCounters::default());
+        let lp = fake_loop(counters.clone());
+        let svc = fake_service(service, Duration::from_millis(2));
+        let shared = shared(commands, &counters);
+        let big = Arc::new(format!(
+            r#"{{"type":"status","pad":"{}"}}"#,
+            "x".repeat(2000)
+        ));
+        let out = telemetry.clone();
+        let spam = tokio::spawn(async move {
+            loop {
+                let _ = out.send(big.clone());
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+        });
+        let mut tasks = Vec::new();
+        for (i, (b, delay_ms)) in clients.into_iter().enumerate() {
+            let (ours, theirs) = UnixStream::pair().unwrap_or_else(|e| panic!("pair: {e}"));
+            tokio::spawn(client(theirs, telemetry.subscribe(), shared.clone()));
+            let counters = counters.clone();
+            tasks.push(tokio::spawn(async move {
+                let (r, mut w) = ours.into_split();
+                let mut lines = BufReader::with_capacity(1 << 16, r).lines();
+                let id = 1000 + i as u64;
+                let _ = w.write_all(b"{\"cmd\":\"status\"}\n").await;
+                let until = tokio::time::Instant::now() + Duration::from_millis(delay_ms);
+                // Behave until the e-stop is due.
+                while tokio::time::Instant::now() < until {
+                    match b {
+                        Behaviour::Good => {
+                            let _ =
+                                tokio::time::timeout(Duration::from_millis(5), lines.next_line())
+                                    .await;
+                        }
+                        Behaviour::Stalled => tokio::time::sleep(Duration::from_millis(5)).await,
+                        Behaviour::Slow => {
+                            let mut byte = [0u8; 3];
+                            let _ = tokio::time::timeout(
+                                Duration::from_millis(5),
+                                lines.get_mut().read(&mut byte),
+                            )
+                            .await;
+                            tokio::time::sleep(Duration::from_millis(5)).await;
+                        }
+                        Behaviour::Flooding => {
+                            let _ = w
+                                .write_all(
+                                    b"{\"cmd\":\"status\"}\n{\"cmd\":\"enable\"}\nnonsense\n",
+                                )
+                                .await;
+                            let _ =
+                                tokio::time::timeout(Duration::from_millis(1), lines.next_line())
+                                    .await;
+                        }
+                    }
+                }
+                let before = counters.estops_done.load(Ordering::Acquire);
+                let _ = w
+                    .write_all(format!("{{\"cmd\":\"estop\",\"id\":{id}}}\n").as_bytes())
+                    .await;
+                // Executed while a stalled client still reads nothing: the count passes
+                // what it was before this client's e-stop.
+                let mut executed = true;
+                if matches!(b, Behaviour::Stalled) {
+                    let give_up = tokio::time::Instant::now() + Duration::from_secs(20);
+                    executed = false;
+                    while tokio::time::Instant::now() < give_up {
+                        if counters.estops_done.load(Ordering::Acquire) > before {
+                            executed = true;
+                            break;
+                        }
+                        tokio::time::sleep(Duration::from_millis(1)).await;
+                    }
+                }
+                (executed, reply_cycles(&mut lines, id).await)
+            }));
+        }
+        let mut results = Vec::new();
+        for t in tasks {
+            results.push(t.await.unwrap_or((false, None)));
+        }
+        spam.abort();
+        lp.abort();
+        drop(shared);
+        svc.abort();
+        results
+    })
+}
+
+proptest! {
+    #![proptest_config(config(8, 32))]
+
+    /// Slow, stalled, flooding and well-behaved clients at once: every e-stop is
+    /// executed (a stalled client's while it still reads nothing), and within one loop
+    /// cycle of being read.
+    #[test]
+    fn no_client_delays_an_e_stop(
+        clients in prop::collection::vec((behaviour(), 0u64..400), 1..6),
+    ) {
+        for (i, (executed, cycles)) in adversarial(clients.clone()).into_iter().enumerate() {
+            prop_assert!(executed, "client {} ({:?}): its e-stop was not executed while it read nothing", i, clients[i]);
+            let Some((Some(read), Some(done))) = cycles else {
+                return Err(TestCaseError::fail(format!("client {i} ({:?}): no reply with cycles: {cycles:?}", clients[i])));
+            };
+            prop_assert!(done <= read + 1, "client {} ({:?}): read at cycle {}, executed at {}", i, clients[i], read, done);
+        }
     }
 }
