@@ -1,13 +1,16 @@
 //! Reading the project's TOML files with errors that name the file, the line and the key.
 
+use std::fmt;
 use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
 
 /// A file that could not be read or understood. Displays as one line:
-/// `FILE:LINE: problem` (the problem names the key where there is one).
-#[derive(Debug, thiserror::Error)]
-#[error("{}{}: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+/// `FILE:LINE: problem` (the problem names the key where there is one). A check that
+/// finds several problems at once ([`FileError::collect`]) keeps the first in file order
+/// here and the others in [`FileError::also`]; they display on the same line, each as
+/// `; also FILE:LINE: problem`, so that the first words still name the first key.
+#[derive(Debug)]
 pub struct FileError {
     /// The file.
     pub path: PathBuf,
@@ -15,15 +18,36 @@ pub struct FileError {
     pub line: Option<usize>,
     /// What is wrong, naming the key.
     pub message: String,
+    /// Further problems found by the same check, in file order (none for most errors).
+    pub also: Vec<FileError>,
 }
+
+impl fmt::Display for FileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.fmt_one(f)?;
+        for e in &self.also {
+            f.write_str("; also ")?;
+            e.fmt_one(f)?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for FileError {}
 
 impl FileError {
     /// An error about a whole file or a key whose line is unknown.
     pub fn new(path: &Path, message: impl Into<String>) -> Self {
+        Self::at_line(path, None, message)
+    }
+
+    /// An error at a known (1-based) line, or none.
+    pub fn at_line(path: &Path, line: Option<usize>, message: impl Into<String>) -> Self {
         Self {
             path: path.to_path_buf(),
-            line: None,
+            line,
             message: message.into(),
+            also: Vec::new(),
         }
     }
 
@@ -35,11 +59,41 @@ impl FileError {
                 .is_some_and(|rest| rest.trim_start().starts_with('=') || rest.starts_with(']'))
                 || t.starts_with(&format!("[{key}]"))
         });
-        Self {
-            path: path.to_path_buf(),
-            line: line.map(|l| l + 1),
-            message: message.into(),
+        Self::at_line(path, line.map(|l| l + 1), message)
+    }
+
+    /// The problems `errors` found in checking the file `path` as one error: the first
+    /// in file order with the others in [`FileError::also`]. Problems in other files
+    /// (one that `path` names, such as a rig file's plant file) come first, then those
+    /// in `path` by line, a problem whose line is unknown (a key left at its default)
+    /// last; the order of `errors` breaks ties. `Ok` when there are none.
+    pub fn collect(path: &Path, errors: impl IntoIterator<Item = FileError>) -> Result<(), Self> {
+        let mut all: Vec<FileError> = Vec::new();
+        for mut e in errors {
+            let also = std::mem::take(&mut e.also);
+            all.push(e);
+            all.extend(also);
         }
+        all.sort_by_key(|e| (e.path == path, e.line.is_none(), e.line));
+        let mut all = all.into_iter();
+        let Some(mut first) = all.next() else {
+            return Ok(());
+        };
+        first.also = all.collect();
+        Err(first)
+    }
+
+    /// This problem and the others found with it ([`FileError::also`]), in file order.
+    pub fn problems(&self) -> impl Iterator<Item = &FileError> {
+        std::iter::once(self).chain(&self.also)
+    }
+
+    fn fmt_one(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.path.display())?;
+        if let Some(l) = self.line {
+            write!(f, ":{l}")?;
+        }
+        write!(f, ": {}", self.message)
     }
 }
 
@@ -55,21 +109,56 @@ impl FileError {
         key: &str,
         message: impl Into<String>,
     ) -> Self {
-        let lines: Vec<&str> = text.lines().collect();
-        let Some(header) = lines.iter().position(|l| header_name(l) == Some(table)) else {
+        Self::at_entry_key(path, text, table, 0, key, message)
+    }
+
+    /// [`FileError::at_table_key`] in the `entry`th (0-based) table of an array of
+    /// tables `[[table]]`.
+    pub fn at_entry_key(
+        path: &Path,
+        text: &str,
+        table: &str,
+        entry: usize,
+        key: &str,
+        message: impl Into<String>,
+    ) -> Self {
+        let Some(header) = header_line(text, table, entry) else {
             return Self::at_key(path, text, key, message);
         };
-        let line = lines[header + 1..]
-            .iter()
-            .take_while(|l| header_name(l).is_none())
-            .position(|l| writes_key(l, key))
-            .map_or(header, |i| header + 1 + i);
-        Self {
-            path: path.to_path_buf(),
-            line: Some(line + 1),
-            message: message.into(),
-        }
+        let line = entry_key_line(text, table, entry, key).unwrap_or(header + 1);
+        Self::at_line(path, Some(line), message)
     }
+}
+
+/// The 0-based line of the `entry`th header of `[table]` (or `[[table]]`) in `text`.
+fn header_line(text: &str, table: &str, entry: usize) -> Option<usize> {
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| header_name(l) == Some(table))
+        .nth(entry)
+        .map(|(i, _)| i)
+}
+
+/// The 1-based line where `key = ` is written in the table `[table]` of `text` (`""`:
+/// the top level, before the first header), or `None` where it is not written there,
+/// as when the file leaves the key at its default.
+pub fn key_line(text: &str, table: &str, key: &str) -> Option<usize> {
+    entry_key_line(text, table, 0, key)
+}
+
+/// [`key_line`] in the `entry`th (0-based) table of an array of tables `[[table]]`.
+pub fn entry_key_line(text: &str, table: &str, entry: usize, key: &str) -> Option<usize> {
+    let lines: Vec<&str> = text.lines().collect();
+    let start = if table.is_empty() {
+        0
+    } else {
+        header_line(text, table, entry)? + 1
+    };
+    lines[start..]
+        .iter()
+        .take_while(|l| header_name(l).is_none())
+        .position(|l| writes_key(l, key))
+        .map(|i| start + i + 1)
 }
 
 /// The name of the table a line opens (`[name]` or `[[name]]`, then at most a comment).
@@ -116,14 +205,14 @@ pub fn parse<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, FileErro
             .and_then(|l| text.lines().nth(l - 1))
             .and_then(assigned_key)
             .filter(|k| !message.contains(&format!("`{k}`")));
-        FileError {
-            path: path.to_path_buf(),
+        FileError::at_line(
+            path,
             line,
-            message: match key {
+            match key {
                 Some(k) => format!("`{k}`: {message}"),
                 None => message,
             },
-        }
+        )
     })
 }
 
@@ -131,10 +220,18 @@ pub fn parse<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, FileErro
 /// (or an endless one such as `/dev/zero`, which would take all memory) is refused.
 pub const MAX_FILE_BYTES: u64 = 1 << 20;
 
-/// Reads the text of `path`, at most [`MAX_FILE_BYTES`].
+/// Reads the text of `path`, at most [`MAX_FILE_BYTES`]. Only a regular file (or a
+/// symbolic link to one) is read: a FIFO, a device, a socket or a directory is refused
+/// before it is opened, since opening a FIFO blocks until a writer comes and reading a
+/// device such as `/dev/zero` or a terminal may never end.
 pub fn read_text(path: &Path) -> Result<String, FileError> {
     use std::io::Read;
     let cannot = |e: std::io::Error| FileError::new(path, format!("cannot read file: {e}"));
+    // `metadata` follows symbolic links: a link to a regular file is read.
+    let kind = std::fs::metadata(path).map_err(cannot)?.file_type();
+    if !kind.is_file() {
+        return Err(FileError::new(path, not_regular(kind)));
+    }
     let file = std::fs::File::open(path).map_err(cannot)?;
     let mut bytes = Vec::new();
     file.take(MAX_FILE_BYTES + 1)
@@ -151,12 +248,51 @@ pub fn read_text(path: &Path) -> Result<String, FileError> {
             .iter()
             .filter(|&&b| b == b'\n')
             .count();
-        FileError {
-            path: path.to_path_buf(),
-            line: Some(line),
-            message: "cannot read file: not UTF-8 text".into(),
-        }
+        FileError::at_line(path, Some(line), "cannot read file: not UTF-8 text")
     })
+}
+
+/// Why [`read_text`] refuses a file of type `kind`, which is not a regular file.
+fn not_regular(kind: std::fs::FileType) -> String {
+    let (what, why) = kind_of(kind);
+    format!(
+        "not a regular file ({what}){why}: give the path of a TOML file (a controller, rig, plant, requirements or scenario file)"
+    )
+}
+
+/// What a file of type `kind` is, and why it is not read, if there is more to say.
+#[cfg(unix)]
+fn kind_of(kind: std::fs::FileType) -> (&'static str, String) {
+    use std::os::unix::fs::FileTypeExt;
+    let device = format!(
+        ": a device can be endless, longer than the {MAX_FILE_BYTES} bytes read at most, or wait for input forever"
+    );
+    if kind.is_dir() {
+        ("a directory", String::new())
+    } else if kind.is_fifo() {
+        (
+            "a FIFO",
+            ": opening one waits for a writer, and reading it may never end".into(),
+        )
+    } else if kind.is_char_device() {
+        ("a character device", device)
+    } else if kind.is_block_device() {
+        ("a block device", device)
+    } else if kind.is_socket() {
+        ("a socket", String::new())
+    } else {
+        ("neither a file nor a directory", String::new())
+    }
+}
+
+/// What a file of type `kind` is.
+#[cfg(not(unix))]
+fn kind_of(kind: std::fs::FileType) -> (&'static str, String) {
+    if kind.is_dir() {
+        ("a directory", String::new())
+    } else {
+        ("neither a file nor a directory", String::new())
+    }
 }
 
 /// Reads ([`read_text`]) and parses `path` as `T`.
@@ -215,12 +351,117 @@ mod tests {
     }
 
     #[test]
-    fn an_endless_file_is_refused_not_read_into_all_memory() {
+    fn an_endless_device_is_refused_not_read_into_all_memory() {
         let e = read_text(Path::new("/dev/zero")).unwrap_err().to_string();
         assert!(
-            e.starts_with("/dev/zero: ") && e.contains("longer than"),
+            e.starts_with("/dev/zero: not a regular file (a character device)")
+                && e.contains("longer than"),
             "{e}"
         );
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("sea-toml-kinds-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let p = d.join(name);
+        let _ = std::fs::remove_file(&p);
+        p
+    }
+
+    /// A FIFO used to hang every tool that reads a TOML file (opening it waits for a
+    /// writer): it is refused from its metadata, without being opened.
+    #[cfg(unix)]
+    #[test]
+    fn a_fifo_is_refused_at_once_without_opening_it() {
+        let p = scratch("k.toml");
+        let made = std::process::Command::new("mkfifo")
+            .arg(&p)
+            .status()
+            .unwrap();
+        assert!(made.success(), "mkfifo {}", p.display());
+        let (tx, rx) = std::sync::mpsc::channel();
+        let q = p.clone();
+        std::thread::spawn(move || tx.send(read_text(&q).map_err(|e| e.to_string())));
+        let got = rx
+            .recv_timeout(std::time::Duration::from_secs(10))
+            .expect("read_text returns at once on a FIFO, it does not wait for a writer");
+        let e = got.unwrap_err();
+        assert_eq!(
+            e,
+            format!(
+                "{}: not a regular file (a FIFO): opening one waits for a writer, and reading it may never end: give the path of a TOML file (a controller, rig, plant, requirements or scenario file)",
+                p.display()
+            )
+        );
+        std::fs::remove_file(&p).unwrap();
+    }
+
+    #[test]
+    fn a_directory_is_refused_and_a_link_to_a_file_is_read() {
+        let d = scratch("dir.toml");
+        let _ = std::fs::remove_dir(&d);
+        std::fs::create_dir(&d).unwrap();
+        let e = read_text(&d).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!(
+                "{}: not a regular file (a directory): give the path of a TOML file",
+                d.display()
+            )),
+            "{e}"
+        );
+        #[cfg(unix)]
+        {
+            let target = scratch("target.toml");
+            std::fs::write(&target, "a = 1\n").unwrap();
+            let link = scratch("link.toml");
+            std::os::unix::fs::symlink(&target, &link).unwrap();
+            assert_eq!(read_text(&link).unwrap(), "a = 1\n");
+            // A link to a device is refused as the device.
+            let dev = scratch("dev.toml");
+            std::os::unix::fs::symlink("/dev/null", &dev).unwrap();
+            let e = read_text(&dev).unwrap_err().to_string();
+            assert!(e.contains("not a regular file (a character device)"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_key_s_line_is_found_in_its_own_table_only() {
+        let text = "rate_hz = 1.0\n[drive]\nnode_id = 1\n[encoder]\nheartbeat_ms = 5\nnode_id = 2\n[[drive.sdo]]\nvalue = 1\n[[drive.sdo]]\nsize = 2\nvalue = 3\n";
+        assert_eq!(key_line(text, "", "rate_hz"), Some(1));
+        assert_eq!(key_line(text, "", "node_id"), None);
+        assert_eq!(key_line(text, "drive", "node_id"), Some(3));
+        assert_eq!(key_line(text, "encoder", "node_id"), Some(6));
+        assert_eq!(key_line(text, "bus", "node_id"), None);
+        assert_eq!(entry_key_line(text, "drive.sdo", 1, "value"), Some(11));
+        assert_eq!(entry_key_line(text, "drive.sdo", 2, "value"), None);
+        let p = Path::new("r.toml");
+        let e = FileError::at_entry_key(p, text, "drive.sdo", 1, "index", "m");
+        assert_eq!(e.line, Some(9), "the entry's header: {e}");
+    }
+
+    #[test]
+    fn problems_collected_come_out_in_file_order_on_one_line() {
+        let p = Path::new("rig.toml");
+        assert!(FileError::collect(p, []).is_ok());
+        let e = FileError::collect(
+            p,
+            [
+                FileError::at_line(p, Some(7), "`b` is wrong"),
+                FileError::new(p, "`c` (left at its default) is wrong"),
+                FileError::at_line(p, Some(2), "`a` is wrong"),
+                FileError::at_line(Path::new("plant.toml"), Some(1), "`g` is wrong"),
+            ],
+        )
+        .unwrap_err();
+        assert_eq!(e.problems().count(), 4);
+        assert_eq!(
+            e.to_string(),
+            "plant.toml:1: `g` is wrong; also rig.toml:2: `a` is wrong; also rig.toml:7: `b` is wrong; also rig.toml: `c` (left at its default) is wrong"
+        );
+        // Collecting an error with its own `also` flattens them.
+        let again = FileError::collect(p, [e]).unwrap_err();
+        assert_eq!(again.problems().count(), 4);
+        assert!(again.also.iter().all(|e| e.also.is_empty()));
     }
 
     #[test]

@@ -62,6 +62,12 @@
 //! The PDO layout keys may for now only name the layout the driver's PDO codecs decode
 //! (`sea_canopen::pdo`, the defaults above); another is refused at load, naming the key.
 //!
+//! Every value is checked at load, on its own and against the others (node ids distinct,
+//! SYNC on no node's COB-ID, the bus load at `rate_hz`, the deadlines against the
+//! control period, the quick stop against the plant's top speed, the limits within a
+//! hand's range: [`bounds`] gives each bound and why); the error lists every problem
+//! of the file, each with its line and key.
+//!
 //! The communication-loss objects the driver writes at start-up are optional: a drive
 //! without one (SDO abort 0x06020000 or 0x06090011) is logged and start-up goes on.
 //! `required` lists those that must be there (start-up then refuses a drive without
@@ -69,12 +75,16 @@
 //! `quick_stop_option` (0x605A), `rpdo_event_timer` (0x1400:05).
 #![deny(missing_docs)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
+use sea_canopen::cob;
+use sea_canopen::frame::{Frame, MAX_STANDARD_ID};
 use sea_canopen::od::Address;
 use sea_canopen::pdo::{self, Mapped};
-use serde::Deserialize;
 
+pub mod bounds;
+mod cross;
+mod load;
 mod node;
 pub use node::{NodeRole, PerNode};
 
@@ -89,13 +99,15 @@ pub struct Rig {
     /// Control rate, Hz.
     pub rate_hz: f64,
     /// Damping the hand is relied on to add, N s/m: the largest sampled passivity
-    /// deficit `b_def` a controller may have to be run.
+    /// deficit `b_def` a controller may have to be run. A rig file's is 0..=20
+    /// ([`bounds::MAX_ENV_DAMPING_N_S_PER_M`]: the top of human arm damping).
     pub min_env_damping: f64,
     /// Drive node id (CiA 402).
     pub drive_id: u8,
     /// Encoder node id (CiA 406).
     pub encoder_id: u8,
-    /// Motor encoder increments per motor revolution.
+    /// Motor encoder increments per motor revolution: a whole number, in a rig file
+    /// 1..=2^24 ([`bounds::MAX_INCREMENTS_PER_REV`]).
     pub increments_per_rev: f64,
     /// Sign of the winch angle `phi_m` per positive motor revolution. The paper's `G1`
     /// has a negative gain (a positive `omega_d` lowers `tau_h`), so a drive that turns
@@ -105,22 +117,26 @@ pub struct Rig {
     pub drive_heartbeat_ms: u16,
     /// Producer heartbeat time configured on the encoder, ms.
     pub encoder_heartbeat_ms: u16,
-    /// A node is lost after this many heartbeat periods without one.
+    /// A node is lost after this many heartbeat periods without one (at most 10 s in
+    /// all: [`bounds::MAX_HEARTBEAT_LOSS_MS`]).
     pub heartbeat_timeout_periods: u32,
     /// COB-ID of SYNC.
     pub sync_cob_id: u16,
-    /// Bus bit rate, bit/s (for bus-load figures).
+    /// Bus bit rate, bit/s (for bus-load figures): the cyclic frames at `rate_hz` may
+    /// take at most [`bounds::MAX_BUS_LOAD_PERCENT`] of it ([`Rig::bus_load_percent`]).
     pub bitrate: u32,
     /// The driver's own node id as NMT master: its heartbeat is 0x700 + this.
     pub master_id: u8,
-    /// Period of the master's heartbeat, ms.
+    /// Period of the master's heartbeat, ms (at most [`bounds::MAX_DEADLINE_MS`]).
     pub master_heartbeat_ms: u16,
     /// The drive's RPDO deadline, ms, written at start-up to RPDO1's event timer
     /// 0x1400:05 (CiA 301): without RPDO1 for this long the drive stops by itself. 0: not
-    /// configured.
+    /// configured. Else two control periods to 1000 ms
+    /// ([`bounds::MIN_NODE_DEADLINE_PERIODS`], [`bounds::MAX_DEADLINE_MS`]).
     pub drive_rpdo_timeout_ms: u16,
     /// The drive's consumer heartbeat time for the master (0x1016:01), ms. 0: not
-    /// configured.
+    /// configured. Else more than `master_heartbeat_ms` plus one control period (the
+    /// loop sends the heartbeat between cycles), and at most 1000 ms.
     pub drive_heartbeat_consumer_ms: u16,
     /// Safety limits of the mechanics.
     pub limits: Limits,
@@ -129,7 +145,8 @@ pub struct Rig {
     /// had; a node on a real bus answers within microseconds, so three missed answers
     /// in a row are a failure, not jitter, and the drive runs on the last command for
     /// that long (at 44 rad/s, 0.13 rad of winch, 6 mNm of spring). A host that stalls
-    /// for tens of ms (a shared VM) needs more, and says so in its rig file.
+    /// for tens of ms (a shared VM) needs more, and says so in its rig file. One control
+    /// period to 1000 ms ([`bounds::MAX_DEADLINE_MS`]).
     pub missing_tpdo_ms: u32,
     /// How a quick stop ends (CiA 402 Quick stop active until standstill).
     pub quick_stop: QuickStop,
@@ -272,12 +289,16 @@ impl LossObject {
 /// What the mechanics allow; beyond, the supervisor stops the actuator.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
-    /// Largest spring torque `|tau_h|`, Nm: beyond, a cable could go slack.
+    /// Largest spring torque `|tau_h|`, Nm: beyond, a cable could go slack. In a rig
+    /// file at most 140 N at the handle ([`bounds::MAX_HANDLE_FORCE_N`] times the winch
+    /// radius).
     pub max_abs_tau_h_nm: f64,
-    /// Handle travel either side of zero, m.
+    /// Handle travel either side of zero, m (in a rig file at most
+    /// [`bounds::MAX_HANDLE_TRAVEL_M`]).
     pub handle_travel_m: f64,
     /// Fastest a hand can move the handle, m/s: a larger encoder step between two
-    /// cycles is a glitch, not motion.
+    /// cycles is a glitch, not motion (in a rig file at most
+    /// [`bounds::MAX_HANDLE_SPEED_M_S`]).
     pub max_handle_speed_m_s: f64,
 }
 
@@ -306,7 +327,7 @@ impl Default for Rig {
             drive_heartbeat_ms: 100,
             encoder_heartbeat_ms: 100,
             heartbeat_timeout_periods: 3,
-            sync_cob_id: sea_canopen::cob::SYNC,
+            sync_cob_id: cob::SYNC,
             bitrate: 1_000_000,
             master_id: 0x7F,
             master_heartbeat_ms: 50,
@@ -323,94 +344,6 @@ impl Default for Rig {
     }
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RigFile {
-    plant: Option<PathBuf>,
-    rate_hz: Option<f64>,
-    min_env_damping: Option<f64>,
-    drive: Option<DriveTable>,
-    encoder: Option<EncoderTable>,
-    bus: Option<BusTable>,
-    limits: Option<LimitsTable>,
-    quick_stop: Option<QuickStopTable>,
-    sim: Option<SimTable>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SimTable {
-    backlash_rad: Option<f64>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct LimitsTable {
-    max_abs_tau_h_nm: Option<f64>,
-    handle_travel_m: Option<f64>,
-    max_handle_speed_m_s: Option<f64>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct DriveTable {
-    node_id: Option<u8>,
-    increments_per_rev: Option<f64>,
-    direction: Option<i8>,
-    heartbeat_ms: Option<u16>,
-    rpdo_timeout_ms: Option<u16>,
-    heartbeat_consumer_ms: Option<u16>,
-    required: Option<Vec<String>>,
-    pdo: Option<DrivePdoTable>,
-    sdo: Option<Vec<SdoTable>>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct DrivePdoTable {
-    tpdo1: Option<Vec<u32>>,
-    tpdo2: Option<Vec<u32>>,
-    rpdo1: Option<Vec<u32>>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct EncoderPdoTable {
-    tpdo1: Option<Vec<u32>>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SdoTable {
-    index: u16,
-    subindex: u8,
-    size: u8,
-    value: i64,
-    #[serde(default)]
-    deadline_ms: bool,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct EncoderTable {
-    node_id: Option<u8>,
-    heartbeat_ms: Option<u16>,
-    resolution_um: Option<f64>,
-    noise_um: Option<f64>,
-    pdo: Option<EncoderPdoTable>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct BusTable {
-    sync_cob_id: Option<u16>,
-    bitrate: Option<u32>,
-    heartbeat_timeout_periods: Option<u32>,
-    master_id: Option<u8>,
-    master_heartbeat_ms: Option<u16>,
-    missing_tpdo_ms: Option<u32>,
-}
-
 impl Rig {
     /// Reads a rig file; a relative `plant` path is relative to the rig file.
     pub fn from_file(path: &Path) -> Result<Self, FileError> {
@@ -419,274 +352,11 @@ impl Rig {
     }
 
     /// Reads the text of a rig file; `path` names it in errors and anchors a relative
-    /// `plant` path.
+    /// `plant` path. Each value is checked on its own and against the others (the
+    /// bounds: [`bounds`]); the error lists every problem, each at its key's line
+    /// ([`FileError::also`]), the first in file order first.
     pub fn from_text(path: &Path, text: &str) -> Result<Self, FileError> {
-        let f: RigFile = toml_file::parse(path, text)?;
-        let text = text.to_string();
-        let err = |key: &str, msg: String| FileError::at_key(path, &text, key, msg);
-        let mut rig = Self::default();
-        if let Some(p) = f.plant {
-            let p = path.parent().unwrap_or(Path::new(".")).join(p);
-            rig.plant = SeaPlant::from_file(&p)?;
-        }
-        if let Some(r) = f.rate_hz {
-            rig.rate_hz = check_rate(r).map_err(|m| err("rate_hz", format!("`rate_hz`: {m}")))?;
-        }
-        if let Some(b) = f.min_env_damping {
-            if !(b.is_finite() && b >= 0.0) {
-                return Err(err(
-                    "min_env_damping",
-                    format!("`min_env_damping` must be >= 0 N s/m, got {b}"),
-                ));
-            }
-            rig.min_env_damping = b;
-        }
-        let node = |key: &str, id: u8| -> Result<u8, FileError> {
-            if (1..=127).contains(&id) {
-                Ok(id)
-            } else {
-                Err(err(
-                    key,
-                    format!("`{key}` must be a CANopen node id 1..=127, got {id}"),
-                ))
-            }
-        };
-        let heartbeat = |v: u16| -> Result<u16, FileError> {
-            if v == 0 {
-                Err(err("heartbeat_ms", "`heartbeat_ms` must be > 0: the driver supervises the nodes by their heartbeats".into()))
-            } else {
-                Ok(v)
-            }
-        };
-        if let Some(d) = f.drive {
-            if let Some(id) = d.node_id {
-                rig.drive_id = node("node_id", id)?;
-            }
-            if let Some(n) = d.increments_per_rev {
-                if !(n.is_finite() && n >= 1.0) {
-                    return Err(err(
-                        "increments_per_rev",
-                        format!("`increments_per_rev` must be >= 1, got {n}"),
-                    ));
-                }
-                rig.increments_per_rev = n;
-            }
-            if let Some(s) = d.direction {
-                if s != 1 && s != -1 {
-                    return Err(err(
-                        "direction",
-                        format!("`direction` must be 1 or -1, got {s}"),
-                    ));
-                }
-                rig.direction = f64::from(s);
-            }
-            if let Some(h) = d.heartbeat_ms {
-                rig.drive_heartbeat_ms = heartbeat(h)?;
-            }
-            if let Some(t) = d.rpdo_timeout_ms {
-                rig.drive_rpdo_timeout_ms = t;
-            }
-            if let Some(t) = d.heartbeat_consumer_ms {
-                rig.drive_heartbeat_consumer_ms = t;
-            }
-            for name in d.required.unwrap_or_default() {
-                let Some(o) = LossObject::ALL.into_iter().find(|o| o.key() == name) else {
-                    let names: Vec<_> = LossObject::ALL.iter().map(|o| o.key()).collect();
-                    return Err(err(
-                        "required",
-                        format!(
-                            "`[drive] required` names `{name}`, which is none of {}",
-                            names.join(", ")
-                        ),
-                    ));
-                };
-                if !rig.required.contains(&o) {
-                    rig.required.push(o);
-                }
-            }
-            if let Some(p) = d.pdo {
-                for (key, v, slot, want) in [
-                    (
-                        "tpdo1",
-                        p.tpdo1,
-                        &mut rig.pdo.drive_tpdo1,
-                        &pdo::DRIVE_TPDO1_MAPPING[..],
-                    ),
-                    (
-                        "tpdo2",
-                        p.tpdo2,
-                        &mut rig.pdo.drive_tpdo2,
-                        &pdo::DRIVE_TPDO2_MAPPING[..],
-                    ),
-                    (
-                        "rpdo1",
-                        p.rpdo1,
-                        &mut rig.pdo.drive_rpdo1,
-                        &pdo::DRIVE_RPDO1_MAPPING[..],
-                    ),
-                ] {
-                    if let Some(v) = v {
-                        *slot = layout("drive.pdo", key, &v, want).map_err(|m| err(key, m))?;
-                    }
-                }
-            }
-            for (i, e) in d.sdo.unwrap_or_default().into_iter().enumerate() {
-                rig.drive_sdo
-                    .push(vendor_sdo(i, &e).map_err(|m| err("index", m))?);
-            }
-        }
-        if let Some(e) = f.encoder {
-            if let Some(id) = e.node_id {
-                rig.encoder_id = node("node_id", id)?;
-            }
-            if let Some(h) = e.heartbeat_ms {
-                rig.encoder_heartbeat_ms = heartbeat(h)?;
-            }
-            if let Some(q) = e.resolution_um {
-                if !(q.is_finite() && q >= 1.0) {
-                    return Err(err(
-                        "resolution_um",
-                        format!(
-                            "`[encoder] resolution_um` must be >= 1 um (the position value 0x6004 counts whole micrometres), got {q}"
-                        ),
-                    ));
-                }
-                rig.sensors.encoder_resolution_um = q;
-            }
-            if let Some(n) = e.noise_um {
-                rig.sensors.encoder_noise_um = non_negative("`[encoder] noise_um`", "um", n)
-                    .map_err(|m| err("noise_um", m))?;
-            }
-            if let Some(v) = e.pdo.and_then(|p| p.tpdo1) {
-                rig.pdo.encoder_tpdo1 =
-                    layout("encoder.pdo", "tpdo1", &v, &pdo::ENCODER_TPDO1_MAPPING)
-                        .map_err(|m| err("tpdo1", m))?;
-            }
-        }
-        if rig.drive_heartbeat_consumer_ms != 0
-            && rig.drive_heartbeat_consumer_ms <= rig.master_heartbeat_ms
-        {
-            return Err(err(
-                "heartbeat_consumer_ms",
-                format!(
-                    "`heartbeat_consumer_ms` ({} ms) must exceed the master's heartbeat period ({} ms)",
-                    rig.drive_heartbeat_consumer_ms, rig.master_heartbeat_ms
-                ),
-            ));
-        }
-        if rig.master_id == rig.drive_id || rig.master_id == rig.encoder_id {
-            return Err(err(
-                "master_id",
-                format!("`master_id` {} is also a node's id", rig.master_id),
-            ));
-        }
-        if rig.drive_id == rig.encoder_id {
-            return Err(err(
-                "node_id",
-                format!(
-                    "the drive and the encoder both have node id {}",
-                    rig.drive_id
-                ),
-            ));
-        }
-        if let Some(b) = f.bus {
-            if let Some(id) = b.sync_cob_id {
-                if id == 0 || id > 0x7FF {
-                    return Err(err(
-                        "sync_cob_id",
-                        format!("`sync_cob_id` must be an 11-bit COB-ID 1..=0x7FF, got {id:#x}"),
-                    ));
-                }
-                // SYNC on a node's own COB-ID would be taken for that node's PDO, EMCY,
-                // SDO or heartbeat (and theirs for a SYNC).
-                let master = b.master_id.unwrap_or(rig.master_id);
-                if let Some(what) = node_cob_ids(rig.drive_id, rig.encoder_id, master)
-                    .into_iter()
-                    .find_map(|(cob, what)| (cob == id).then_some(what))
-                {
-                    return Err(err(
-                        "sync_cob_id",
-                        format!(
-                            "`sync_cob_id` {id:#05x} is the COB-ID of the {what}: choose one no node uses (default 0x080)"
-                        ),
-                    ));
-                }
-                rig.sync_cob_id = id;
-            }
-            if let Some(r) = b.bitrate {
-                if !(10_000..=1_000_000).contains(&r) {
-                    return Err(err(
-                        "bitrate",
-                        format!(
-                            "`bitrate` must be a classic CAN rate 10 kbit/s..1 Mbit/s, got {r}"
-                        ),
-                    ));
-                }
-                rig.bitrate = r;
-            }
-            if let Some(id) = b.master_id {
-                rig.master_id = node("master_id", id)?;
-            }
-            if let Some(h) = b.master_heartbeat_ms {
-                rig.master_heartbeat_ms = heartbeat(h)?;
-            }
-            if let Some(n) = b.heartbeat_timeout_periods {
-                if n == 0 {
-                    return Err(err(
-                        "heartbeat_timeout_periods",
-                        "`heartbeat_timeout_periods` must be >= 1".into(),
-                    ));
-                }
-                rig.heartbeat_timeout_periods = n;
-            }
-            // The missing-TPDO patience (the real-time loop's inputs).
-            if let Some(ms) = b.missing_tpdo_ms {
-                if ms == 0 {
-                    return Err(err(
-                        "missing_tpdo_ms",
-                        "`missing_tpdo_ms` must be >= 1 ms".into(),
-                    ));
-                }
-                rig.missing_tpdo_ms = ms;
-            }
-        }
-        if let Some(l) = f.limits {
-            for (key, v, slot) in [
-                (
-                    "max_abs_tau_h_nm",
-                    l.max_abs_tau_h_nm,
-                    &mut rig.limits.max_abs_tau_h_nm,
-                ),
-                (
-                    "handle_travel_m",
-                    l.handle_travel_m,
-                    &mut rig.limits.handle_travel_m,
-                ),
-                (
-                    "max_handle_speed_m_s",
-                    l.max_handle_speed_m_s,
-                    &mut rig.limits.max_handle_speed_m_s,
-                ),
-            ] {
-                if let Some(v) = v {
-                    if !(v.is_finite() && v > 0.0) {
-                        return Err(err(
-                            key,
-                            format!("`{key}` must be a positive number, got {v}"),
-                        ));
-                    }
-                    *slot = v;
-                }
-            }
-        }
-        if let Some(q) = f.quick_stop {
-            rig.quick_stop = q.apply(rig.quick_stop, &err)?;
-        }
-        if let Some(b) = f.sim.and_then(|s| s.backlash_rad) {
-            rig.sensors.backlash_rad = non_negative("`[sim] backlash_rad`", "rad", b)
-                .map_err(|m| err("backlash_rad", m))?;
-        }
-        Ok(rig)
+        load::rig_of_text(path, text)
     }
 
     /// Winch angle `phi_m` (rad) of a motor position in increments.
@@ -764,6 +434,46 @@ impl Rig {
     pub fn dt_s(&self) -> f64 {
         1.0 / self.rate_hz
     }
+
+    /// The motor's top speed, rpm: the plant's `omega_max_rad_s` (the saturation of
+    /// `omega_d`, at the winch) times the gear ratio, the speed [`Rig::target_rpm`]
+    /// commands at the saturation.
+    pub fn max_motor_rpm(&self) -> f64 {
+        self.plant.omega_max_rad_s * self.plant.gear_ratio * 60.0 / std::f64::consts::TAU
+    }
+
+    /// The frames of one cycle, in the order they go: SYNC, the drive's TPDO1 and TPDO2
+    /// and the encoder's TPDO1 (the answers to it), the drive's RPDO1 (the command); each
+    /// as long as its PDO layout maps, with zero data.
+    pub fn cycle_frames(&self) -> [Frame; 5] {
+        let zeros = [0u8; 8];
+        let frame = |id: u16, mapped: &[Mapped]| {
+            let bytes: usize = mapped.iter().map(|m| usize::from(m.bits)).sum::<usize>() / 8;
+            Frame::new(id & MAX_STANDARD_ID, &zeros[..bytes.min(8)])
+                .expect("the id is masked to 11 bits and the length to 8")
+        };
+        let (d, e) = (self.drive_id, self.encoder_id);
+        [
+            frame(self.sync_cob_id, &[]),
+            frame(cob::tpdo1(d), &self.pdo.drive_tpdo1),
+            frame(cob::tpdo2(d), &self.pdo.drive_tpdo2),
+            frame(cob::tpdo1(e), &self.pdo.encoder_tpdo1),
+            frame(cob::rpdo1(d), &self.pdo.drive_rpdo1),
+        ]
+    }
+
+    /// Bits on the wire per cycle, worst case with bit stuffing
+    /// ([`Frame::wire_bits_max`] of [`Rig::cycle_frames`]; 475 at the defaults).
+    pub fn cycle_bits(&self) -> u32 {
+        self.cycle_frames().iter().map(Frame::wire_bits_max).sum()
+    }
+
+    /// Bus load of the cyclic traffic at `rate_hz`, percent of `bitrate`, worst case (bit
+    /// stuffing): 47.5 % at the defaults (1 kHz, 1 Mbit/s). A rig file is refused beyond
+    /// [`bounds::MAX_BUS_LOAD_PERCENT`] at its `rate_hz`.
+    pub fn bus_load_percent(&self, rate_hz: f64) -> f64 {
+        100.0 * f64::from(self.cycle_bits()) * rate_hz / f64::from(self.bitrate)
+    }
 }
 
 /// A supervision a rig file switches off with a 0: `[drive] rpdo_timeout_ms`,
@@ -796,30 +506,7 @@ impl std::fmt::Display for DisabledWatchdog {
 impl DisabledWatchdog {
     /// The 1-based line of the key in the rig file's `text`, where it is written.
     pub fn line_in(&self, text: &str) -> Option<usize> {
-        let lines: Vec<&str> = text.lines().collect();
-        let header = |l: &str| {
-            let t = l.trim();
-            t.starts_with('[')
-                .then(|| t.trim_matches(|c| c == '[' || c == ']').trim().to_string())
-        };
-        // The table's header: the entry-th `[[drive.sdo]]`, or `[drive]`.
-        let mut seen = 0;
-        let start = lines.iter().position(|l| {
-            if header(l).as_deref() != Some(self.table) {
-                return false;
-            }
-            seen += 1;
-            seen == self.entry.unwrap_or(0) + 1
-        })?;
-        lines[start + 1..]
-            .iter()
-            .take_while(|l| header(l).is_none())
-            .position(|l| {
-                l.trim_start()
-                    .strip_prefix(self.key)
-                    .is_some_and(|r| r.trim_start().starts_with('='))
-            })
-            .map(|i| start + 2 + i)
+        toml_file::entry_key_line(text, self.table, self.entry.unwrap_or(0), self.key)
     }
 }
 
@@ -877,16 +564,21 @@ impl Rig {
 pub struct QuickStop {
     /// Quick stop deceleration 0x6085 written to the drive at start-up, motor rpm/s
     /// (CiA 402 gives 0x6085 in the drive's acceleration unit, velocity unit per second;
-    /// this rig's velocity unit is motor rpm, as in 0x606C and 0x60FF).
+    /// this rig's velocity unit is motor rpm, as in 0x606C and 0x60FF). In a rig file
+    /// enough to stop from the motor's top speed within
+    /// [`bounds::MAX_QUICK_STOP_RAMP_MS`].
     pub deceleration_rpm_s: u32,
-    /// Largest |velocity actual 0x606C| counted as standstill, motor rpm.
+    /// Largest |velocity actual 0x606C| counted as standstill, motor rpm (in a rig file
+    /// at most [`bounds::MAX_STANDSTILL_SHARE`] of the motor's top speed).
     pub standstill_rpm: u32,
-    /// How long the velocity must stay within `standstill_rpm`, ms.
+    /// How long the velocity must stay within `standstill_rpm`, ms (at most
+    /// [`bounds::MAX_QUICK_STOP_HOLD_MS`]).
     pub standstill_ms: u32,
     /// Added to the ramp's own time (speed at the start of the stop / deceleration) and
     /// `standstill_ms`: past that the master disables voltage even without standstill,
     /// ms. Covers the drive's velocity loop settling after its ramp (the paper's `V(s)`
-    /// settles in about 0.1 s) and a few cycles of bus latency.
+    /// settles in about 0.1 s) and a few cycles of bus latency. At most
+    /// [`bounds::MAX_QUICK_STOP_HOLD_MS`].
     pub timeout_margin_ms: u32,
 }
 
@@ -917,143 +609,6 @@ impl QuickStop {
     }
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct QuickStopTable {
-    deceleration_rpm_s: Option<u32>,
-    standstill_rpm: Option<u32>,
-    standstill_ms: Option<u32>,
-    timeout_margin_ms: Option<u32>,
-}
-
-impl QuickStopTable {
-    fn apply(
-        self,
-        mut q: QuickStop,
-        err: &dyn Fn(&str, String) -> FileError,
-    ) -> Result<QuickStop, FileError> {
-        if let Some(d) = self.deceleration_rpm_s {
-            if d == 0 {
-                return Err(err(
-                    "deceleration_rpm_s",
-                    "`deceleration_rpm_s` must be > 0 rpm/s: a quick stop must ramp down".into(),
-                ));
-            }
-            q.deceleration_rpm_s = d;
-        }
-        if let Some(v) = self.standstill_rpm {
-            q.standstill_rpm = v;
-        }
-        if let Some(t) = self.standstill_ms {
-            q.standstill_ms = t;
-        }
-        if let Some(t) = self.timeout_margin_ms {
-            q.timeout_margin_ms = t;
-        }
-        Ok(q)
-    }
-}
-
-/// A PDO layout key's mapping entries, which must be the layout `want` the codecs decode.
-fn layout(table: &str, key: &str, v: &[u32], want: &[Mapped]) -> Result<Vec<Mapped>, String> {
-    let got: Vec<Mapped> = v.iter().map(|&e| Mapped::from_value(e)).collect();
-    if got == want {
-        return Ok(got);
-    }
-    let list = |m: &[Mapped]| {
-        m.iter()
-            .map(|e| format!("{:#010x}", e.value()))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    Err(format!(
-        "`[{table}] {key}` = [{}] is a layout the driver's PDO codecs cannot decode: it decodes only [{}] ({})",
-        list(&got),
-        list(want),
-        want.iter()
-            .map(Mapped::to_string)
-            .collect::<Vec<_>>()
-            .join(", ")
-    ))
-}
-
-/// Checks the `n`th (0-based) `[[drive.sdo]]` entry.
-fn vendor_sdo(n: usize, e: &SdoTable) -> Result<VendorSdo, String> {
-    let what = format!(
-        "`[[drive.sdo]]` entry {} ({:#06x}:{:02x})",
-        n + 1,
-        e.index,
-        e.subindex
-    );
-    if !matches!(e.size, 1 | 2 | 4) {
-        return Err(format!(
-            "{what}: `size` must be 1, 2 or 4 bytes (an expedited SDO), got {}",
-            e.size
-        ));
-    }
-    if e.index < 0x1000 || (0x1400..=0x1BFF).contains(&e.index) {
-        return Err(format!(
-            "{what}: `index` {:#06x} is not an object the rig file may write (below 0x1000: data types; 0x1400..0x1BFF: PDO parameters, set by the `pdo` keys)",
-            e.index
-        ));
-    }
-    if e.deadline_ms && e.size == 1 {
-        return Err(format!(
-            "{what}: a `deadline_ms` entry needs `size` 2 or 4: lockstep runs write 5000 ms"
-        ));
-    }
-    let bits = 8 * u32::from(e.size);
-    let (min, max) = (-(1i64 << (bits - 1)), (1i64 << bits) - 1);
-    if !(min..=max).contains(&e.value) {
-        return Err(format!(
-            "{what}: `value` {} does not fit in {} bytes ({min}..={max})",
-            e.value, e.size
-        ));
-    }
-    let mask = if bits == 32 {
-        u32::MAX
-    } else {
-        (1u32 << bits) - 1
-    };
-    Ok(VendorSdo {
-        addr: Address {
-            index: e.index,
-            sub: e.subindex,
-        },
-        size: e.size,
-        value: (e.value as u32) & mask,
-        deadline_ms: e.deadline_ms,
-    })
-}
-
-/// The COB-IDs the rig's nodes use (CiA 301 predefined connection set), with what each is.
-fn node_cob_ids(drive: u8, encoder: u8, master: u8) -> Vec<(u16, String)> {
-    use sea_canopen::cob;
-    let mut v = vec![(cob::NMT, "NMT node control".to_string())];
-    for (id, name) in [(drive, "drive"), (encoder, "encoder")] {
-        v.extend([
-            (cob::emcy(id), format!("{name}'s EMCY")),
-            (cob::tpdo1(id), format!("{name}'s TPDO1")),
-            (cob::tpdo2(id), format!("{name}'s TPDO2")),
-            (cob::rpdo1(id), format!("{name}'s RPDO1")),
-            (cob::sdo_tx(id), format!("{name}'s SDO response")),
-            (cob::sdo_rx(id), format!("{name}'s SDO request")),
-            (cob::heartbeat(id), format!("{name}'s heartbeat")),
-        ]);
-    }
-    v.push((cob::heartbeat(master), "master's heartbeat".to_string()));
-    v
-}
-
-/// Checks that `v` (`what`, in `unit`) is a finite number >= 0.
-fn non_negative(what: &str, unit: &str, v: f64) -> Result<f64, String> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(v)
-    } else {
-        Err(format!("{what} must be a number >= 0 {unit}, got {v}"))
-    }
-}
-
 /// Checks a control rate: 10 Hz..10 kHz (beyond, a CAN bus cannot carry the PDOs).
 pub fn check_rate(r: f64) -> Result<f64, String> {
     if r.is_finite() && (10.0..=10_000.0).contains(&r) {
@@ -1066,6 +621,7 @@ pub fn check_rate(r: f64) -> Result<f64, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
 
     fn write(name: &str, text: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("sea-rig-{}", std::process::id()));
@@ -1133,10 +689,10 @@ mod tests {
     fn a_rig_file_overrides_and_refuses_bad_keys() {
         let p = write(
             "ok.toml",
-            "rate_hz = 2000.0\n[drive]\nnode_id = 5\ndirection = 1\n",
+            "rate_hz = 500.0\n[drive]\nnode_id = 5\ndirection = 1\n",
         );
         let rig = Rig::from_file(&p).unwrap();
-        assert_eq!((rig.rate_hz, rig.drive_id, rig.direction), (2000.0, 5, 1.0));
+        assert_eq!((rig.rate_hz, rig.drive_id, rig.direction), (500.0, 5, 1.0));
         assert_eq!(rig.encoder_id, 2);
 
         let p = write("unknown.toml", "[drive]\nnode = 5\n");
@@ -1370,5 +926,130 @@ mod tests {
             e.contains("patience0.toml:2") && e.contains(">= 1 ms"),
             "{e}"
         );
+    }
+
+    /// The values of issue 21 that each used to reach the bus open: one file, every
+    /// problem at once, in file order, each with its line and key; the first line on
+    /// stderr (the whole error is one line) names the first.
+    #[test]
+    fn several_problems_come_out_at_once_each_with_its_line_and_key() {
+        let text = "rate_hz = 100.0\n\
+                    min_env_damping = 1e9\n\
+                    [drive]\n\
+                    increments_per_rev = 1.5\n\
+                    rpdo_timeout_ms = 1\n\
+                    [bus]\n\
+                    master_id = 1\n\
+                    bitrate = 125000\n\
+                    missing_tpdo_ms = 100000\n\
+                    [limits]\n\
+                    handle_travel_m = 1e9\n\
+                    [quick_stop]\n\
+                    standstill_rpm = 100000\n\
+                    timeout_margin_ms = 4000000000\n";
+        let e = Rig::from_text(Path::new("rig.toml"), text).unwrap_err();
+        let got: Vec<(Option<usize>, &str)> = e
+            .problems()
+            .map(|p| {
+                let key = p.message.split('`').nth(1).unwrap_or("");
+                (p.line, key)
+            })
+            .collect();
+        assert_eq!(
+            got,
+            [
+                (Some(2), "min_env_damping"),
+                (Some(4), "[drive] increments_per_rev"),
+                (Some(5), "[drive] rpdo_timeout_ms"),
+                (Some(7), "[bus] master_id"),
+                (Some(9), "[bus] missing_tpdo_ms"),
+                (Some(11), "[limits] handle_travel_m"),
+                (Some(13), "[quick_stop] standstill_rpm"),
+                (Some(14), "[quick_stop] timeout_margin_ms"),
+            ],
+            "{e}"
+        );
+        let shown = e.to_string();
+        assert!(!shown.contains('\n'), "{shown}");
+        assert!(
+            shown.starts_with("rig.toml:2: `min_env_damping` must be 0..=20 N s/m, got 1e9"),
+            "{shown}"
+        );
+        assert_eq!(shown.matches("; also rig.toml:").count(), 7, "{shown}");
+        // 125 kbit/s at 100 Hz is 38 %: within the bound; at 1 kHz it would not be.
+        assert!(!shown.contains("bus load"), "{shown}");
+        let at_1k = text.replace("rate_hz = 100.0", "rate_hz = 1000.0");
+        let e = Rig::from_text(Path::new("rig.toml"), &at_1k).unwrap_err();
+        assert!(
+            e.problems().any(|p| p.message.contains("380.0 % bus load")),
+            "{e}"
+        );
+    }
+
+    /// The figures `sea-driver` reports: 475 bits a cycle, 47.5 % of 1 Mbit/s at 1 kHz.
+    #[test]
+    fn the_bus_load_counts_the_five_frames_of_a_cycle() {
+        let rig = Rig::default();
+        let lens: Vec<usize> = rig.cycle_frames().iter().map(|f| f.data().len()).collect();
+        assert_eq!(lens, [0, 6, 4, 4, 6]);
+        let ids: Vec<u16> = rig.cycle_frames().iter().map(Frame::id).collect();
+        assert_eq!(ids, [0x080, 0x181, 0x281, 0x182, 0x201]);
+        assert_eq!(rig.cycle_bits(), 475);
+        assert!((rig.bus_load_percent(1000.0) - 47.5).abs() < 1e-9);
+        let slow = Rig {
+            bitrate: 125_000,
+            ..Rig::default()
+        };
+        assert!((slow.bus_load_percent(1000.0) - 380.0).abs() < 1e-9);
+        assert!((rig.max_motor_rpm() - 5882.4).abs() < 0.1);
+    }
+
+    /// The rig files the project ships and writes: the simulator's, the slow test
+    /// guest's variants (`tests/vcan/acceptance.sh`, `bench/loop_vcan.sh`, as they
+    /// write them) and the defaults as this crate's and the README's references list
+    /// them (with the plant file they name).
+    #[test]
+    fn the_shipped_and_documented_rig_files_pass() {
+        let sim = include_str!("../../../vcan-sim/rig.toml");
+        let guest = format!("{sim}[bus]\nheartbeat_timeout_periods = 30\n");
+        let realtime = "[bus]\nheartbeat_timeout_periods = 30\nmissing_tpdo_ms = 200\n[drive]\nrpdo_timeout_ms = 500\nheartbeat_consumer_ms = 1000\n";
+        let pydrive = "[bus]\nheartbeat_timeout_periods = 30\n[drive]\nrpdo_timeout_ms = 0\n";
+        let bench = "[bus]\nheartbeat_timeout_periods = 100\n";
+        let strict = format!("min_env_damping = 0.1\n{guest}");
+        let dir = std::env::temp_dir().join(format!("sea-rig-docs-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for plant in ["plant.toml", "my-plant.toml"] {
+            std::fs::write(dir.join(plant), "gear_ratio = 14.0\n").unwrap();
+        }
+        let documented = |source: &str, prefix: &str| -> String {
+            let start = source.find(&format!("{prefix}```toml\n")).unwrap();
+            source[start..]
+                .lines()
+                .skip(1)
+                .take_while(|l| !l.trim_start_matches(prefix).starts_with("```"))
+                .map(|l| {
+                    l.strip_prefix(prefix)
+                        .unwrap_or(l.trim_start_matches("//!"))
+                })
+                .collect::<Vec<_>>()
+                .join("\n")
+                + "\n"
+        };
+        let crate_doc = documented(include_str!("lib.rs"), "//! ");
+        let readme = documented(include_str!("../../../README.md"), "");
+        for (name, text) in [
+            ("vcan-sim/rig.toml", sim.to_string()),
+            ("rig-guest.toml", guest.clone()),
+            ("rig-realtime.toml", realtime.to_string()),
+            ("rig-pydrive.toml", pydrive.to_string()),
+            ("rig-bench-guest.toml", bench.to_string()),
+            ("rig-strict.toml", strict),
+            ("sea-rig's reference", crate_doc),
+            ("README's reference", readme),
+        ] {
+            let rig = Rig::from_text(&dir.join("rig.toml"), &text)
+                .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
+            assert_eq!(rig.rate_hz, 1000.0, "{name}");
+        }
     }
 }
