@@ -468,6 +468,15 @@ impl Rig {
         self.cycle_frames().iter().map(Frame::wire_bits_max).sum()
     }
 
+    /// The rules between values a rig file is held to at load (node ids, SYNC, bus load,
+    /// deadlines against the period, the quick stop and the limits against the plant:
+    /// [`bounds`]), checked on this rig as it is; each problem's message, none when it
+    /// passes. A rig loaded from a file passes; one changed after, as `sea-driver --rate`
+    /// changes `rate_hz`, should be checked again with this.
+    pub fn problems(&self) -> Vec<String> {
+        load::rules_of(self)
+    }
+
     /// Bus load of the cyclic traffic at `rate_hz`, percent of `bitrate`, worst case (bit
     /// stuffing): 47.5 % at the defaults (1 kHz, 1 Mbit/s). A rig file is refused beyond
     /// [`bounds::MAX_BUS_LOAD_PERCENT`] at its `rate_hz`.
@@ -1051,5 +1060,44 @@ mod tests {
                 .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
             assert_eq!(rig.rate_hz, 1000.0, "{name}");
         }
+    }
+
+    /// A rig changed after loading is checked again by `problems`: the defaults at
+    /// 2 kHz (as `--rate 2000` sets) load 1 Mbit/s at 95 %; at 100 Hz the default
+    /// missing-TPDO patience of 3 ms is shorter than the 10 ms period.
+    #[test]
+    fn a_rig_changed_after_loading_is_checked_again() {
+        assert_eq!(Rig::default().problems(), Vec::<String>::new());
+        assert_eq!(vcan_sim_rig().problems(), Vec::<String>::new());
+        let fast = Rig {
+            rate_hz: 2000.0,
+            ..Rig::default()
+        };
+        let p = fast.problems();
+        assert_eq!(p.len(), 1, "{p:?}");
+        assert!(
+            p[0].starts_with("`[bus] bitrate` = 1000000 bit/s carries")
+                && p[0].contains("95.0 % bus load"),
+            "{p:?}"
+        );
+        let slow = Rig {
+            rate_hz: 100.0,
+            ..Rig::default()
+        };
+        assert_eq!(
+            slow.problems(),
+            [
+                "`[bus] missing_tpdo_ms` = 3 ms is shorter than one control period (10 ms at `rate_hz` = 100 Hz): a TPDO answers one SYNC a period; give at least 10 ms"
+            ]
+        );
+    }
+
+    /// The simulator's rig, as `vcan_sim::rig()` loads it.
+    fn vcan_sim_rig() -> Rig {
+        Rig::from_text(
+            Path::new("vcan-sim/rig.toml"),
+            include_str!("../../../vcan-sim/rig.toml"),
+        )
+        .unwrap()
     }
 }

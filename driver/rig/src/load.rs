@@ -119,13 +119,15 @@ struct QuickStopTable {
 /// keeps the default there, and a second error about the default would mislead).
 pub(crate) struct Problems<'a> {
     path: &'a Path,
-    text: &'a str,
+    /// The file's text; `None` for a rig checked as it is, without a file
+    /// ([`rules_of`]).
+    text: Option<&'a str>,
     found: Vec<FileError>,
     refused: HashSet<(String, String)>,
 }
 
 impl<'a> Problems<'a> {
-    fn new(path: &'a Path, text: &'a str) -> Self {
+    fn new(path: &'a Path, text: Option<&'a str>) -> Self {
         Self {
             path,
             text,
@@ -142,10 +144,15 @@ impl<'a> Problems<'a> {
     /// A problem with `key` of the `entry`th (0-based) `[[table]]`.
     pub(crate) fn at_entry(&mut self, table: &str, entry: usize, key: &str, message: String) {
         self.refused.insert((table.to_string(), key.to_string()));
-        let e = if table.is_empty() {
-            FileError::at_line(self.path, toml_file::key_line(self.text, "", key), message)
-        } else {
-            FileError::at_entry_key(self.path, self.text, table, entry, key, message)
+        let e = match self.text {
+            Some(text) if !table.is_empty() => {
+                FileError::at_entry_key(self.path, text, table, entry, key, message)
+            }
+            text => FileError::at_line(
+                self.path,
+                text.and_then(|t| toml_file::key_line(t, "", key)),
+                message,
+            ),
         };
         self.found.push(e);
     }
@@ -155,7 +162,7 @@ impl<'a> Problems<'a> {
     pub(crate) fn between(&mut self, keys: &[(&str, &str)], message: String) {
         let line = keys
             .iter()
-            .find_map(|(t, k)| toml_file::key_line(self.text, t, k));
+            .find_map(|(t, k)| toml_file::key_line(self.text?, t, k));
         self.found
             .push(FileError::at_line(self.path, line, message));
     }
@@ -170,11 +177,10 @@ impl<'a> Problems<'a> {
     /// The value of `[table] key` as a message shows it: `` `[table] key` = VALUE``,
     /// with `(the default)` when the file does not write the key.
     pub(crate) fn shown(&self, table: &str, key: &str, value: impl std::fmt::Display) -> String {
-        let default = if toml_file::key_line(self.text, table, key).is_none() {
-            " (the default)"
-        } else {
-            ""
-        };
+        let written = self
+            .text
+            .is_none_or(|text| toml_file::key_line(text, table, key).is_some());
+        let default = if !written { " (the default)" } else { "" };
         format!("{} = {value}{default}", name(table, key))
     }
 
@@ -207,7 +213,7 @@ pub(crate) fn name(table: &str, key: &str) -> String {
 /// the rules between values; all problems at once.
 pub(crate) fn rig_of_text(path: &Path, text: &str) -> Result<Rig, FileError> {
     let f: RigFile = toml_file::parse(path, text)?;
-    let mut p = Problems::new(path, text);
+    let mut p = Problems::new(path, Some(text));
     let mut rig = Rig::default();
     top_level(path, &f, &mut rig, &mut p);
     if let Some(d) = f.drive {
@@ -230,6 +236,18 @@ pub(crate) fn rig_of_text(path: &Path, text: &str) -> Result<Rig, FileError> {
     }
     crate::cross::cross_checks(&rig, &mut p);
     p.finish().map(|()| rig)
+}
+
+/// What the rules between values ([`crate::cross`], and the vendor deadlines against
+/// the period) find in `rig` as it is, each problem's message: none for a rig as a rig
+/// file loads it, unless a value was changed after (the rate by `--rate`).
+pub(crate) fn rules_of(rig: &Rig) -> Vec<String> {
+    let mut p = Problems::new(Path::new(""), None);
+    for (i, v) in rig.drive_sdo.iter().enumerate() {
+        vendor_deadline(i, v, rig, &mut p);
+    }
+    crate::cross::cross_checks(rig, &mut p);
+    p.found.into_iter().map(|e| e.message).collect()
 }
 
 /// `plant`, `rate_hz` and `min_env_damping`.
