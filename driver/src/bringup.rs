@@ -785,6 +785,42 @@ mod tests {
 
     use super::*;
 
+    /// A master already on the bus (its SYNC, or its heartbeat alone) stops a second
+    /// one before it sends anything; a quiet bus lets it go on.
+    #[test]
+    fn another_master_on_the_bus_is_found_before_the_nmt_reset() {
+        let rig = Rig::default();
+        let window = Duration::from_millis(300);
+        for (frame, what) in [
+            (sync_frame(&rig), "SYNC"),
+            (
+                NmtState::Operational.heartbeat(rig.master_id),
+                "the master's heartbeat",
+            ),
+        ] {
+            let (mut ours, mut other) = MemoryBus::pair();
+            let sender = std::thread::spawn(move || {
+                for _ in 0..20 {
+                    let _ = other.send(&frame);
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                other
+            });
+            let e = check_no_other_master(&mut ours, &rig, window, &mut |_| {}).unwrap_err();
+            assert!(
+                matches!(e, BringUpError::OtherMaster { cob_id } if cob_id == frame.id()),
+                "{what}: {e}"
+            );
+            assert!(e.to_string().contains("nothing was sent"), "{e}");
+            let mut other = sender.join().unwrap();
+            let sent = other.recv(Duration::ZERO).unwrap();
+            assert!(sent.is_none(), "the second master sent {sent:?}");
+        }
+        let (mut ours, _other) = MemoryBus::pair();
+        check_no_other_master(&mut ours, &rig, Duration::from_millis(50), &mut |_| {})
+            .expect("a quiet bus");
+    }
+
     /// What a [`FakeDrive`] does with one object of node 1.
     #[derive(Debug, Clone, Copy)]
     enum Rule {

@@ -15,6 +15,7 @@ use rtrb::{Consumer, Producer, RingBuffer};
 
 use crate::bringup::sync_frame;
 use crate::control_law::ControlLaw;
+pub use crate::estop_line::{EstopLine, EstopLog};
 use crate::input_prediction::PositionTrack;
 use crate::realtime::{Schedule, Wake, monotonic_ns};
 use crate::telemetry::{
@@ -95,15 +96,8 @@ pub const STALL_PERIODS: u64 = 10;
 /// Counters the non-real-time side reads while the loop runs.
 #[derive(Debug, Default)]
 pub struct LoopCounters {
-    /// Emergency stops asked (a count, bumped by whoever reads one from a client: no
-    /// queue, no lock, nothing it could wait behind). The loop acts on a new count at
-    /// the next cycle ([`EstopLine`]).
-    pub estop_requests: AtomicU64,
-    /// The request count the loop has acted on (its quick stop started, or it was
-    /// already stopping).
-    pub estops_done: AtomicU64,
-    /// The cycle in which the loop acted on the last request.
-    pub estop_cycle: AtomicU64,
+    /// The e-stop line's requests and what the loop did with them ([`EstopLine`]).
+    pub estop: EstopLog,
     /// Samples dropped because the telemetry ring was full.
     pub samples_lost: AtomicU64,
     /// Events dropped because the event ring was full.
@@ -115,53 +109,6 @@ pub struct LoopCounters {
     pub stale_tpdos: AtomicU64,
     /// `CLOCK_MONOTONIC` of the last heartbeat of each slave, ns (0: none yet).
     pub heartbeat_ns: PerNode<AtomicU64>,
-}
-
-/// The e-stop's own line to the loop, beside the command ring: any task may pull it.
-#[derive(Debug, Clone)]
-pub struct EstopLine(Arc<LoopCounters>);
-
-impl EstopLine {
-    /// The line over these counters.
-    pub fn new(counters: Arc<LoopCounters>) -> Self {
-        Self(counters)
-    }
-
-    /// Asks for an emergency stop; returns the ticket [`done`](Self::done) waits for,
-    /// and the cycle the loop was at when it was asked.
-    pub fn pull(&self) -> (u64, u64) {
-        let cycle = self.0.cycles.load(Ordering::Acquire);
-        (
-            self.0.estop_requests.fetch_add(1, Ordering::AcqRel) + 1,
-            cycle,
-        )
-    }
-
-    /// The loop's cycle count now.
-    pub fn cycle(&self) -> u64 {
-        self.0.cycles.load(Ordering::Acquire)
-    }
-
-    /// The loop's side, once a cycle: whether an e-stop was pulled since the loop last
-    /// looked (`seen`, the count it acted on); if so it is marked as acted on in
-    /// `cycle`, and the loop quick-stops in this cycle.
-    pub fn take(&self, seen: &mut u64, cycle: u64) -> bool {
-        let c = &self.0;
-        let asked = c.estop_requests.load(Ordering::Acquire);
-        if asked == *seen {
-            return false;
-        }
-        *seen = asked;
-        c.estop_cycle.store(cycle, Ordering::Release);
-        c.estops_done.store(asked, Ordering::Release);
-        true
-    }
-
-    /// The cycle in which the loop acted on `ticket`, once it has.
-    pub fn done(&self, ticket: u64) -> Option<u64> {
-        (self.0.estops_done.load(Ordering::Acquire) >= ticket)
-            .then(|| self.0.estop_cycle.load(Ordering::Acquire))
-    }
 }
 
 /// How many entries each ring between the loop and the service holds.
@@ -404,7 +351,7 @@ pub struct ControlLoop<B: Bus> {
     period_ns: u64,
     /// When the loop started, ns (a real-time sample's `t_s` counts from it).
     start_ns: u64,
-    /// The e-stop line, and the requests acted on ([`LoopCounters::estop_requests`]).
+    /// The e-stop line, and the request count acted on.
     estop: EstopLine,
     estops_seen: u64,
 }
@@ -494,7 +441,7 @@ impl<B: Bus> ControlLoop<B> {
                 0
             };
             self.cycle += 1;
-            self.ch.counters.cycles.store(self.cycle, Ordering::Release);
+            self.ch.counters.cycles.store(self.cycle, Ordering::SeqCst);
             if wake.late_ns > STALL_PERIODS * period_ns {
                 self.event(Event::Stall {
                     cycle: self.cycle,

@@ -154,6 +154,11 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     };
     if let Some(r) = args.rate {
         rig.rate_hz = check_rate(r).map_err(|m| anyhow::anyhow!("--rate: {m}"))?;
+        // The rig's rules that depend on the rate (bus load, deadlines of a period).
+        let problems = rig.problems();
+        if !problems.is_empty() {
+            anyhow::bail!("--rate {r}: {}", problems.join("; also "));
+        }
     }
     check_watchdogs(args, &rig)?;
     if let Some(d) = args.duration

@@ -24,7 +24,7 @@ pub use socket::{
     service_directory_owner, trust_server,
 };
 
-use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up, sync_frame};
+use crate::bringup::{BringUpError, BringUpOptions, Operational, bring_up};
 use crate::control_loop::{
     ControlLoop, EstopLine, LoopChannels, LoopLaw, LoopOptions, RingCapacity, STALL_PERIODS,
     ServiceChannels,
@@ -43,9 +43,9 @@ use sea_canopen::bus::{Bus, Incoming};
 use sea_canopen::cia402;
 use sea_canopen::cob;
 use sea_canopen::emcy::Emcy;
-use sea_canopen::frame::Frame;
-use sea_canopen::pdo::{DriveRpdo1, DriveTpdo1, DriveTpdo2, EncoderTpdo1};
 use sea_rig::{NodeRole, PerNode, Rig};
+#[cfg(test)]
+use socket::Replies;
 use socket::{CommandRequest, Responder, Shared};
 
 /// What the control thread asks of the OS.
@@ -163,28 +163,6 @@ pub struct RunReport {
     pub final_loop_state: LoopState,
     /// Bus load per cycle at the loop rate, percent (worst case with bit stuffing).
     pub bus_load_percent: f64,
-}
-
-/// The cyclic frames of one period, as the rig's node ids and PDO layout make them:
-/// SYNC, the drive's TPDO1 and TPDO2, the encoder's TPDO1, the drive's RPDO1.
-pub fn cycle_frames(rig: &Rig) -> [Frame; 5] {
-    let (d, e) = (rig.drive_id, rig.encoder_id);
-    let zeros = [0u8; 8];
-    let frame = |id: u16, len: usize| Frame::new(id, &zeros[..len]).expect("checked COB-ID");
-    [
-        sync_frame(rig),
-        frame(cob::tpdo1(d), DriveTpdo1::LEN),
-        frame(cob::tpdo2(d), DriveTpdo2::LEN),
-        frame(cob::tpdo1(e), EncoderTpdo1::LEN),
-        frame(cob::rpdo1(d), DriveRpdo1::LEN),
-    ]
-}
-
-/// Bus load of the cyclic traffic of `rig` at `rate_hz`, percent of its bit rate, worst
-/// case (bit stuffing).
-pub fn bus_load_percent(rig: &Rig, rate_hz: f64) -> f64 {
-    let bits: u32 = cycle_frames(rig).iter().map(Frame::wire_bits_max).sum();
-    100.0 * f64::from(bits) * rate_hz / f64::from(rig.bitrate)
 }
 
 /// Text of an event for the log.
@@ -583,7 +561,7 @@ impl Monitor {
     ) -> Self {
         let rig = cfg.rig.clone();
         Self {
-            bus_load_percent: bus_load_percent(&rig, rig.rate_hz),
+            bus_load_percent: rig.bus_load_percent(rig.rate_hz),
             table2: Table2Accumulator::new(rig.rate_hz),
             rig,
             log: cfg.log,
@@ -1066,6 +1044,43 @@ mod tests {
         let lines = std::fs::read_to_string(p).unwrap().lines().count();
         let end = serde_json::from_str(&std::fs::read_to_string(sidecar_path(p)).unwrap()).unwrap();
         (lines - 1, end)
+    }
+
+    /// A command the service routes more than `stale` after it was read is refused,
+    /// and says so; a fresh one goes to the loop.
+    #[test]
+    fn a_command_read_too_long_ago_is_refused_as_stale() {
+        let dir = std::env::temp_dir().join(format!("sea-monitor-stale-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut m = monitor(&dir.join("run.csv"));
+        let (tx, mut rx) = mpsc::channel(4);
+        let in_flight = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let request = |age_ms: u64, id: u64| CommandRequest {
+            cmd: ClientCommand::Enable { id: Some(id) },
+            read_at: std::time::Instant::now() - Duration::from_millis(age_ms),
+            reply: Responder::new(
+                Some(id),
+                Some(0),
+                Replies::new(tx.clone()),
+                in_flight.clone(),
+            ),
+        };
+        m.command(request(2000, 1));
+        let line = rx.try_recv().expect("answered at once");
+        let ServerMessage::Reply { id, ok, error, .. } = serde_json::from_str(&line).unwrap()
+        else {
+            panic!("{line}")
+        };
+        assert_eq!((id, ok), (Some(1), false));
+        assert!(error.unwrap().starts_with("stale: read 2000 ms ago"));
+        m.command(request(0, 2));
+        assert!(
+            rx.try_recv().is_err(),
+            "a fresh one waits for the loop's answer"
+        );
+        assert_eq!(m.pending.len(), 1);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// Recording off then on, twice, with `--record run.csv`: three files, each whole,

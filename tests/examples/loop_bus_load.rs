@@ -5,13 +5,12 @@
 //! `cargo run --release -p sea-acceptance --example loop_bus_load`
 
 use sea_canopen::frame::Frame;
-use sea_driver::service::{bus_load_percent, cycle_frames};
 use sea_rig::Rig;
 
 fn main() {
     let rig = Rig::default();
     let bitrate = rig.bitrate;
-    let frames = cycle_frames(&rig);
+    let frames = rig.cycle_frames();
     println!("| frame | data bytes | bits (no stuffing) | bits (worst-case stuffing) |");
     println!("|---|---|---|---|");
     for f in &frames {
@@ -36,7 +35,7 @@ fn main() {
         let lo = 100.0 * f64::from(min) * rate / f64::from(bitrate);
         println!(
             "| {rate} Hz | {lo:.1} - {:.1} % | {:.0} - {:.0} | |",
-            bus_load_percent(&rig, rate),
+            rig.bus_load_percent(rate),
             1e6 * f64::from(min) / f64::from(bitrate),
             1e6 * f64::from(max) / f64::from(bitrate)
         );

@@ -337,13 +337,13 @@ fn a_second_service_on_the_path_is_refused_and_the_first_stays_reachable() {
     assert!(report.faults.is_empty(), "{:?}", report.faults);
 }
 
-/// Runs a service as a child process of this test (under `prlimit --nofile=64`, see
-/// `the_e_stop_stays_reachable_at_the_file_descriptor_limit`): prints its socket path,
-/// serves until stdin closes.
+/// Runs a service as a child process of this test (under `prlimit --nofile=64` for
+/// `the_e_stop_stays_reachable_at_the_file_descriptor_limit`, stopped and continued for
+/// `a_stopped_process_is_a_stall_event`): serves `SEA_CHILD_SOCKET` until stdin closes.
 #[test]
-#[ignore = "helper: run by the_e_stop_stays_reachable_at_the_file_descriptor_limit"]
-fn service_under_a_file_limit() {
-    let socket = PathBuf::from(std::env::var("SEA_FD_SOCKET").expect("SEA_FD_SOCKET"));
+#[ignore = "helper: run as a child process by the tests below"]
+fn service_in_a_child() {
+    let socket = PathBuf::from(std::env::var("SEA_CHILD_SOCKET").expect("SEA_CHILD_SOCKET"));
     // No connection limit of its own: the file limit is what is reached.
     let limits = SocketLimits {
         max_clients: 10_000,
@@ -367,21 +367,7 @@ fn the_e_stop_stays_reachable_at_the_file_descriptor_limit() {
         return;
     }
     let socket = std::env::temp_dir().join(format!("sea-fd-{}.sock", std::process::id()));
-    let mut child = std::process::Command::new("prlimit")
-        .arg("--nofile=64:64")
-        .arg(std::env::current_exe().unwrap())
-        .args([
-            "--exact",
-            "service_under_a_file_limit",
-            "--ignored",
-            "--nocapture",
-            "--test-threads=1",
-        ])
-        .env("SEA_FD_SOCKET", &socket)
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = child_service(&socket, &["prlimit", "--nofile=64:64"]);
     // More connections than the child has descriptors, each saying its first line.
     let mut held = Vec::new();
     let mut refusals = Vec::new();
@@ -415,6 +401,76 @@ fn the_e_stop_stays_reachable_at_the_file_descriptor_limit() {
     assert!(ok, "{error:?}");
     assert!(done.unwrap() <= read.unwrap() + 1);
     drop(held);
+    drop(child.stdin.take());
+    assert!(child.wait().unwrap().success());
+}
+
+/// [`service_in_a_child`] serving `socket`, its command line after `wrapper`.
+fn child_service(socket: &Path, wrapper: &[&str]) -> std::process::Child {
+    let exe = std::env::current_exe().unwrap();
+    let (program, wrapped) = match wrapper.split_first() {
+        Some((p, rest)) => (
+            PathBuf::from(p),
+            rest.iter()
+                .map(Into::into)
+                .chain([exe.into_os_string()])
+                .collect(),
+        ),
+        None => (exe, Vec::<std::ffi::OsString>::new()),
+    };
+    std::process::Command::new(program)
+        .args(wrapped)
+        .args([
+            "--exact",
+            "service_in_a_child",
+            "--ignored",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env("SEA_CHILD_SOCKET", socket)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// A service whose process is stopped for 1.5 s (SIGSTOP, then SIGCONT) tells its
+/// clients with a stall event, and counts it.
+#[test]
+fn a_stopped_process_is_a_stall_event() {
+    let socket = std::env::temp_dir().join(format!("sea-stop-{}.sock", std::process::id()));
+    let mut child = child_service(&socket, &[]);
+    let c = Client::connect(&socket, r#"{"cmd":"status","id":1}"#);
+    assert!(c.reply(1).0);
+    let pid = child.id().to_string();
+    let signal = |s: &str| {
+        assert!(
+            std::process::Command::new("kill")
+                .args([s, &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
+    };
+    signal("-STOP");
+    std::thread::sleep(Duration::from_millis(1500));
+    signal("-CONT");
+    let late_ms = c.until(|m| match m {
+        ServerMessage::Event {
+            event: Event::Stall { late_ms, .. },
+            ..
+        } => Some(*late_ms),
+        _ => None,
+    });
+    assert!(
+        late_ms >= 1000,
+        "stopped 1.5 s, the stall says {late_ms} ms"
+    );
+    let stalls = c.until(|m| match m {
+        ServerMessage::Status(s) => Some(s.long_stalls),
+        _ => None,
+    });
+    assert!(stalls >= 1);
     drop(child.stdin.take());
     assert!(child.wait().unwrap().success());
 }

@@ -425,7 +425,7 @@ fn write_sidecar(csv: &Path, end: &RecordingEnd) -> std::io::Result<()> {
 /// Free bytes for an unprivileged writer on the file system of `dir` (statvfs).
 pub fn free_bytes(dir: &Path) -> std::io::Result<u64> {
     let st = nix::sys::statvfs::statvfs(dir).map_err(std::io::Error::from)?;
-    Ok(u64::from(st.blocks_available()).saturating_mul(u64::from(st.fragment_size())))
+    Ok(st.blocks_available().saturating_mul(st.fragment_size()))
 }
 
 /// Writes whole lines only: the lines of a flush go to the file in one `write_all`,
@@ -617,6 +617,55 @@ mod tests {
             let _ = std::fs::remove_file(sidecar_path(&p));
             let _ = std::fs::remove_file(&p);
         }
+    }
+
+    /// A write that fails (here /dev/full: ENOSPC on every write) stops the writer:
+    /// its cause is kept, the records of the failed write and every later batch are
+    /// counted lost, none written.
+    #[test]
+    fn a_failed_write_stops_the_writer_and_counts_what_is_lost() {
+        let file = OpenOptions::new().write(true).open("/dev/full").unwrap();
+        let c = Arc::new(RecordCounters::default());
+        let (tx, rx) = sync_channel(4);
+        let counters = c.clone();
+        let t = std::thread::spawn(move || Writer::new(file, 0).run(rx, &counters));
+        tx.send((1..=5).map(sample).collect()).unwrap();
+        t.join().unwrap();
+        let cause = c.failure.get().expect("a cause");
+        assert!(cause.contains("No space left"), "{cause}");
+        assert_eq!(c.written.load(Ordering::Relaxed), 0);
+        assert_eq!(c.lost.load(Ordering::Relaxed), 5);
+        assert!(tx.send(vec![sample(6)]).is_err(), "the writer has gone");
+    }
+
+    #[test]
+    fn a_record_path_is_checked_before_anything_runs() {
+        let dir = std::env::temp_dir().join(format!("sea-rec-path-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let msg = |p: &Path, overwrite| check_record_path(p, overwrite).unwrap_err().to_string();
+        assert!(check_record_path(&dir.join("new.csv"), false).is_ok());
+        let e = msg(&dir.join("no-dir/run.csv"), false);
+        assert!(
+            e.contains("its directory") && e.contains("No such file"),
+            "{e}"
+        );
+        let e = msg(Path::new("/dev/null"), true);
+        assert!(e.contains("a character device"), "{e}");
+        let fifo = dir.join("fifo.csv");
+        nix::unistd::mkfifo(&fifo, nix::sys::stat::Mode::from_bits_truncate(0o600)).unwrap();
+        assert!(msg(&fifo, true).contains("a FIFO"));
+        let old = dir.join("old.csv");
+        std::fs::write(&old, "x\n").unwrap();
+        assert!(msg(&old, false).contains("--overwrite"));
+        assert!(check_record_path(&old, true).is_ok());
+        // --overwrite never removes what is not a recording.
+        let e = remove_old_record(&fifo).unwrap_err().to_string();
+        assert!(e.contains("not removed"), "{e}");
+        assert!(fifo.exists());
+        remove_old_record(&old).unwrap();
+        assert!(!old.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

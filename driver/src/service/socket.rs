@@ -25,6 +25,8 @@ mod lock;
 #[cfg(test)]
 mod props;
 
+#[cfg(test)]
+pub use connection::Replies;
 pub use connection::{CommandRequest, Responder, Shared, SocketLimits};
 pub use lock::{InstanceLock, LockError, remove_if_stale_or_ours};
 

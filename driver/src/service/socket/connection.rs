@@ -10,13 +10,13 @@
 //! reason. Nothing the writer waits on can delay what the reader does.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::UnixStream;
 use tokio::net::unix::{OwnedReadHalf, OwnedWriteHalf};
-use tokio::sync::{broadcast, mpsc};
+use tokio::sync::{broadcast, mpsc, oneshot};
 
 use super::command_lines::{CommandLines, Line};
 use crate::control_loop::EstopLine;
@@ -108,13 +108,48 @@ pub struct CommandRequest {
     pub reply: Responder,
 }
 
+/// Replies a connection may owe its client before it is closed for not reading them.
+pub const REPLY_QUEUE: usize = 256;
+
+/// A connection's reply queue. Never silently short: a reply that finds it full marks
+/// the connection, which is then closed with a reason.
+#[derive(Debug, Clone)]
+pub struct Replies {
+    tx: mpsc::Sender<Arc<String>>,
+    overflow: Arc<AtomicBool>,
+}
+
+impl Replies {
+    /// The queue feeding `tx`.
+    pub fn new(tx: mpsc::Sender<Arc<String>>) -> Self {
+        Self {
+            tx,
+            overflow: Arc::new(AtomicBool::new(false)),
+        }
+    }
+
+    fn push(&self, line: Arc<String>) {
+        if let Err(mpsc::error::TrySendError::Full(_)) = self.tx.try_send(line) {
+            self.overflow.store(true, Ordering::Release);
+        }
+    }
+
+    fn overflowed(&self) -> Option<String> {
+        self.overflow.load(Ordering::Acquire).then(|| {
+            format!(
+                "this client sent commands faster than it read their replies ({REPLY_QUEUE} unread): it is disconnected"
+            )
+        })
+    }
+}
+
 /// Where a command's answer goes: the connection's reply queue. Dropped unanswered
 /// (the service ended), it answers that the driver is shutting down.
 #[derive(Debug)]
 pub struct Responder {
     id: Option<u64>,
     read_cycle: Option<u64>,
-    tx: mpsc::Sender<Arc<String>>,
+    tx: Replies,
     in_flight: Arc<AtomicUsize>,
     answered: bool,
 }
@@ -124,7 +159,7 @@ impl Responder {
     pub fn new(
         id: Option<u64>,
         read_cycle: Option<u64>,
-        tx: mpsc::Sender<Arc<String>>,
+        tx: Replies,
         in_flight: Arc<AtomicUsize>,
     ) -> Self {
         in_flight.fetch_add(1, Ordering::AcqRel);
@@ -151,11 +186,10 @@ impl Responder {
     ) {
         self.answered = true;
         if let Some(l) = line {
-            let _ = self.tx.try_send(l);
+            self.tx.push(l);
         }
         let reply = reply_line(self.id, r, self.read_cycle, done_cycle);
-        // A full queue: the client reads nothing; its writer is about to close it.
-        let _ = self.tx.try_send(Arc::new(reply));
+        self.tx.push(Arc::new(reply));
     }
 }
 
@@ -169,7 +203,7 @@ impl Drop for Responder {
                 self.read_cycle,
                 None,
             );
-            let _ = self.tx.try_send(Arc::new(reply));
+            self.tx.push(Arc::new(reply));
         }
     }
 }
@@ -225,22 +259,31 @@ pub async fn client(
     shared: Shared,
 ) -> Option<String> {
     let (r, mut w) = stream.into_split();
-    let limits = shared.limits;
-    let (reply_tx, reply_rx) = mpsc::channel(limits.in_flight * 2 + 8);
-    let bye = {
-        let writer = write_side(&mut w, shared.hello.clone(), reply_rx, telemetry, limits);
-        let reader = read_side(r, reply_tx, &shared);
-        tokio::select! {
-            end = writer => end,
-            end = reader => end,
+    let (reply_tx, reply_rx) = mpsc::channel(REPLY_QUEUE);
+    let replies = Replies::new(reply_tx);
+    // The reader's reason to close goes to the writer, which says `bye` between two
+    // lines, never inside one it is writing.
+    let (end_tx, end_rx) = oneshot::channel();
+    let writer = write_side(
+        &mut w,
+        shared.hello.clone(),
+        (reply_rx, replies.clone(), end_rx),
+        telemetry,
+        shared.limits,
+    );
+    let reader = async {
+        match read_side(r, replies, &shared).await {
+            Some(reason) => {
+                let _ = end_tx.send(reason);
+                std::future::pending().await
+            }
+            None => None,
         }
     };
-    if let Some(reason) = &bye {
-        // Best effort: a client that reads nothing will not read this either.
-        let line = bye_line(reason);
-        let _ = tokio::time::timeout(Duration::from_millis(200), send(&mut w, &line)).await;
+    tokio::select! {
+        end = writer => end,
+        end = reader => end,
     }
-    bye
 }
 
 async fn send(w: &mut OwnedWriteHalf, line: &str) -> std::io::Result<()> {
@@ -248,12 +291,17 @@ async fn send(w: &mut OwnedWriteHalf, line: &str) -> std::io::Result<()> {
     w.write_all(b"\n").await
 }
 
-/// Writes the hello, then replies before telemetry, each line within the write stall;
-/// returns why the driver closes the connection (None: the client went away).
+/// Writes the hello, then replies before telemetry, each line within the write stall,
+/// and a `bye` when the connection is closed for a reason (the reader's, or a reply
+/// queue overrun); returns that reason (None: the client went away).
 async fn write_side(
     w: &mut OwnedWriteHalf,
     hello: Arc<String>,
-    mut replies: mpsc::Receiver<Arc<String>>,
+    (mut replies, queue, mut end): (
+        mpsc::Receiver<Arc<String>>,
+        Replies,
+        oneshot::Receiver<String>,
+    ),
     mut telemetry: broadcast::Receiver<Arc<String>>,
     limits: SocketLimits,
 ) -> Option<String> {
@@ -262,6 +310,7 @@ async fn write_side(
         match tokio::time::timeout(limits.write_stall, send(w, &line)).await {
             Ok(Ok(())) => {}
             Ok(Err(_)) => return None,
+            // Inside a line: no bye can follow it.
             Err(_) => {
                 return Some(format!(
                     "this client took more than {} s to read one line: it is disconnected (its commands were never held up)",
@@ -269,31 +318,39 @@ async fn write_side(
                 ));
             }
         }
-        line = tokio::select! {
+        let next = tokio::select! {
             biased;
+            reason = &mut end => Err(reason.ok()?),
             r = replies.recv() => match r {
-                Some(l) => l,
+                Some(l) => Ok(l),
                 None => return None,
             },
             m = telemetry.recv() => match m {
-                Ok(l) => l,
+                Ok(l) => Ok(l),
                 Err(broadcast::error::RecvError::Lagged(n)) => {
                     let lagged = ServerMessage::Lagged { messages: n };
-                    Arc::new(serde_json::to_string(&lagged).expect("serializable"))
+                    Ok(Arc::new(serde_json::to_string(&lagged).expect("serializable")))
                 }
                 Err(broadcast::error::RecvError::Closed) => return None,
             },
         };
+        let closing = match (next, queue.overflowed()) {
+            (_, Some(reason)) | (Err(reason), None) => reason,
+            (Ok(l), None) => {
+                line = l;
+                continue;
+            }
+        };
+        // Best effort: a client that reads little may not read this either.
+        let bye = bye_line(&closing);
+        let _ = tokio::time::timeout(Duration::from_millis(200), send(w, &bye)).await;
+        return Some(closing);
     }
 }
 
 /// Reads the client's lines and acts on each as it comes; returns why the driver
 /// closes the connection (None: the client closed it).
-async fn read_side(
-    mut r: OwnedReadHalf,
-    replies: mpsc::Sender<Arc<String>>,
-    shared: &Shared,
-) -> Option<String> {
+async fn read_side(mut r: OwnedReadHalf, replies: Replies, shared: &Shared) -> Option<String> {
     let mut conn = Connection {
         replies,
         shared,
@@ -327,12 +384,15 @@ async fn read_side(
             heard = true;
             conn.line(&text);
         }
+        if let Some(reason) = conn.replies.overflowed() {
+            return Some(reason);
+        }
     }
 }
 
 /// The reader's state of one connection.
 struct Connection<'a> {
-    replies: mpsc::Sender<Arc<String>>,
+    replies: Replies,
     shared: &'a Shared,
     read_only: bool,
     in_flight: Arc<AtomicUsize>,
@@ -341,9 +401,7 @@ struct Connection<'a> {
 
 impl Connection<'_> {
     fn answer(&self, id: Option<u64>, r: Result<(), String>) {
-        let _ = self
-            .replies
-            .try_send(Arc::new(reply_line(id, r, None, None)));
+        self.replies.push(Arc::new(reply_line(id, r, None, None)));
     }
 
     /// Acts on one line at once: nothing here awaits.
@@ -388,7 +446,7 @@ impl Connection<'_> {
             let give_up = Instant::now() + Duration::from_secs(5);
             loop {
                 if let Some(cycle) = line.done(ticket) {
-                    return responder.answer(Ok(()), Some(cycle));
+                    return responder.answer(Ok(()), cycle);
                 }
                 if Instant::now() > give_up {
                     return responder.answer(

@@ -278,7 +278,7 @@ fn fake_loop(counters: Arc<LoopCounters>) -> tokio::task::JoinHandle<()> {
         let line = EstopLine::new(counters.clone());
         let mut seen = 0;
         loop {
-            let cycle = counters.cycles.fetch_add(1, Ordering::AcqRel) + 1;
+            let cycle = counters.cycles.fetch_add(1, Ordering::SeqCst) + 1;
             line.take(&mut seen, cycle);
             tokio::time::sleep(Duration::from_millis(1)).await;
         }
@@ -382,7 +382,7 @@ fn over_the_socket(
         let _ = task.await;
         spam.abort();
         lp.abort();
-        let estops = counters.estops_done.load(Ordering::Acquire);
+        let estops = EstopLine::new(counters.clone()).acted_on();
         (got.await.unwrap_or_default(), estops, replied)
     })
 }
@@ -425,7 +425,7 @@ enum Behaviour {
     Stalled,
     /// Reads a few bytes now and then.
     Slow,
-    /// Sends status, enable and garbage without pause, reading everything.
+    /// Sends status, enable and garbage without pause, reading what has come.
     Flooding,
 }
 
@@ -438,11 +438,14 @@ fn behaviour() -> impl Strategy<Value = Behaviour> {
     ]
 }
 
+/// A reply's (read_cycle, done_cycle), if it came.
+type Cycles = Option<(Option<u64>, Option<u64>)>;
+
 /// Reads `r` until the reply with `id` comes; its (read_cycle, done_cycle).
 async fn reply_cycles(
     r: &mut tokio::io::Lines<BufReader<tokio::net::unix::OwnedReadHalf>>,
     id: u64,
-) -> Option<(Option<u64>, Option<u64>)> {
+) -> Cycles {
     loop {
         let l = tokio::time::timeout(Duration::from_secs(20), r.next_line())
             .await
@@ -466,7 +469,7 @@ async fn reply_cycles(
 /// full socket within a fraction of a second), and the service answers its commands
 /// 2 ms late. Returns, per client, whether its e-stop was executed while it still read
 /// nothing (for the stalled ones; true for the others), and read/done cycles.
-fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Option<(Option<u64>, Option<u64>)>)> {
+fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Cycles)> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -525,13 +528,16 @@ fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Option<(Option<u64>
                                     b"{\"cmd\":\"status\"}\n{\"cmd\":\"enable\"}\nnonsense\n",
                                 )
                                 .await;
-                            let _ =
+                            // Reads what has come (a client that does not is closed
+                            // for its unread replies, with a bye).
+                            while let Ok(Ok(Some(_))) =
                                 tokio::time::timeout(Duration::from_millis(1), lines.next_line())
-                                    .await;
+                                    .await
+                            {}
                         }
                     }
                 }
-                let before = counters.estops_done.load(Ordering::Acquire);
+                let before = EstopLine::new(counters.clone()).acted_on();
                 let _ = w
                     .write_all(format!("{{\"cmd\":\"estop\",\"id\":{id}}}\n").as_bytes())
                     .await;
@@ -542,7 +548,7 @@ fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Option<(Option<u64>
                     let give_up = tokio::time::Instant::now() + Duration::from_secs(20);
                     executed = false;
                     while tokio::time::Instant::now() < give_up {
-                        if counters.estops_done.load(Ordering::Acquire) > before {
+                        if EstopLine::new(counters.clone()).acted_on() > before {
                             executed = true;
                             break;
                         }
