@@ -135,8 +135,20 @@ fn bad_input_table() {
         .file("k.toml", hinf.clone())
         .file("run.csv", "cycle\n"),
         Case::args(
-            run!("--rate", "2000"),
-            "controller `[discrete]` at 1 kHz, loop at 2 kHz",
+            run!("--record", "no-dir/run.csv"),
+            "`--record` in a directory that does not exist",
+            "no-dir",
+        )
+        .file("k.toml", hinf.clone()),
+        Case::args(
+            run!("--record", "/dev/null", "--overwrite"),
+            "`--record` names a device, with `--overwrite`",
+            "/dev/null",
+        )
+        .file("k.toml", hinf.clone()),
+        Case::args(
+            run!("--rate", "1400"),
+            "controller `[discrete]` at 1 kHz, loop at 1.4 kHz",
             "[discrete]",
         )
         .file(

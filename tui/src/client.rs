@@ -30,7 +30,8 @@ pub enum ClientEvent {
         /// Attempts so far.
         attempt: u32,
     },
-    /// Connected (in view mode the `view` command, id 0, is already sent).
+    /// Connected (the first line, `view` with id 0 in view mode, else `status`, goes out
+    /// once the hello shows the driver speaks this protocol).
     Connected,
     /// A message from the driver.
     Message(ServerMessage),
@@ -257,16 +258,6 @@ async fn session(
     lines: &mut tmpsc::UnboundedReceiver<String>,
 ) -> std::io::Result<End> {
     let (r, mut w) = stream.into_split();
-    // The first line at once (the driver closes a connection that says nothing): the
-    // view command, or a status request, whose answer fills the panels at once.
-    let first_line = if view {
-        ClientCommand::View { id: Some(0) }
-    } else {
-        ClientCommand::Status { id: None }
-    };
-    let mut l = serde_json::to_string(&first_line).expect("a command serializes");
-    l.push('\n');
-    w.write_all(l.as_bytes()).await?;
     if events.send(ClientEvent::Connected).await.is_err() {
         return Ok(End::AppGone);
     }
@@ -284,6 +275,20 @@ async fn session(
                     (true, Some(v)) if v != PROTOCOL_VERSION => {
                         incompatible = true;
                         ClientEvent::Incompatible { driver: v }
+                    }
+                    (true, Some(_)) => {
+                        // A driver of this version: the first line at once (it closes
+                        // a connection that says nothing), the view command, or a
+                        // status request whose answer fills the panels.
+                        let first_line = if view {
+                            ClientCommand::View { id: Some(0) }
+                        } else {
+                            ClientCommand::Status { id: None }
+                        };
+                        let mut c = serde_json::to_string(&first_line).expect("a command serializes");
+                        c.push('\n');
+                        w.write_all(c.as_bytes()).await?;
+                        decode(&l)
                     }
                     (false, Some(v)) => {
                         return Err(std::io::Error::other(format!(
@@ -437,6 +442,15 @@ mod tests {
                     ev => break ev,
                 }
             };
+            if first == ClientEvent::Connected {
+                // The first line goes out once the hello is read.
+                let ev = rx.recv_timeout(Duration::from_secs(30)).unwrap();
+                assert!(
+                    matches!(ev, ClientEvent::Message(ServerMessage::Hello(_))),
+                    "{ev:?}"
+                );
+                std::thread::sleep(Duration::from_millis(100));
+            }
             drop(client);
             let out = child.wait_with_output().unwrap();
             let text = String::from_utf8_lossy(&out.stdout).to_string();
@@ -446,7 +460,8 @@ mod tests {
                 .unwrap_or_else(|| panic!("no server line in {text:?}"));
             (first, line, path)
         };
-        // Control: a server of root (this process's uid) is talked to: `view` goes first.
+        // Control: a server of root (this process's uid) is talked to: `view` goes first,
+        // once its hello is read.
         let (first, line, _) = run("root.sock", None);
         assert_eq!(first, ClientEvent::Connected);
         // The view command and its newline; the client may hang up with the hello unread,
@@ -557,5 +572,67 @@ mod tests {
         }
         drop(client);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A second hello on one connection is a protocol error: the connection is made
+    /// anew, and the reason says why.
+    #[test]
+    fn a_second_hello_is_a_protocol_error() {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let dir = std::env::temp_dir().join(format!("sea-tui-hello2-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("d.sock");
+        let _ = std::fs::remove_file(&path);
+        let listener = rt.block_on(async { UnixListener::bind(&path) }).unwrap();
+        let hello = hello_line();
+        let _server = rt.spawn(async move {
+            let (s, _) = listener.accept().await.unwrap();
+            let (_r, mut w) = s.into_split();
+            w.write_all(format!("{hello}\n{hello}\n").as_bytes())
+                .await
+                .unwrap();
+            tokio::time::sleep(Duration::from_secs(30)).await;
+        });
+        let (tx, rx) = mpsc::sync_channel(EVENT_QUEUE);
+        let client = Client::spawn(rt.handle(), path.clone(), false, tx);
+        let reason = loop {
+            match rx.recv_timeout(Duration::from_secs(10)).unwrap() {
+                ClientEvent::Disconnected { reason, .. } => break reason,
+                ClientEvent::Connecting { .. } | ClientEvent::Connected => {}
+                ClientEvent::Message(ServerMessage::Hello(_)) => {}
+                ev => panic!("unexpected {ev:?}"),
+            }
+        };
+        assert!(reason.contains("said hello again"), "{reason}");
+        drop(client);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A dashboard that reads nothing: driver messages beyond the queue are dropped and
+    /// counted, and the count comes out once there is room; other events are kept.
+    #[test]
+    fn a_full_queue_drops_messages_and_says_how_many() {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let (tx, rx) = mpsc::sync_channel(2);
+        let mut sink = Sink::new(tx);
+        let lagged = || ClientEvent::Message(ServerMessage::Lagged { messages: 1 });
+        rt.block_on(async {
+            for _ in 0..5 {
+                assert!(sink.send(lagged()).await.is_ok());
+            }
+        });
+        assert_eq!(sink.dropped, 3);
+        assert_eq!(rx.try_recv().unwrap(), lagged());
+        assert_eq!(rx.try_recv().unwrap(), lagged());
+        rt.block_on(async { sink.send(ClientEvent::Connected).await.ok() });
+        assert_eq!(rx.try_recv().unwrap(), ClientEvent::Dropped { messages: 3 });
+        assert_eq!(rx.try_recv().unwrap(), ClientEvent::Connected);
     }
 }

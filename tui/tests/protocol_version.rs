@@ -172,8 +172,14 @@ fn the_same_keys_reach_a_driver_of_this_version() {
         "{:?}",
         o.received
     );
+    // The client's own first line after the hello, then the operator's commands.
     assert!(
-        sent.iter().all(ClientCommand::acts) && sent.len() >= 5,
+        matches!(sent.first(), Some(ClientCommand::Status { .. })),
+        "{:?}",
+        o.received
+    );
+    assert!(
+        sent[1..].iter().all(ClientCommand::acts) && sent.len() >= 6,
         "{:?}",
         o.received
     );
