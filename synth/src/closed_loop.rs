@@ -127,9 +127,12 @@ impl ClosedLoop {
     }
 
     /// `Zbar = Z / s`, from hand velocity to torque (eq. 5); proper even for an ideal
-    /// derivative, with a pole at `s = 0` (the rendered spring).
+    /// derivative, with a pole at `s = 0` (the rendered spring), except when the loop
+    /// renders `Z(0) = 0` (to 1e-9 of the terms that cancel in it): then that pole is
+    /// uncontrollable and is left out, so `Zbar(0) = Z'(0)` stays finite at the DC
+    /// grid point ([`ImproperStateSpace::divided_by_s_deflated`]).
     pub fn zbar(&self) -> Result<StateSpace, InterconnectError> {
-        self.impedance().divided_by_s()
+        self.impedance().divided_by_s_deflated(1e-9)
     }
 
     /// The scattering transform `S = (Zbar - 1)/(Zbar + 1)` (eq. 6, Anderson 1972):

@@ -96,6 +96,23 @@ fn passivity_based_pid_is_passive_and_stable() {
 }
 
 #[test]
+fn passivity_based_pid_at_zero_stiffness_is_passive() {
+    // At Zd = 0 the PID's integral action renders Z(0) = 0 exactly, and Zbar = Z/s has
+    // no pole at s = 0 (Zbar(0) = Z'(0), about 0.024 Nm s/rad): its scattering at DC is
+    // (Zbar(0) - 1)/(Zbar(0) + 1), about -0.953, not the 0/0 that once read 3.0 there.
+    let k = controller("paper-pid.toml");
+    let a = run_at(&k, 0.0);
+    assert!(a.stable && a.passive, "{a}");
+    assert!(a.dc_stiffness_ratio.unwrap().abs() < 1e-9);
+    let s = spec(&a, SpecKind::Passivity);
+    assert!(s.ok && s.peak <= 1.0 + 1e-6, "scattering peak {}", s.peak);
+    assert!(a.passivity.phase_max_deg < -8.0 && a.passivity.phase_min_deg > -90.01);
+    let cl = sea_synth::closed_loop::ClosedLoop::with_zd(&SeaPlant::default(), &k, 0.0).unwrap();
+    let s0 = sea_synth::lti::FrequencyResponse::new(&cl.scattering().unwrap()).siso(0.0);
+    assert!((s0.norm() - 0.953).abs() < 2e-3, "|S(0)| = {}", s0.norm());
+}
+
+#[test]
 fn printed_hinf_pid_is_not_passive_in_this_model() {
     // A finding, not a choice: eq. (14) as printed, on eq. (15)'s plant, renders
     // negative damping near 13 Hz (phase of Zbar down to -114 deg).

@@ -110,6 +110,41 @@ impl ImproperStateSpace {
         let over_s = self.proper.series(&integrators)?;
         over_s.parallel(&StateSpace::gain(self.e.clone(), Domain::Continuous))
     }
+
+    /// `self / s` like [`Self::divided_by_s`], but without the pole at `s = 0` when
+    /// `G(0) = 0` (to `rel_tol` of the two terms that cancel in it, `D` and
+    /// `C A^-1 B`). With `A` invertible, `(sI - A)^-1 = -A^-1 + s A^-1 (sI - A)^-1`,
+    /// so `G(s) = G(0) + s C A^-1 (sI - A)^-1 B` and
+    /// `G(s)/s = G(0)/s + C A^-1 (sI - A)^-1 B + E`. When `G(0) = 0` the integrator
+    /// of [`Self::divided_by_s`] is uncontrollable, and a response evaluated at
+    /// `w = 0` through it is `0/0`: the paper's PID at `Zd = 0` renders `Z(0) = 0`
+    /// exactly (integral action), and its scattering (eq. 6) evaluated at DC read 3.0
+    /// although `Zbar(0) = Z'(0)` is finite and `|S(0)| < 1`. Falls back to
+    /// [`Self::divided_by_s`] when `G(0) != 0` or `A` is singular.
+    pub fn divided_by_s_deflated(&self, rel_tol: f64) -> Result<StateSpace, InterconnectError> {
+        let a = &self.proper.a;
+        let n = a.nrows();
+        if n == 0 || self.proper.domain != Domain::Continuous {
+            return self.divided_by_s();
+        }
+        let Some(a_inv) = a.clone().try_inverse() else {
+            return self.divided_by_s();
+        };
+        let c_ainv = &self.proper.c * &a_inv;
+        let cab = &c_ainv * &self.proper.b;
+        let g0 = &self.proper.d - &cab;
+        let scale = self.proper.d.norm() + cab.norm();
+        if !(g0.norm() <= rel_tol * scale) || !c_ainv.iter().all(|v| v.is_finite()) {
+            return self.divided_by_s();
+        }
+        Ok(StateSpace {
+            a: a.clone(),
+            b: self.proper.b.clone(),
+            c: c_ainv,
+            d: self.e.clone(),
+            domain: Domain::Continuous,
+        })
+    }
 }
 
 impl StateSpace {
@@ -239,6 +274,34 @@ mod tests {
                 "w={w}"
             );
         }
+    }
+
+    #[test]
+    fn division_by_s_without_its_pole_when_the_dc_gain_is_zero() {
+        // G = 3 s/(s+2) + 0.5 s: G(0) = 0, G/s = 3/(s+2) + 0.5, finite at DC.
+        let p = TransferFunction::new(&[3.0, 0.0], &[1.0, 2.0], Domain::Continuous)
+            .unwrap()
+            .to_state_space()
+            .unwrap();
+        let g = ImproperStateSpace {
+            e: DMatrix::from_element(1, 1, 0.5),
+            proper: p,
+        };
+        let d = g.divided_by_s_deflated(1e-9).unwrap();
+        assert_eq!(d.order(), g.proper.order());
+        let fr = FrequencyResponse::new(&d);
+        for om in [0.0, 0.1, 2.0, 50.0] {
+            let s = Complex64::new(0.0, om);
+            let want = 3.0 / (s + 2.0) + 0.5;
+            assert!((fr.siso(om) - want).norm() < 1e-12, "w={om}");
+        }
+        // A nonzero DC gain keeps the integrator.
+        let q = TransferFunction::new(&[1.0], &[1.0, 2.0], Domain::Continuous)
+            .unwrap()
+            .to_state_space()
+            .unwrap();
+        let h = ImproperStateSpace::from(q);
+        assert_eq!(h.divided_by_s_deflated(1e-9).unwrap().order(), 2);
     }
 
     #[test]
