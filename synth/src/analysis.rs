@@ -183,6 +183,9 @@ pub struct Analysis {
     pub passivity: PassivityReport,
     /// `Z(0) / Ks`: the rendered DC stiffness (should equal `zd_ratio`).
     pub dc_stiffness_ratio: Option<f64>,
+    /// The DC-stiffness requirement `|Z(0)/Ks - Zd/Ks| <= tol` (the requirements'
+    /// `dc_stiffness_tol`, a fraction of `Ks`): met, or not required (`None`).
+    pub dc_stiffness_ok: bool,
     /// `max |T_{phi_h e}|` over `[0, w_e]`, Nm/rad: the unweighted error.
     pub error_peak_unweighted: f64,
     /// Where, Hz.
@@ -407,8 +410,12 @@ pub fn analyze(
         None => (None, None),
     };
 
+    let dc_stiffness_ok = req.dc_stiffness_tol.is_none_or(|tol| {
+        dc_stiffness_ratio.is_some_and(|z| (z - zd_ratio).abs() <= tol * (1.0 + 1e-9))
+    });
     let ok = stable
         && passive
+        && dc_stiffness_ok
         && specs.iter().all(|s| s.ok)
         && sampled.as_ref().is_none_or(|s| s.ok)
         && command_noise.as_ref().is_none_or(|c| c.ok)
@@ -423,6 +430,7 @@ pub fn analyze(
         passive,
         passivity,
         dc_stiffness_ratio,
+        dc_stiffness_ok,
         error_peak_unweighted: e_peak.gain,
         error_peak_hz: hz(e_peak.w_rad_s),
         specs,

@@ -104,9 +104,16 @@ impl Display for Analysis {
         let dc = self
             .dc_stiffness_ratio
             .map_or("undefined".to_string(), |z| format!("{z:.4}"));
+        let dc_check = match self.requirements.dc_stiffness_tol {
+            Some(tol) => format!(
+                "; bound |Z(0)/Ks - Zd/Ks| <= {tol:.4}: {}",
+                if self.dc_stiffness_ok { "ok" } else { "FAIL" }
+            ),
+            None => "; not required by these requirements".to_string(),
+        };
         let _ = writeln!(
             out,
-            "DC stiffness Z(0)/Ks = {dc} (desired {})",
+            "DC stiffness Z(0)/Ks = {dc} (desired {}){dc_check}",
             self.zd_ratio
         );
         let _ = writeln!(

@@ -199,6 +199,20 @@ pub struct Requirements {
     /// `min_env_damping`); only the nominal plant when `None` (the paper's set).
     #[serde(default)]
     pub family: Option<PlantFamily>,
+    /// The DC stiffness rendered: `|Z(0)/Ks - Zd/Ks| <= dc_stiffness_tol` (a fraction
+    /// of `Ks`, eq. 3 at `s = 0`); off when `None` (the paper's set, which bounds the
+    /// error only through the weighted `gamma_1`, so that `W_e(0) = 1/a = 10` leaves a
+    /// DC error of `gamma_1 / 10`). The rig profile's default is
+    /// [`rig_dc_stiffness_tol`]: `max(1 % of Zd, 0.005 Ks)`.
+    #[serde(default)]
+    pub dc_stiffness_tol: Option<f64>,
+}
+
+/// The rig profile's DC-stiffness tolerance at `zd_ratio`, a fraction of `Ks`:
+/// `max(0.01 Zd/Ks, 0.005)`. An operator who dials 0.3 Ks feels at most 0.303 Ks; one
+/// who dials 0 (transparent) at most a 0.005 Ks spring.
+pub fn rig_dc_stiffness_tol(zd_ratio: f64) -> f64 {
+    (0.01 * zd_ratio.abs()).max(0.005)
 }
 
 /// The bound on the command noise: the RMS change of `omega_d` from one cycle to the
@@ -317,6 +331,7 @@ impl Requirements {
             weight_e: ErrorWeight::default(),
             command_noise: None,
             family: None,
+            dc_stiffness_tol: None,
         }
     }
 
@@ -329,6 +344,7 @@ impl Requirements {
                 sensors: Sensors::default(),
             }),
             family: Some(PlantFamily::default()),
+            dc_stiffness_tol: Some(rig_dc_stiffness_tol(zd_ratio)),
             ..Self::paper(zd_ratio)
         }
     }
@@ -383,6 +399,9 @@ impl Requirements {
             )*};
         }
         set!(gamma_1, gamma_2, gamma_3, gamma_5, w_e_hz, w_u_hz, w_n_hz);
+        if let Some(v) = f.dc_stiffness_tol {
+            self.dc_stiffness_tol = Some(check("dc_stiffness_tol", v)?);
+        }
         if let Some(v) = f.gamma_4 {
             self.gamma_4 = Some(check("gamma_4", v)?);
         }
@@ -485,6 +504,7 @@ struct RequirementsFile {
     weight_e: Option<ErrorWeight>,
     command_noise: Option<CommandNoiseFile>,
     family: Option<PlantFamily>,
+    dc_stiffness_tol: Option<f64>,
 }
 
 /// A requirements file's `[command_noise]`: each key optional, over the profile's.

@@ -620,6 +620,15 @@ fn hard_failures(analysis: &Analysis, continuous: bool) -> Vec<String> {
     if !analysis.stable {
         failures.push("closed loop unstable".into());
     }
+    if !analysis.dc_stiffness_ok
+        && let Some(tol) = analysis.requirements.dc_stiffness_tol
+    {
+        failures.push(format!(
+            "DC stiffness Z(0)/Ks = {:.4}, more than {tol:.4} from Zd/Ks = {}",
+            analysis.dc_stiffness_ratio.unwrap_or(f64::NAN),
+            analysis.zd_ratio
+        ));
+    }
     if let Some(sm) = &analysis.sampled
         && !continuous
         && !sm.ok

@@ -214,3 +214,29 @@ fn a_sweep_on_two_chains_writes_every_stiffness_in_order() {
     assert_eq!(csv.lines().count(), 1 + zds.len());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn the_dc_stiffness_requirement_is_enforced() {
+    // Without `dc_stiffness_tol` the optimizer spreads the weighted error over 0-6 Hz
+    // and W_e(0) = 10 leaves the DC stiffness off by up to gamma_1 / 10; with it the
+    // same problem renders Zd within max(1 % of Zd, 0.005 Ks).
+    let zd = 0.3;
+    let mut free = Requirements::rig(zd);
+    let tol = free.dc_stiffness_tol.unwrap();
+    assert!((tol - 0.005).abs() < 1e-12);
+    free.dc_stiffness_tol = None;
+    let opts = TuneOptions {
+        zd_ratio: zd,
+        starts: 2,
+        ..TuneOptions::default()
+    };
+    let without = tune(&SeaPlant::default(), &free, &opts, &|_| {}).unwrap();
+    let dc_without = without.analysis.dc_stiffness_ratio.unwrap();
+    assert!(without.feasible, "{:?}", without.failures);
+    assert!((dc_without - zd).abs() > tol, "DC {dc_without}");
+    let with = tune(&SeaPlant::default(), &Requirements::rig(zd), &opts, &|_| {}).unwrap();
+    assert!(with.feasible, "{:?}", with.failures);
+    let dc_with = with.analysis.dc_stiffness_ratio.unwrap();
+    assert!((dc_with - zd).abs() <= tol, "DC {dc_with}");
+    assert!(with.analysis.dc_stiffness_ok);
+}

@@ -115,7 +115,25 @@ pub enum Target {
     /// the nominal sampled loop (an integral over its whole grid, not a peak), per unit
     /// of the bound (rad/s), less 1.
     CommandNoise(f64),
+    /// The DC stiffness: `|T_{phi_h e}(j w0)| / bound - 1 <= 0` at one frequency
+    /// `w0` = [`DC_HZ`] (the bound `dc_stiffness_tol Ks`, Nm/rad), i.e.
+    /// `|Z(0) - Zd| <= tol Ks` (eq. 3 at `s = 0`).
+    ///
+    /// An inequality on the loop's DC gain, not integral action in `K`: an integrator
+    /// would fix `Z(0) = Zd` exactly but adds a closed-loop mode near the origin (the
+    /// paper's PID has one at -0.01 rad/s, inside the 0.1 rad/s stability margin), and
+    /// changes the structures whose tuned designs are the warm starts; an equality
+    /// would take a degree of freedom from every random start's restoration phase. The
+    /// tolerance is one sample of one magnitude constraint, linear-fractional in
+    /// `K(0)` like the gain bounds, with their exact gradient and Hessian.
+    Dc(f64),
 }
+
+/// The frequency of the DC-stiffness sample, Hz: far below every closed-loop mode
+/// (at least [`STABILITY_MARGIN_RAD_S`] from the axis), so that `|T(j w0)|` equals
+/// `|T(0)|` to about `(2 pi DC_HZ / 0.1)^2`, 4e-9; not 0, where the plant's motor
+/// integrator makes `G1` infinite.
+pub const DC_HZ: f64 = 1e-6;
 
 impl Target {
     /// Short name, for reports.
@@ -127,6 +145,7 @@ impl Target {
             Target::SampledPassivity(_) => "b_def",
             Target::Stability => "stability",
             Target::CommandNoise(_) => "du_noise",
+            Target::Dc(_) => "dc",
         }
     }
 }
@@ -346,7 +365,7 @@ fn io(kind: SpecKind) -> (usize, usize) {
 /// targets that are no value at one frequency.
 fn target_io(target: Target) -> Option<(usize, usize)> {
     match target {
-        Target::Objective => Some(io(SpecKind::E)),
+        Target::Objective | Target::Dc(_) => Some(io(SpecKind::E)),
         Target::Gain(kind, _) => Some(io(kind)),
         Target::Passivity | Target::SampledPassivity(_) => {
             Some((Input::PhiH as usize, Output::TauH as usize))
@@ -540,6 +559,9 @@ impl Problem {
                     None,
                 ),
             }
+        }
+        if let Some(tol) = req.dc_stiffness_tol {
+            add(Target::Dc(tol * plant.ks_nm_per_rad), DC_HZ, DC_HZ, 1, None);
         }
         if let Some(rate) = rate_hz {
             for m in 0..pr.models.len() {
@@ -747,12 +769,12 @@ impl Problem {
         let slope = scan_slope(target, x);
         let g: Vec<f64> = gx.iter().map(|g| g * slope).collect();
         let h = match target {
-            Target::Objective | Target::Gain(..) => {
+            Target::Objective | Target::Gain(..) | Target::Dc(_) => {
                 // |u| / scale with u = c t: its Hessian is
                 // (Re(conj u u_jk) + Re(conj u_j u_k)) / |u| - |u|_j |u|_k / |u|, over scale.
                 let (c, scale) = match target {
                     Target::Objective => (pp.we, self.objective_scale),
-                    Target::Gain(_, bound) => {
+                    Target::Gain(_, bound) | Target::Dc(bound) => {
                         (Complex64::new(1.0, 0.0), bound * (1.0 - BOUND_MARGIN))
                     }
                     _ => unreachable!("a magnitude target"),
@@ -821,7 +843,9 @@ impl Problem {
     fn scan_value(&self, target: Target, pp: &PlantPoint, t: Complex64) -> f64 {
         match target {
             Target::Objective => (t * pp.we).norm() / self.objective_scale,
-            Target::Gain(_, bound) => t.norm() / (bound * (1.0 - BOUND_MARGIN)) - 1.0,
+            Target::Gain(_, bound) | Target::Dc(bound) => {
+                t.norm() / (bound * (1.0 - BOUND_MARGIN)) - 1.0
+            }
             Target::Passivity | Target::SampledPassivity(_) => {
                 let (limit, unit) = self.deficit_scale(target);
                 let jw = Complex64::new(0.0, pp.w);
@@ -852,7 +876,7 @@ impl Problem {
         };
         match target {
             Target::Objective => mag(t * pp.we, pp.we, self.objective_scale),
-            Target::Gain(_, bound) => {
+            Target::Gain(_, bound) | Target::Dc(bound) => {
                 mag(t, Complex64::new(1.0, 0.0), bound * (1.0 - BOUND_MARGIN))
             }
             Target::Passivity | Target::SampledPassivity(_) => {
