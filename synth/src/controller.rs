@@ -638,7 +638,13 @@ impl Controller {
 
     /// Reads a controller file.
     pub fn from_file(path: &Path) -> Result<Self, FileError> {
-        let (file, text): (ControllerFile, _) = toml_file::read(path)?;
+        Self::from_text(path, &toml_file::read_text(path)?)
+    }
+
+    /// Parses a controller file's text; `path` names it in errors.
+    pub fn from_text(path: &Path, text: &str) -> Result<Self, FileError> {
+        let file: ControllerFile = toml_file::parse(path, text)?;
+        let text = text.to_owned();
         if !(file.zd_ratio.is_finite() && file.zd_ratio >= 0.0) {
             return Err(FileError::at_key(
                 path,

@@ -10,6 +10,7 @@
 #![deny(missing_docs)]
 
 pub mod analysis;
+pub mod baseline;
 pub mod closed_loop;
 pub mod controller;
 pub mod lti;

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use sea_synth::analysis::{AnalysisOptions, analyze, fig5_curves};
+use sea_synth::baseline::{BaselineFigures, predict_table2, side_by_side};
 use sea_synth::controller::Controller;
 use sea_synth::plant::SeaPlant;
 use sea_synth::plot::sweep::{SWEEP_FILE, SweepPoint, write_sweep};
@@ -38,13 +39,20 @@ struct Model {
     #[arg(long)]
     plant: Option<PathBuf>,
     /// Requirement profile: `rig` (the paper's bounds plus command noise, a plant
-    /// family with 1-2 samples of delay and gamma_2 headroom) or `paper` (Section 3
-    /// exactly).
+    /// family with 1-2 samples of delay, gamma_2 headroom, the DC stiffness and the
+    /// paper's PID as the baseline to beat), `rig-relaxed` (rig with gamma_5 = 0.35:
+    /// the least relaxation with which a 0 Ks design beats the PID) or `paper`
+    /// (Section 3 exactly).
     #[arg(long, default_value = "rig")]
     profile: Profile,
     /// Requirements file (TOML) overriding the profile's bounds.
     #[arg(long)]
     requirements: Option<PathBuf>,
+    /// The controller to beat (`none`: no baseline): caps gamma_2 and the command
+    /// noise by shares of its own figures at the stiffness; the rig profile's default
+    /// is the paper's PID (controllers/paper-pid.toml, built in).
+    #[arg(long)]
+    baseline: Option<PathBuf>,
 }
 
 /// Options of the synthesis, shared by `tune` and `sweep`.
@@ -211,7 +219,21 @@ fn load_model(model: &Model, zd: f64) -> anyhow::Result<(SeaPlant, Requirements)
     if let Some(r) = &model.requirements {
         req.apply_file(r)?;
     }
+    if let Some(b) = &model.baseline {
+        req.set_baseline(b);
+    }
     Ok((plant, req))
+}
+
+/// [`load_model`] with the baseline's caps applied at `rate` (its figures returned).
+fn load_model_at(
+    model: &Model,
+    zd: f64,
+    rate: f64,
+) -> anyhow::Result<(SeaPlant, Requirements, Option<BaselineFigures>)> {
+    let (plant, mut req) = load_model(model, zd)?;
+    let fig = sea_synth::baseline::apply(&plant, &mut req, zd, rate)?;
+    Ok((plant, req, fig))
 }
 
 fn tune_options(s: &Synthesis, zd: f64) -> anyhow::Result<TuneOptions> {
@@ -272,6 +294,44 @@ fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
+/// What the baseline set and how the result compares with it.
+fn baseline_report(
+    plant: &SeaPlant,
+    req: &Requirements,
+    zd: f64,
+    rate: f64,
+    r: &sea_synth::tune::TuneResult,
+    b: &BaselineFigures,
+) -> anyhow::Result<String> {
+    let share = req.baseline.clone().unwrap_or_default();
+    let mut s = format!(
+        "baseline {}: command peak max |T_phi_u| {:.3} rad/s per rad, so gamma_2 {:.3} -> {:.3} ({:.0} %); command noise {:.4} rad/s RMS per cycle, so its bound {} -> {:.4} ({:.0} %); unweighted error peak {:.6} Nm/rad (this design {:.6}: {})\n",
+        b.name,
+        b.command_peak,
+        b.gamma_2[0],
+        b.gamma_2[1],
+        100.0 * share.command_peak_share,
+        b.du_rms_rad_s,
+        b.max_du_rms_rad_s[0].map_or("none".to_string(), |v| format!("{v:.4}")),
+        b.max_du_rms_rad_s[1].unwrap_or(f64::NAN),
+        100.0 * share.noise_share,
+        b.error_peak,
+        r.analysis.error_peak_unweighted,
+        if r.analysis.error_peak_unweighted < b.error_peak {
+            "better"
+        } else {
+            "NOT better"
+        }
+    );
+    if let (Some(ours), Some(theirs)) = (
+        predict_table2(plant, &r.controller, zd, req, rate)?,
+        b.table2,
+    ) {
+        s += &side_by_side(&ours, &theirs, &b.name);
+    }
+    Ok(s.trim_end().to_string())
+}
+
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
         Command::Analyze {
@@ -288,7 +348,10 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     .map_err(|e| anyhow::anyhow!("--rate {r}: {e}"))?;
             }
             let zd = check_zd(zd.unwrap_or(k.zd_ratio))?;
-            let (plant, req) = load_model(&model, zd)?;
+            let at = rate
+                .or(k.discrete.as_ref().map(|d| d.rate_hz))
+                .unwrap_or(sea_synth::requirements::RIG_RATE_HZ);
+            let (plant, req, _) = load_model_at(&model, zd, at)?;
             let opts = AnalysisOptions {
                 rate_hz: rate,
                 ..AnalysisOptions::default()
@@ -320,8 +383,8 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             output,
         } => {
             let zd = check_zd(zd)?;
-            let (plant, req) = load_model(&model, zd)?;
             let mut opts = tune_options(&synthesis, zd)?;
+            let (plant, req, base) = load_model_at(&model, zd, opts.rate_hz)?;
             for f in &start {
                 let k = Controller::from_file(f)?;
                 let theta = opts.structure.theta_of(&k).ok_or_else(|| {
@@ -342,6 +405,9 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 Err(e) => return Err(e.into()),
             };
             print_stdout(&r.analysis.to_string())?;
+            if let Some(b) = &base {
+                print_stdout(&baseline_report(&plant, &req, zd, opts.rate_hz, &r, b)?)?;
+            }
             if !r.feasible {
                 eprintln!(
                     "sea-synth: no {} controller meets the hard requirements at Zd = {zd} Ks: {}",
@@ -380,7 +446,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             let base = tune_options(&synthesis, 0.0)?;
             let cases = zds
                 .iter()
-                .map(|&z| load_model(&model, z).map(|(_, r)| (z, r)))
+                .map(|&z| load_model_at(&model, z, base.rate_hz).map(|(_, r, _)| (z, r)))
                 .collect::<anyhow::Result<Vec<_>>>()?;
             let rows = sweep(&plant, &cases, &base, &out_dir, &|row: &SweepRow| {
                 if !synthesis.quiet {

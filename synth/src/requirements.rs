@@ -206,6 +206,66 @@ pub struct Requirements {
     /// [`rig_dc_stiffness_tol`]: `max(1 % of Zd, 0.005 Ks)`.
     #[serde(default)]
     pub dc_stiffness_tol: Option<f64>,
+    /// The controller to beat ([`crate::baseline`]): its own analysis at this
+    /// stiffness caps `gamma_2` and the command-noise bound; off when `None` (the
+    /// paper's set). The rig profile's default is the paper's PID (eq. 13).
+    #[serde(default)]
+    pub baseline: Option<BaselineSpec>,
+}
+
+/// Design against a baseline controller: the command peak over the chirp band at most
+/// `command_peak_share` of the baseline's `|T_phi_u|` peak over `[0, w_u]`, and the
+/// per-cycle command noise through the sampled loop at most `noise_share` of the
+/// baseline's; the figures are computed from the baseline's own analysis
+/// ([`crate::baseline::apply`]) and recorded here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BaselineSpec {
+    /// The baseline's controller file; `None`: the paper's PID (eq. 13), built in
+    /// (`controllers/paper-pid.toml`).
+    pub file: Option<std::path::PathBuf>,
+    /// Share of the baseline's command peak `max |T_phi_u|` on `[0, w_u]` allowed.
+    pub command_peak_share: f64,
+    /// Share of the baseline's per-cycle command noise (RMS) allowed.
+    pub noise_share: f64,
+    /// The baseline's name, once applied.
+    pub name: Option<String>,
+    /// The baseline's `max |T_phi_u|` on `[0, w_u]`, rad/s per rad, once applied.
+    pub command_peak: Option<f64>,
+    /// The baseline's per-cycle command noise, rad/s RMS, once applied.
+    pub du_rms_rad_s: Option<f64>,
+    /// The baseline's unweighted error peak on `[0, w_e]`, Nm/rad, once applied.
+    pub error_peak: Option<f64>,
+}
+
+/// The rig profile's share of the baseline's command peak. Measured on the simulated
+/// rig (the chirp with the rig file's sensors, lockstep, noise seed 1): the run's
+/// `max |omega_d|` exceeds the loop's `|T_phi_u|` peak on `[0, 6 Hz]` by 3.5 % (0.6
+/// Ks) to 9.3 % (0.9 Ks) for the paper's PID and by 7.1 % (0.6 Ks) to 11.6 % (0.9 Ks)
+/// for designs tuned against it at 0.97 (the chirp's transient and the noise's peaks,
+/// a larger share of a small command at 0.9 Ks); at 0.97 a 0.6 Ks design used 12.29
+/// rad/s on the rig against the PID's 12.23. 7 % below the baseline's peak covers the
+/// difference of those excesses.
+pub const BASELINE_COMMAND_PEAK_SHARE: f64 = 0.93;
+
+/// The rig profile's share of the baseline's per-cycle command noise: at 0.8 the
+/// command's noise above 20 Hz (over 95 % of it above 150 Hz, where the per-cycle
+/// change and the RMS are nearly proportional) stays below the baseline's by a margin
+/// the SNR of Table 2 shows.
+pub const BASELINE_NOISE_SHARE: f64 = 0.8;
+
+impl Default for BaselineSpec {
+    fn default() -> Self {
+        Self {
+            file: None,
+            command_peak_share: BASELINE_COMMAND_PEAK_SHARE,
+            noise_share: BASELINE_NOISE_SHARE,
+            name: None,
+            command_peak: None,
+            du_rms_rad_s: None,
+            error_peak: None,
+        }
+    }
 }
 
 /// The rig profile's DC-stiffness tolerance at `zd_ratio`, a fraction of `Ks`:
@@ -289,7 +349,21 @@ pub enum Profile {
     /// `gamma_2`.
     #[default]
     Rig,
+    /// The rig profile with the least relaxation found for a design that beats the
+    /// paper's PID at 0 Ks (`--profile rig-relaxed`, [`RELAXED_GAMMA_5`]): `gamma_5`
+    /// (`n -> tau_h` above 20 Hz) 0.3 -> 0.35. At `Zd = 0`, `Z/Ks` is the
+    /// loop's sensitivity and `T_{n tau_h}` its complement, so the Bode sensitivity
+    /// integral trades the error below 6 Hz against `gamma_5` above 20 Hz: under the
+    /// rig profile the best 0 Ks designs found either miss the command cap (27.505
+    /// against 27.490 rad/s per rad) or have 0.0260 Nm/rad of error peak against the
+    /// PID's 0.0236, with `gamma_5` binding (0.2997 of 0.3); with 0.35 it reaches
+    /// 0.0223 within the cap. The PID itself has `gamma_5` = 0.645.
+    #[serde(rename = "rig-relaxed")]
+    RigRelaxed,
 }
+
+/// `gamma_5` of [`Profile::RigRelaxed`].
+pub const RELAXED_GAMMA_5: f64 = 0.35;
 
 impl std::str::FromStr for Profile {
     type Err = String;
@@ -297,8 +371,10 @@ impl std::str::FromStr for Profile {
         match s {
             "paper" => Ok(Self::Paper),
             "rig" => Ok(Self::Rig),
+            "rig-relaxed" => Ok(Self::RigRelaxed),
             _ => Err(format!(
-                "unknown requirement profile `{s}`: give `rig` (the default) or `paper`"
+                "unknown requirement profile `{s}`: give `rig` (the default), `rig-relaxed` \
+                 or `paper`"
             )),
         }
     }
@@ -309,6 +385,7 @@ impl std::fmt::Display for Profile {
         f.write_str(match self {
             Self::Paper => "paper",
             Self::Rig => "rig",
+            Self::RigRelaxed => "rig-relaxed",
         })
     }
 }
@@ -332,6 +409,7 @@ impl Requirements {
             command_noise: None,
             family: None,
             dc_stiffness_tol: None,
+            baseline: None,
         }
     }
 
@@ -345,8 +423,16 @@ impl Requirements {
             }),
             family: Some(PlantFamily::default()),
             dc_stiffness_tol: Some(rig_dc_stiffness_tol(zd_ratio)),
+            baseline: Some(BaselineSpec::default()),
             ..Self::paper(zd_ratio)
         }
+    }
+
+    /// The relaxed rig profile for `zd_ratio` x Ks (see [`Profile::RigRelaxed`]).
+    pub fn rig_relaxed(zd_ratio: f64) -> Self {
+        let mut r = Self::rig(zd_ratio);
+        r.gamma_5 = RELAXED_GAMMA_5;
+        r
     }
 
     /// The requirements of a profile.
@@ -354,6 +440,7 @@ impl Requirements {
         match profile {
             Profile::Paper => Self::paper(zd_ratio),
             Profile::Rig => Self::rig(zd_ratio),
+            Profile::RigRelaxed => Self::rig_relaxed(zd_ratio),
         }
     }
 
@@ -476,14 +563,60 @@ impl Requirements {
             }
             self.command_noise = Some(c);
         }
-        if let Some(fam) = f.family {
+        if let Some(b) = f.baseline {
+            let mut spec = self.baseline.clone().unwrap_or_default();
+            if let Some(file) = b.file {
+                if file == "none" {
+                    self.baseline = None;
+                    return self.apply_rest(path, &text, f.family);
+                }
+                // Relative to the requirements file's folder.
+                let dir = path.parent().unwrap_or(Path::new("."));
+                spec.file = Some(dir.join(file));
+            }
+            for (key, v, slot) in [
+                (
+                    "command_peak_share",
+                    b.command_peak_share,
+                    &mut spec.command_peak_share,
+                ),
+                ("noise_share", b.noise_share, &mut spec.noise_share),
+            ] {
+                if let Some(v) = v {
+                    *slot = check(key, v)?;
+                }
+            }
+            self.baseline = Some(spec);
+        }
+        self.apply_rest(path, &text, f.family)
+    }
+
+    fn apply_rest(
+        &mut self,
+        path: &Path,
+        text: &str,
+        family: Option<PlantFamily>,
+    ) -> Result<(), FileError> {
+        if let Some(fam) = family {
             if let Some(msg) = fam.problem() {
                 let key = msg.split_whitespace().nth(1).unwrap_or("family").to_owned();
-                return Err(FileError::at_table_key(path, &text, "family", &key, msg));
+                return Err(FileError::at_table_key(path, text, "family", &key, msg));
             }
             self.family = Some(fam);
         }
         Ok(())
+    }
+
+    /// Switches the baseline to the controller in `file` (`none`: no baseline), keeping
+    /// the shares (the profile's defaults when it had none): `tune --baseline FILE`.
+    pub fn set_baseline(&mut self, file: &Path) {
+        if file == Path::new("none") {
+            self.baseline = None;
+        } else {
+            let mut spec = self.baseline.clone().unwrap_or_default();
+            spec.file = Some(file.to_path_buf());
+            self.baseline = Some(spec);
+        }
     }
 }
 
@@ -505,6 +638,16 @@ struct RequirementsFile {
     command_noise: Option<CommandNoiseFile>,
     family: Option<PlantFamily>,
     dc_stiffness_tol: Option<f64>,
+    baseline: Option<BaselineFile>,
+}
+
+/// A requirements file's `[baseline]`: each key optional, over the profile's.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BaselineFile {
+    file: Option<String>,
+    command_peak_share: Option<f64>,
+    noise_share: Option<f64>,
 }
 
 /// A requirements file's `[command_noise]`: each key optional, over the profile's.

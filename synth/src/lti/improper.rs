@@ -134,7 +134,8 @@ impl ImproperStateSpace {
         let cab = &c_ainv * &self.proper.b;
         let g0 = &self.proper.d - &cab;
         let scale = self.proper.d.norm() + cab.norm();
-        if !(g0.norm() <= rel_tol * scale) || !c_ainv.iter().all(|v| v.is_finite()) {
+        let small = g0.norm() <= rel_tol * scale;
+        if !small || !c_ainv.iter().all(|v| v.is_finite()) {
             return self.divided_by_s();
         }
         Ok(StateSpace {
