@@ -40,6 +40,12 @@ fn grid(lo_hz: f64, hi_hz: f64, n: usize) -> Vec<f64> {
 /// scattering transform, and the sampled loop at its `[discrete]` rate. Returns the
 /// unweighted error peak over [0, 6 Hz].
 fn verify_independently(k: &Controller, zd: f64) -> f64 {
+    verify_with_gamma_5(k, zd, 0.3)
+}
+
+/// [`verify_independently`] with another bound on `n -> tau_h` above 20 Hz (the
+/// `rig-relaxed` profile's 0.35).
+fn verify_with_gamma_5(k: &Controller, zd: f64, gamma_5: f64) -> f64 {
     let plant = SeaPlant::default();
     let cl = ClosedLoop::with_zd(&plant, k, zd).unwrap();
     assert!(cl.poles().iter().all(|p| p.re < 0.0));
@@ -52,7 +58,7 @@ fn verify_independently(k: &Controller, zd: f64) -> f64 {
     };
     assert!(scan(Input::PhiH, Output::U, 1e-4, 6.0) <= 44.0);
     assert!(scan(Input::D, Output::TauH, 1e-4, 1e5) <= 0.03);
-    assert!(scan(Input::N, Output::TauH, 20.0, 1e5) <= 0.3);
+    assert!(scan(Input::N, Output::TauH, 20.0, 1e5) <= gamma_5);
     // Passivity: the scattering |(Zbar - 1)/(Zbar + 1)| <= 1 + passivity_tol (eq. 6),
     // i.e. Re Zbar >= 0 up to the documented numerical tolerance at the handle.
     let z = FrequencyResponse::improper(&cl.impedance());
@@ -113,11 +119,17 @@ fn committed_controllers_meet_the_requirements_and_beat_the_printed_ones() {
     ] {
         let f = repo().join(format!("controllers/tuned-order3-{zd}.toml"));
         let k = Controller::from_file(&f).unwrap();
-        let e = verify_independently(&k, zd);
+        // At 0 Ks the shipped design is tuned under `--profile rig-relaxed`
+        // (gamma_5 = 0.35, README, Requirement profiles).
+        let gamma_5 = if zd == 0.0 {
+            sea_synth::requirements::RELAXED_GAMMA_5
+        } else {
+            0.3
+        };
+        let e = verify_with_gamma_5(&k, zd, gamma_5);
         if zd == 0.0 {
-            // At 0 Ks the rig profile's design does not beat the PID's error (README,
-            // Acceptance scenarios): the PID reaches zero DC stiffness by breaking the
-            // requirements, which the design meets (verified above).
+            // The PID at 0 Ks is passive (Z(0) = 0 exactly) but fails the rig profile
+            // (its command noise and gamma_5).
             let p = Controller::from_file(&repo().join("controllers/paper-pid.toml")).unwrap();
             let a = sea_synth::analysis::analyze(
                 &SeaPlant::default(),
@@ -130,8 +142,7 @@ fn committed_controllers_meet_the_requirements_and_beat_the_printed_ones() {
                 },
             )
             .unwrap();
-            assert!(!a.ok && !a.passive, "the PID at 0 Ks");
-            continue;
+            assert!(!a.ok && a.passive, "the PID at 0 Ks");
         }
         assert!(e < pid, "Zd = {zd}: {e} >= PID {pid}");
         if zd == 0.6 {
