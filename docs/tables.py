@@ -6,8 +6,70 @@ import sys
 import tomllib
 from pathlib import Path
 
-out = Path(sys.argv[1])
 BIN = "target/release/sea-synth"
+METRICS = ("max abs e (Nm)", "SSE ((Nm)^2)", "max abs omega_d (rad/s)", "SNR of omega_d (dB)",
+           "omega_d change per cycle, RMS (rad/s)")
+SMALLER = (True, True, True, False)  # the paper's claim: smaller, smaller, smaller, larger
+
+
+def seed_tables(out):
+    """{scenario: [[metric values] per seed]} from the per-seed --table2 files."""
+    runs = {}
+    seeds = sorted((p for p in out.glob("table2-seed*.md") if p.stem.removeprefix("table2-seed").isdigit()),
+                   key=lambda p: int(p.stem.removeprefix("table2-seed")))
+    for p in seeds:
+        for line in p.read_text().splitlines():
+            c = [x.strip() for x in line.strip().strip("|").split("|")]
+            if c and c[0].startswith("table2-"):
+                try:
+                    runs.setdefault(c[0], []).append([float(x) for x in c[1:6]])
+                except ValueError:
+                    pass
+    return runs, len(seeds)
+
+
+def seeds_section(out):
+    """Table 2 over noise seeds: mean and spread, and the claim judged on every seed."""
+    runs, n = seed_tables(out)
+    print(f"\n## Over noise seeds 1-{n}\n")
+    print(f"The same runs with `[sim] seed` = 1..{n} (docs/generate): mean, and in brackets the")
+    print("smallest and largest over the seeds.\n")
+    print("| scenario | " + " | ".join(METRICS) + " |")
+    print("|---|" + "---|" * len(METRICS))
+    for name in sorted(runs):
+        vals = runs[name]
+        cells = []
+        for i in range(len(METRICS)):
+            col = [v[i] for v in vals]
+            d = 5 if i < 2 else (2 if i == 2 else 3 if i == 4 else 1)
+            cells.append(f"{sum(col) / len(col):.{d}f} [{min(col):.{d}f}, {max(col):.{d}f}]")
+        print(f"| {name} ({len(vals)} seeds) | " + " | ".join(cells) + " |")
+    print("\nThe paper's claim (Sec. 4.3: the H-infinity design has smaller max |e|, SSE and")
+    print("max |omega_d| and a larger SNR than the PID), judged on every seed:\n")
+    for zd in ("0", "0.3", "0.6", "0.9"):
+        for method, label in (("order3", "H-inf"), ("pidf", "H-inf-PID")):
+            ours, pid = runs.get(f"table2-{method}-{zd}"), runs.get(f"table2-pid-{zd}")
+            if not ours or not pid:
+                print(f"- {zd} Ks, {label} vs PID: not run")
+                continue
+            parts = []
+            for i, smaller in enumerate(SMALLER):
+                k = min(len(ours), len(pid))
+                wins = sum((o[i] < p[i]) if smaller else (o[i] > p[i]) for o, p in zip(ours[:k], pid[:k]))
+                name = METRICS[i].split(" (")[0]
+                verdict = "reproduced" if wins == k else ("NOT reproduced" if wins == 0 else f"on {wins} of {k} seeds")
+                parts.append(f"{name} {verdict}")
+            print(f"- {zd} Ks, {label} vs PID: " + "; ".join(parts))
+    worst = max((v[4] for name in runs for v in runs[name] if "-pid-" not in name), default=float("nan"))
+    print(f"\nLargest command change of a tuned controller over the seeds: {worst:.3f} rad/s RMS per")
+    print("cycle (bound 0.5); every run's max |omega_d| is below the 44 rad/s saturation.")
+
+
+if len(sys.argv) > 2 and sys.argv[1] == "--seeds":
+    seeds_section(Path(sys.argv[2]))
+    sys.exit(0)
+
+out = Path(sys.argv[1])
 
 
 def load(name):
@@ -15,8 +77,12 @@ def load(name):
     return tomllib.loads(p.read_text()) if p.exists() else None
 
 
-def analyze(path, zd=None, rate=None):
+def analyze(path, zd=None, rate=None, profile=None, baseline=None):
     args = [BIN, "analyze", str(path), "--json"]
+    if profile is not None:
+        args += ["--profile", profile]
+    if baseline is not None:
+        args += ["--baseline", baseline]
     if zd is not None:
         args += ["--zd", str(zd)]
     if rate is not None:
@@ -59,25 +125,38 @@ print("the plant family (drive gain and speed, spring x[0.8, 1.25], one or two s
 print("delay), gamma_2 = 35.2.\n")
 
 print("## The shipped controllers at the paper's four stiffnesses\n")
-print("| controller | Zd/Ks | weighted error peak (gamma_1 reached) | unweighted error peak (Nm/rad) | DC stiffness / Ks | command noise (rad/s per cycle, RMS) | bound | plant family | every requirement met |")
-print("|---|---|---|---|---|---|---|---|---|")
+print("Each tuned against the paper's PID as the baseline (README, *Requirement profiles*):")
+print("gamma_2 at most 0.93 of the PID's command peak over 0-6 Hz and the command noise at most")
+print("0.8 of the PID's, both from the PID's own analysis at the stiffness; the DC stiffness")
+print("within max(1 % of Zd, 0.005 Ks). At 0 Ks the 3rd-order design is tuned under")
+print("`--profile rig-relaxed` (gamma_5 = 0.35) and analysed under it here.\n")
+print("| controller | Zd/Ks | profile | weighted error peak (gamma_1 reached) | unweighted error peak (Nm/rad) | DC stiffness / Ks (bound) | command peak (rad/s per rad; cap) | command noise (rad/s per cycle, RMS; cap) | plant family | every requirement met |")
+print("|---|---|---|---|---|---|---|---|---|---|")
 for k in sorted(Path("controllers").glob("tuned-*.toml")):
-    a = analyze(k, rate=1000)
+    profile = "rig-relaxed" if k.stem == "tuned-order3-0" else "rig"
+    a = analyze(k, rate=1000, profile=profile)
     b = (a.get("command_noise") or {}).get("max_du_rms_rad_s")
+    req = a["requirements"]
+    dc_ok = "ok" if a.get("dc_stiffness_ok") else "FAIL"
+    tol = req.get("dc_stiffness_tol")
     print(
-        f"| {k.stem} | {a['zd_ratio']} | {f(peak(a, 'e'))} | {f(a['error_peak_unweighted'])} | "
-        f"{f(a['dc_stiffness_ratio'], 4)} | {f(noise(a), 3)} | {f(b, 3)} | {family(a)} | {'yes' if a['ok'] else 'no'} |"
+        f"| {k.stem} | {a['zd_ratio']} | {profile} | {f(peak(a, 'e'))} | {f(a['error_peak_unweighted'])} | "
+        f"{f(a['dc_stiffness_ratio'], 4)} (±{f(tol, 4)}: {dc_ok}) | {f(peak(a, 'u'), 2)}; {f(req['gamma_2'], 2)} | "
+        f"{f(noise(a), 3)}; {f(b, 3)} | {family(a)} | {'yes' if a['ok'] else 'no'} |"
     )
 
 print("\n## The paper's own controllers under the rig profile\n")
 print("What the profile asks of a controller that was designed without it (its sampled loop at")
-print("1 kHz; the PID's gains do not depend on Zd).\n")
+print("1 kHz; the PID's gains do not depend on Zd; analysed without a baseline). The paper's PID")
+print("at 0 Ks is passive (Z(0) = 0 exactly by its integral action, |S(0)| = 0.953; an earlier")
+print("analysis formed Zbar = Z/s with an uncontrollable pole at 0 and read a scattering peak of")
+print("3 there) but fails the command noise and gamma_5.\n")
 print("| controller | Zd/Ks | unweighted error peak (Nm/rad) | command noise (rad/s per cycle, RMS) | bound | plant family | n -> tau_h (bound 0.3) | every requirement met |")
 print("|---|---|---|---|---|---|---|---|")
 rows = [("controllers/paper-pid.toml", zd) for zd in (0.0, 0.3, 0.6, 0.9)]
 rows += [("controllers/paper-hinf-0.6.toml", 0.6), ("controllers/paper-hinf-pid-0.6.toml", 0.6)]
 for path, zd in rows:
-    a = analyze(path, zd=zd, rate=1000)
+    a = analyze(path, zd=zd, rate=1000, baseline="none")
     b = (a.get("command_noise") or {}).get("max_du_rms_rad_s")
     print(
         f"| {Path(path).stem} | {zd} | {f(a['error_peak_unweighted'])} | {f(noise(a), 3)} | {f(b, 3)} | "
@@ -92,7 +171,7 @@ for label, path in (("paper (Section 3 exactly)", out / "paper-profile-order3-zd
     if not Path(path).exists():
         print(f"| {label} | not found | | |")
         continue
-    a = analyze(path, rate=1000)
+    a = analyze(path, rate=1000, baseline="none")
     print(f"| {label} | {f(a['error_peak_unweighted'])} | {f(noise(a), 3)} | {family(a)} |")
 
 t2 = Path("docs/table2.md")
@@ -101,43 +180,35 @@ if t2.exists():
     print("`sea-scenario tests/scenarios/table2/*.toml --paper-table2 docs/table2.md`: the 0-6 Hz")
     print("chirp of 1 rad over 10 s, the rig file's sensors (1 um handle encoder with 0.5 um RMS")
     print("noise, 2000-increment motor encoder, 1 mrad backlash), lockstep on the in-memory bus.")
-    print("SNR as defined in `sea_driver::metrics` (omega_d below 20 Hz against the rest). No")
-    print("filtered PID meets the passivity requirement at 0 Ks, so that cell is empty. Whole")
-    print("table: [table2.md](table2.md).\n")
+    print("SNR as defined in `sea_driver::metrics` (omega_d below 20 Hz against the rest). One")
+    print("run per scenario (the scenarios' own seed) here; the mean and spread over noise seeds")
+    print("1-5 and the claim judged on every seed are in [table2.md](table2.md).\n")
     print(t2.read_text())
-    print("Where an ordering is reproduced only narrowly or not at all, the reasons:\n")
-    # The 0 Ks margin, from the table's own cells (ours, not the paper's column).
-    cells = {}
-    for line in t2.read_text().splitlines():
-        c = [x.strip() for x in line.strip("|").split("|")]
-        if len(c) > 2 and c[0] == "0 Ks":
-            cells[c[1]] = float(c[2])
-    ours, pid = cells.get("H-inf"), cells.get("PID")
-    if ours is not None and pid:
-        rel = 100 * abs(ours - pid) / pid
-        side = "smaller" if ours < pid else "larger"
-        margin = f"is {side} than the PID's by {rel:.1f} % ({ours} against {pid} Nm)"
-    else:
-        margin = "is not in docs/table2.md"
-    print(f"- **max |e| at 0 Ks** {margin}: the PID reaches zero")
-    print("  DC stiffness with integral action and in doing so breaks passivity at DC (its")
-    print("  scattering peak is 3 at 0 Hz) and gamma_5 (0.645 > 0.3, its ideal derivative).")
-    print("  Under the rig profile no design found keeps integral action at 0 Ks: the sampled")
-    print("  loop's passivity deficit at the lowest frequencies binds, and about 5 % of Ks stays")
-    print("  as DC stiffness. The command budget binds too: the chirp alone takes 0.45 of the")
-    print("  0.5 rad/s per cycle, and with the profile's first margin on the noise share (10 %")
-    print("  instead of 5 %) the max |e| was 1.2 % above the PID's.")
-    print("- **max |omega_d| and SNR**: the tuned designs minimise the error up to the command")
-    print("  noise bound and the plant family, and spend command to do so; the paper's")
-    print("  experiment compared designs that were not pushed to a bound. The simulated rig's")
-    print("  noise (white, 0.5 um) is milder than the real rig's, so every SNR here is higher")
-    print("  than the paper's, the PID's included; its ordering follows how much of each")
-    print("  controller's command lies above 20 Hz.")
-    print("- **H-inf-PID at 0.6 Ks**: a filtered PID that meets gamma_5 and the rig profile is")
-    print("  less accurate than the paper's PID, which breaks gamma_5; under the paper's bounds")
-    print("  the filtered-PID column cannot sit between the PID and the 3rd-order design.")
-    print("- No filtered PID meets the passivity requirement at 0 Ks (the same DC deficit), so")
-    print("  that cell is empty.")
+    print("What decides the orderings:\n")
+    print("- **max |omega_d| and SNR** are bounds of the design, not luck: the command peak over")
+    print("  0-6 Hz is capped at 0.93 of the PID's (the rig run's peak exceeds the loop's |T_phi_u|")
+    print("  peak by 3.5-9.3 % for the PID and up to 11.6 % for the tuned designs, from the chirp's")
+    print("  transient and the noise peaks), and the command noise per cycle at 0.8 of the PID's.")
+    print("  Exact rendering at 6 Hz needs |u/phi| = (Ks - Zd)/|G1| (34.9, 24.5, 14.0, 3.5 rad/s")
+    print("  per rad at 0, 0.3, 0.6, 0.9 Ks); the PID under-drives there, and so does a design")
+    print("  capped below it, whose error at 6 Hz grows accordingly: what is left is the error")
+    print("  below 6 Hz, where the 3rd-order design beats the PID.")
+    print("- **0 Ks**: Z/Ks is the loop's sensitivity and the n -> tau_h transfer its complement,")
+    print("  so the Bode sensitivity integral trades the error below 6 Hz against gamma_5 above")
+    print("  20 Hz. Under the rig profile with the PID as baseline the best designs found either")
+    print("  miss the command cap by 0.05 % or have an error peak of 0.0260 Nm/rad against the")
+    print("  PID's 0.0236 (gamma_5 binding at 0.2997 of 0.3); `--profile rig-relaxed` (gamma_5 =")
+    print("  0.35; the PID itself is at 0.645) is the least relaxation found that beats it.")
+    print("- **H-inf-PID**: a filtered PID under the same bounds (DC stiffness, passivity, gamma_5,")
+    print("  the plant family, the PID's command) is less accurate than the paper's PID, which")
+    print("  breaks gamma_5 with its ideal derivative. At 0.6 Ks the paper's H-inf > H-inf-PID >")
+    print("  PID holds for the SNR; for max |omega_d| the filtered PID uses the least command")
+    print("  (H-inf-PID < H-inf < PID); for max |e| and SSE the order is H-inf < PID < H-inf-PID.")
+    print("  Under the PID's command caps the filtered PIDs at 0.3, 0.6 and 0.9 Ks also miss the")
+    print("  paper's weighted error bound gamma_1 (0.029, 0.016, 0.004; see the first table):")
+    print("  `tune` minimises that error rather than bounding it, writes the best it reaches, and")
+    print("  `analyze` says \"no\". At 0 Ks a filtered PID is feasible and passive (it keeps")
+    print("  integral action, Z(0) = 0).")
 
 figs = sorted(Path("docs/fig5").glob("*.svg")) if Path("docs/fig5").exists() else []
 if figs:

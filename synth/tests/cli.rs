@@ -30,7 +30,15 @@ fn sea_synth(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn json_output_has_the_documented_keys() {
-    let out = sea_synth(&["analyze", "controllers/paper-hinf-0.6.toml", "--json"]);
+    // Without a baseline: against the paper's PID (the rig profile's default) the
+    // printed controller's 16.7 rad/s per rad of command is above the cap.
+    let out = sea_synth(&[
+        "analyze",
+        "controllers/paper-hinf-0.6.toml",
+        "--json",
+        "--baseline",
+        "none",
+    ]);
     assert_eq!(
         out.status.code(),
         Some(0),
@@ -41,6 +49,7 @@ fn json_output_has_the_documented_keys() {
     assert_eq!(v["stable"], true);
     assert_eq!(v["passive"], true);
     assert!(v["dc_stiffness_ratio"].as_f64().unwrap() > 0.59);
+    assert_eq!(v["dc_stiffness_ok"], true);
     assert!(v["error_peak_unweighted"].as_f64().unwrap() > 0.0);
     let specs = v["specs"].as_array().unwrap();
     let names: Vec<&str> = specs.iter().map(|s| s["name"].as_str().unwrap()).collect();
