@@ -4,7 +4,12 @@
 //!
 //! Only standard objects are written unless the rig file names more:
 //!
-//! 1. identity 0x1018 (read), producer heartbeat 0x1017 on both nodes;
+//! 1. device type 0x1000 and identity 0x1018 read on both nodes and checked against the
+//!    rig file's `[drive.identity]` and `[encoder.identity]` before anything is written
+//!    (a node that reports another value is refused: [`BringUpError::IdentityMismatch`]);
+//!    device name 0x1008 and software version 0x100A (VISIBLE_STRING, read by segmented
+//!    SDO when longer than 4 bytes) read and logged where the node has them; then the
+//!    producer heartbeat 0x1017 on both nodes;
 //! 2. the PDOs the CiA 301 way (7.4.8.10/.11: disable by 0x1x00:01 bit 31, mapping count 0,
 //!    entries, count, transmission type 1 = synchronous, enable), then every entry read
 //!    back: drive TPDO1 0x1800/0x1A00, TPDO2 0x1801/0x1A01, RPDO1 0x1400/0x1600, encoder
@@ -30,11 +35,14 @@ use sea_canopen::nmt::{NmtCommand, NmtState};
 use sea_canopen::od::{self, Address};
 use sea_canopen::pdo::Mapped;
 use sea_canopen::sdo::{AbortCode, SdoClient, SdoError, Value};
-use sea_rig::{LossObject, Rig};
+use sea_rig::{FoundIdentity, IdentityDifference, LossObject, Rig};
 
-/// Identity object 0x1018 of a node.
+/// Device type 0x1000 and identity object 0x1018 of a node (CiA 301).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct Identity {
+    /// 0x1000: bits 0-15 the device profile (402, 406), bits 16-31 additional
+    /// information.
+    pub device_type: u32,
     /// 0x1018:01.
     pub vendor_id: u32,
     /// 0x1018:02.
@@ -46,7 +54,7 @@ pub struct Identity {
 }
 
 /// A node the master has configured and started.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct Node {
     /// Node id.
     pub id: u8,
@@ -54,10 +62,15 @@ pub struct Node {
     pub role: &'static str,
     /// Its identity.
     pub identity: Identity,
+    /// Its manufacturer device name 0x1008 (CiA 301 VISIBLE_STRING), `None` when it has
+    /// none (the object is optional).
+    pub device_name: Option<String>,
+    /// Its manufacturer software version 0x100A, `None` when it has none.
+    pub software_version: Option<String>,
 }
 
 /// The bus after start-up: both nodes operational.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct Operational {
     /// The CiA 402 drive.
     pub drive: Node,
@@ -139,6 +152,20 @@ pub enum BringUpError {
         read: u32,
         /// Where the value came from.
         what: String,
+    },
+    /// A node reports another device type or identity than the rig file expects;
+    /// nothing was written to either node.
+    #[error(
+        "the {role} (node {node}) is not the device the rig file expects: {}; nothing was configured. Is `[{role}] node_id` right (another device may have this id)? If this is the right device, correct `[{role}.identity]` in the rig file",
+        differences.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
+    )]
+    IdentityMismatch {
+        /// Node id.
+        node: u8,
+        /// Its role.
+        role: &'static str,
+        /// Each value that differs, expected and found.
+        differences: Vec<IdentityDifference>,
     },
     /// An SDO transfer failed.
     #[error(transparent)]
@@ -279,6 +306,7 @@ pub fn bring_up(
     let mut identity = |bus: &mut dyn Bus, id: u8| -> Result<Identity, SdoError> {
         let mut read = |a| sdo.read(bus, id, a, other).map(|v| v.as_u32());
         Ok(Identity {
+            device_type: read(od::DEVICE_TYPE)?,
             vendor_id: read(od::VENDOR_ID)?,
             product_code: read(od::PRODUCT_CODE)?,
             revision: read(od::REVISION)?,
@@ -292,9 +320,27 @@ pub fn bring_up(
         (rig.encoder_id, "encoder", encoder_identity),
     ] {
         log(format!(
-            "{role} (node {id}): vendor {:#010x}, product {:#010x}, revision {:#010x}, serial {}",
-            ident.vendor_id, ident.product_code, ident.revision, ident.serial
+            "{role} (node {id}): device type {:#010x}, vendor {:#010x}, product {:#010x}, revision {:#010x}, serial {}",
+            ident.device_type, ident.vendor_id, ident.product_code, ident.revision, ident.serial
         ));
+    }
+    check_identity(rig, "drive", rig.drive_id, &drive_identity, log)?;
+    check_identity(rig, "encoder", rig.encoder_id, &encoder_identity, log)?;
+    let mut strings = [(None, None), (None, None)];
+    for (i, (id, role)) in nodes.iter().enumerate() {
+        strings[i] = (
+            optional_string(bus, sdo, *id, role, DEVICE_NAME, "device name", log, other)?,
+            optional_string(
+                bus,
+                sdo,
+                *id,
+                role,
+                SOFTWARE_VERSION,
+                "software version",
+                log,
+                other,
+            )?,
+        );
     }
     for (id, ms) in [
         (rig.drive_id, rig.drive_heartbeat_ms),
@@ -354,18 +400,107 @@ pub fn bring_up(
         bus.send(&NmtCommand::Start.frame(id))?;
     }
     log("NMT start: both nodes operational".into());
+    let [(drive_name, drive_version), (encoder_name, encoder_version)] = strings;
     Ok(Operational {
         drive: Node {
             id: rig.drive_id,
             role: "drive",
             identity: drive_identity,
+            device_name: drive_name,
+            software_version: drive_version,
         },
         encoder: Node {
             id: rig.encoder_id,
             role: "encoder",
             identity: encoder_identity,
+            device_name: encoder_name,
+            software_version: encoder_version,
         },
     })
+}
+
+/// 0x1008 manufacturer device name (CiA 301, VISIBLE_STRING, optional).
+pub const DEVICE_NAME: Address = Address {
+    index: 0x1008,
+    sub: 0,
+};
+/// 0x100A manufacturer software version (CiA 301, VISIBLE_STRING, optional).
+pub const SOFTWARE_VERSION: Address = Address {
+    index: 0x100A,
+    sub: 0,
+};
+
+/// Compares what node `id` reported with the rig file's `[role.identity]`.
+fn check_identity(
+    rig: &Rig,
+    role: &'static str,
+    id: u8,
+    found: &Identity,
+    log: &mut dyn FnMut(String),
+) -> Result<(), BringUpError> {
+    let expected = match role {
+        "drive" => &rig.identity.drive,
+        _ => &rig.identity.encoder,
+    };
+    if expected.is_empty() {
+        log(format!(
+            "{role} (node {id}): the rig file states no `[{role}.identity]`: any device at node {id} is taken"
+        ));
+        return Ok(());
+    }
+    let differences = expected.differences(&FoundIdentity {
+        device_type: found.device_type,
+        vendor: found.vendor_id,
+        product: found.product_code,
+        revision: found.revision,
+    });
+    if !differences.is_empty() {
+        return Err(BringUpError::IdentityMismatch {
+            node: id,
+            role,
+            differences,
+        });
+    }
+    log(format!(
+        "{role} (node {id}): identity as the rig file's `[{role}.identity]` expects"
+    ));
+    Ok(())
+}
+
+/// Reads an optional VISIBLE_STRING (0x1008, 0x100A) and logs it: `None`, logged, when
+/// the node has none or refuses it (an abort, or a segmented transfer it breaks); a
+/// timeout or a failed bus is an error (the node answered the SDOs before).
+#[allow(clippy::too_many_arguments)]
+fn optional_string(
+    bus: &mut dyn Bus,
+    sdo: &SdoClient,
+    id: u8,
+    role: &str,
+    addr: Address,
+    what: &str,
+    log: &mut dyn FnMut(String),
+    other: &mut dyn FnMut(Incoming),
+) -> Result<Option<String>, BringUpError> {
+    let object = format!("{:#06x}", addr.index);
+    match sdo.read_string(bus, id, addr, other) {
+        Ok(text) => {
+            log(format!("{role} (node {id}): {what} {object}: {text:?}"));
+            Ok(Some(text))
+        }
+        Err(SdoError::Abort { code, .. }) => {
+            log(format!(
+                "{role} (node {id}): no {what} {object} (SDO abort {code}; the object is optional)"
+            ));
+            Ok(None)
+        }
+        Err(e @ SdoError::Protocol { .. }) => {
+            log(format!(
+                "{role} (node {id}): {what} {object} unreadable: {e}"
+            ));
+            Ok(None)
+        }
+        Err(e) => Err(e.into()),
+    }
 }
 
 /// The deadline `ms` as written: in lockstep at least [`LOCKSTEP_RPDO_TIMEOUT_MS`].
@@ -1030,6 +1165,121 @@ mod tests {
             r.log
         );
         assert!(!r.log.iter().any(|l| l.contains("lacks")), "{:#?}", r.log);
+    }
+
+    /// The simulator's rig file states the simulator's identity; the simulated drive
+    /// answering another product code (0x0999) is refused before any SDO write: no
+    /// heartbeat, no PDO configured, nothing of either node touched.
+    #[test]
+    fn an_identity_mismatch_is_refused_before_anything_is_written() {
+        let rig = vcan_sim::rig();
+        let r = run(&rig, vec![(od::PRODUCT_CODE, Rule::ReadsAs(0x0999))], false);
+        let e = r.result.unwrap_err();
+        assert!(
+            matches!(&e, BringUpError::IdentityMismatch { node: 1, role: "drive", differences } if differences.len() == 1),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "the drive (node 1) is not the device the rig file expects: 0x1018:02 product code is 0x00000999 where `product` expects 0x00000402; nothing was configured. Is `[drive] node_id` right (another device may have this id)? If this is the right device, correct `[drive.identity]` in the rig file"
+        );
+        assert_eq!(writes(&r.sdo), vec![], "no SDO write at all");
+        assert!(
+            !r.sdo.iter().any(|(_, q)| matches!(
+                q,
+                Request::Download(a, _) | Request::DownloadInitiate(a, _)
+                    if (0x1400..=0x1BFF).contains(&a.index)
+            )),
+            "no PDO-configuring write"
+        );
+        assert!(!r.log.iter().any(|l| l.starts_with("NMT start")));
+        // Both nodes' device type and identity were read first.
+        for node in [1, 2] {
+            for a in [
+                od::DEVICE_TYPE,
+                od::VENDOR_ID,
+                od::PRODUCT_CODE,
+                od::REVISION,
+            ] {
+                assert!(
+                    r.sdo.contains(&(node, Request::Upload(a))),
+                    "{a:x?} of node {node} not read"
+                );
+            }
+        }
+        // The same rig with the simulator's own answers comes up, and says so.
+        let r = run(&rig, vec![], false);
+        r.result.unwrap();
+        assert!(
+            r.log
+                .iter()
+                .any(|l| l
+                    == "drive (node 1): identity as the rig file's `[drive.identity]` expects"),
+            "{:#?}",
+            r.log
+        );
+        // Another device type is named with both values.
+        let r = run(
+            &rig,
+            vec![(od::DEVICE_TYPE, Rule::ReadsAs(0x0002_0191))],
+            false,
+        );
+        let e = r.result.unwrap_err().to_string();
+        assert!(
+            e.contains("0x1000 device type is 0x00020191 where `device_type` expects 0x00020192"),
+            "{e}"
+        );
+    }
+
+    /// The device name 0x1008 (28 bytes: a segmented upload through the filter, to the
+    /// simulator) and the software version 0x100A are read and logged, and carried in
+    /// `Operational`; a node without them is logged and comes up.
+    #[test]
+    fn the_device_name_and_software_version_are_read_and_logged() {
+        let rig = Rig::default();
+        let r = run(&rig, vec![], false);
+        let up = r.result.unwrap();
+        assert_eq!(
+            up.drive.device_name.as_deref(),
+            Some("vcan-sim SEA drive (CiA 402)")
+        );
+        assert_eq!(
+            up.encoder.device_name.as_deref(),
+            Some("vcan-sim SEA handle encoder (CiA 406)")
+        );
+        assert!(
+            up.drive
+                .software_version
+                .as_deref()
+                .unwrap()
+                .starts_with("vcan-sim ")
+        );
+        assert!(
+            r.log.iter().any(
+                |l| l == "drive (node 1): device name 0x1008: \"vcan-sim SEA drive (CiA 402)\""
+            ),
+            "{:#?}",
+            r.log
+        );
+        assert!(
+            r.sdo
+                .iter()
+                .any(|(n, q)| *n == 1 && matches!(q, Request::UploadSegment { toggle: true })),
+            "segmented"
+        );
+        let r = run(
+            &rig,
+            vec![(DEVICE_NAME, Rule::Missing(AbortCode::NO_OBJECT))],
+            false,
+        );
+        let up = r.result.unwrap();
+        assert_eq!(up.drive.device_name, None);
+        assert!(
+            r.log.iter().any(|l| l
+                == "drive (node 1): no device name 0x1008 (SDO abort 0x06020000 (object does not exist in the object dictionary); the object is optional)"),
+            "{:#?}",
+            r.log
+        );
     }
 
     #[test]

@@ -7,6 +7,7 @@ pub mod bringup;
 pub mod control_law;
 pub mod control_loop;
 pub mod controller_check;
+pub mod drive_errors;
 pub mod estop_line;
 pub mod input_prediction;
 pub mod metrics;

@@ -8,8 +8,11 @@ Usage: canopen_drive.py [--channel vcan0] [--drive-id 1] [--encoder-id 2] [--rat
 A third-party peer for `sea-driver` on vcan0, with none of the project's code: two
 `canopen.LocalNode`s (their SDO server, NMT slave and heartbeat producer) over this
 directory's own EDS files (standard CiA 301 / 402 / 406 objects only, no RPDO event
-timer 0x1400:05, no manufacturer-specific object). What the library does not do, this
-file does, the standard way:
+timer 0x1400:05, no manufacturer-specific object). Each node has a device name 0x1008
+(VISIBLE_STRING, 49 bytes, from the EDS: "python canopen CiA 402 velocity drive (test
+peer)" and "... CiA 406 linear encoder ..."), which the library's SDO server uploads
+segmented, as the driver's bring-up reads it. What the library does not do, this file
+does, the standard way:
 
 - NMT: reset communication / reset node send the boot-up and enter pre-operational
   (reset communication restores 0x1000-0x1FFF to the EDS defaults, reset node every

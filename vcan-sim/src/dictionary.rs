@@ -5,7 +5,14 @@
 //!
 //! Identity (0x1018): the vendor id 0x00005EA0 is made up for the simulator (it is not
 //! a CiA-assigned id); product codes 0x00000402 (drive) and 0x00000406 (encoder) name
-//! the device profiles; revision 0x00010000; serial numbers 1 and 2.
+//! the device profiles; revision 0x00010000; serial numbers 1 and 2. The simulator's
+//! rig file `vcan-sim/rig.toml` states these, with the device types 0x1000, as the
+//! identity the driver checks at start-up.
+//!
+//! Both nodes have a device name 0x1008 and a software version 0x100A longer than 4
+//! bytes (VISIBLE_STRING: read by segmented SDO upload) and the pre-defined error field
+//! 0x1003 (the EMCY codes sent, newest at sub-index 1); the drive has its error code
+//! 0x603F (CiA 402) and a writable string 0x2001 for segmented downloads.
 
 use std::collections::BTreeMap;
 
@@ -32,6 +39,32 @@ pub const ENCODER_DEVICE_TYPE: u32 = 0x0008_0196;
 /// default of the standard RPDO deadline 0x1400:05; a master sets either (the
 /// simulator's rig file `vcan-sim/rig.toml` sets 0x2000 to 20 ms).
 pub const DEFAULT_RPDO_TIMEOUT_MS: u16 = 0;
+/// Device name 0x1008 of the drive (VISIBLE_STRING, 29 bytes: a segmented upload).
+pub const DRIVE_NAME: &str = "vcan-sim SEA drive (CiA 402)";
+/// Device name 0x1008 of the encoder.
+pub const ENCODER_NAME: &str = "vcan-sim SEA handle encoder (CiA 406)";
+/// Software version 0x100A of both nodes.
+pub const SOFTWARE_VERSION: &str = concat!("vcan-sim ", env!("CARGO_PKG_VERSION"));
+/// 0x1008 manufacturer device name (CiA 301, VISIBLE_STRING, const).
+pub const DEVICE_NAME: Address = at(0x1008, 0);
+/// 0x100A manufacturer software version (CiA 301, VISIBLE_STRING, const).
+pub const SOFTWARE_VERSION_OBJECT: Address = at(0x100A, 0);
+/// 0x1003 pre-defined error field (CiA 301, ARRAY of UNSIGNED32): sub-index 0 the
+/// number of errors recorded (writing 0 clears them), 1 the newest.
+pub const ERROR_HISTORY: u16 = 0x1003;
+/// Entries of the error history 0x1003 (sub-indices 1..=8; older errors drop off).
+pub const ERROR_HISTORY_ENTRIES: u8 = 8;
+/// 0x603F error code of the drive (CiA 402, UNSIGNED16): the code of the last fault,
+/// 0 after a fault reset.
+pub const ERROR_CODE: Address = at(0x603F, 0);
+/// 0x2001 "SDO test string" of the simulated drive (manufacturer-specific,
+/// VISIBLE_STRING, rw, up to [`MAX_TEXT`] bytes): nothing reads it; it is there so that
+/// a segmented download has an object to write. The driver never writes it.
+pub const TEST_STRING: Address = at(0x2001, 0);
+/// The longest string a writable VISIBLE_STRING entry takes, bytes (beyond: abort
+/// 0x06070012).
+pub const MAX_TEXT: usize = 64;
+
 /// PDO transmission type 1: synchronous, every SYNC (0x1400:02, 0x180x:02).
 pub const TRANSMISSION_SYNC: i64 = od::TRANSMISSION_SYNC as i64;
 /// The mapping entries each PDO mapping record has (sub-indices 1..=8: eight objects of
@@ -90,6 +123,9 @@ pub enum DataType {
     U16,
     /// UNSIGNED32 (0x0007).
     U32,
+    /// VISIBLE_STRING (0x0009): text, of any length; never PDO-mapped. Its value is in
+    /// [`Entry::text`], not in the integer default.
+    VisibleString,
 }
 
 impl DataType {
@@ -102,6 +138,7 @@ impl DataType {
             Self::U8 => 0x0005,
             Self::U16 => 0x0006,
             Self::U32 => 0x0007,
+            Self::VisibleString => 0x0009,
         }
     }
 
@@ -114,17 +151,19 @@ impl DataType {
             Self::U8,
             Self::U16,
             Self::U32,
+            Self::VisibleString,
         ]
         .into_iter()
         .find(|t| t.code() == code)
     }
 
-    /// Size in bytes.
+    /// Size in bytes (0 for a string: its length is its value's).
     pub fn size(self) -> usize {
         match self {
             Self::I8 | Self::U8 => 1,
             Self::I16 | Self::U16 => 2,
             Self::I32 | Self::U32 => 4,
+            Self::VisibleString => 0,
         }
     }
 
@@ -146,9 +185,9 @@ impl DataType {
         }
     }
 
-    /// Encodes a value (truncated to the type's width).
+    /// Encodes a value (truncated to the type's width; a number type).
     fn encode(self, v: i64) -> Value {
-        Value::from_bytes(&v.to_le_bytes()[..self.size()]).expect("1..=4 bytes")
+        Value::from_bytes(&v.to_le_bytes()[..self.size().max(1)]).expect("1..=4 bytes")
     }
 }
 
@@ -223,6 +262,8 @@ pub struct Entry {
     pub default: i64,
     /// Whether the EDS writes the default as `$NODEID+...` (COB-IDs of the PDOs).
     pub node_relative: bool,
+    /// The default of a [`DataType::VisibleString`] entry (`None` for numbers).
+    pub text: Option<&'static str>,
 }
 
 /// An object: a variable, or an array or record of entries.
@@ -244,6 +285,8 @@ pub struct Dictionary {
     node_id: u8,
     objects: Vec<Object>,
     values: BTreeMap<Address, i64>,
+    /// The current values of the VISIBLE_STRING entries.
+    texts: BTreeMap<Address, Vec<u8>>,
 }
 
 /// Builds the objects of a dictionary.
@@ -252,7 +295,7 @@ struct Builder {
     objects: Vec<Object>,
 }
 
-fn at(index: u16, sub: u8) -> Address {
+const fn at(index: u16, sub: u8) -> Address {
     Address { index, sub }
 }
 
@@ -278,8 +321,16 @@ impl Builder {
                 pdo_mappable: pdo,
                 default,
                 node_relative: false,
+                text: None,
             }],
         });
+    }
+
+    /// A VISIBLE_STRING variable.
+    fn text(&mut self, a: Address, name: &'static str, access: Access, default: &'static str) {
+        self.var(a, name, DataType::VisibleString, access, false, 0);
+        let e = &mut self.objects.last_mut().expect("just pushed").entries[0];
+        e.text = Some(default);
     }
 
     /// A record or array: sub-index 0 (highest sub-index, u8) is added.
@@ -299,6 +350,7 @@ impl Builder {
             pdo_mappable: false,
             default: subs.len() as i64,
             node_relative: false,
+            text: None,
         }];
         for (i, (sub_name, t, access, default, node_relative)) in subs.into_iter().enumerate() {
             entries.push(Entry {
@@ -313,6 +365,7 @@ impl Builder {
                     default
                 },
                 node_relative,
+                text: None,
             });
         }
         self.objects.push(Object {
@@ -339,6 +392,7 @@ impl Builder {
             pdo_mappable: false,
             default: sub0.2,
             node_relative: false,
+            text: None,
         }];
         for (sub, sub_name, t, access, default, node_relative) in subs {
             entries.push(Entry {
@@ -353,6 +407,7 @@ impl Builder {
                     default
                 },
                 node_relative,
+                text: None,
             });
         }
         self.objects.push(Object {
@@ -417,9 +472,29 @@ impl Builder {
         );
     }
 
-    fn communication(&mut self, device_type: u32, product: u32) {
+    fn communication(&mut self, device_type: u32, product: u32, name: &'static str) {
         use Access::*;
         use DataType::*;
+        self.text(DEVICE_NAME, "Manufacturer device name", Const, name);
+        self.text(
+            SOFTWARE_VERSION_OBJECT,
+            "Manufacturer software version",
+            Const,
+            SOFTWARE_VERSION,
+        );
+        let history = (1..=ERROR_HISTORY_ENTRIES)
+            .map(|_| ("Standard error field", U32, Ro, 0, false))
+            .collect();
+        self.compound(
+            ERROR_HISTORY,
+            "Pre-defined error field",
+            ObjectKind::Array,
+            Rw,
+            history,
+        );
+        // No error recorded at boot: the count is 0, not the number of entries.
+        self.objects.last_mut().expect("just pushed").entries[0].default = 0;
+        self.objects.last_mut().expect("just pushed").entries[0].name = "Number of errors";
         self.var(
             od::DEVICE_TYPE,
             "Device type",
@@ -466,10 +541,17 @@ impl Dictionary {
             .iter()
             .flat_map(|o| o.entries.iter().map(|e| (e.addr, e.default)))
             .collect();
+        let texts = b
+            .objects
+            .iter()
+            .flat_map(|o| o.entries.iter())
+            .filter_map(|e| Some((e.addr, e.text?.as_bytes().to_vec())))
+            .collect();
         Self {
             node_id: b.node_id,
             objects: b.objects,
             values,
+            texts,
         }
     }
 
@@ -486,7 +568,9 @@ impl Dictionary {
             node_id: rig.drive_id,
             objects: Vec::new(),
         };
-        b.communication(DRIVE_DEVICE_TYPE, DRIVE_PRODUCT);
+        b.communication(DRIVE_DEVICE_TYPE, DRIVE_PRODUCT, DRIVE_NAME);
+        b.var(ERROR_CODE, "Error code", U16, Ro, false, 0);
+        b.text(TEST_STRING, "SDO test string", Rw, "");
         b.compound(
             0x1016,
             "Consumer heartbeat time",
@@ -592,7 +676,7 @@ impl Dictionary {
             node_id: rig.encoder_id,
             objects: Vec::new(),
         };
-        b.communication(ENCODER_DEVICE_TYPE, ENCODER_PRODUCT);
+        b.communication(ENCODER_DEVICE_TYPE, ENCODER_PRODUCT, ENCODER_NAME);
         b.pdo(
             PdoDirection::Tpdo,
             1,
@@ -651,10 +735,81 @@ impl Dictionary {
         }
     }
 
-    /// An SDO upload: the value, encoded with its type's width.
+    /// An SDO upload of a number: the value, encoded with its type's width (a string
+    /// of 1 to 4 bytes as its bytes; a longer or empty one 0x06070012, it needs
+    /// [`Dictionary::read_bytes`]).
     pub fn read(&self, a: Address) -> Result<Value, AbortCode> {
         let e = self.entry(a)?;
+        if e.data_type == DataType::VisibleString {
+            return Value::from_bytes(&self.texts[&a]).ok_or(AbortCode::LENGTH_TOO_HIGH);
+        }
+        if a.index == ERROR_HISTORY && a.sub > 0 && i64::from(a.sub) > self.values[&at(a.index, 0)]
+        {
+            // CiA 301: only the errors recorded can be read.
+            return Err(AbortCode::NO_DATA);
+        }
         Ok(e.data_type.encode(self.values[&a]))
+    }
+
+    /// An SDO upload of any entry: its bytes (a string's, of any length).
+    pub fn read_bytes(&self, a: Address) -> Result<Vec<u8>, AbortCode> {
+        match self.entry(a)?.data_type {
+            DataType::VisibleString => Ok(self.texts[&a].clone()),
+            _ => self.read(a).map(|v| v.bytes().to_vec()),
+        }
+    }
+
+    /// Whether `a` is a VISIBLE_STRING entry (`Err` when there is no such entry).
+    pub fn is_text(&self, a: Address) -> Result<bool, AbortCode> {
+        Ok(self.entry(a)?.data_type == DataType::VisibleString)
+    }
+
+    /// Checks that `a` exists and is writable (the initiate of a segmented download).
+    pub fn check_writable(&self, a: Address) -> Result<(), AbortCode> {
+        match self.entry(a)?.access {
+            Access::Rw => Ok(()),
+            _ => Err(AbortCode::READ_ONLY),
+        }
+    }
+
+    /// An SDO download of a VISIBLE_STRING entry: stored when writable and at most
+    /// [`MAX_TEXT`] bytes.
+    pub fn write_text(&mut self, a: Address, bytes: &[u8]) -> Result<(), AbortCode> {
+        self.check_writable(a)?;
+        if !self.is_text(a)? {
+            return Err(AbortCode::LENGTH_MISMATCH);
+        }
+        if bytes.len() > MAX_TEXT {
+            return Err(AbortCode::LENGTH_TOO_HIGH);
+        }
+        self.texts.insert(a, bytes.to_vec());
+        Ok(())
+    }
+
+    /// The current text of a VISIBLE_STRING entry.
+    pub fn text(&self, a: Address) -> Option<&[u8]> {
+        self.texts.get(&a).map(Vec::as_slice)
+    }
+
+    /// Records an error in the pre-defined error field 0x1003 (CiA 301: the newest at
+    /// sub-index 1, the others one down, the oldest dropped beyond
+    /// [`ERROR_HISTORY_ENTRIES`]) and, on a drive, in its error code 0x603F (CiA 402).
+    /// Code 0 (error reset) records nothing in the history and clears 0x603F.
+    pub fn record_error(&mut self, code: u16) {
+        self.set(ERROR_CODE, code.into());
+        if code == 0 {
+            return;
+        }
+        for sub in (2..=ERROR_HISTORY_ENTRIES).rev() {
+            let older = self.get(at(ERROR_HISTORY, sub - 1)).unwrap_or(0);
+            self.set(at(ERROR_HISTORY, sub), older);
+        }
+        self.set(at(ERROR_HISTORY, 1), code.into());
+        let n = self.get(at(ERROR_HISTORY, 0)).unwrap_or(0);
+        self.set(
+            at(ERROR_HISTORY, 0),
+            (n + 1).min(i64::from(ERROR_HISTORY_ENTRIES)),
+        );
     }
 
     /// Checks an SDO download and decodes its value: the entry exists, is writable and
@@ -692,9 +847,18 @@ impl Dictionary {
     ///   writable for an RPDO (0x06020000 / 0x06090011, else 0x06040041); a count above
     ///   [`MAPPING_ENTRIES`] is 0x06090030, one whose entries are not all valid 0x06040041,
     ///   one whose objects exceed 64 bits 0x06040042.
+    /// - 0x1003:00 (number of errors): only 0, which clears the history (CiA 301).
     /// - 0x6007 abort connection option: 0..=3 (the negative, manufacturer-specific values
     ///   are none of this device's: 0x06090030); 0x605A quick stop option: 0..=8.
     pub fn check_rules(&self, a: Address, v: i64) -> Result<(), AbortCode> {
+        if a == at(ERROR_HISTORY, 0) {
+            // CiA 301: only 0 may be written, and it clears the history.
+            return if v == 0 {
+                Ok(())
+            } else {
+                Err(AbortCode::INVALID_VALUE)
+            };
+        }
         if a == od::ABORT_CONNECTION_OPTION {
             return if (0..=3).contains(&v) {
                 Ok(())
@@ -832,9 +996,15 @@ impl Dictionary {
         (at_byte == data.len()).then_some(out)
     }
 
-    /// Stores a value checked by [`Dictionary::check_write`].
+    /// Stores a value checked by [`Dictionary::check_write`] (0 in 0x1003:00 clears
+    /// the error history).
     pub fn store(&mut self, a: Address, v: i64) {
         self.set(a, v);
+        if a == at(ERROR_HISTORY, 0) {
+            for sub in 1..=ERROR_HISTORY_ENTRIES {
+                self.set(at(ERROR_HISTORY, sub), 0);
+            }
+        }
     }
 
     /// Restores the defaults of the entries with index in `range` (0x1000..=0x1FFF for
@@ -844,6 +1014,9 @@ impl Dictionary {
             if range.contains(&o.index) {
                 for e in &o.entries {
                     self.values.insert(e.addr, e.default);
+                    if let Some(t) = e.text {
+                        self.texts.insert(e.addr, t.as_bytes().to_vec());
+                    }
                 }
             }
         }

@@ -29,6 +29,9 @@ pub struct FileInfo {
 }
 
 fn value(e: &Entry) -> String {
+    if let Some(t) = e.text {
+        return t.to_string();
+    }
     match e.data_type {
         DataType::U32 | DataType::U16 => format!("{:#X}", e.default),
         _ => e.default.to_string(),
@@ -167,8 +170,10 @@ pub struct EdsEntry {
     pub access: Access,
     /// `PDOMapping`.
     pub pdo_mappable: bool,
-    /// `DefaultValue`, with `$NODEID` resolved for `node_id`.
+    /// `DefaultValue`, with `$NODEID` resolved for `node_id` (0 for a string).
     pub default: i64,
+    /// `DefaultValue` of a VISIBLE_STRING entry.
+    pub text: Option<String>,
 }
 
 /// Why an EDS file could not be read.
@@ -302,7 +307,9 @@ pub fn parse(text: &str, node_id: u8) -> Result<Vec<EdsEntry>, EdsError> {
                 let access = Access::from_eds(key("accesstype")?)
                     .ok_or_else(|| err(*sline, format!("[{sec}]: unknown AccessType")))?;
                 let dv = key("defaultvalue")?;
+                let text = (data_type == DataType::VisibleString).then(|| dv.clone());
                 let default = match dv.strip_prefix("$NODEID+") {
+                    _ if text.is_some() => Some(0),
                     Some(off) => number(off).map(|o| o + i64::from(node_id)),
                     None => number(dv),
                 }
@@ -314,6 +321,7 @@ pub fn parse(text: &str, node_id: u8) -> Result<Vec<EdsEntry>, EdsError> {
                     access,
                     pdo_mappable: key("pdomapping").map(|v| v == "1").unwrap_or(false),
                     default,
+                    text,
                 });
             }
         }
@@ -359,6 +367,7 @@ mod tests {
                 access: e.access,
                 pdo_mappable: e.pdo_mappable,
                 default: e.default,
+                text: e.text.map(str::to_string),
             })
             .collect();
         let mut got = parsed.clone();

@@ -28,6 +28,7 @@ pub mod fault;
 pub mod motion;
 pub mod node;
 pub mod physics;
+pub mod sdo_server;
 pub mod sim_thread;
 pub mod simulator;
 pub mod watchdog;
@@ -75,10 +76,12 @@ mod tests {
             (e.addr, e.size, e.value, e.deadline_ms),
             (od::RPDO_TIMEOUT_MS, 2, 20, true)
         );
-        // Otherwise the paper's rig: the layout and standard objects of the default.
+        // Otherwise the paper's rig: the layout and standard objects of the default, and
+        // the identity the simulated nodes report.
         assert_eq!(
             sea_rig::Rig {
                 drive_sdo: Vec::new(),
+                identity: sea_rig::PerNode::default(),
                 ..rig.clone()
             },
             sea_rig::Rig::default()
@@ -87,8 +90,25 @@ mod tests {
         let mut n = Node::new(rig.drive_id, Dictionary::drive(&rig));
         n.boot(std::time::Instant::now());
         let req = sea_canopen::sdo::Request::Download(e.addr, Value::u16(e.value as u16)).frame(1);
-        let (_, abort) = n.sdo(req.data(), |_, _, _| Ok(())).unwrap();
-        assert_eq!(abort, None);
+        let (_, served) = n.sdo(req.data(), |_, _, _| Ok(())).unwrap();
+        assert_eq!(served.abort(), None);
         assert_eq!(n.od.get(od::RPDO_TIMEOUT_MS), Some(20));
+    }
+
+    /// The identity the rig file states is what the dictionaries answer at 0x1000 and
+    /// 0x1018:01-03, every key of it written.
+    #[test]
+    fn the_rig_file_states_the_identity_the_nodes_answer() {
+        let rig = super::rig();
+        for (expected, od) in [
+            (rig.identity.drive, Dictionary::drive(&rig)),
+            (rig.identity.encoder, Dictionary::encoder(&rig)),
+        ] {
+            let read = |a| od.read(a).map(|v| v.as_u32()).ok();
+            assert_eq!(expected.device_type, read(od::DEVICE_TYPE));
+            assert_eq!(expected.vendor, read(od::VENDOR_ID));
+            assert_eq!(expected.product, read(od::PRODUCT_CODE));
+            assert_eq!(expected.revision, read(od::REVISION));
+        }
     }
 }

@@ -1,6 +1,6 @@
 //! What both simulated nodes share as CANopen slaves (CiA 301): the NMT state machine,
-//! boot-up and heartbeat (0x700 + id), and the expedited SDO server (0x600 + id in,
-//! 0x580 + id out) over a [`Dictionary`].
+//! boot-up and heartbeat (0x700 + id), and the SDO server (0x600 + id in, 0x580 + id
+//! out; expedited and segmented, [`crate::sdo_server`]) over a [`Dictionary`].
 
 use std::time::{Duration, Instant};
 
@@ -11,6 +11,7 @@ use sea_canopen::od::{self, Address};
 use sea_canopen::sdo::{AbortCode, Request, Response};
 
 use crate::dictionary::Dictionary;
+use crate::sdo_server::{SdoServer, Served};
 
 pub use sea_rig::NodeRole;
 
@@ -41,6 +42,8 @@ pub struct Node {
     /// Whether an injected fault stopped the heartbeat; it stays scheduled, so that it
     /// resumes on its period. NMT resets do not end it.
     pub heartbeat_muted: bool,
+    /// The SDO server's transfer in progress.
+    sdo_server: SdoServer,
 }
 
 impl Node {
@@ -52,6 +55,7 @@ impl Node {
             od,
             heartbeat_due: None,
             heartbeat_muted: false,
+            sdo_server: SdoServer::default(),
         }
     }
 
@@ -122,17 +126,18 @@ impl Node {
         self.nmt == NmtState::Operational
     }
 
-    /// Serves an SDO request payload. Reads are answered from the dictionary; a write
-    /// that passes the dictionary's checks (entry, access, size, then the CiA 301 / 402
-    /// rules of [`Dictionary::check_rules`]: PDO parameters and mapping, option codes)
-    /// is handed to `apply` (the device's own checks and side effects), then stored. Returns the response frame, or `None` when
-    /// no response is due: the node is stopped (CiA 301: no SDO in Stopped) or the
-    /// client aborted.
+    /// Serves an SDO request payload ([`SdoServer`]: expedited and segmented). Reads
+    /// are answered from the dictionary; a write that passes the dictionary's checks
+    /// (entry, access, size, then the CiA 301 / 402 rules of
+    /// [`Dictionary::check_rules`]: PDO parameters and mapping, option codes) is handed
+    /// to `apply` (the device's own checks and side effects), then stored. Returns the
+    /// response frame and what was served, or `None` when no response is due: the node
+    /// is stopped (CiA 301: no SDO in Stopped) or the client aborted.
     pub fn sdo(
         &mut self,
         data: &[u8],
         mut apply: impl FnMut(&mut Dictionary, Address, i64) -> Result<(), AbortCode>,
-    ) -> Option<(Frame, Option<AbortCode>)> {
+    ) -> Option<(Frame, Served)> {
         if self.nmt == NmtState::Stopped {
             return None;
         }
@@ -144,42 +149,17 @@ impl Node {
                 index: u16::from_le_bytes([b[1], b[2]]),
                 sub: b[3],
             };
-            return Some(self.respond(Response::Abort(addr, AbortCode::COMMAND_SPECIFIER)));
+            let served = Served {
+                response: Response::Abort(addr, AbortCode::COMMAND_SPECIFIER),
+                written: None,
+            };
+            return Some((served.response.frame(self.id), served));
         };
-        let resp = match req {
-            Request::Upload(a) => match self.od.read(a) {
-                Ok(v) => Response::Uploaded(a, v),
-                Err(code) => Response::Abort(a, code),
-            },
-            Request::Download(a, v) => {
-                // Expedited with the size indicated (bit 0), as every client this rig
-                // meets sends it; without it, 4 bytes arrive and the low ones count.
-                let size_indicated = data[0] & 0x01 != 0;
-                match self
-                    .od
-                    .check_write(a, &v, size_indicated)
-                    .and_then(|value| self.od.check_rules(a, value).map(|()| value))
-                    .and_then(|value| apply(&mut self.od, a, value).map(|()| value))
-                {
-                    Ok(value) => {
-                        self.od.store(a, value);
-                        Response::Downloaded(a)
-                    }
-                    Err(code) => Response::Abort(a, code),
-                }
-            }
-            Request::Unsupported(a) => Response::Abort(a, AbortCode::COMMAND_SPECIFIER),
-            Request::Abort(..) => return None,
-        };
-        Some(self.respond(resp))
-    }
-
-    fn respond(&self, resp: Response) -> (Frame, Option<AbortCode>) {
-        let code = match resp {
-            Response::Abort(_, code) => Some(code),
-            _ => None,
-        };
-        (resp.frame(self.id), code)
+        let size_indicated = data[0] & 0x01 != 0;
+        let served = self
+            .sdo_server
+            .serve(&mut self.od, req, size_indicated, &mut apply)?;
+        Some((served.response.frame(self.id), served))
     }
 
     /// The EMCY COB-ID of this node.
@@ -231,8 +211,9 @@ mod tests {
             "off by default"
         );
         let req = Request::Download(od::PRODUCER_HEARTBEAT_MS, Value::u16(100)).frame(2);
-        let (resp, abort) = n.sdo(req.data(), ok).unwrap();
-        assert_eq!((resp.id(), abort), (0x582, None));
+        let (resp, served) = n.sdo(req.data(), ok).unwrap();
+        assert_eq!((resp.id(), served.abort()), (0x582, None));
+        assert_eq!(served.written, Some(od::PRODUCER_HEARTBEAT_MS));
         n.schedule_heartbeat(t0);
         assert_eq!(n.heartbeat(t0 + Duration::from_millis(99)), None);
         let hb = n.heartbeat(t0 + Duration::from_millis(100)).unwrap();
@@ -252,20 +233,170 @@ mod tests {
     #[test]
     fn sdo_misuse_is_answered_with_aborts_not_panics() {
         let mut n = node();
-        let abort = |n: &mut Node, data: &[u8]| n.sdo(data, ok).unwrap().1;
+        let abort = |n: &mut Node, data: &[u8]| n.sdo(data, ok).unwrap().1.abort();
+        // A segmented download of a read-only object; a block download; a segment
+        // outside any transfer.
         let seg = [0x21, 0x04, 0x60, 0x00, 4, 0, 0, 0];
-        assert_eq!(abort(&mut n, &seg), Some(AbortCode::COMMAND_SPECIFIER));
+        assert_eq!(abort(&mut n, &seg), Some(AbortCode::READ_ONLY));
+        let block = [0xC2, 0x04, 0x60, 0x00, 4, 0, 0, 0];
+        assert_eq!(abort(&mut n, &block), Some(AbortCode::COMMAND_SPECIFIER));
+        let stray = Request::UploadSegment { toggle: false }.frame(2);
+        assert_eq!(
+            abort(&mut n, stray.data()),
+            Some(AbortCode::COMMAND_SPECIFIER)
+        );
         assert_eq!(abort(&mut n, &[0x40]), Some(AbortCode::COMMAND_SPECIFIER));
         let write_ro = Request::Download(od::ENCODER_POSITION, Value::i32(1)).frame(2);
         assert_eq!(abort(&mut n, write_ro.data()), Some(AbortCode::READ_ONLY));
         let refuse = |_: &mut Dictionary, _: Address, _: i64| Err(AbortCode::INVALID_VALUE);
         let hb = Request::Download(od::PRODUCER_HEARTBEAT_MS, Value::u16(5)).frame(2);
         assert_eq!(
-            n.sdo(hb.data(), refuse).unwrap().1,
+            n.sdo(hb.data(), refuse).unwrap().1.abort(),
             Some(AbortCode::INVALID_VALUE)
         );
         assert_eq!(n.heartbeat_ms(), 0, "a refused write stores nothing");
         n.nmt = NmtState::Stopped;
         assert_eq!(n.sdo(hb.data(), ok), None, "no SDO in Stopped");
+    }
+}
+
+#[cfg(test)]
+mod segmented_tests {
+    use sea_canopen::sdo::{Segment, Value};
+    use sea_rig::Rig;
+
+    use super::*;
+    use crate::dictionary::{DEVICE_NAME, DRIVE_NAME, TEST_STRING};
+
+    fn drive() -> Node {
+        let mut n = Node::new(1, Dictionary::drive(&Rig::default()));
+        n.boot(Instant::now());
+        n
+    }
+
+    fn serve(n: &mut Node, req: Request) -> Response {
+        let f = req.frame(1);
+        let (frame, served) = n.sdo(f.data(), |_, _, _| Ok(())).expect("an answer");
+        assert_eq!(Response::decode(frame.data()), Some(served.response));
+        served.response
+    }
+
+    /// The device name (28 bytes) goes in an initiate with its size and four segments
+    /// of 7 bytes, toggling from 0, the last with c = 1 and n = 0.
+    #[test]
+    fn the_device_name_is_uploaded_in_segments() {
+        let mut n = drive();
+        let len = DRIVE_NAME.len() as u32;
+        assert_eq!(
+            serve(&mut n, Request::Upload(DEVICE_NAME)),
+            Response::UploadInitiate(DEVICE_NAME, Some(len))
+        );
+        let mut got = Vec::new();
+        let mut toggle = false;
+        loop {
+            let Response::UploadSegment(s) = serve(&mut n, Request::UploadSegment { toggle })
+            else {
+                panic!("a segment");
+            };
+            assert_eq!(s.toggle, toggle);
+            got.extend_from_slice(s.data());
+            if s.last {
+                break;
+            }
+            toggle = !toggle;
+        }
+        assert_eq!(got, DRIVE_NAME.as_bytes());
+        assert!(!n.sdo_server.in_transfer(), "the transfer ended");
+    }
+
+    /// A repeated toggle bit is aborted with 0x05030000 and ends the transfer.
+    #[test]
+    fn a_toggle_not_alternated_is_aborted() {
+        let mut n = drive();
+        serve(&mut n, Request::Upload(DEVICE_NAME));
+        serve(&mut n, Request::UploadSegment { toggle: false });
+        assert_eq!(
+            serve(&mut n, Request::UploadSegment { toggle: false }),
+            Response::Abort(DEVICE_NAME, AbortCode::TOGGLE)
+        );
+        assert!(!n.sdo_server.in_transfer());
+        // An abort from the client ends a transfer without an answer.
+        serve(&mut n, Request::Upload(DEVICE_NAME));
+        let f = Request::Abort(DEVICE_NAME, AbortCode::TIMEOUT).frame(1);
+        assert!(n.sdo(f.data(), |_, _, _| Ok(())).is_none());
+        assert!(!n.sdo_server.in_transfer());
+    }
+
+    /// A 17-byte string written in three segments is stored; a write of a const string
+    /// and one beyond 64 bytes are refused.
+    #[test]
+    fn a_string_is_downloaded_in_segments() {
+        let mut n = drive();
+        let text = b"rig 3, left hand";
+        assert_eq!(
+            serve(
+                &mut n,
+                Request::DownloadInitiate(TEST_STRING, Some(text.len() as u32))
+            ),
+            Response::Downloaded(TEST_STRING)
+        );
+        for (i, chunk) in text.chunks(7).enumerate() {
+            let toggle = i % 2 == 1;
+            let last = (i + 1) * 7 >= text.len();
+            let seg = Segment::new(toggle, chunk, last).unwrap();
+            assert_eq!(
+                serve(&mut n, Request::DownloadSegment(seg)),
+                Response::DownloadSegmentAck { toggle }
+            );
+        }
+        assert_eq!(n.od.text(TEST_STRING), Some(&text[..]));
+        assert_eq!(
+            serve(&mut n, Request::DownloadInitiate(DEVICE_NAME, Some(3))),
+            Response::Abort(DEVICE_NAME, AbortCode::READ_ONLY)
+        );
+        assert_eq!(
+            serve(&mut n, Request::DownloadInitiate(TEST_STRING, Some(65))),
+            Response::Abort(TEST_STRING, AbortCode::LENGTH_TOO_HIGH)
+        );
+        // An expedited write of a short string is a string too.
+        let v = Value::from_bytes(b"ok").unwrap();
+        assert_eq!(
+            serve(&mut n, Request::Download(TEST_STRING, v)),
+            Response::Downloaded(TEST_STRING)
+        );
+        assert_eq!(n.od.text(TEST_STRING), Some(&b"ok"[..]));
+    }
+
+    /// EMCY codes go into 0x1003, newest first; 0x603F holds the last; writing 0 to
+    /// 0x1003:00 clears the history; sub-indices beyond the count have no data.
+    #[test]
+    fn the_error_history_records_the_newest_first() {
+        use crate::dictionary::{ERROR_CODE, ERROR_HISTORY};
+        let at = |sub| Address {
+            index: ERROR_HISTORY,
+            sub,
+        };
+        let mut n = drive();
+        assert_eq!(n.od.read(at(1)), Err(AbortCode::NO_DATA));
+        n.od.record_error(0x2310);
+        n.od.record_error(0x8611);
+        assert_eq!(n.od.read(at(0)), Ok(Value::u8(2)));
+        assert_eq!(n.od.read(at(1)), Ok(Value::u32(0x8611)));
+        assert_eq!(n.od.read(at(2)), Ok(Value::u32(0x2310)));
+        assert_eq!(n.od.read(ERROR_CODE), Ok(Value::u16(0x8611)));
+        assert_eq!(
+            serve(&mut n, Request::Download(at(0), Value::u8(1))),
+            Response::Abort(at(0), AbortCode::INVALID_VALUE)
+        );
+        assert_eq!(
+            serve(&mut n, Request::Download(at(0), Value::u8(0))),
+            Response::Downloaded(at(0))
+        );
+        assert_eq!(n.od.read(at(0)), Ok(Value::u8(0)));
+        assert_eq!(n.od.read(at(1)), Err(AbortCode::NO_DATA));
+        for _ in 0..10 {
+            n.od.record_error(0x8250);
+        }
+        assert_eq!(n.od.read(at(0)), Ok(Value::u8(8)), "at most 8 kept");
     }
 }

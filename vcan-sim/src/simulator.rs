@@ -45,7 +45,6 @@ use sea_canopen::frame::Frame;
 use sea_canopen::nmt::{NmtCommand, NmtState};
 use sea_canopen::od;
 use sea_canopen::pdo::DriveRpdo1;
-use sea_canopen::sdo::Request;
 use sea_rig::{Rig, Sensors};
 use serde::Serialize;
 
@@ -562,7 +561,10 @@ impl Simulator {
         }
     }
 
+    /// Sends an EMCY of `role`, and records it as the node does: in its pre-defined
+    /// error field 0x1003 and, on the drive, its error code 0x603F (CiA 301, CiA 402).
     fn send_emcy(&mut self, role: NodeRole, e: Emcy) {
+        self.node_mut(role).od.record_error(e.code);
         let cob = self.node_mut(role).emcy_cob();
         self.stats.emcys += 1;
         self.send(e.frame(cob));
@@ -698,13 +700,13 @@ impl Simulator {
             let resp = self
                 .drive
                 .sdo(f.data(), |od, a, v| app.on_write(od, a, v, &mut emcy));
-            self.after_sdo(NodeRole::Drive, f.data(), resp);
+            self.after_sdo(NodeRole::Drive, resp);
             if let Some(e) = emcy {
                 self.send_emcy(NodeRole::Drive, e);
             }
         } else if id == cob::sdo_rx(rig.encoder_id) {
             let resp = self.encoder.sdo(f.data(), |_, _, _| Ok(()));
-            self.after_sdo(NodeRole::Encoder, f.data(), resp);
+            self.after_sdo(NodeRole::Encoder, resp);
         }
     }
 
@@ -726,19 +728,14 @@ impl Simulator {
         })
     }
 
-    fn after_sdo(
-        &mut self,
-        role: NodeRole,
-        request: &[u8],
-        resp: Option<(Frame, Option<sea_canopen::sdo::AbortCode>)>,
-    ) {
-        let Some((frame, abort)) = resp else {
+    fn after_sdo(&mut self, role: NodeRole, resp: Option<(Frame, crate::sdo_server::Served)>) {
+        let Some((frame, served)) = resp else {
             return;
         };
         self.stats.sdo_requests += 1;
-        if abort.is_some() {
+        if served.abort().is_some() {
             self.stats.sdo_aborts += 1;
-        } else if let Some(Request::Download(a, _)) = Request::decode(request) {
+        } else if let Some(a) = served.written {
             if a == od::PRODUCER_HEARTBEAT_MS {
                 self.node_mut(role).schedule_heartbeat(Instant::now());
             } else if a == od::CONSUMER_HEARTBEAT_1 && role == NodeRole::Drive {
@@ -889,7 +886,7 @@ mod tests {
     use sea_canopen::od::Address;
     use sea_canopen::od::RPDO_TIMEOUT_MS;
     use sea_canopen::pdo::{DriveTpdo1, DriveTpdo2, EncoderTpdo1};
-    use sea_canopen::sdo::{AbortCode, SdoClient, SdoError, Value};
+    use sea_canopen::sdo::{AbortCode, Request, SdoClient, SdoError, Value};
     use std::thread::JoinHandle;
 
     const WAIT: Duration = Duration::from_secs(2);
@@ -1160,7 +1157,7 @@ mod tests {
             Err(AbortCode::LENGTH_MISMATCH)
         );
         assert_eq!(m.read(2, od::CONTROLWORD), Err(AbortCode::NO_OBJECT));
-        // A segmented download is refused, not answered as expedited.
+        // A block download (not implemented) is refused, not answered as expedited.
         m.send(Request::Unsupported(od::TARGET_VELOCITY).frame(1));
         let f = m.expect(0x581);
         assert_eq!(

@@ -1,84 +1,20 @@
-//! Expedited SDO transfers (CiA 301, 7.2.4.3): up to 4 bytes per request, which is all
-//! this rig's objects need. The client side runs the driver's start-up; the codec also
-//! serves the simulator's SDO server.
+//! SDO transfers (CiA 301, 7.2.4): expedited (up to 4 bytes in the initiate),
+//! segmented (7-byte segments with a toggle bit, [`segmented`]) and abort (0x80 with a
+//! 4-byte [`AbortCode`]). The codec serves the driver's client ([`SdoClient`]) and the
+//! simulator's server; block transfers are not implemented (a server answers them with
+//! abort 0x05040001, command specifier unknown).
 
-use std::fmt;
-use std::time::{Duration, Instant};
+mod abort;
+mod client;
+pub mod segmented;
 
-use crate::bus::{Bus, BusError, Incoming};
+pub use abort::AbortCode;
+pub use client::{SdoClient, SdoError};
+pub use segmented::{MAX_TRANSFER, SEGMENT_BYTES, Segment};
+
 use crate::cob;
 use crate::frame::Frame;
 use crate::od::Address;
-
-/// An SDO abort code (CiA 301, table 22).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct AbortCode(pub u32);
-
-impl AbortCode {
-    /// SDO protocol timed out.
-    pub const TIMEOUT: Self = Self(0x0504_0000);
-    /// Client/server command specifier not valid or unknown.
-    pub const COMMAND_SPECIFIER: Self = Self(0x0504_0001);
-    /// Attempt to read a write-only object.
-    pub const WRITE_ONLY: Self = Self(0x0601_0001);
-    /// Attempt to write a read-only object.
-    pub const READ_ONLY: Self = Self(0x0601_0002);
-    /// Object cannot be mapped to the PDO (CiA 301 PDO mapping, step 3).
-    pub const CANNOT_MAP: Self = Self(0x0604_0041);
-    /// The number and length of the objects to be mapped would exceed the PDO length
-    /// (CiA 301 PDO mapping, step 4).
-    pub const MAPPING_TOO_LONG: Self = Self(0x0604_0042);
-    /// Object does not exist in the object dictionary.
-    pub const NO_OBJECT: Self = Self(0x0602_0000);
-    /// Data type does not match, length of service parameter does not match.
-    pub const LENGTH_MISMATCH: Self = Self(0x0607_0010);
-    /// Sub-index does not exist.
-    pub const NO_SUBINDEX: Self = Self(0x0609_0011);
-    /// Invalid value for parameter (download only).
-    pub const INVALID_VALUE: Self = Self(0x0609_0030);
-    /// General error.
-    pub const GENERAL: Self = Self(0x0800_0000);
-    /// Data cannot be transferred because of the present device state.
-    pub const DEVICE_STATE: Self = Self(0x0800_0022);
-
-    /// The standard's text for the code.
-    pub fn description(self) -> &'static str {
-        match self.0 {
-            0x0503_0000 => "toggle bit not alternated",
-            0x0504_0000 => "SDO protocol timed out",
-            0x0504_0001 => "client/server command specifier not valid or unknown",
-            0x0504_0005 => "out of memory",
-            0x0601_0000 => "unsupported access to an object",
-            0x0601_0001 => "attempt to read a write-only object",
-            0x0601_0002 => "attempt to write a read-only object",
-            0x0602_0000 => "object does not exist in the object dictionary",
-            0x0604_0041 => "object cannot be mapped to the PDO",
-            0x0604_0042 => {
-                "the number and length of the objects to be mapped would exceed the PDO length"
-            }
-            0x0604_0043 => "general parameter incompatibility",
-            0x0606_0000 => "access failed due to a hardware error",
-            0x0607_0010 => "data type does not match, length of service parameter does not match",
-            0x0607_0012 => "data type does not match, length of service parameter too high",
-            0x0607_0013 => "data type does not match, length of service parameter too low",
-            0x0609_0011 => "sub-index does not exist",
-            0x0609_0030 => "invalid value for parameter",
-            0x0609_0031 => "value of parameter written too high",
-            0x0609_0032 => "value of parameter written too low",
-            0x0800_0000 => "general error",
-            0x0800_0020 => "data cannot be transferred or stored to the application",
-            0x0800_0021 => "data cannot be transferred because of local control",
-            0x0800_0022 => "data cannot be transferred because of the present device state",
-            _ => "unknown abort code",
-        }
-    }
-}
-
-impl fmt::Display for AbortCode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{:#010x} ({})", self.0, self.description())
-    }
-}
 
 /// Up to four little-endian bytes of an expedited transfer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -141,26 +77,59 @@ impl Value {
 /// A request from client to server (COB-ID 0x600 + node).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Request {
-    /// Expedited download (write).
+    /// Expedited download (write) initiate, data in the request (`001 0 nn 1 1`).
     Download(Address, Value),
-    /// Upload (read) initiate.
+    /// Segmented download initiate (`001 0 00 0 s`): the data follows in
+    /// [`Request::DownloadSegment`]s; the size in bytes when indicated (`s` = 1).
+    DownloadInitiate(Address, Option<u32>),
+    /// A download segment (`000 t nnn c`).
+    DownloadSegment(Segment),
+    /// Upload (read) initiate (`010 00000`).
     Upload(Address),
-    /// Anything else (segmented, block, malformed): the server aborts with
-    /// [`AbortCode::COMMAND_SPECIFIER`].
+    /// Upload segment request (`011 t 0000`).
+    UploadSegment {
+        /// The toggle bit: 0 on the first request, alternating after.
+        toggle: bool,
+    },
+    /// Anything else (block transfers, an unknown command specifier): the server aborts
+    /// with [`AbortCode::COMMAND_SPECIFIER`]. Encoded as a block download initiate.
     Unsupported(Address),
-    /// The client aborts.
+    /// The client aborts (`100 00000`, the 4-byte code in bytes 4..8).
     Abort(Address, AbortCode),
 }
 
 /// A response from server to client (COB-ID 0x580 + node).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Response {
-    /// Download confirmed (0x60).
+    /// Download initiate confirmed (0x60), expedited or segmented.
     Downloaded(Address),
-    /// Expedited upload data.
+    /// A download segment confirmed (`001 t 0000`).
+    DownloadSegmentAck {
+        /// The toggle bit of the segment confirmed.
+        toggle: bool,
+    },
+    /// Expedited upload data (`010 0 nn 1 s`).
     Uploaded(Address, Value),
+    /// Segmented upload initiate (`010 0 00 0 s`): the data follows in segments; its
+    /// size in bytes when indicated.
+    UploadInitiate(Address, Option<u32>),
+    /// An upload segment (`000 t nnn c`).
+    UploadSegment(Segment),
     /// Transfer aborted (0x80).
     Abort(Address, AbortCode),
+}
+
+impl Response {
+    /// The object the response names: `None` for a segment's (segments carry none).
+    pub fn address(&self) -> Option<Address> {
+        match self {
+            Self::Downloaded(a)
+            | Self::Uploaded(a, _)
+            | Self::UploadInitiate(a, _)
+            | Self::Abort(a, _) => Some(*a),
+            Self::DownloadSegmentAck { .. } | Self::UploadSegment(_) => None,
+        }
+    }
 }
 
 fn address(d: &[u8]) -> Address {
@@ -180,6 +149,18 @@ fn expedited(base: u8, v: &Value) -> u8 {
     base | ((4 - v.len) << 2)
 }
 
+/// The size of a segmented initiate (bytes 4..8) when `s` (bit 0) indicates it.
+fn size_of(d: &[u8]) -> Option<u32> {
+    (d[0] & 0x01 != 0).then(|| u32::from_le_bytes([d[4], d[5], d[6], d[7]]))
+}
+
+fn put_size(buf: &mut [u8; 8], size: Option<u32>) {
+    if let Some(n) = size {
+        buf[0] |= 0x01;
+        buf[4..].copy_from_slice(&n.to_le_bytes());
+    }
+}
+
 fn value_of(cmd: u8, d: &[u8]) -> Option<Value> {
     // e = 1 (expedited); s = 1: n = 4 - bits 3..2; s = 0: size unspecified, 4 bytes.
     if cmd & 0x02 == 0 {
@@ -193,6 +174,10 @@ fn value_of(cmd: u8, d: &[u8]) -> Option<Value> {
     Value::from_bytes(&d[4..4 + n as usize])
 }
 
+fn code_of(d: &[u8]) -> AbortCode {
+    AbortCode(u32::from_le_bytes([d[4], d[5], d[6], d[7]]))
+}
+
 impl Request {
     /// The request frame to node `node`.
     pub fn frame(&self, node: u8) -> Frame {
@@ -203,12 +188,19 @@ impl Request {
                 put_address(&mut b, *a);
                 b[4..4 + v.bytes().len()].copy_from_slice(v.bytes());
             }
+            Self::DownloadInitiate(a, size) => {
+                b[0] = 0x20;
+                put_address(&mut b, *a);
+                put_size(&mut b, *size);
+            }
+            Self::DownloadSegment(s) => b = s.payload(0),
             Self::Upload(a) => {
                 b[0] = 0x40;
                 put_address(&mut b, *a);
             }
+            Self::UploadSegment { toggle } => b[0] = segmented::toggle_byte(3, *toggle),
             Self::Unsupported(a) => {
-                b[0] = 0x21; // download initiate, segmented
+                b[0] = 0xC0; // block download initiate
                 put_address(&mut b, *a);
             }
             Self::Abort(a, code) => {
@@ -222,17 +214,19 @@ impl Request {
 
     /// Decodes a request payload (the server side). `None` if it is not 8 bytes.
     pub fn decode(d: &[u8]) -> Option<Self> {
-        if d.len() != 8 {
-            return None;
-        }
+        let d: &[u8; 8] = d.try_into().ok()?;
         let a = address(d);
         Some(match d[0] >> 5 {
+            0 => Self::DownloadSegment(Segment::decode(d)),
             1 => match value_of(d[0], d) {
                 Some(v) => Self::Download(a, v),
-                None => Self::Unsupported(a),
+                None => Self::DownloadInitiate(a, size_of(d)),
             },
             2 => Self::Upload(a),
-            4 => Self::Abort(a, AbortCode(u32::from_le_bytes([d[4], d[5], d[6], d[7]]))),
+            3 => Self::UploadSegment {
+                toggle: d[0] & 0x10 != 0,
+            },
+            4 => Self::Abort(a, code_of(d)),
             _ => Self::Unsupported(a),
         })
     }
@@ -247,11 +241,18 @@ impl Response {
                 b[0] = 0x60;
                 put_address(&mut b, *a);
             }
+            Self::DownloadSegmentAck { toggle } => b[0] = segmented::toggle_byte(1, *toggle),
             Self::Uploaded(a, v) => {
                 b[0] = expedited(0x43, v);
                 put_address(&mut b, *a);
                 b[4..4 + v.bytes().len()].copy_from_slice(v.bytes());
             }
+            Self::UploadInitiate(a, size) => {
+                b[0] = 0x40;
+                put_address(&mut b, *a);
+                put_size(&mut b, *size);
+            }
+            Self::UploadSegment(s) => b = s.payload(0),
             Self::Abort(a, code) => {
                 b[0] = 0x80;
                 put_address(&mut b, *a);
@@ -261,150 +262,23 @@ impl Response {
         Frame::from_array(cob::sdo_tx(node), b)
     }
 
-    /// Decodes a response payload (the client side).
+    /// Decodes a response payload (the client side): `None` if it is not 8 bytes or
+    /// its command specifier is none of a response's (5..=7: block transfers).
     pub fn decode(d: &[u8]) -> Option<Self> {
-        if d.len() != 8 {
-            return None;
-        }
+        let d: &[u8; 8] = d.try_into().ok()?;
         let a = address(d);
         match d[0] >> 5 {
+            0 => Some(Self::UploadSegment(Segment::decode(d))),
+            1 => Some(Self::DownloadSegmentAck {
+                toggle: d[0] & 0x10 != 0,
+            }),
+            2 => Some(match value_of(d[0], d) {
+                Some(v) => Self::Uploaded(a, v),
+                None => Self::UploadInitiate(a, size_of(d)),
+            }),
             3 => Some(Self::Downloaded(a)),
-            2 => value_of(d[0], d).map(|v| Self::Uploaded(a, v)),
-            4 => Some(Self::Abort(
-                a,
-                AbortCode(u32::from_le_bytes([d[4], d[5], d[6], d[7]])),
-            )),
+            4 => Some(Self::Abort(a, code_of(d))),
             _ => None,
-        }
-    }
-}
-
-/// Why an SDO transfer failed.
-#[derive(Debug, thiserror::Error)]
-pub enum SdoError {
-    /// The server aborted the transfer.
-    #[error("node {node}: SDO {access} of {index:#06x}:{sub:02x} aborted: {code}", index = addr.index, sub = addr.sub)]
-    Abort {
-        /// Node id.
-        node: u8,
-        /// The object.
-        addr: Address,
-        /// `read` or `write`.
-        access: &'static str,
-        /// The abort code.
-        code: AbortCode,
-    },
-    /// No response in time.
-    #[error("node {node}: no SDO response to the {access} of {index:#06x}:{sub:02x} within {timeout:?} (is the node on the bus and in pre-operational or operational?)", index = addr.index, sub = addr.sub)]
-    Timeout {
-        /// Node id.
-        node: u8,
-        /// The object.
-        addr: Address,
-        /// `read` or `write`.
-        access: &'static str,
-        /// The timeout.
-        timeout: Duration,
-    },
-    /// The transport failed.
-    #[error(transparent)]
-    Bus(#[from] BusError),
-}
-
-/// A blocking expedited SDO client for one transfer at a time. Frames that are not the
-/// awaited response (heartbeats, EMCY, boot-ups) go to `other`, so nothing is lost
-/// while waiting.
-#[derive(Debug, Clone, Copy)]
-pub struct SdoClient {
-    /// How long to wait for each response.
-    pub timeout: Duration,
-}
-
-impl Default for SdoClient {
-    /// 500 ms: generous for a real drive (a few ms) and for a slow emulated guest.
-    fn default() -> Self {
-        Self {
-            timeout: Duration::from_millis(500),
-        }
-    }
-}
-
-impl SdoClient {
-    /// Writes `value` to `addr` on `node`.
-    pub fn write(
-        &self,
-        bus: &mut dyn Bus,
-        node: u8,
-        addr: Address,
-        value: Value,
-        other: &mut dyn FnMut(Incoming),
-    ) -> Result<(), SdoError> {
-        match self.transfer(bus, node, Request::Download(addr, value), "write", other)? {
-            Response::Downloaded(_) => Ok(()),
-            _ => unreachable!("transfer matches the response to the request"),
-        }
-    }
-
-    /// Reads `addr` from `node`.
-    pub fn read(
-        &self,
-        bus: &mut dyn Bus,
-        node: u8,
-        addr: Address,
-        other: &mut dyn FnMut(Incoming),
-    ) -> Result<Value, SdoError> {
-        match self.transfer(bus, node, Request::Upload(addr), "read", other)? {
-            Response::Uploaded(_, v) => Ok(v),
-            _ => unreachable!("transfer matches the response to the request"),
-        }
-    }
-
-    fn transfer(
-        &self,
-        bus: &mut dyn Bus,
-        node: u8,
-        req: Request,
-        access: &'static str,
-        other: &mut dyn FnMut(Incoming),
-    ) -> Result<Response, SdoError> {
-        let addr = match req {
-            Request::Download(a, _) | Request::Upload(a) | Request::Unsupported(a) => a,
-            Request::Abort(a, _) => a,
-        };
-        bus.send(&req.frame(node))?;
-        let deadline = Instant::now() + self.timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let Some(incoming) = bus.recv(left)? else {
-                return Err(SdoError::Timeout {
-                    node,
-                    addr,
-                    access,
-                    timeout: self.timeout,
-                });
-            };
-            let resp = match incoming {
-                Incoming::Frame(f) if f.id() == cob::sdo_tx(node) => Response::decode(f.data()),
-                _ => None,
-            };
-            let matches = |a: Address| a == addr;
-            match (resp, req) {
-                (Some(Response::Abort(a, code)), _) if matches(a) => {
-                    return Err(SdoError::Abort {
-                        node,
-                        addr,
-                        access,
-                        code,
-                    });
-                }
-                (Some(r @ Response::Downloaded(a)), Request::Download(..)) if matches(a) => {
-                    return Ok(r);
-                }
-                (Some(r @ Response::Uploaded(a, _)), Request::Upload(_)) if matches(a) => {
-                    return Ok(r);
-                }
-                _ => other(incoming),
-            }
         }
     }
 }
@@ -456,12 +330,78 @@ mod tests {
         assert_eq!(Value::i32(-5).as_i64(), -5);
         assert_eq!(Value::i8(-1).as_i64(), -1);
         assert_eq!(Value::u16(0xFFFF).as_u32(), 0xFFFF);
-        // A segmented download initiate is not supported by an expedited-only server.
-        let seg = [0x21, 0x00, 0x10, 0x00, 10, 0, 0, 0];
-        assert!(matches!(
+        // A segmented download initiate with the size indicated, and one without.
+        let seg = [0x21, 0x08, 0x10, 0x00, 10, 0, 0, 0];
+        assert_eq!(
             Request::decode(&seg),
+            Some(Request::DownloadInitiate(at(0x1008, 0), Some(10)))
+        );
+        assert_eq!(
+            Request::decode(&[0x20, 0x08, 0x10, 0x00, 0, 0, 0, 0]),
+            Some(Request::DownloadInitiate(at(0x1008, 0), None))
+        );
+        // Block transfers (command specifiers 5 and 6) are not implemented.
+        let block = [0xC2, 0x08, 0x10, 0x00, 10, 0, 0, 0];
+        assert!(matches!(
+            Request::decode(&block),
             Some(Request::Unsupported(_))
         ));
+        assert_eq!(Response::decode(&[0xA0, 0, 0, 0, 0, 0, 0, 0]), None);
+    }
+
+    fn at(index: u16, sub: u8) -> Address {
+        Address { index, sub }
+    }
+
+    /// The segmented frames of CiA 301 7.2.4.3: initiate upload response 0x41 with the
+    /// size, upload segment request 0x60 / 0x70, download segment response 0x20 / 0x30,
+    /// and a segment whose last 4 of 7 bytes are unused (n = 4, c = 1: 0x09).
+    #[test]
+    fn segmented_command_bytes_follow_cia_301() {
+        let r = Response::UploadInitiate(at(0x1008, 0), Some(28)).frame(1);
+        assert_eq!(r.to_string(), "581#410810001C000000");
+        assert_eq!(
+            Request::UploadSegment { toggle: false }
+                .frame(1)
+                .to_string(),
+            "601#6000000000000000"
+        );
+        assert_eq!(
+            Request::UploadSegment { toggle: true }.frame(1).to_string(),
+            "601#7000000000000000"
+        );
+        assert_eq!(
+            Response::DownloadSegmentAck { toggle: true }
+                .frame(1)
+                .to_string(),
+            "581#3000000000000000"
+        );
+        let seg = Segment::new(false, b"402", true).unwrap();
+        assert_eq!(
+            Response::UploadSegment(seg).frame(1).to_string(),
+            "581#0934303200000000"
+        );
+        assert_eq!(
+            Request::DownloadInitiate(at(0x2001, 0), Some(9))
+                .frame(1)
+                .to_string(),
+            "601#2101200009000000"
+        );
+        for resp in [
+            Response::UploadInitiate(at(0x1008, 0), Some(28)),
+            Response::UploadInitiate(at(0x1008, 0), None),
+            Response::UploadSegment(seg),
+            Response::DownloadSegmentAck { toggle: false },
+        ] {
+            assert_eq!(Response::decode(resp.frame(1).data()), Some(resp));
+        }
+        for req in [
+            Request::DownloadInitiate(at(0x2001, 0), Some(9)),
+            Request::DownloadSegment(Segment::new(true, b"1234567", false).unwrap()),
+            Request::UploadSegment { toggle: true },
+        ] {
+            assert_eq!(Request::decode(req.frame(1).data()), Some(req));
+        }
     }
 
     #[test]
@@ -470,5 +410,10 @@ mod tests {
             AbortCode(0x0609_0030).to_string(),
             "0x06090030 (invalid value for parameter)"
         );
+        assert_eq!(
+            AbortCode::TOGGLE.to_string(),
+            "0x05030000 (toggle bit not alternated)"
+        );
+        assert_eq!(AbortCode::NO_DATA.description(), "no data available");
     }
 }

@@ -17,6 +17,11 @@
 //! tpdo1 = [0x60410010, 0x60640020]   # statusword, position actual value
 //! tpdo2 = [0x606C0020]               # velocity actual value
 //! rpdo1 = [0x60400010, 0x60FF0020]   # controlword, target velocity
+//! [drive.identity]               # what the drive must report; a key left out is not
+//! device_type = 0x00020192       #   checked: 0x1000 (bits 0-15: profile 402)
+//! vendor = 0x00005EA0            # 0x1018:01 vendor-ID
+//! product = 0x00000402           # 0x1018:02 product code
+//! revision = 0x00010000          # 0x1018:03 revision number
 //! [[drive.sdo]]                  # vendor objects, written in order and read back; none
 //! index = 0x2000                 #   by default (this one is the simulator's RPDO timeout)
 //! subindex = 0
@@ -30,6 +35,11 @@
 //! noise_um = 0.5                 # its noise, RMS, um
 //! [encoder.pdo]
 //! tpdo1 = [0x60040020]           # position value
+//! [encoder.identity]             # as [drive.identity]; profile 406
+//! device_type = 0x00080196
+//! vendor = 0x00005EA0
+//! product = 0x00000406
+//! revision = 0x00010000
 //! [bus]
 //! sync_cob_id = 0x080
 //! bitrate = 1000000
@@ -68,6 +78,14 @@
 //! hand's range: [`bounds`] gives each bound and why); the error lists every problem
 //! of the file, each with its line and key.
 //!
+//! Identity (`[drive.identity]`, `[encoder.identity]`; the values above are the
+//! simulator's): start-up reads each node's device type 0x1000 and identity 0x1018 and
+//! refuses a node that reports another value for a key the file writes, before it
+//! writes anything to either node. A `device_type` must name the node's profile in
+//! bits 0-15 (402, 0x0192, for the drive; 406, 0x0196, for the encoder). Leave the
+//! table out to accept any device at that node id (not recommended on a bus with other
+//! devices). A generic template for real hardware: `driver/rig/examples/generic-cia402.toml`.
+//!
 //! The communication-loss objects the driver writes at start-up are optional: a drive
 //! without one (SDO abort 0x06020000 or 0x06090011) is logged and start-up goes on.
 //! `required` lists those that must be there (start-up then refuses a drive without
@@ -84,8 +102,10 @@ use sea_canopen::pdo::{self, Mapped};
 
 pub mod bounds;
 mod cross;
+mod identity;
 mod load;
 mod node;
+pub use identity::{ExpectedIdentity, FoundIdentity, IdentityDifference};
 pub use node::{NodeRole, PerNode};
 
 use sea_synth::plant::SeaPlant;
@@ -156,6 +176,9 @@ pub struct Rig {
     pub drive_sdo: Vec<VendorSdo>,
     /// The optional communication-loss objects this drive must have.
     pub required: Vec<LossObject>,
+    /// The identity each node must report at start-up (`[drive.identity]`,
+    /// `[encoder.identity]`): checked before anything is configured; none by default.
+    pub identity: PerNode<ExpectedIdentity>,
     /// The sensors and the gear as the simulator reproduces them (`[encoder]
     /// resolution_um`, `noise_um`, `[sim] backlash_rad`); the driver ignores them.
     pub sensors: Sensors,
@@ -338,6 +361,7 @@ impl Default for Rig {
             pdo: PdoLayout::default(),
             drive_sdo: Vec::new(),
             required: Vec::new(),
+            identity: PerNode::default(),
             missing_tpdo_ms: 3,
             sensors: Sensors::default(),
         }
@@ -1013,7 +1037,8 @@ mod tests {
         assert!((rig.max_motor_rpm() - 5882.4).abs() < 0.1);
     }
 
-    /// The rig files the project ships and writes: the simulator's, the slow test
+    /// The rig files the project ships and writes: the simulator's, the hardware
+    /// template (as shipped and with its identity filled in), the slow test
     /// guest's variants (`tests/vcan/acceptance.sh`, `bench/loop_vcan.sh`, as they
     /// write them) and the defaults as this crate's and the README's references list
     /// them (with the plant file they name).
@@ -1045,6 +1070,11 @@ mod tests {
                 + "\n"
         };
         let crate_doc = documented(include_str!("lib.rs"), "//! ");
+        let template = include_str!("../examples/generic-cia402.toml");
+        // The template with its identity filled in, as an integrator would.
+        let filled = template
+            .replace("# device_type = 0x00020192", "device_type = 0x00020192")
+            .replace("# vendor = 0x00000000", "vendor = 0x00000000");
         let readme = documented(include_str!("../../../README.md"), "");
         for (name, text) in [
             ("vcan-sim/rig.toml", sim.to_string()),
@@ -1054,6 +1084,11 @@ mod tests {
             ("rig-bench-guest.toml", bench.to_string()),
             ("rig-strict.toml", strict),
             ("sea-rig's reference", crate_doc),
+            (
+                "driver/rig/examples/generic-cia402.toml",
+                template.to_string(),
+            ),
+            ("the template, filled in", filled),
             ("README's reference", readme),
         ] {
             let rig = Rig::from_text(&dir.join("rig.toml"), &text)
@@ -1090,6 +1125,34 @@ mod tests {
                 "`[bus] missing_tpdo_ms` = 3 ms is shorter than one control period (10 ms at `rate_hz` = 100 Hz): a TPDO answers one SYNC a period; give at least 10 ms"
             ]
         );
+    }
+
+    /// The simulator's rig file states the identity its nodes report; the template
+    /// writes no vendor object and checks no identity until it is filled in.
+    #[test]
+    fn the_simulator_s_file_states_its_identity_and_the_template_none() {
+        let sim = vcan_sim_rig();
+        assert_eq!(
+            sim.identity.drive,
+            ExpectedIdentity {
+                device_type: Some(0x0002_0192),
+                vendor: Some(0x5EA0),
+                product: Some(0x0402),
+                revision: Some(0x0001_0000),
+            }
+        );
+        assert_eq!(sim.identity.encoder.product, Some(0x0406));
+        assert!(include_str!("../../../vcan-sim/rig.toml").starts_with(
+            "# vcan-sim/rig.toml: THE SIMULATOR'S RIG FILE, not a template for hardware"
+        ));
+        let template = Rig::from_text(
+            Path::new("generic-cia402.toml"),
+            include_str!("../examples/generic-cia402.toml"),
+        )
+        .unwrap();
+        assert!(template.drive_sdo.is_empty(), "no vendor object");
+        assert!(template.identity.drive.is_empty() && template.identity.encoder.is_empty());
+        assert_eq!(template, Rig::default(), "the template writes the defaults");
     }
 
     /// The simulator's rig, as `vcan_sim::rig()` loads it.

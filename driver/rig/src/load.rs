@@ -15,7 +15,7 @@ use sea_synth::plant::SeaPlant;
 use sea_synth::toml_file::{self, FileError};
 
 use crate::bounds::*;
-use crate::{LossObject, QuickStop, Rig, VendorSdo, check_rate};
+use crate::{ExpectedIdentity, LossObject, QuickStop, Rig, VendorSdo, check_rate};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -57,6 +57,16 @@ struct DriveTable {
     required: Option<Vec<String>>,
     pdo: Option<DrivePdoTable>,
     sdo: Option<Vec<SdoTable>>,
+    identity: Option<IdentityTable>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IdentityTable {
+    device_type: Option<u32>,
+    vendor: Option<u32>,
+    product: Option<u32>,
+    revision: Option<u32>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -92,6 +102,7 @@ struct EncoderTable {
     resolution_um: Option<f64>,
     noise_um: Option<f64>,
     pdo: Option<EncoderPdoTable>,
+    identity: Option<IdentityTable>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -382,6 +393,9 @@ fn drive_table(d: DriveTable, rig: &mut Rig, p: &mut Problems) {
     if let Some(pdo) = d.pdo {
         drive_pdo_table(pdo, rig, p);
     }
+    if let Some(t) = d.identity {
+        rig.identity.drive = identity_table("drive.identity", t, 402, p);
+    }
     for (i, e) in d.sdo.unwrap_or_default().iter().enumerate() {
         if let Some(v) = vendor_sdo(i, e, &rig.drive_sdo, p) {
             vendor_deadline(i, &v, rig, p);
@@ -471,11 +485,48 @@ fn encoder_table(e: EncoderTable, rig: &mut Rig, p: &mut Problems) {
             Err(m) => p.at(T, "noise_um", m),
         }
     }
+    if let Some(t) = e.identity {
+        rig.identity.encoder = identity_table("encoder.identity", t, 406, p);
+    }
     if let Some(v) = e.pdo.and_then(|t| t.tpdo1) {
         match layout("encoder.pdo", "tpdo1", &v, &pdo::ENCODER_TPDO1_MAPPING) {
             Ok(m) => rig.pdo.encoder_tpdo1 = m,
             Err(m) => p.at("encoder.pdo", "tpdo1", m),
         }
+    }
+}
+
+/// `[drive.identity]` or `[encoder.identity]` (`table`), whose node implements the
+/// device profile `profile` (CiA 402, CiA 406): a `device_type` must name it in bits
+/// 0-15 (CiA 301 0x1000).
+fn identity_table(
+    table: &str,
+    t: IdentityTable,
+    profile: u16,
+    p: &mut Problems,
+) -> ExpectedIdentity {
+    let mut device_type = t.device_type;
+    if let Some(d) = t.device_type
+        && d & 0xFFFF != u32::from(profile)
+    {
+        device_type = None;
+        p.at(
+            table,
+            "device_type",
+            format!(
+                "{} = {d:#010x} names device profile {} in bits 0-15, but this node is a CiA {profile} device ({profile:#06x}): write the value the device's manual or EDS gives for 0x1000 (such as {:#010x} for additional information {}), or leave the key out",
+                name(table, "device_type"),
+                d & 0xFFFF,
+                (d & 0xFFFF_0000) | u32::from(profile),
+                d >> 16,
+            ),
+        );
+    }
+    ExpectedIdentity {
+        device_type,
+        vendor: t.vendor,
+        product: t.product,
+        revision: t.revision,
     }
 }
 
@@ -989,6 +1040,28 @@ mod tests {
         );
         // 0 switches it off: a disabled watchdog, reported by the driver, not here.
         assert!(Rig::from_text(Path::new("r"), &text(0)).is_ok());
+    }
+
+    /// A device type of another profile is refused at its line, naming the table; the
+    /// other identity keys are taken as written, in both tables.
+    #[test]
+    fn an_identity_s_device_type_must_name_the_node_s_profile() {
+        let text = "[drive]\nnode_id = 3\n[drive.identity]\nvendor = 0x1234\ndevice_type = 0x00020196\n[encoder.identity]\ndevice_type = 0x00080192\nproduct = 7\n";
+        let e = refused(text);
+        assert!(
+            e.starts_with("rig.toml:5: `[drive.identity] device_type` = 0x00020196 names device profile 406 in bits 0-15, but this node is a CiA 402 device (0x0192): write the value the device's manual or EDS gives for 0x1000 (such as 0x00020192 for additional information 2)"),
+            "{e}"
+        );
+        assert!(
+            e.contains("; also rig.toml:7: `[encoder.identity] device_type` = 0x00080192 names device profile 402"),
+            "{e}"
+        );
+        let ok = "[drive.identity]\nvendor = 0x1234\ndevice_type = 0x00020192\n[encoder.identity]\nproduct = 7\n";
+        let rig = Rig::from_text(Path::new("rig.toml"), ok).unwrap();
+        assert_eq!(rig.identity.drive.vendor, Some(0x1234));
+        assert_eq!(rig.identity.drive.device_type, Some(0x0002_0192));
+        assert_eq!(rig.identity.encoder.product, Some(7));
+        assert_eq!(rig.identity.encoder.vendor, None);
     }
 
     #[test]
