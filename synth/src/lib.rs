@@ -13,6 +13,8 @@ pub mod analysis;
 pub mod baseline;
 pub mod closed_loop;
 pub mod controller;
+#[cfg(feature = "tune")]
+pub mod front;
 pub mod lti;
 pub mod norms;
 pub mod plant;

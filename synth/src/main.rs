@@ -125,6 +125,29 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// Designs along error vs command noise vs command peak against the baseline, drawn
+    /// as SVG with the baseline's and the marked controllers' points.
+    Front {
+        /// Desired stiffness Zd/Ks.
+        #[arg(long)]
+        zd: f64,
+        #[command(flatten)]
+        model: Model,
+        #[command(flatten)]
+        synthesis: Synthesis,
+        /// Shares of the baseline's command noise, comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = [0.6, 0.8, 1.0])]
+        noise_shares: Vec<f64>,
+        /// Shares of the baseline's command peak, comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = [0.93, 1.0])]
+        command_peak_shares: Vec<f64>,
+        /// Also start from this controller (repeatable), and mark it on the plot.
+        #[arg(long)]
+        mark: Vec<PathBuf>,
+        /// Output SVG file.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Tune every stiffness of a range, each warm-started from its neighbour.
     Sweep {
         /// Stiffness range START:END:STEP in units of Ks, e.g. 0:1:0.05 (0 <= START <
@@ -434,6 +457,83 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 r.elapsed.as_secs_f64()
             );
             Ok(r.feasible)
+        }
+        Command::Front {
+            zd,
+            model,
+            synthesis,
+            noise_shares,
+            command_peak_shares,
+            mark,
+            output,
+        } => {
+            let zd = check_zd(zd)?;
+            for v in noise_shares.iter().chain(&command_peak_shares) {
+                check_positive("a share", *v)?;
+            }
+            let mut opts = tune_options(&synthesis, zd)?;
+            let (plant, req) = load_model(&model, zd)?;
+            let mut marks = Vec::new();
+            let mut at = req.clone();
+            sea_synth::baseline::apply(&plant, &mut at, zd, opts.rate_hz)?;
+            for f in &mark {
+                let k = Controller::from_file(f)?;
+                if let Some(theta) = opts.structure.theta_of(&k) {
+                    opts.warm_starts.push(theta);
+                }
+                let a = analyze(
+                    &plant,
+                    &k,
+                    zd,
+                    &at,
+                    &AnalysisOptions {
+                        rate_hz: Some(opts.rate_hz),
+                        ..AnalysisOptions::default()
+                    },
+                )?;
+                let mut p = sea_synth::front::point_of(&a);
+                p.label = f
+                    .file_stem()
+                    .map_or(k.name.clone(), |s| s.to_string_lossy().into_owned());
+                marks.push(p);
+            }
+            let fo = sea_synth::front::FrontOptions {
+                noise_shares,
+                command_peak_shares,
+            };
+            let (designs, base) = sea_synth::front::front(&plant, &req, &opts, &fo)?;
+            let mut text = "| design | feasible | unweighted error peak (Nm/rad) | command noise (rad/s per cycle) | command peak (rad/s per rad) |\n|---|---|---|---|---|\n".to_string();
+            for (p, _) in &designs {
+                text += &format!(
+                    "| {} | {} | {:.5} | {:.3} | {:.2} |\n",
+                    p.label,
+                    if p.feasible { "yes" } else { "no" },
+                    p.error_peak,
+                    p.du_rms_rad_s,
+                    p.command_peak
+                );
+            }
+            for p in std::iter::once(&base).chain(&marks) {
+                text += &format!(
+                    "| {} (marked) | | {:.5} | {:.3} | {:.2} |\n",
+                    p.label, p.error_peak, p.du_rms_rad_s, p.command_peak
+                );
+            }
+            print_stdout(text.trim_end())?;
+            let pts: Vec<_> = designs.iter().map(|(p, _)| p.clone()).collect();
+            let mut all_marks = vec![base];
+            all_marks.extend(marks);
+            sea_synth::front::write_front_svg(
+                &output,
+                &format!(
+                    "Zd = {zd} Ks: error against command noise and peak, against the baseline"
+                ),
+                &pts,
+                &all_marks,
+            )
+            .with_context(|| format!("writing {}", output.display()))?;
+            eprintln!("wrote {} ({} designs)", output.display(), pts.len());
+            Ok(designs.iter().any(|(p, _)| p.feasible))
         }
         Command::Sweep {
             zd,

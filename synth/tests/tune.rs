@@ -251,3 +251,43 @@ fn the_dc_stiffness_requirement_is_enforced() {
     assert!((dc_with - zd).abs() <= tol, "DC {dc_with}");
     assert!(with.analysis.dc_stiffness_ok);
 }
+
+#[test]
+fn the_front_on_one_stiffness_writes_valid_svg() {
+    use sea_synth::front::{FrontOptions, front, front_svg};
+    let zd = 0.9;
+    let shipped = Controller::from_file(&repo().join("controllers/tuned-order3-0.9.toml")).unwrap();
+    let opts = TuneOptions {
+        zd_ratio: zd,
+        starts: 1,
+        hops: 0,
+        warm_starts: vec![
+            sea_synth::tune::structure::Structure::Order(3)
+                .theta_of(&shipped)
+                .unwrap(),
+        ],
+        ..TuneOptions::default()
+    };
+    let fo = FrontOptions {
+        noise_shares: vec![0.8, 1.0],
+        command_peak_shares: vec![0.93],
+    };
+    let (designs, base) = front(&SeaPlant::default(), &Requirements::rig(zd), &opts, &fo).unwrap();
+    assert_eq!(designs.len(), 2);
+    // More noise allowed, no more error (the second starts from the first).
+    assert!(designs[1].0.error_peak <= designs[0].0.error_peak * 1.001);
+    assert!(
+        (base.du_rms_rad_s - 0.1586).abs() < 1e-3,
+        "{}",
+        base.du_rms_rad_s
+    );
+    let pts: Vec<_> = designs.iter().map(|(p, _)| p.clone()).collect();
+    let svg = front_svg("Zd = 0.9 Ks", &pts, &[base]);
+    let doc = roxmltree::Document::parse(&svg).unwrap();
+    assert_eq!(doc.root_element().tag_name().name(), "svg");
+    let circles = doc
+        .descendants()
+        .filter(|n| n.tag_name().name() == "circle")
+        .count();
+    assert_eq!(circles, 3, "two designs and the legend's");
+}
