@@ -28,6 +28,13 @@ use crate::toml_file::FileError;
 /// The paper's PID (eq. 13), the rig profile's default baseline.
 pub const PAPER_PID_TOML: &str = include_str!("../../controllers/paper-pid.toml");
 
+/// The least command-peak cap, as a share of the profile's `gamma_2` (1.76 rad/s per rad
+/// under the rig profile): a baseline that commands (nearly) nothing, the PID at
+/// `Zd = Ks` (its `|T_phi_u|` is 0 there: the motor holds still), does not forbid the
+/// command the noise and the model error need. Below the caps at the paper's
+/// stiffnesses (2.75 at 0.9 Ks).
+pub const MIN_COMMAND_CAP_SHARE: f64 = 0.05;
+
 /// Why a baseline cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum BaselineError {
@@ -160,10 +167,8 @@ pub fn apply(
             .map_or(f64::NAN, |s| s.peak)
     };
     let command_peak = peak(SpecKind::U);
-    let gamma_2 = [
-        req.gamma_2,
-        req.gamma_2.min(spec.command_peak_share * command_peak),
-    ];
+    let u_cap = (spec.command_peak_share * command_peak).max(MIN_COMMAND_CAP_SHARE * req.gamma_2);
+    let gamma_2 = [req.gamma_2, req.gamma_2.min(u_cap)];
     req.gamma_2 = gamma_2[1];
     let before = req.command_noise.map(|c| c.max_du_rms_rad_s);
     let cap = spec.noise_share * du;
