@@ -354,6 +354,9 @@ pub struct ControlLoop<B: Bus> {
     /// The e-stop line, and the request count acted on.
     estop: EstopLine,
     estops_seen: u64,
+    /// A fault of the drive's own (its EMCY, or it left Operation enabled): after the
+    /// loop, the service reads the drive's error code and history over SDO.
+    drive_faulted: bool,
 }
 
 impl<B: Bus> ControlLoop<B> {
@@ -401,6 +404,7 @@ impl<B: Bus> ControlLoop<B> {
             start_ns: now,
             estop,
             estops_seen: 0,
+            drive_faulted: false,
         }
     }
 
@@ -515,6 +519,12 @@ impl<B: Bus> ControlLoop<B> {
                 return;
             }
         }
+    }
+
+    /// Whether the drive faulted by itself during the run (its EMCY, or it left
+    /// Operation enabled), so that its own error record is worth reading.
+    pub fn drive_faulted(&self) -> bool {
+        self.drive_faulted
     }
 
     /// The bus back, once the loop has run.
@@ -1155,6 +1165,11 @@ impl<B: Bus> ControlLoop<B> {
             _ => self.stop_hold(),
         };
         self.omega_d = 0.0;
+        self.drive_faulted |= match cause {
+            FaultCause::Emcy { node, .. } => node == self.rig.drive_id,
+            FaultCause::DriveLeftOperation { .. } => true,
+            _ => false,
+        };
         self.event(Event::Fault {
             cycle: self.cycle,
             cause,

@@ -18,6 +18,7 @@
 use std::path::{Path, PathBuf};
 
 use sea_synth::controller::Controller;
+use sea_synth::robust::{FamilyReport, PlantFamily, check_family};
 use sea_synth::sampled::{SampledReport, analyze_sampled};
 
 use crate::control_law::ControlLaw;
@@ -26,6 +27,22 @@ use sea_rig::Rig;
 /// Grid points of the passivity scan up to Nyquist (the same density `sea-synth
 /// analyze --rate` uses).
 const GRID_POINTS: usize = 4000;
+
+/// Grid points of each sampled-loop scan of the plant family (`sea-synth analyze`'s
+/// `family_grid_points`).
+const FAMILY_GRID_POINTS: usize = 1500;
+
+/// What a check lets through, for simulation studies only: each logged as a warning,
+/// carried to the dashboard and the recording's sidecar.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Allow {
+    /// Run although the nominal loop needs more hand damping than the rig's
+    /// `min_env_damping` (`--allow-nonpassive`).
+    pub nonpassive: bool,
+    /// Run although the loop is unstable or not passive enough on a plant of the
+    /// family (`--allow-nonrobust`).
+    pub nonrobust: bool,
+}
 
 /// The command delay of the rig, samples: the drive applies each RPDO1 at the next SYNC.
 pub const RIG_DELAY_SAMPLES: u32 = 1;
@@ -47,9 +64,13 @@ pub struct CheckedController {
     pub law: ControlLaw,
     /// The sampled-data check at the loop rate.
     pub sampled: SampledReport,
+    /// The same check on every plant of the rig profile's family.
+    pub family: FamilyReport,
     /// Runs although its passivity deficit exceeds the rig's margin
     /// (`--allow-nonpassive`).
     pub nonpassive_allowed: bool,
+    /// Runs although it fails on a plant of the family (`--allow-nonrobust`).
+    pub nonrobust_allowed: bool,
 }
 
 /// Why a controller may not run.
@@ -99,6 +120,27 @@ pub enum ControllerRefused {
         /// Largest closed-loop pole modulus.
         radius: f64,
     },
+    /// Unstable, or not passive enough, on a plant of the family.
+    #[error(
+        "{path}: on {failing} of {plants} plants of the rig profile's family (drive gain and speed x[0.8, 1.25], spring up to x1.25, 1-2 samples of command delay) the loop is unstable or needs more hand damping than min_env_damping = {margin} N s/m; worst: {worst}: {verdict}: refused (`sea-synth analyze {path} --rate {rate_hz}` says the same; use a controller tuned under the rig profile, or --allow-nonrobust for simulation studies)",
+        path = path.display()
+    )]
+    NotRobust {
+        /// The file.
+        path: PathBuf,
+        /// Loop rate.
+        rate_hz: f64,
+        /// Plants checked.
+        plants: usize,
+        /// Plants that fail.
+        failing: usize,
+        /// The worst plant.
+        worst: sea_synth::robust::PlantVariant,
+        /// What it does on the worst plant.
+        verdict: String,
+        /// The margin, N s/m.
+        margin: f64,
+    },
     /// Not passive enough for the rig's margin.
     #[error(
         "{path}: checked at {rate_hz} Hz with a command delay of {delay_samples} sample(s) (the rig applies each command at the next SYNC: at least 1, or the file's delay_samples if larger), the loop needs {b_def:.3} N s/m of damping from the hand to stay passive (least damping near {hz:.1} Hz), more than the rig's min_env_damping = {margin} N s/m: refused (use a faster --rate, a controller tuned for this rate, or --allow-nonpassive for simulation studies)",
@@ -120,14 +162,16 @@ pub enum ControllerRefused {
     },
 }
 
-/// Loads `path` and checks it at the rig's rate and delay ([`checked_delay_samples`])
-/// against the rig's damping margin.
+/// Loads `path` and checks it as `sea-synth analyze --rate` does under the rig profile:
+/// at the rig's rate and delay ([`checked_delay_samples`]) against the rig's damping
+/// margin, then on every plant of the profile's family ([`PlantFamily::default`],
+/// `analyze`'s dense grid). One verdict, in the synthesis tool and in the driver.
 pub fn load_checked(
     path: &Path,
     rig: &Rig,
-    allow_nonpassive: bool,
+    allow: Allow,
 ) -> Result<CheckedController, ControllerRefused> {
-    check(Controller::from_file(path)?, path, rig, allow_nonpassive)
+    check(Controller::from_file(path)?, path, rig, allow)
 }
 
 /// Checks an already loaded `controller` (from `path`) as [`load_checked`] does.
@@ -135,7 +179,7 @@ pub fn check(
     controller: Controller,
     path: &Path,
     rig: &Rig,
-    allow_nonpassive: bool,
+    allow: Allow,
 ) -> Result<CheckedController, ControllerRefused> {
     let realize = |e: &dyn std::fmt::Display| ControllerRefused::Realize {
         path: path.to_path_buf(),
@@ -173,7 +217,7 @@ pub fn check(
             radius: sampled.spectral_radius,
         });
     }
-    if !sampled.ok && !allow_nonpassive {
+    if !sampled.ok && !allow.nonpassive {
         return Err(ControllerRefused::NotPassive {
             path: path.to_path_buf(),
             rate_hz: rig.rate_hz,
@@ -183,13 +227,43 @@ pub fn check(
             margin: rig.min_env_damping,
         });
     }
+    let family = check_family(
+        &rig.plant,
+        &discrete,
+        controller.zd_ratio,
+        &PlantFamily::default().dense(),
+        rig.min_env_damping,
+        FAMILY_GRID_POINTS,
+    )
+    .map_err(|e| realize(&e))?;
+    if !family.ok && !allow.nonrobust {
+        let w = &family.worst_report;
+        return Err(ControllerRefused::NotRobust {
+            path: path.to_path_buf(),
+            rate_hz: rig.rate_hz,
+            plants: family.plants,
+            failing: family.failing,
+            worst: family.worst,
+            verdict: if w.stable {
+                format!(
+                    "stable, needs {:.3} N s/m of hand damping (near {:.1} Hz)",
+                    w.b_def_n_s_per_m, w.b_def_hz
+                )
+            } else {
+                format!("UNSTABLE (spectral radius {:.4})", w.spectral_radius)
+            },
+            margin: rig.min_env_damping,
+        });
+    }
     let law = ControlLaw::new(&discrete).map_err(|e| realize(&e))?;
     Ok(CheckedController {
         path: path.to_path_buf(),
         nonpassive_allowed: !sampled.ok,
+        nonrobust_allowed: !family.ok,
         controller,
         law,
         sampled,
+        family,
     })
 }
 
@@ -226,6 +300,17 @@ fn remedy(controller: &Controller, path: &Path, file_rate_hz: f64, loop_rate_hz:
 mod tests {
     use super::*;
 
+    /// The paper's printed controllers fail on plants of the family: run as studies.
+    const STUDY: Allow = Allow {
+        nonpassive: false,
+        nonrobust: true,
+    };
+    const STUDY_PASSIVE: Allow = STUDY;
+    const ALL: Allow = Allow {
+        nonpassive: true,
+        nonrobust: true,
+    };
+
     fn shipped(name: &str) -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../controllers")
@@ -238,17 +323,17 @@ mod tests {
     #[test]
     fn the_paper_controller_runs_at_1_khz_within_the_default_margin() {
         let rig = Rig::default();
-        let c = load_checked(&shipped("paper-hinf-0.6.toml"), &rig, false).unwrap();
+        let c = load_checked(&shipped("paper-hinf-0.6.toml"), &rig, STUDY).unwrap();
         assert!((c.sampled.b_def_n_s_per_m - 0.574).abs() < 0.01);
         assert!(!c.nonpassive_allowed);
         let strict = Rig {
             min_env_damping: 0.1,
             ..Rig::default()
         };
-        let e = load_checked(&shipped("paper-hinf-0.6.toml"), &strict, false).unwrap_err();
+        let e = load_checked(&shipped("paper-hinf-0.6.toml"), &strict, STUDY_PASSIVE).unwrap_err();
         assert!(matches!(e, ControllerRefused::NotPassive { .. }), "{e}");
         assert!(e.to_string().contains("min_env_damping = 0.1"), "{e}");
-        let c = load_checked(&shipped("paper-hinf-0.6.toml"), &strict, true).unwrap();
+        let c = load_checked(&shipped("paper-hinf-0.6.toml"), &strict, ALL).unwrap();
         assert!(c.nonpassive_allowed);
     }
 
@@ -278,7 +363,7 @@ mod tests {
         assert_eq!(rig.min_env_damping, 1.0);
         for d in [0, 1] {
             let p = pid_fixture(&format!("kp-800-d{d}.toml"), -800.0, d);
-            let e = load_checked(&p, &rig, false).unwrap_err();
+            let e = load_checked(&p, &rig, Allow::default()).unwrap_err();
             let ControllerRefused::NotPassive {
                 delay_samples,
                 b_def,
@@ -308,7 +393,7 @@ mod tests {
             min_env_damping: 1e-6,
             ..Rig::default()
         };
-        match load_checked(&p, &strict, false) {
+        match load_checked(&p, &strict, Allow::default()) {
             Err(ControllerRefused::NotPassive { delay_samples, .. })
             | Err(ControllerRefused::Unstable { delay_samples, .. }) => {
                 assert_eq!(delay_samples, 3)
@@ -316,7 +401,7 @@ mod tests {
             Err(e) => panic!("{e}"),
             Ok(c) => assert_eq!(c.sampled.delay_samples, 3),
         }
-        let c = load_checked(&p, &strict, true);
+        let c = load_checked(&p, &strict, ALL);
         if let Ok(c) = c {
             assert_eq!(c.sampled.delay_samples, 3);
         }
@@ -332,7 +417,7 @@ mod tests {
             rate_hz: 500.0,
             ..Rig::default()
         };
-        let e = load_checked(&p, &at_500, true).unwrap_err();
+        let e = load_checked(&p, &at_500, ALL).unwrap_err();
         let ControllerRefused::OtherRate {
             file_rate_hz,
             loop_rate_hz,
@@ -357,6 +442,33 @@ mod tests {
         );
     }
 
+    /// One verdict: the paper's printed 0.6 Ks controller, which `sea-synth analyze
+    /// --rate 1000` finds failing on 58 of the 98 plants of the rig profile's family
+    /// (unstable with two samples of delay at drive gain x1.25), is refused by default,
+    /// naming the plant; it runs with `--allow-nonrobust`. A shipped tuned design passes.
+    #[test]
+    fn a_controller_failing_on_the_plant_family_is_refused_unless_allowed() {
+        let rig = Rig::default();
+        let e = load_checked(&shipped("paper-hinf-0.6.toml"), &rig, Allow::default()).unwrap_err();
+        let ControllerRefused::NotRobust {
+            plants, failing, ..
+        } = &e
+        else {
+            panic!("{e}");
+        };
+        assert_eq!((*plants, *failing), (98, 58), "as sea-synth analyze finds");
+        let text = e.to_string();
+        assert!(
+            text.contains("UNSTABLE") && text.contains("--allow-nonrobust"),
+            "{text}"
+        );
+        let c = load_checked(&shipped("paper-hinf-0.6.toml"), &rig, STUDY).unwrap();
+        assert!(c.nonrobust_allowed && !c.family.ok);
+        let c = load_checked(&shipped("tuned-order3-0.6.toml"), &rig, Allow::default()).unwrap();
+        assert!(c.family.ok && !c.nonrobust_allowed);
+        assert_eq!(c.family.failing, 0);
+    }
+
     /// A tuned controller is told the `sea-synth tune` command that makes one for the
     /// loop's rate, with its own stiffness and structure.
     #[test]
@@ -366,7 +478,9 @@ mod tests {
             rate_hz: 2000.0,
             ..Rig::default()
         };
-        let e = load_checked(&p, &at_2k, false).unwrap_err().to_string();
+        let e = load_checked(&p, &at_2k, Allow::default())
+            .unwrap_err()
+            .to_string();
         let out = p.with_file_name("tuned-pidf-0.6-2000hz.toml");
         assert!(
             e.contains(&format!(
@@ -377,23 +491,27 @@ mod tests {
             "{e}"
         );
         // At its own rate it runs; a controller without a table runs at any rate.
-        assert!(load_checked(&p, &Rig::default(), false).is_ok());
-        assert!(load_checked(&shipped("paper-hinf-0.6.toml"), &at_2k, false).is_ok());
+        assert!(load_checked(&p, &Rig::default(), Allow::default()).is_ok());
+        assert!(load_checked(&shipped("paper-hinf-0.6.toml"), &at_2k, STUDY).is_ok());
     }
 
     /// At the table's own rate the delay checked is the file's `delay_samples`.
     #[test]
     fn the_file_s_delay_is_what_is_checked_at_its_rate() {
         let p = pid_fixture("kp-10-d3-ok.toml", -10.0, 3);
-        let c = load_checked(&p, &Rig::default(), true).unwrap();
+        let c = load_checked(&p, &Rig::default(), ALL).unwrap();
         assert_eq!(c.sampled.delay_samples, 3);
     }
 
     #[test]
     fn a_missing_file_names_itself() {
-        let e = load_checked(Path::new("/nonexistent/k.toml"), &Rig::default(), false)
-            .unwrap_err()
-            .to_string();
+        let e = load_checked(
+            Path::new("/nonexistent/k.toml"),
+            &Rig::default(),
+            Allow::default(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(
             e.contains("/nonexistent/k.toml") && e.contains("cannot read"),
             "{e}"

@@ -10,6 +10,7 @@ pub mod controller_check;
 pub mod drive_errors;
 pub mod estop_line;
 pub mod input_prediction;
+pub mod logging;
 pub mod metrics;
 pub mod protocol;
 pub mod realtime;

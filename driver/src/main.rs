@@ -10,7 +10,7 @@ use clap::Parser;
 use sea_canopen::bus::SocketCanBus;
 use sea_driver::bringup::BringUpOptions;
 use sea_driver::control_loop::LoopOptions;
-use sea_driver::controller_check::load_checked;
+use sea_driver::controller_check::{Allow, load_checked};
 use sea_driver::service::{self, RealtimeOptions, ServiceConfig};
 use sea_driver::termination;
 use sea_rig::{Rig, check_rate};
@@ -67,6 +67,11 @@ struct Args {
     /// min_env_damping (simulation studies only).
     #[arg(long)]
     allow_nonpassive: bool,
+    /// Run a controller that is unstable, or needs more than min_env_damping, on a
+    /// plant of the rig profile's family (as `sea-synth analyze --rate` checks it):
+    /// simulation studies only; logged, and shown on the dashboard.
+    #[arg(long)]
+    allow_nonrobust: bool,
     /// Run although the rig file switches off one of the drive's watchdogs
     /// (`rpdo_timeout_ms = 0`, `heartbeat_consumer_ms = 0`, a `[[drive.sdo]]` deadline of
     /// 0): logged as a warning. Without it such a rig is refused (exit 2).
@@ -96,9 +101,14 @@ struct Args {
     /// file limit, RLIMIT_NOFILE, less 32 descriptors the driver keeps for itself).
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
     max_clients: Option<u16>,
-    /// No log lines on stderr.
+    /// No log lines on stderr but warnings and errors.
     #[arg(long)]
     quiet: bool,
+    /// The log's level (`error`, `warn`, `info`, `debug`) or any `RUST_LOG` directive;
+    /// default `RUST_LOG`, else `info`. Under systemd the lines carry journald's
+    /// priorities.
+    #[arg(long, value_name = "LEVEL", conflicts_with = "quiet")]
+    log_level: Option<String>,
 }
 
 /// Exit status: 2 for an input that cannot be used (flag, value, rig or controller
@@ -131,6 +141,11 @@ async fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    let level = args.log_level.as_deref().or(args.quiet.then_some("warn"));
+    if let Err(e) = sea_driver::logging::init(level) {
+        eprintln!("sea-driver: error: {e}");
+        return ExitCode::from(2);
+    }
     match run(&args, cfg, stop_rx).await {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
@@ -172,7 +187,11 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
     let socket_limits = socket_limits(args)?;
     let mut controllers = Vec::new();
     for p in &args.controllers {
-        let c = load_checked(p, &rig, args.allow_nonpassive)?;
+        let allow = Allow {
+            nonpassive: args.allow_nonpassive,
+            nonrobust: args.allow_nonrobust,
+        };
+        let c = load_checked(p, &rig, allow)?;
         if !args.quiet {
             let s = &c.sampled;
             eprintln!(
@@ -191,6 +210,18 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
                     ""
                 }
             );
+            let f = &c.family;
+            if f.ok {
+                eprintln!(
+                    "sea-driver: {}: stable and passive on all {} plants of the rig profile's family (worst {}: needs {:.3} N s/m)",
+                    c.controller.name, f.plants, f.worst, f.worst_report.b_def_n_s_per_m
+                );
+            } else {
+                eprintln!(
+                    "sea-driver: WARNING: {}: fails on {} of {} plants of the rig profile's family (worst {}): NOT ROBUST, running under --allow-nonrobust (simulation studies only)",
+                    c.controller.name, f.failing, f.plants, f.worst
+                );
+            }
         }
         controllers.push(c);
     }
@@ -209,6 +240,8 @@ fn configure(args: &Args) -> anyhow::Result<ServiceConfig> {
         record: args.record.clone(),
         socket,
         socket_limits,
+        systemd: service::SystemdNotify::from_env(),
+        rig_file: args.rig.clone(),
         duration_s: args.duration,
         enable_at_start: args.enable,
         loop_opts: LoopOptions {
@@ -300,7 +333,7 @@ async fn run(
     let report = service::run(bus, cfg, stop_rx).await?;
     println!("{report}");
     for p in &report.recording_problems {
-        eprintln!("sea-driver: error: {p}");
+        tracing::error!("{p}");
     }
     if let Some(p) = &args.summary {
         std::fs::write(p, serde_json::to_string_pretty(&report)?)

@@ -137,6 +137,13 @@ pub struct ControllerInfo {
     pub b_def_n_s_per_m: f64,
     /// Passive within the rig's margin at this loop rate.
     pub passive_at_rate: bool,
+    /// Plants of the rig profile's family checked at this rate (`sea-synth analyze`'s
+    /// dense grid).
+    pub family_plants: u32,
+    /// Of those, the plants on which the loop is unstable or needs more hand damping
+    /// than the rig's margin: nonzero only for a controller run under
+    /// `--allow-nonrobust` (a study).
+    pub family_failing: u32,
 }
 
 /// Per-node bus status.
@@ -426,6 +433,8 @@ mod tests {
             design_bounds: Some(sea_synth::requirements::Requirements::paper(0.6)),
             b_def_n_s_per_m: 0.574,
             passive_at_rate: true,
+            family_plants: 98,
+            family_failing: 58,
         };
         let event = |event: Event| ServerMessage::Event {
             event,

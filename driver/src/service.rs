@@ -2,6 +2,7 @@
 //! tokio side serves the socket, writes the recording, follows `--duration` and the
 //! shutdown signal, and reports the run.
 
+mod notify;
 mod recorder;
 mod socket;
 
@@ -14,9 +15,11 @@ use std::time::Duration;
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
+pub use notify::SystemdNotify;
 pub use recorder::{
-    HEADER as RECORDING_HEADER, RecordFileError, Recorder, RecordingClosed, RecordingEnd,
-    check_record_path, numbered_path, remove_old_record, sidecar_path, timestamped_path,
+    ControllerFile, FileDigest, HEADER as RECORDING_HEADER, RecordFileError, Recorder,
+    RecordingClosed, RecordingEnd, RunInfo, check_record_path, numbered_path, remove_old_record,
+    sidecar_path, timestamped_path,
 };
 pub use socket::default_path as default_socket_path;
 pub use socket::{
@@ -30,6 +33,7 @@ use crate::control_loop::{
     ServiceChannels,
 };
 use crate::controller_check::CheckedController;
+use crate::drive_errors::{DriveErrors, read_drive_errors};
 use crate::metrics::{Histogram, Percentiles, Table2, Table2Accumulator};
 use crate::protocol::{
     ClientCommand, ControllerInfo, Hello, NodeStatus, PROTOCOL_VERSION, ServerMessage, Status,
@@ -72,6 +76,10 @@ pub struct ServiceConfig {
     pub socket: Option<PathBuf>,
     /// What the socket's clients may do ([`SocketLimits`]).
     pub socket_limits: SocketLimits,
+    /// The service manager's notification socket and watchdog ([`SystemdNotify`]).
+    pub systemd: SystemdNotify,
+    /// The rig file the rig was read from, for the recording's sidecar.
+    pub rig_file: Option<PathBuf>,
     /// Stop after this much loop time of rendering, s (counted in cycles by the loop).
     pub duration_s: Option<f64>,
     /// Enable as soon as the bus is up (scripted runs) instead of waiting for a client.
@@ -155,6 +163,9 @@ pub struct RunReport {
     pub recording_problems: Vec<String>,
     /// Cycles that woke more than [`STALL_PERIODS`] periods late ([`Event::Stall`]).
     pub long_stalls: u64,
+    /// The drive's own error record (0x603F, 0x1003), read after a run in which the
+    /// drive faulted.
+    pub drive_errors: Option<DriveErrors>,
     /// Faults, as text.
     pub faults: Vec<String>,
     /// The drive's state at the end.
@@ -278,16 +289,35 @@ pub async fn run<B: Bus + 'static>(
     let estop = EstopLine::new(ends.counters.clone());
     let mut control = ControlThread::spawn(bus, &cfg, channels)?;
     let nodes = control.operational().await?;
+    let run_info = Arc::new(run_info(&cfg));
     let recorder = match &cfg.record {
-        Some(p) => Some(Recorder::create(p).map_err(|source| ServiceError::Io {
-            what: "cannot create the recording",
-            path: p.clone(),
-            source,
-        })?),
+        Some(p) => {
+            Some(
+                Recorder::create(p, run_info.clone()).map_err(|source| ServiceError::Io {
+                    what: "cannot create the recording",
+                    path: p.clone(),
+                    source,
+                })?,
+            )
+        }
         None => None,
     };
     let (out, commands) = serve_clients(&cfg, estop)?;
+    let ready = format!(
+        "READY=1\nSTATUS=bus up at {} Hz, {} controller(s){}",
+        cfg.rig.rate_hz,
+        cfg.controllers.len(),
+        cfg.socket
+            .as_ref()
+            .map_or(String::new(), |p| format!(", socket {}", p.display()))
+    );
+    if let Err(e) = cfg.systemd.send(&ready)
+        && cfg.log
+    {
+        tracing::warn!("cannot notify the service manager: {e}");
+    }
     let mut monitor = Monitor::new(&cfg, ends, out, recorder);
+    monitor.run_info = run_info;
     monitor.follow(&control.thread, commands, shutdown).await;
     control
         .thread
@@ -297,7 +327,29 @@ pub async fn run<B: Bus + 'static>(
     if let (Some(p), Some(_)) = (&cfg.socket, &lock) {
         let _ = std::fs::remove_file(p);
     }
-    Ok(monitor.report(nodes))
+    let mut report = monitor.report(nodes);
+    report.drive_errors = control.drive_errors.try_recv().ok();
+    Ok(report)
+}
+
+/// What a recording's sidecar says of the run ([`RunInfo`]).
+fn run_info(cfg: &ServiceConfig) -> RunInfo {
+    RunInfo {
+        driver_version: env!("CARGO_PKG_VERSION").into(),
+        rate_hz: cfg.rig.rate_hz,
+        lockstep: cfg.loop_opts.lockstep,
+        controllers: cfg
+            .controllers
+            .iter()
+            .map(|c| ControllerFile {
+                name: c.controller.name.clone(),
+                zd_ratio: c.controller.zd_ratio,
+                file: FileDigest::of(&c.path),
+                study: c.nonpassive_allowed || c.nonrobust_allowed,
+            })
+            .collect(),
+        rig_file: cfg.rig_file.as_deref().map(FileDigest::of),
+    }
 }
 
 /// The control thread: bring-up (blocking, may allocate), then the loop, then the
@@ -305,6 +357,8 @@ pub async fn run<B: Bus + 'static>(
 struct ControlThread {
     thread: std::thread::JoinHandle<()>,
     up: oneshot::Receiver<Result<Operational, BringUpError>>,
+    /// The drive's own error record, read after a run in which the drive faulted.
+    drive_errors: oneshot::Receiver<DriveErrors>,
 }
 
 impl ControlThread {
@@ -314,6 +368,7 @@ impl ControlThread {
         channels: LoopChannels,
     ) -> Result<Self, ServiceError> {
         let (up_tx, up) = oneshot::channel();
+        let (errors_tx, drive_errors) = oneshot::channel();
         let mut opts = cfg.loop_opts;
         opts.enable_at_start |= cfg.enable_at_start;
         if let Some(d) = cfg.duration_s {
@@ -339,7 +394,7 @@ impl ControlThread {
                 apply_realtime(&realtime, log);
                 let mut say = |l: String| {
                     if log {
-                        eprintln!("sea-driver: {l}");
+                        tracing::info!("{l}");
                     }
                 };
                 let mut other = |i: Incoming| {
@@ -352,7 +407,26 @@ impl ControlThread {
                         let _ = up_tx.send(Ok(op));
                         let mut lp = ControlLoop::new(bus, rig.clone(), opts, laws, channels);
                         lp.run();
-                        release_drive(lp.into_bus(), &rig, &bring_up_opts, log);
+                        let faulted = lp.drive_faulted();
+                        let mut bus = lp.into_bus();
+                        if faulted {
+                            // The loop sent no NMT stop: SDO still reaches the drive.
+                            match read_drive_errors(
+                                &mut bus,
+                                &bring_up_opts.sdo,
+                                rig.drive_id,
+                                &mut |_| {},
+                            ) {
+                                Ok(e) => {
+                                    tracing::error!("{e}");
+                                    let _ = errors_tx.send(e);
+                                }
+                                Err(e) => {
+                                    tracing::warn!("cannot read the drive's error record: {e}")
+                                }
+                            }
+                        }
+                        release_drive(bus, &rig, &bring_up_opts, log);
                     }
                     Err(e) => {
                         let _ = up_tx.send(Err(e));
@@ -364,7 +438,11 @@ impl ControlThread {
                 path: PathBuf::new(),
                 source,
             })?;
-        Ok(Self { thread, up })
+        Ok(Self {
+            thread,
+            up,
+            drive_errors,
+        })
     }
 
     /// Waits for the bus to be up; a failed start-up ends the thread.
@@ -389,8 +467,8 @@ fn log_startup_emcy(rig: &Rig, incoming: Incoming) {
         && let Some(node) = cob::emcy_node(f.id())
         && let Some(e) = Emcy::decode(f.data())
     {
-        eprintln!(
-            "sea-driver: EMCY {:#06x} ({}) from node {node} during start-up",
+        tracing::warn!(
+            "EMCY {:#06x} ({}) from node {node} during start-up",
             e.code,
             e.description(),
         );
@@ -410,7 +488,7 @@ fn release_drive<B: Bus>(mut bus: B, rig: &Rig, opts: &BringUpOptions, log: bool
         .write(&mut bus, rig.drive_id, addr, off, &mut |_| {})
         && log
     {
-        eprintln!("sea-driver: could not clear the drive's consumer heartbeat: {e}");
+        tracing::warn!("could not clear the drive's consumer heartbeat: {e}");
     }
 }
 
@@ -452,7 +530,7 @@ fn serve_clients(
         };
         tokio::spawn(socket::serve(listener, out_tx.clone(), shared));
         if cfg.log {
-            eprintln!("sea-driver: dashboard socket {}", path.display());
+            tracing::info!("dashboard socket {}", path.display());
         }
     }
     Ok((out_tx, cmd_rx))
@@ -472,6 +550,8 @@ fn controller_info(c: &CheckedController) -> ControllerInfo {
         )),
         b_def_n_s_per_m: c.sampled.b_def_n_s_per_m,
         passive_at_rate: c.sampled.ok,
+        family_plants: c.family.plants as u32,
+        family_failing: c.family.failing as u32,
     }
 }
 
@@ -550,6 +630,11 @@ struct Monitor {
     faults: Vec<String>,
     /// Records written / lost by the last recording closed.
     last_records: Option<(u64, u64)>,
+    systemd: SystemdNotify,
+    /// The cycle count at the last `WATCHDOG=1`, and when it was sent.
+    watchdog: (u64, std::time::Instant),
+    /// What every recording's sidecar says of the run.
+    run_info: Arc<RunInfo>,
 }
 
 impl Monitor {
@@ -593,6 +678,9 @@ impl Monitor {
             nmt: PerNode::default(),
             faults: Vec::new(),
             last_records: None,
+            systemd: cfg.systemd.clone(),
+            watchdog: (0, std::time::Instant::now()),
+            run_info: Arc::new(run_info(cfg)),
         }
     }
 
@@ -621,8 +709,12 @@ impl Monitor {
             }
             if !shutdown_sent && *shutdown.borrow() {
                 let _ = self.loop_ends.commands.push(LoopCommand::Shutdown);
+                let _ = self
+                    .systemd
+                    .send("STOPPING=1\nSTATUS=stopping: ramp, quick stop, disable");
                 shutdown_sent = true;
             }
+            self.watchdog();
             if loop_done {
                 break;
             }
@@ -668,6 +760,23 @@ impl Monitor {
         }
     }
 
+    /// `WATCHDOG=1` every half watchdog period, only while the loop's cycle count
+    /// advances: a loop that has stopped cycling lets the service manager act.
+    fn watchdog(&mut self) {
+        let Some(every) = self.systemd.watchdog_interval() else {
+            return;
+        };
+        let (last_cycle, at) = self.watchdog;
+        if at.elapsed() < every {
+            return;
+        }
+        let cycle = self.loop_ends.counters.cycles.load(Ordering::Relaxed);
+        if cycle != last_cycle {
+            let _ = self.systemd.send("WATCHDOG=1");
+            self.watchdog = (cycle, std::time::Instant::now());
+        }
+    }
+
     /// A recording whose writer stopped by itself is closed (its file holds whole
     /// records), and every client is told.
     fn check_recording(&mut self) {
@@ -684,7 +793,7 @@ impl Monitor {
         let closed = r.close();
         let problem = closed.problem().unwrap_or_else(|| cause.clone());
         if self.log {
-            eprintln!("sea-driver: {problem}; the loop runs on, `record on` tries again");
+            tracing::error!("{problem}; the loop runs on, `record on` tries again");
         }
         self.recording_error = Some(cause.clone());
         self.records_lost = closed.end.lost;
@@ -776,7 +885,11 @@ impl Monitor {
             _ => {}
         }
         if self.log {
-            eprintln!("sea-driver: {text}");
+            match e {
+                Event::Fault { .. } | Event::Emcy { .. } => tracing::error!("{text}"),
+                Event::Warning { .. } | Event::Stall { .. } => tracing::warn!("{text}"),
+                _ => tracing::info!("{text}"),
+            }
         }
         if self.out.receiver_count() > 0 {
             self.broadcast(&ServerMessage::Event { event: e, text });
@@ -816,10 +929,12 @@ impl Monitor {
             (true, None) => {
                 let mut n = self.recordings + 1;
                 let r = match &self.record_path {
-                    Some(base) => Recorder::create_next(&mut n, |n| numbered_path(base, n)),
+                    Some(base) => {
+                        Recorder::create_next(&mut n, |n| numbered_path(base, n), &self.run_info)
+                    }
                     None => {
                         let t = std::time::SystemTime::now();
-                        Recorder::create_next(&mut n, |n| timestamped_path(t, n))
+                        Recorder::create_next(&mut n, |n| timestamped_path(t, n), &self.run_info)
                     }
                 }
                 .map_err(|e| match &self.recording_error {
@@ -883,7 +998,7 @@ impl Monitor {
             self.last_records = Some((closed.end.records, closed.end.lost));
             if let Some(p) = closed.problem() {
                 if self.log {
-                    eprintln!("sea-driver: {p}");
+                    tracing::error!("{p}");
                 }
                 self.recording_problems.push(p);
             }
@@ -908,6 +1023,7 @@ impl Monitor {
             records: self.last_records,
             recording_problems: self.recording_problems,
             long_stalls: self.long_stalls,
+            drive_errors: None,
             faults: self.faults,
             final_drive_state: self.drive,
             final_loop_state: self.last.map_or(LoopState::Idle, |s| s.state),
@@ -919,7 +1035,7 @@ impl Monitor {
 fn apply_realtime(rt: &RealtimeOptions, log: bool) {
     let warn = |what: &str, e: std::io::Error| {
         if log {
-            eprintln!("sea-driver: warning: {what}: {e} (timing will be best-effort)");
+            tracing::warn!("{what}: {e} (timing will be best-effort)");
         }
     };
     if rt.lock_memory
@@ -998,6 +1114,9 @@ impl std::fmt::Display for RunReport {
         for x in &self.faults {
             writeln!(f, "Fault: {x}")?;
         }
+        if let Some(e) = &self.drive_errors {
+            writeln!(f, "Drive's own record: {e}")?;
+        }
         match self.final_drive_state {
             Some(s) => write!(f, "Drive at the end: {s}"),
             None => write!(f, "Drive at the end: unknown"),
@@ -1027,6 +1146,8 @@ mod tests {
             record: Some(record.to_path_buf()),
             socket: None,
             socket_limits: SocketLimits::default(),
+            systemd: Default::default(),
+            rig_file: None,
             duration_s: None,
             enable_at_start: false,
             loop_opts: LoopOptions::default(),
@@ -1036,7 +1157,7 @@ mod tests {
         };
         let (_channels, ends) = LoopChannels::new(RingCapacity::default());
         let (out, _) = broadcast::channel(4);
-        let recorder = Recorder::create(record).unwrap();
+        let recorder = Recorder::create(record, Arc::new(run_info(&cfg))).unwrap();
         Monitor::new(&cfg, ends, out, Some(recorder))
     }
 
@@ -1105,19 +1226,14 @@ mod tests {
         }
         for (i, n) in [5u64, 3, 2].into_iter().enumerate() {
             let p = numbered_path(&base, i as u32 + 1);
+            let (lines, end) = records(&p);
             assert_eq!(
-                records(&p),
-                (
-                    n as usize,
-                    RecordingEnd {
-                        records: n,
-                        lost: 0,
-                        stopped_by: None
-                    }
-                ),
+                (lines, end.records, end.lost, end.stopped_by),
+                (n as usize, n, 0, None),
                 "{}",
                 p.display()
             );
+            assert_eq!(end.run.driver_version, env!("CARGO_PKG_VERSION"));
         }
         assert_eq!(dir.join("run-2.csv"), numbered_path(&base, 2));
         let _ = std::fs::remove_dir_all(&dir);

@@ -19,6 +19,8 @@ fn driver(record: &Path, extra: &[&str]) -> std::process::Output {
             "sea-no-such-can0",
             "--no-socket",
             "--quiet",
+            // The paper's printed controller fails on plants of the family: a study.
+            "--allow-nonrobust",
             "--controller",
         ])
         .arg(controller)

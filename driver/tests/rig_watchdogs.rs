@@ -13,7 +13,7 @@ use std::process::{Command, Output};
 
 fn driver(rig: &Path, extra: &[&str]) -> Output {
     let controller =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/tuned-order3-0.6.toml");
     Command::new(env!("CARGO_BIN_EXE_sea-driver"))
         .args(["--can", "sea-no-such-can0", "--no-socket", "--quiet"])
         .arg("--controller")

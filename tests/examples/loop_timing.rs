@@ -13,7 +13,14 @@ use std::path::Path;
 
 use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
-use sea_driver::controller_check::load_checked;
+use sea_driver::controller_check::{Allow, load_checked};
+
+/// The paper's printed controller fails on plants of the rig profile's family: run as a
+/// study (`--allow-nonrobust`).
+const STUDY: Allow = Allow {
+    nonpassive: false,
+    nonrobust: true,
+};
 use sea_driver::metrics::Percentiles;
 use sea_driver::realtime::Schedule;
 use sea_driver::service::{self, ServiceConfig};
@@ -35,7 +42,7 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
         ..Rig::default()
     };
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
-    let k = load_checked(&path, &rig, false)?;
+    let k = load_checked(&path, &rig, STUDY)?;
     let (d, s) = MemoryBus::pair();
     let sim = Simulator::new(
         Box::new(s),
@@ -52,6 +59,8 @@ fn driver(rate_hz: f64, seconds: f64) -> anyhow::Result<service::RunReport> {
         record: None,
         socket: None,
         socket_limits: Default::default(),
+        systemd: Default::default(),
+        rig_file: None,
         duration_s: Some(seconds),
         enable_at_start: true,
         loop_opts: LoopOptions::default(),

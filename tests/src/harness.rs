@@ -11,7 +11,7 @@ use sea_driver::bringup::{BringUpOptions, bring_up};
 use sea_driver::control_loop::{
     ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity, ServiceChannels,
 };
-use sea_driver::controller_check::{CheckedController, load_checked};
+use sea_driver::controller_check::{Allow, CheckedController, load_checked};
 use sea_driver::telemetry::{Event, LoopCommand, Sample};
 use sea_rig::Rig;
 use vcan_sim::{SimConfig, SimHandle, SimSummary, SimThread, Simulator};
@@ -25,17 +25,34 @@ pub fn patient(rig: Rig) -> Rig {
     }
 }
 
-/// A shipped controller (`controllers/NAME`), checked for `rig`.
+/// A shipped controller (`controllers/NAME`), checked for `rig`: it must pass the whole
+/// check, the plant family included.
 pub fn shipped(name: &str, rig: &Rig) -> CheckedController {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+    load_checked(&controller_path(name), rig, Allow::default())
+        .expect("a shipped controller passes its checks")
+}
+
+/// One of the paper's printed controllers (`controllers/paper-*.toml`), checked for `rig`
+/// as a study: the paper's H-infinity designs fail on plants of the rig profile's family
+/// (`--allow-nonrobust`); the nominal checks still hold.
+pub fn paper(name: &str, rig: &Rig) -> CheckedController {
+    let allow = Allow {
+        nonpassive: false,
+        nonrobust: true,
+    };
+    load_checked(&controller_path(name), rig, allow)
+        .expect("the paper's controller passes the nominal checks")
+}
+
+fn controller_path(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../controllers")
-        .join(name);
-    load_checked(&p, rig, false).expect("a shipped controller passes its checks")
+        .join(name)
 }
 
 /// The paper's printed 0.6 Ks controller as the loop's only law.
 pub fn paper_law(rig: &Rig) -> Vec<LoopLaw> {
-    let k = shipped("paper-hinf-0.6.toml", rig);
+    let k = paper("paper-hinf-0.6.toml", rig);
     vec![LoopLaw {
         law: k.law,
         zd_ratio: k.controller.zd_ratio,

@@ -217,7 +217,7 @@ pub fn check_inputs(s: &Scenario, root: &Path, target: &Target) -> Result<(), Ru
             .with_context(|| format!("scenario {}: disturbance", s.name))
             .map_err(input)?;
     }
-    check(controller, &path, &rig, s.allow_nonpassive).map_err(|e| input(e.into()))?;
+    check(controller, &path, &rig, s.allow()).map_err(|e| input(e.into()))?;
     Ok(())
 }
 
@@ -256,13 +256,15 @@ fn prepare(
         .parse()
         .with_context(|| format!("scenario {}: motion `{}`", s.name, s.motion))?;
     let analysis = reference_max_abs_e(&rig, &controller, &s.motion)?;
-    let checked = check(controller, &path, &rig, s.allow_nonpassive)?;
+    let checked = check(controller, &path, &rig, s.allow())?;
     let cfg = ServiceConfig {
         rig: rig.clone(),
         controllers: vec![checked],
         record: opts.record.clone(),
         socket: None,
         socket_limits: Default::default(),
+        systemd: Default::default(),
+        rig_file: None,
         duration_s: Some(s.duration_s),
         enable_at_start: true,
         loop_opts: LoopOptions {

@@ -8,6 +8,7 @@
 //! duration_s = 10.0           # rendering time
 //! rate_hz = 1000.0            # optional, default the rig's
 //! allow_nonpassive = false
+//! allow_nonrobust = false     # true: run a controller that fails on the plant family
 //! [sim]                       # optional simulator options; a sensor key left out is
 //! noise_um = 0.5              #   the rig file's ([encoder] noise_um: 0.5 um RMS,
 //! quantization_um = 1.0       #   [encoder] resolution_um: 1 um,
@@ -69,6 +70,10 @@ pub struct Scenario {
     /// Run although not passive within the rig's margin.
     #[serde(default)]
     pub allow_nonpassive: bool,
+    /// Run although unstable or not passive on a plant of the rig profile's family
+    /// (the paper's printed controllers, as studies).
+    #[serde(default)]
+    pub allow_nonrobust: bool,
     /// Simulator options.
     #[serde(default)]
     pub sim: SimOptions,
@@ -171,6 +176,14 @@ pub struct Expect {
 }
 
 impl Scenario {
+    /// What the controller check lets through for this scenario.
+    pub fn allow(&self) -> sea_driver::controller_check::Allow {
+        sea_driver::controller_check::Allow {
+            nonpassive: self.allow_nonpassive,
+            nonrobust: self.allow_nonrobust,
+        }
+    }
+
     /// Reads a scenario file. `duration_s` must be positive, `rate_hz` within
     /// [`sea_rig::check_rate`]'s range and `zd_ratio` finite and >= 0; a bad value is
     /// refused with its key's line.

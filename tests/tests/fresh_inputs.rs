@@ -20,7 +20,14 @@ use sea_canopen::cob;
 use sea_canopen::frame::Frame;
 use sea_canopen::pdo::{DriveTpdo1, DriveTpdo2, EncoderTpdo1};
 use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity};
-use sea_driver::controller_check::load_checked;
+use sea_driver::controller_check::{Allow, load_checked};
+
+/// The paper's printed controller fails on plants of the rig profile's family: run as a
+/// study (`--allow-nonrobust`).
+const STUDY: Allow = Allow {
+    nonpassive: false,
+    nonrobust: true,
+};
 use sea_driver::telemetry::{Event, FLAG_STALE, FLAGS_MISSING, FaultCause, LoopCommand, Sample};
 use sea_rig::Rig;
 
@@ -131,7 +138,7 @@ fn run(
     plan: impl Fn(u32) -> Answer + Send + 'static,
 ) -> Run {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../controllers/paper-hinf-0.6.toml");
-    let k = load_checked(&path, &Rig::default(), false).unwrap();
+    let k = load_checked(&path, &Rig::default(), STUDY).unwrap();
     let laws = vec![LoopLaw {
         law: k.law,
         zd_ratio: k.controller.zd_ratio,

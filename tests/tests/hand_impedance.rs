@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 use sea_acceptance::runner::{self, Outcome, RunOptions, Target};
 use sea_acceptance::scenario::Scenario;
-use sea_driver::controller_check::load_checked;
+use sea_driver::controller_check::{Allow, load_checked};
 use sea_synth::controller::Controller;
 use sea_synth::sampled::analyze_sampled;
 
@@ -56,7 +56,7 @@ fn scenario(name: &str, controller: &Path, allow_nonpassive: bool) -> Scenario {
     std::fs::write(
         &p,
         format!(
-            "description = \"{name}\"\ncontroller = \"{}\"\nmotion = \"sine:1:0.3\"\nduration_s = 10.0\nallow_nonpassive = {allow_nonpassive}\n[arm]\nmass_kg = 0.5\ndamping_n_s_per_m = {ARM_DAMPING}\nstiffness_n_per_m = 100.0\n",
+            "description = \"{name}\"\ncontroller = \"{}\"\nmotion = \"sine:1:0.3\"\nduration_s = 10.0\nallow_nonpassive = {allow_nonpassive}\nallow_nonrobust = true\n[arm]\nmass_kg = 0.5\ndamping_n_s_per_m = {ARM_DAMPING}\nstiffness_n_per_m = 100.0\n",
             controller.display()
         ),
     )
@@ -124,7 +124,9 @@ fn a_controller_needing_more_damping_than_the_arm_has_grows_and_a_shipped_one_do
     let (b_fragile, b_shipped) = (b_def(&fragile), b_def(&shipped));
     assert!(b_fragile > 5.0 * ARM_DAMPING, "b_def {b_fragile}");
     assert!(b_shipped < ARM_DAMPING, "b_def {b_shipped}");
-    let refused = load_checked(&fragile, &rig, false).unwrap_err().to_string();
+    let refused = load_checked(&fragile, &rig, Allow::default())
+        .unwrap_err()
+        .to_string();
     assert!(refused.contains("N s/m"), "{refused}");
 
     let nonpassive = run(&scenario("fragile-on-the-arm", &fragile, true));

@@ -7,7 +7,14 @@ use std::path::Path;
 use sea_acceptance::harness::{Session, patient};
 use sea_canopen::cia402::State as DriveState;
 use sea_driver::control_loop::{LoopLaw, LoopOptions};
-use sea_driver::controller_check::load_checked;
+use sea_driver::controller_check::{Allow, load_checked};
+
+/// The paper's printed controller fails on plants of the rig profile's family: run as a
+/// study (`--allow-nonrobust`).
+const STUDY: Allow = Allow {
+    nonpassive: false,
+    nonrobust: true,
+};
 use sea_driver::telemetry::{Event, FaultCause, LoopCommand, LoopState, Sample};
 use vcan_sim::{NodeFault, SimConfig};
 
@@ -22,7 +29,7 @@ fn an_operator_session_with_faults_and_resets() {
     let laws: Vec<LoopLaw> = ["paper-hinf-0.6.toml", "tuned-order3-0.3.toml"]
         .iter()
         .map(|f| {
-            let k = load_checked(&root.join(f), &rig, false).unwrap();
+            let k = load_checked(&root.join(f), &rig, STUDY).unwrap();
             LoopLaw {
                 law: k.law,
                 zd_ratio: k.controller.zd_ratio,

@@ -10,7 +10,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use sea_acceptance::harness::{patient, shipped};
+use sea_acceptance::harness::{paper, patient};
 use sea_canopen::bus::MemoryBus;
 use sea_driver::bringup::{BringUpOptions, bring_up};
 use sea_driver::control_loop::{ControlLoop, LoopChannels, LoopLaw, LoopOptions, RingCapacity};
@@ -65,7 +65,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn the_control_thread_does_not_allocate_while_cycling() {
     let rig = patient(Rig::default());
-    let k = shipped("paper-hinf-0.6.toml", &rig);
+    let k = paper("paper-hinf-0.6.toml", &rig);
     let (mut driver_bus, sim_bus) = MemoryBus::pair();
     let sim = Simulator::new(Box::new(sim_bus), SimConfig::default()).unwrap();
     let sim = SimThread::spawn(sim, "vcan-sim").unwrap();

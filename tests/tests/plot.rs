@@ -30,6 +30,7 @@ fn scenario(dir: &Path) -> PathBuf {
         &p,
         "description = \"the paper's 0.6 Ks controller, 0.5 s of the chirp\"\n\
          controller = \"controllers/paper-hinf-0.6.toml\"\n\
+         allow_nonrobust = true\n\
          motion = \"chirp:0:6:1.0\"\n\
          duration_s = 0.5\n",
     )

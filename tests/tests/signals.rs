@@ -27,7 +27,7 @@ fn sigterm_ends_a_long_scenario_at_once() {
     std::fs::write(
         &scenario,
         "description = \"an hour of the chirp\"\n\
-         controller = \"controllers/paper-hinf-0.6.toml\"\n\
+         controller = \"controllers/tuned-order3-0.6.toml\"\n\
          motion = \"chirp:0:6:1.0\"\n\
          duration_s = 3600.0\n",
     )

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use sea_acceptance::harness::{patient, shipped};
+use sea_acceptance::harness::{paper, patient};
 use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::service::{self, RecordingEnd, ServiceConfig, sidecar_path};
@@ -37,7 +37,7 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(20.0);
     let rig = patient(vcan_sim::rig());
-    let k = shipped("paper-hinf-0.6.toml", &rig);
+    let k = paper("paper-hinf-0.6.toml", &rig);
     let (driver, sim_bus) = MemoryBus::pair();
     let sim = Simulator::new(
         Box::new(sim_bus),
@@ -55,6 +55,8 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
         record: Some(record.clone()),
         socket: None,
         socket_limits: Default::default(),
+        systemd: Default::default(),
+        rig_file: None,
         duration_s: Some(seconds),
         enable_at_start: true,
         loop_opts: LoopOptions {
@@ -102,12 +104,25 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
     let end: RecordingEnd =
         serde_json::from_str(&std::fs::read_to_string(sidecar_path(&record)).unwrap()).unwrap();
     assert_eq!(
-        end,
-        RecordingEnd {
-            records: report.cycles,
-            lost: 0,
-            stopped_by: None
-        }
+        (end.records, end.lost, end.stopped_by),
+        (report.cycles, 0, None)
+    );
+    // The sidecar names the run: the controller's file and digest, the rate.
+    assert_eq!(end.run.rate_hz, 1000.0);
+    assert_eq!(end.run.controllers.len(), 1);
+    assert!(
+        end.run.controllers[0]
+            .file
+            .path
+            .ends_with("paper-hinf-0.6.toml")
+    );
+    assert_eq!(
+        end.run.controllers[0].file.sha256.as_ref().map(String::len),
+        Some(64)
+    );
+    assert!(
+        end.run.controllers[0].study,
+        "the paper's controller runs as a study"
     );
     // Every cycle number once, in order.
     for (i, l) in lines[1..].iter().enumerate() {

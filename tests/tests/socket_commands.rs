@@ -14,7 +14,7 @@ use std::path::Path;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use sea_acceptance::harness::{patient, shipped};
+use sea_acceptance::harness::{paper, patient};
 use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::protocol::ServerMessage;
@@ -105,7 +105,7 @@ impl Client {
 #[test]
 fn split_commands_run_once_whole_and_an_oversize_line_never_runs() {
     let rig = patient(vcan_sim::rig());
-    let k = shipped("paper-hinf-0.6.toml", &rig);
+    let k = paper("paper-hinf-0.6.toml", &rig);
     let (driver, sim_bus) = MemoryBus::pair();
     let sim = Simulator::new(Box::new(sim_bus), SimConfig::default()).unwrap();
     let sim = SimThread::spawn(sim, "vcan-sim").unwrap();
@@ -116,6 +116,8 @@ fn split_commands_run_once_whole_and_an_oversize_line_never_runs() {
         record: None,
         socket: Some(socket.clone()),
         socket_limits: Default::default(),
+        systemd: Default::default(),
+        rig_file: None,
         duration_s: None,
         enable_at_start: false,
         loop_opts: LoopOptions {

@@ -25,11 +25,13 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use sea_acceptance::harness::{patient, shipped};
+use sea_acceptance::harness::{paper, patient};
 use sea_canopen::bus::MemoryBus;
 use sea_driver::control_loop::LoopOptions;
 use sea_driver::protocol::ServerMessage;
-use sea_driver::service::{self, RunReport, ServiceConfig, ServiceError, SocketLimits};
+use sea_driver::service::{
+    self, RunReport, ServiceConfig, ServiceError, SocketLimits, SystemdNotify,
+};
 use sea_driver::telemetry::{Event, LoopState};
 use vcan_sim::{SimConfig, SimThread, Simulator};
 
@@ -39,6 +41,7 @@ const PATIENCE: Duration = Duration::from_secs(30);
 /// A service on the in-memory bus with the simulator, lockstep and paced at 1 kHz.
 struct Service {
     socket: PathBuf,
+    sim_handle: vcan_sim::SimHandle,
     stop: tokio::sync::watch::Sender<bool>,
     thread: JoinHandle<Result<RunReport, ServiceError>>,
     sim: SimThread,
@@ -51,10 +54,20 @@ impl Service {
     }
 
     fn start_at(socket: PathBuf, limits: SocketLimits, record: Option<PathBuf>) -> Self {
+        Self::start_notifying(socket, limits, record, SystemdNotify::default())
+    }
+
+    fn start_notifying(
+        socket: PathBuf,
+        limits: SocketLimits,
+        record: Option<PathBuf>,
+        systemd: SystemdNotify,
+    ) -> Self {
         let rig = patient(vcan_sim::rig());
-        let k = shipped("paper-hinf-0.6.toml", &rig);
+        let k = paper("paper-hinf-0.6.toml", &rig);
         let (driver, sim_bus) = MemoryBus::pair();
         let sim = Simulator::new(Box::new(sim_bus), SimConfig::default()).unwrap();
+        let sim_handle = sim.handle();
         let sim = SimThread::spawn(sim, "vcan-sim").unwrap();
         let cfg = ServiceConfig {
             rig,
@@ -62,6 +75,8 @@ impl Service {
             record,
             socket: Some(socket.clone()),
             socket_limits: limits,
+            systemd,
+            rig_file: None,
             duration_s: None,
             enable_at_start: false,
             loop_opts: LoopOptions {
@@ -83,6 +98,7 @@ impl Service {
         });
         Self {
             socket,
+            sim_handle,
             stop,
             thread,
             sim,
@@ -587,4 +603,70 @@ fn a_full_disk_stops_the_recording_at_a_whole_record_and_every_client_is_told() 
         report.recording_problems
     );
     assert!(report.recording_problems[0].contains("run.csv"));
+}
+
+/// As systemd's `Type=notify` expects: `READY=1` once the bus is up and the socket
+/// served (a client connects at once), `WATCHDOG=1` while the loop cycles, and
+/// `STOPPING=1` when the shutdown begins; here to a datagram socket of the test's own,
+/// as `$NOTIFY_SOCKET` names systemd's.
+#[test]
+fn the_service_manager_is_told_ready_watchdog_and_stopping() {
+    let dir = std::env::temp_dir().join(format!("sea-notify-svc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let notify = dir.join("notify.sock");
+    let _ = std::fs::remove_file(&notify);
+    let rx = std::os::unix::net::UnixDatagram::bind(&notify).unwrap();
+    rx.set_read_timeout(Some(PATIENCE)).unwrap();
+    let systemd = SystemdNotify {
+        socket: Some(notify.clone()),
+        watchdog: Some(Duration::from_millis(400)),
+    };
+    let socket = dir.join("d.sock");
+    let svc = Service::start_notifying(socket.clone(), SocketLimits::default(), None, systemd);
+    let next = || {
+        let mut buf = [0u8; 512];
+        let n = rx.recv(&mut buf).expect("a notification");
+        String::from_utf8_lossy(&buf[..n]).into_owned()
+    };
+    let ready = next();
+    assert!(
+        ready.starts_with("READY=1\nSTATUS=bus up at 1000 Hz"),
+        "{ready}"
+    );
+    // Ready means served: a client is answered at once.
+    let c = Client::connect(&socket, r#"{"cmd":"status","id":1}"#);
+    assert!(c.reply(1).0);
+    assert_eq!(next(), "WATCHDOG=1");
+    svc.stop.send(true).unwrap();
+    let stopping = loop {
+        let m = next();
+        if m != "WATCHDOG=1" {
+            break m;
+        }
+    };
+    assert!(stopping.starts_with("STOPPING=1"), "{stopping}");
+    let report = svc.thread.join().unwrap().unwrap();
+    svc.sim.stop().unwrap();
+    assert!(report.faults.is_empty(), "{:?}", report.faults);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A fault of the drive's own (its EMCY) stops the actuator; once the loop has ended,
+/// the drive's error code 0x603F and its error history 0x1003 are read over SDO into
+/// the run report.
+#[test]
+fn after_a_drive_fault_its_own_error_record_is_in_the_report() {
+    let svc = Service::start("drive-errors", SocketLimits::default(), None);
+    let c = Client::connect(&svc.socket, r#"{"cmd":"enable","id":1}"#);
+    assert!(c.reply(1).0);
+    c.state(LoopState::Running);
+    let fault: vcan_sim::ScheduledFault = "emcy:drive:0x2310".parse().unwrap();
+    assert!(svc.sim_handle.inject_at(fault.injection, fault.at));
+    c.state(LoopState::Fault);
+    let report = svc.finish();
+    assert!(!report.faults.is_empty());
+    let e = report.drive_errors.expect("the drive's record was read");
+    assert_eq!(e.error_code, Ok(0x2310), "{e}");
+    let history = e.history.as_ref().expect("0x1003 read");
+    assert!(!history.is_empty(), "{e}");
 }

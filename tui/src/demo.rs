@@ -14,13 +14,14 @@ use sea_rig::Rig;
 use tokio::sync::watch;
 use vcan_sim::{Motion, SimConfig, SimError, SimThread, Simulator};
 
-/// The shipped controllers the demo loads without `--controller`: the paper's 0.6 Ks
-/// H-infinity controller first, the tuned order-3 controllers at the paper's four
-/// stiffnesses, and the paper's PID.
+/// The shipped controllers the demo loads without `--controller`: the tuned order-3
+/// controllers at the paper's four stiffnesses (the 0.6 Ks one first, in use at start),
+/// the paper's PID, and with `--allow-nonrobust` the paper's printed 0.6 Ks
+/// H-infinity controller ([`NONROBUST`]).
 pub const SHIPPED: [(&str, &str); 6] = [
     (
-        "paper-hinf-0.6.toml",
-        include_str!("../../controllers/paper-hinf-0.6.toml"),
+        "tuned-order3-0.6.toml",
+        include_str!("../../controllers/tuned-order3-0.6.toml"),
     ),
     (
         "tuned-order3-0.toml",
@@ -31,10 +32,6 @@ pub const SHIPPED: [(&str, &str); 6] = [
         include_str!("../../controllers/tuned-order3-0.3.toml"),
     ),
     (
-        "tuned-order3-0.6.toml",
-        include_str!("../../controllers/tuned-order3-0.6.toml"),
-    ),
-    (
         "tuned-order3-0.9.toml",
         include_str!("../../controllers/tuned-order3-0.9.toml"),
     ),
@@ -42,7 +39,15 @@ pub const SHIPPED: [(&str, &str); 6] = [
         "paper-pid.toml",
         include_str!("../../controllers/paper-pid.toml"),
     ),
+    (
+        "paper-hinf-0.6.toml",
+        include_str!("../../controllers/paper-hinf-0.6.toml"),
+    ),
 ];
+
+/// Shipped controllers that fail on plants of the rig profile's family (`sea-synth
+/// analyze --rate 1000`: 58 of 98), loaded only with `--allow-nonrobust`.
+pub const NONROBUST: [&str; 1] = ["paper-hinf-0.6.toml"];
 
 /// The socket's default limits under this process's file limit (a warning on stderr
 /// when they had to be lowered).
@@ -100,6 +105,18 @@ pub struct DemoOptions {
     pub record: Option<PathBuf>,
     /// Run controllers whose passivity deficit exceeds the rig's margin.
     pub allow_nonpassive: bool,
+    /// Run controllers that fail on a plant of the rig profile's family; without it
+    /// the shipped list leaves out the paper's printed H-infinity controller.
+    pub allow_nonrobust: bool,
+}
+
+impl DemoOptions {
+    fn allow(&self) -> controller_check::Allow {
+        controller_check::Allow {
+            nonpassive: self.allow_nonpassive,
+            nonrobust: self.allow_nonrobust,
+        }
+    }
 }
 
 /// A running demo; [`Demo::stop`] ends it (dropping it stops it without waiting).
@@ -127,13 +144,7 @@ fn load(
         return opts
             .controllers
             .iter()
-            .map(|p| {
-                Ok(controller_check::load_checked(
-                    p,
-                    rig,
-                    opts.allow_nonpassive,
-                )?)
-            })
+            .map(|p| Ok(controller_check::load_checked(p, rig, opts.allow())?))
             .collect();
     }
     std::fs::create_dir_all(scratch).map_err(|source| DemoError::Write {
@@ -142,17 +153,14 @@ fn load(
     })?;
     SHIPPED
         .iter()
+        .filter(|(name, _)| opts.allow_nonrobust || !NONROBUST.contains(name))
         .map(|(name, text)| {
             let p = scratch.join(name);
             std::fs::write(&p, text).map_err(|source| DemoError::Write {
                 path: p.clone(),
                 source,
             })?;
-            Ok(controller_check::load_checked(
-                &p,
-                rig,
-                opts.allow_nonpassive,
-            )?)
+            Ok(controller_check::load_checked(&p, rig, opts.allow())?)
         })
         .collect()
 }
@@ -176,6 +184,8 @@ impl Demo {
             record: opts.record.clone(),
             socket: Some(opts.socket.clone()),
             socket_limits: socket_limits()?,
+            systemd: Default::default(),
+            rig_file: None,
             duration_s: None,
             enable_at_start: false,
             loop_opts: LoopOptions {
@@ -280,6 +290,7 @@ mod tests {
             socket: socket.clone(),
             record: None,
             allow_nonpassive: false,
+            allow_nonrobust: false,
         })
         .unwrap();
         let deadline = Instant::now() + Duration::from_secs(20);
@@ -313,7 +324,7 @@ mod tests {
             version, PROTOCOL_VERSION,
             "the driver speaks the dashboard's protocol"
         );
-        assert_eq!(controllers.len(), SHIPPED.len());
+        assert_eq!(controllers.len(), SHIPPED.len() - NONROBUST.len());
         assert!(lockstep);
         assert!(controllers.iter().all(|c| c.design_bounds.is_some()));
         let enable = ClientCommand::Enable { id: Some(1) };

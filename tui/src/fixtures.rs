@@ -21,6 +21,8 @@ pub fn controller(name: &str, zd: f64, b_def: f64, gamma_1: f64) -> ControllerIn
         }),
         b_def_n_s_per_m: b_def,
         passive_at_rate: b_def <= 1.0,
+        family_plants: 98,
+        family_failing: 0,
     }
 }
 

@@ -46,6 +46,10 @@ struct Args {
     /// Demo: run controllers whose passivity deficit exceeds the rig's margin.
     #[arg(long, requires = "demo")]
     allow_nonpassive: bool,
+    /// Demo: also load the paper's printed H-infinity controller, and run controllers
+    /// that fail on a plant of the rig profile's family (simulation studies).
+    #[arg(long, requires = "demo")]
+    allow_nonrobust: bool,
     /// Demo: serve the socket without a dashboard, until SIGTERM or SIGINT (for a
     /// dashboard in another terminal, and the benchmark).
     #[arg(long, requires = "demo")]
@@ -162,6 +166,7 @@ fn run(args: &Args) -> Result<(), Failure> {
             socket,
             record: args.record.clone(),
             allow_nonpassive: args.allow_nonpassive,
+            allow_nonrobust: args.allow_nonrobust,
         });
         Some(match started {
             Ok(d) => {

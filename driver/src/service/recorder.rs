@@ -192,8 +192,9 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
 /// Names tried for one recording before giving up (every one taken).
 const NAME_ATTEMPTS: u32 = 10_000;
 
-/// What the sidecar says of a recording that ended cleanly.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+/// What the sidecar says of a recording: its counts, how it ended, and the run it
+/// belongs to, so that the CSV can be told apart from any other a year later.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RecordingEnd {
     /// Records (CSV lines after the header) written.
     pub records: u64,
@@ -201,6 +202,81 @@ pub struct RecordingEnd {
     pub lost: u64,
     /// Why the recording stopped by itself (a write error), `null` when it was closed.
     pub stopped_by: Option<String>,
+    /// When the recording started, UTC (RFC 3339, ms).
+    pub started_utc: String,
+    /// When it ended, UTC (RFC 3339, ms).
+    pub ended_utc: String,
+    /// The run it belongs to.
+    pub run: RunInfo,
+}
+
+/// The run a recording belongs to: what was running, on what, and by which driver.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunInfo {
+    /// The driver's version (`sea-driver` crate version).
+    pub driver_version: String,
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// Lockstep (simulation) timing.
+    pub lockstep: bool,
+    /// The loaded controllers, by the index the CSV's `controller` column holds.
+    pub controllers: Vec<ControllerFile>,
+    /// The rig file, if one was given (else the built-in defaults).
+    pub rig_file: Option<FileDigest>,
+}
+
+/// A loaded controller as a recording names it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ControllerFile {
+    /// Its name.
+    pub name: String,
+    /// `Zd / Ks`.
+    pub zd_ratio: f64,
+    /// Its file and the file's SHA-256.
+    pub file: FileDigest,
+    /// Run under `--allow-nonpassive` or `--allow-nonrobust` (a study).
+    pub study: bool,
+}
+
+/// A file and its SHA-256 (hex), or why it could not be read.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct FileDigest {
+    /// The path as given.
+    pub path: String,
+    /// SHA-256 of its bytes, lower-case hex (`null`: unreadable now).
+    pub sha256: Option<String>,
+}
+
+impl FileDigest {
+    /// `path` and the digest of what it holds now.
+    pub fn of(path: &Path) -> Self {
+        use sha2::{Digest, Sha256};
+        let sha256 = std::fs::read(path).ok().map(|bytes| {
+            Sha256::digest(&bytes)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect()
+        });
+        Self {
+            path: path.display().to_string(),
+            sha256,
+        }
+    }
+}
+
+/// `t` as RFC 3339 UTC to the millisecond: `2026-12-16T20:30:15.123Z`.
+pub fn rfc3339(t: std::time::SystemTime) -> String {
+    let d = t.duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    let secs = d.as_secs();
+    let (y, m, day) = civil_from_days((secs / 86_400) as i64);
+    let s = secs % 86_400;
+    format!(
+        "{y:04}-{m:02}-{day:02}T{:02}:{:02}:{:02}.{:03}Z",
+        s / 3600,
+        s / 60 % 60,
+        s % 60,
+        d.subsec_millis()
+    )
 }
 
 /// Batches the writer may fall behind by before batches count as lost.
@@ -258,6 +334,8 @@ pub struct Recorder {
     pub path: PathBuf,
     /// Shared counters.
     pub counters: Arc<RecordCounters>,
+    run: Arc<RunInfo>,
+    started: std::time::SystemTime,
 }
 
 impl Recorder {
@@ -267,7 +345,7 @@ impl Recorder {
     /// [`MIN_FREE_BYTES`] free, or cannot take the header: a recording that cannot be
     /// kept does not start. A sidecar left beside a `path` that no longer exists is
     /// removed first.
-    pub fn create(path: &Path) -> std::io::Result<Self> {
+    pub fn create(path: &Path, run: Arc<RunInfo>) -> std::io::Result<Self> {
         let dir = match path.parent() {
             Some(d) if !d.as_os_str().is_empty() => d,
             _ => Path::new("."),
@@ -310,15 +388,21 @@ impl Recorder {
             thread: Some(thread),
             path: path.to_path_buf(),
             counters,
+            run,
+            started: std::time::SystemTime::now(),
         })
     }
 
     /// Creates the first free one of `name(n)`, `name(n + 1)`, ...; `n` is left at the
     /// one created.
-    pub fn create_next(n: &mut u32, name: impl Fn(u32) -> PathBuf) -> std::io::Result<Self> {
+    pub fn create_next(
+        n: &mut u32,
+        name: impl Fn(u32) -> PathBuf,
+        run: &Arc<RunInfo>,
+    ) -> std::io::Result<Self> {
         for _ in 0..NAME_ATTEMPTS {
             let path = name(*n);
-            match Self::create(&path) {
+            match Self::create(&path, run.clone()) {
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => *n += 1,
                 Err(e) => {
                     return Err(std::io::Error::new(
@@ -373,6 +457,9 @@ impl Recorder {
             records: self.counters.written.load(Ordering::Relaxed),
             lost: self.counters.lost.load(Ordering::Relaxed),
             stopped_by: self.counters.failure.get().cloned(),
+            started_utc: rfc3339(self.started),
+            ended_utc: rfc3339(std::time::SystemTime::now()),
+            run: (*self.run).clone(),
         };
         let sidecar = write_sidecar(&self.path, &end)
             .err()
@@ -386,7 +473,7 @@ impl Recorder {
 }
 
 /// A recording once closed.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RecordingClosed {
     /// The file.
     pub path: PathBuf,
@@ -564,7 +651,7 @@ mod tests {
     #[test]
     fn writes_every_record_after_a_header_and_the_counts_beside() {
         let path = std::env::temp_dir().join(format!("sea-rec-{}.csv", std::process::id()));
-        let rec = Recorder::create(&path).unwrap();
+        let rec = Recorder::create(&path, Arc::default()).unwrap();
         rec.push((1..=3).map(sample).collect());
         rec.push(vec![sample(4)]);
         let closed = rec.close();
@@ -583,14 +670,8 @@ mod tests {
         assert_eq!(lines[1].split(',').count(), HEADER.split(',').count());
         let end: RecordingEnd =
             serde_json::from_str(&std::fs::read_to_string(sidecar_path(&path)).unwrap()).unwrap();
-        assert_eq!(
-            end,
-            RecordingEnd {
-                records: 4,
-                lost: 0,
-                stopped_by: None
-            }
-        );
+        assert_eq!((end.records, end.lost, end.stopped_by), (4, 0, None));
+        assert!(end.started_utc <= end.ended_utc && end.started_utc.ends_with('Z'));
         let _ = std::fs::remove_file(sidecar_path(&path));
         let _ = std::fs::remove_file(&path);
     }
@@ -599,17 +680,18 @@ mod tests {
     #[test]
     fn an_existing_file_is_not_truncated() {
         let path = std::env::temp_dir().join(format!("sea-rec-keep-{}.csv", std::process::id()));
-        let rec = Recorder::create(&path).unwrap();
+        let rec = Recorder::create(&path, Arc::default()).unwrap();
         rec.push((1..=3).map(sample).collect());
         assert_eq!(rec.close().end.records, 3);
         let before = std::fs::read_to_string(&path).unwrap();
-        let e = Recorder::create(&path).unwrap_err();
+        let e = Recorder::create(&path, Arc::default()).unwrap_err();
         assert_eq!(e.kind(), std::io::ErrorKind::AlreadyExists, "{e}");
         assert_eq!(std::fs::read_to_string(&path).unwrap(), before);
         assert!(sidecar_path(&path).exists());
         // The next free numbered name is taken instead.
         let mut n = 1;
-        let rec = Recorder::create_next(&mut n, |n| numbered_path(&path, n)).unwrap();
+        let rec =
+            Recorder::create_next(&mut n, |n| numbered_path(&path, n), &Arc::default()).unwrap();
         assert_eq!(n, 2);
         assert_eq!(rec.path, numbered_path(&path, 2));
         rec.close();
@@ -684,5 +766,19 @@ mod tests {
             timestamped_path(t, 1),
             Path::new("sea-recording-20261216T203015.123Z-1.csv")
         );
+        assert_eq!(rfc3339(t), "2026-12-16T20:30:15.123Z");
+    }
+
+    /// The SHA-256 of a file, against the digest of "abc" (FIPS 180-2, appendix B.1).
+    #[test]
+    fn a_file_digest_is_its_sha256() {
+        let p = std::env::temp_dir().join(format!("sea-digest-{}", std::process::id()));
+        std::fs::write(&p, "abc").unwrap();
+        assert_eq!(
+            FileDigest::of(&p).sha256.as_deref(),
+            Some("ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad")
+        );
+        std::fs::remove_file(&p).unwrap();
+        assert_eq!(FileDigest::of(&p).sha256, None);
     }
 }

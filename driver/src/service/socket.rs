@@ -300,8 +300,8 @@ pub async fn serve(listener: UnixListener, out: broadcast::Sender<Arc<String>>, 
             }
             Err(e) if is_out_of_descriptors(&e) => {
                 if !failing {
-                    eprintln!(
-                        "sea-driver: cannot accept a dashboard connection: {e}; answering it from the reserve descriptor (raise LimitNOFILE, or close other clients)"
+                    tracing::error!(
+                        "cannot accept a dashboard connection: {e}; answering it from the reserve descriptor (raise LimitNOFILE, or close other clients)"
                     );
                     failing = true;
                 }
@@ -318,8 +318,8 @@ pub async fn serve(listener: UnixListener, out: broadcast::Sender<Arc<String>>, 
             }
             Err(e) => {
                 if !failing {
-                    eprintln!(
-                        "sea-driver: cannot accept a dashboard connection: {e} (retrying every 100 ms)"
+                    tracing::error!(
+                        "cannot accept a dashboard connection: {e} (retrying every 100 ms)"
                     );
                     failing = true;
                 }
@@ -344,7 +344,7 @@ pub async fn serve(listener: UnixListener, out: broadcast::Sender<Arc<String>>, 
             )),
         };
         if let Err(line) = verdict {
-            eprintln!("sea-driver: {line}");
+            tracing::warn!("{line}");
             continue;
         }
         let max = shared.limits.max_clients;
@@ -366,7 +366,7 @@ pub async fn serve(listener: UnixListener, out: broadcast::Sender<Arc<String>>, 
         tokio::spawn(async move {
             let _slot = slot;
             if let Some(reason) = connection::client(stream, rx, shared).await {
-                eprintln!("sea-driver: closed a socket client{who}: {reason}");
+                tracing::warn!("closed a socket client{who}: {reason}");
             }
         });
     }

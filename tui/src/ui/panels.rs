@@ -340,6 +340,19 @@ fn controller_lines(out: &mut Rows, c: &ControllerInfo, rate: f64, w: usize) {
     ))];
     l.push(Span::styled(pass, style));
     out.push(Line::from(l));
+    if c.family_failing > 0 {
+        // Only under --allow-nonrobust: a study, said where the operator looks.
+        out.push(Line::from(Span::styled(
+            clip(
+                &format!(
+                    " NOT ROBUST: fails {}/{} plants",
+                    c.family_failing, c.family_plants
+                ),
+                w,
+            ),
+            Style::new().fg(Color::Red).add_modifier(Modifier::BOLD),
+        )));
+    }
     let margin = c.design_bounds.as_ref().map(|b| b.min_env_damping);
     out.opt(Line::from(clip(
         &format!(

@@ -144,6 +144,21 @@ fn normal() {
     insta::assert_snapshot!(t.backend());
 }
 
+/// A controller run under `--allow-nonrobust` says so in the controller panel; one
+/// that passes the family check adds nothing.
+#[test]
+fn a_study_controller_is_marked_not_robust() {
+    let mut a = running();
+    let ServerMessage::Hello(mut h) = shipped_hello() else {
+        unreachable!()
+    };
+    h.controllers[0].family_failing = 58;
+    a.on_message(ServerMessage::Hello(h));
+    let s = text(&draw(&a, 120, 36));
+    assert!(s.contains("NOT ROBUST: fails 58/98 plants"), "{s}");
+    assert!(!text(&draw(&running(), 120, 36)).contains("NOT ROBUST"));
+}
+
 #[test]
 fn fault() {
     let t = draw(&faulted(), 120, 36);
