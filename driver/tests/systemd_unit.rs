@@ -13,17 +13,29 @@ use std::process::Command;
 
 #[test]
 fn the_unit_verifies_and_its_exposure_is_printed() {
-    if Command::new("systemd-analyze").arg("--version").output().is_err() {
+    if Command::new("systemd-analyze")
+        .arg("--version")
+        .output()
+        .is_err()
+    {
         eprintln!("skipped: no systemd-analyze on this machine");
         return;
     }
     let unit = Path::new(env!("CARGO_MANIFEST_DIR")).join("sea-driver.service");
     let text = std::fs::read_to_string(&unit).unwrap();
-    for key in ["Type=notify", "WatchdogSec=", "StateDirectory=sea", "LimitNOFILE="] {
+    for key in [
+        "Type=notify",
+        "WatchdogSec=",
+        "StateDirectory=sea",
+        "LimitNOFILE=",
+    ] {
         assert!(text.lines().any(|l| l.starts_with(key)), "{key} missing");
     }
     let local = text
-        .replace("/usr/local/bin/sea-driver", env!("CARGO_BIN_EXE_sea-driver"))
+        .replace(
+            "/usr/local/bin/sea-driver",
+            env!("CARGO_BIN_EXE_sea-driver"),
+        )
         .lines()
         .map(|l| {
             if l.starts_with("ExecStartPre=") {
