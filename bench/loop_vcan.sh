@@ -23,7 +23,7 @@ RUNS=${SEA_BENCH_VCAN_RUNS:-3}
 NP=${SEA_BENCH_VCAN_NP:-3000}
 D1=${SEA_BENCH_VCAN_D1:-1}
 D2=${SEA_BENCH_VCAN_D2:-6}
-CONTROLLER=controllers/paper-hinf-0.6.toml
+CONTROLLER=controllers/tuned-order3-0.6.toml
 mkdir -p "$OUT"
 # The slow guest has heartbeat gaps of hundreds of ms: allow 100 periods (10 s).
 RIG=$OUT/rig-guest.toml

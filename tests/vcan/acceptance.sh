@@ -31,7 +31,8 @@ BIN=target/release
 OUT=target/vcan-results
 WORK=$OUT/acceptance
 PY=${SEA_PYTHON:-$(command -v python3)}
-CONTROLLER=controllers/paper-hinf-0.6.toml
+# A shipped design that passes the driver's whole check (the plant family included).
+CONTROLLER=controllers/tuned-order3-0.6.toml
 # Check 1 runs every scenario (all pass on the in-memory bus); SEA_VCAN_SCENARIOS narrows it.
 # Extended (29-bit) ids that no CANopen node reacts to, sent around each candump so
 # that the decoder sees exactly one run: the start marker proves candump is bound, the
@@ -258,10 +259,10 @@ check_refusals() {
 	expect_refusal "no simulator on the bus" noboot 1 "no boot-up" "node 1" -- \
 		--controller "$CONTROLLER" --enable --boot-timeout-ms 1500
 
-	# A rig that relies on only 0.1 N s/m of hand damping: the paper's controller needs
-	# 0.574 at 1 kHz, so it must be refused before the bus is touched...
+	# A rig that relies on only 0.01 N s/m of hand damping: the tuned 0.6 Ks controller
+	# needs 0.026 at 1 kHz, so it must be refused before the bus is touched...
 	{
-		echo 'min_env_damping = 0.1   # N s/m: less than the 0.574 the controller needs'
+		echo 'min_env_damping = 0.01   # N s/m: less than the 0.026 the controller needs'
 		tail -n +2 "$GUEST_RIG"
 	} >"$WORK/rig-strict.toml"
 	expect_refusal "controller needing more damping than the rig's min_env_damping" strict 2 \
@@ -269,8 +270,9 @@ check_refusals() {
 		--controller "$CONTROLLER" --rig "$WORK/rig-strict.toml" --enable --duration 0.2
 	# ...and run when the operator says it is a simulation study.
 	start_sim "$WORK/sim-nonpassive.out" --rig "$GUEST_RIG" || return 1
+	# (On the plant family it needs up to 0.999: --allow-nonrobust too.)
 	run_driver nonpassive --controller "$CONTROLLER" --rig "$WORK/rig-strict.toml" \
-		--allow-nonpassive --enable --lockstep --duration 0.2 || rc=$?
+		--allow-nonpassive --allow-nonrobust --enable --lockstep --duration 0.2 || rc=$?
 	stop "$SIM" || true
 	if [[ $rc == 0 ]]; then
 		pass "--allow-nonpassive runs it: exit 0, drive at the end: $(sed -n 's/^Drive at the end: //p' "$WORK/nonpassive.out")"
