@@ -14,7 +14,9 @@
 //!   of being read.
 //!
 //! Cases: `PROPTEST_CASES` (default 256) for the reader; for the client task, whose
-//! cases take tens of ms, a quarter of it (default 24). Failures found are kept in `proptest-regressions/`.
+//! cases take tens of ms, a quarter of it (default 24); for the adversarial clients,
+//! whose cases take seconds, a 250th (default 4, 8 in CI's 2000). Failures found are
+//! kept in `proptest-regressions/`.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -571,7 +573,7 @@ fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Cycles)> {
 }
 
 proptest! {
-    #![proptest_config(config(8, 32))]
+    #![proptest_config(config(4, 250))]
 
     /// Slow, stalled, flooding and well-behaved clients at once: every e-stop is
     /// executed (a stalled client's while it still reads nothing), and within one loop
