@@ -94,6 +94,29 @@ pub struct ServiceConfig {
     pub log: bool,
 }
 
+impl ServiceConfig {
+    /// A service of `controllers` on `rig` with everything else off or at its
+    /// default: no recording, no socket, real time, no start-up enable, no logging.
+    /// Callers set what they need (`ServiceConfig { socket: Some(p), ..ServiceConfig::new(rig, ks) }`).
+    pub fn new(rig: Rig, controllers: Vec<CheckedController>) -> Self {
+        Self {
+            rig,
+            controllers,
+            record: None,
+            socket: None,
+            socket_limits: SocketLimits::default(),
+            systemd: SystemdNotify::default(),
+            rig_file: None,
+            duration_s: None,
+            enable_at_start: false,
+            loop_opts: LoopOptions::default(),
+            realtime: RealtimeOptions::default(),
+            bring_up: BringUpOptions::default(),
+            log: false,
+        }
+    }
+}
+
 /// Why the service could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum ServiceError {
@@ -1141,19 +1164,8 @@ mod tests {
 
     fn monitor(record: &Path) -> Monitor {
         let cfg = ServiceConfig {
-            rig: Rig::default(),
-            controllers: Vec::new(),
             record: Some(record.to_path_buf()),
-            socket: None,
-            socket_limits: SocketLimits::default(),
-            systemd: Default::default(),
-            rig_file: None,
-            duration_s: None,
-            enable_at_start: false,
-            loop_opts: LoopOptions::default(),
-            realtime: RealtimeOptions::default(),
-            bring_up: BringUpOptions::default(),
-            log: false,
+            ..ServiceConfig::new(Rig::default(), Vec::new())
         };
         let (_channels, ends) = LoopChannels::new(RingCapacity::default());
         let (out, _) = broadcast::channel(4);

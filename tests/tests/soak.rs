@@ -50,22 +50,14 @@ fn a_long_session_loses_nothing_and_does_not_grow() {
     let sim = SimThread::spawn(sim, "vcan-sim").unwrap();
     let record = std::env::temp_dir().join(format!("sea-soak-{}.csv", std::process::id()));
     let cfg = ServiceConfig {
-        rig,
-        controllers: vec![k],
         record: Some(record.clone()),
-        socket: None,
-        socket_limits: Default::default(),
-        systemd: Default::default(),
-        rig_file: None,
         duration_s: Some(seconds),
         enable_at_start: true,
         loop_opts: LoopOptions {
             lockstep: true,
             ..LoopOptions::default()
         },
-        realtime: Default::default(),
-        bring_up: Default::default(),
-        log: false,
+        ..ServiceConfig::new(rig, vec![k])
     };
     // Memory after warm-up (the first tenth of the run, at least 2 s) and at its peak.
     let done = Arc::new(AtomicBool::new(false));

@@ -111,22 +111,12 @@ fn split_commands_run_once_whole_and_an_oversize_line_never_runs() {
     let sim = SimThread::spawn(sim, "vcan-sim").unwrap();
     let socket = std::env::temp_dir().join(format!("sea-split-{}.sock", std::process::id()));
     let cfg = ServiceConfig {
-        rig,
-        controllers: vec![k],
-        record: None,
         socket: Some(socket.clone()),
-        socket_limits: Default::default(),
-        systemd: Default::default(),
-        rig_file: None,
-        duration_s: None,
-        enable_at_start: false,
         loop_opts: LoopOptions {
             lockstep: true,
             ..LoopOptions::default()
         },
-        realtime: Default::default(),
-        bring_up: Default::default(),
-        log: false,
+        ..ServiceConfig::new(rig, vec![k])
     };
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let service = std::thread::spawn(move || {

@@ -70,22 +70,15 @@ impl Service {
         let sim_handle = sim.handle();
         let sim = SimThread::spawn(sim, "vcan-sim").unwrap();
         let cfg = ServiceConfig {
-            rig,
-            controllers: vec![k],
             record,
             socket: Some(socket.clone()),
             socket_limits: limits,
             systemd,
-            rig_file: None,
-            duration_s: None,
-            enable_at_start: false,
             loop_opts: LoopOptions {
                 lockstep: true,
                 ..LoopOptions::default()
             },
-            realtime: Default::default(),
-            bring_up: Default::default(),
-            log: false,
+            ..ServiceConfig::new(rig, vec![k])
         };
         let (stop, stop_rx) = tokio::sync::watch::channel(false);
         let thread = std::thread::spawn(move || {
