@@ -220,15 +220,16 @@ check_determinism() {
 	fi
 	# For the record: how many rows differ only in the timing bit.
 	echo "acceptance: note: $(diff <(cut -d, -f1-13 "$WORK/run1.csv") <(cut -d, -f1-13 "$WORK/run2.csv") | grep -c '^<' || true) rows differ in columns 1-13 (FLAG_LATE only)"
-	# The counts of a clean end are in the sidecar beside the CSV, which holds only data.
+	# The counts of a clean end are in the sidecar beside the CSV, which holds only data;
+	# it opens with them, then the times and the run (controller digests, rate).
 	for f in run1 run2; do
 		local end rows
 		end=$(cat "$WORK/$f.end.json" 2>/dev/null || echo missing)
 		rows=$(($(wc -l <"$WORK/$f.csv") - 1))
-		if [[ $end == "{\"records\":$rows,\"lost\":0}" ]]; then
-			pass "$f.end.json: $end, as many as the CSV's $rows rows"
+		if [[ $end == "{\"records\":$rows,\"lost\":0,\"stopped_by\":null,"*'"sha256":"'* ]]; then
+			pass "$f.end.json: $(cut -c1-60 <<<"$end")..., as many as the CSV's $rows rows, digests in"
 		else
-			fail "$f.end.json says '$end' (want {\"records\":$rows,\"lost\":0})"
+			fail "$f.end.json says '$end' (want {\"records\":$rows,\"lost\":0,\"stopped_by\":null,... with the run's digests)"
 		fi
 	done
 }
@@ -412,7 +413,7 @@ check_soak() {
 	local records cycles
 	# Data lines: all but the header; the clean end's counts are in the sidecar.
 	records=$(($(wc -l <"$WORK/soak.csv") - 1))
-	cycles=$(sed -n 's/^{"records":\([0-9]*\),"lost":0}$/\1/p' "$WORK/soak.end.json" 2>/dev/null || true)
+	cycles=$(sed -n 's/^{"records":\([0-9]*\),"lost":0,"stopped_by":null,.*$/\1/p' "$WORK/soak.end.json" 2>/dev/null || true)
 	# 8 MB of allocator slack, as the in-memory soak allows: the short form shows a
 	# steady process, the full one (SEA_SOAK_S=600) would show a per-cycle leak.
 	if [[ $rc == 0 && -n $cycles && $records == "$cycles" ]] && ((rss1 <= rss0 + 8192)); then
