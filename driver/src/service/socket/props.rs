@@ -288,12 +288,14 @@ fn fake_loop(counters: Arc<LoopCounters>) -> tokio::task::JoinHandle<()> {
 }
 
 /// Limits for the tests: no status rate limit to trip over, nothing closed for being
-/// slow within a case.
+/// slow within a case (a case may write its first line a byte at a time with pauses,
+/// for longer than the 10 s a real client has).
 fn test_limits() -> SocketLimits {
     SocketLimits {
         status_per_s: 1_000_000,
         in_flight: 1_000,
         write_stall: Duration::from_secs(60),
+        first_line: Duration::from_secs(600),
         ..SocketLimits::default()
     }
 }
