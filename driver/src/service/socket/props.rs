@@ -11,7 +11,8 @@
 //!   every line gets one reply.
 //! - Several clients at once, slow, stalled, flooding and well-behaved: every e-stop is
 //!   executed, a stalled client's while it still reads nothing, within one loop cycle
-//!   of being read.
+//!   of being read; a client's answer is its reply, or a `bye` saying it was closed for
+//!   not reading its replies, never silence.
 //!
 //! Cases: `PROPTEST_CASES` (default 256) for the reader; for the client task, whose
 //! cases take tens of ms, a quarter of it (default 24); for the adversarial clients,
@@ -443,27 +444,40 @@ fn behaviour() -> impl Strategy<Value = Behaviour> {
 }
 
 /// A reply's (read_cycle, done_cycle), if it came.
-type Cycles = Option<(Option<u64>, Option<u64>)>;
+#[derive(Debug)]
+enum Cycles {
+    /// The reply came: (read_cycle, done_cycle).
+    Reply(Option<u64>, Option<u64>),
+    /// The driver closed the connection first, saying why (a client that did not keep
+    /// up with its replies): told, not lost.
+    Bye(String),
+    /// The driver closed the connection with the bye still unwritten (a client whose
+    /// socket was full when it was closed for its unread replies).
+    Closed,
+    /// Neither: the connection went quiet.
+    Nothing,
+}
 
-/// Reads `r` until the reply with `id` comes; its (read_cycle, done_cycle).
+/// Reads `r` until the reply with `id` comes, or a `bye`.
 async fn reply_cycles(
     r: &mut tokio::io::Lines<BufReader<tokio::net::unix::OwnedReadHalf>>,
     id: u64,
 ) -> Cycles {
     loop {
-        let l = tokio::time::timeout(Duration::from_secs(20), r.next_line())
-            .await
-            .ok()?
-            .ok()??;
-        if let Ok(ServerMessage::Reply {
-            id: Some(i),
-            read_cycle,
-            done_cycle,
-            ..
-        }) = serde_json::from_str(&l)
-            && i == id
-        {
-            return Some((read_cycle, done_cycle));
+        let l = match tokio::time::timeout(Duration::from_secs(20), r.next_line()).await {
+            Ok(Ok(Some(l))) => l,
+            Ok(_) => return Cycles::Closed,
+            Err(_) => return Cycles::Nothing,
+        };
+        match serde_json::from_str(&l) {
+            Ok(ServerMessage::Reply {
+                id: Some(i),
+                read_cycle,
+                done_cycle,
+                ..
+            }) if i == id => return Cycles::Reply(read_cycle, done_cycle),
+            Ok(ServerMessage::Bye { reason }) => return Cycles::Bye(reason),
+            _ => {}
         }
     }
 }
@@ -471,8 +485,9 @@ async fn reply_cycles(
 /// One case: the clients connect, behave, and each sends an e-stop after `delays_ms`;
 /// telemetry lines of 2 kB go out every millisecond (a client that reads nothing has a
 /// full socket within a fraction of a second), and the service answers its commands
-/// 2 ms late. Returns, per client, whether its e-stop was executed while it still read
-/// nothing (for the stalled ones; true for the others), and read/done cycles.
+/// 0.2 ms late each, one after the other (a flood queues up). Returns, per client,
+/// whether its e-stop was executed while it still read nothing (for the stalled ones;
+/// true for the others), and read/done cycles.
 fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Cycles)> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -484,7 +499,7 @@ fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Cycles)> {
         let (commands, service) = mpsc::channel::<CommandRequest>(64);
         let counters = Arc::new(LoopCounters::default());
         let lp = fake_loop(counters.clone());
-        let svc = fake_service(service, Duration::from_millis(2));
+        let svc = fake_service(service, Duration::from_micros(200));
         let shared = shared(commands, &counters);
         let big = Arc::new(format!(
             r#"{{"type":"status","pad":"{}"}}"#,
@@ -564,7 +579,7 @@ fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Cycles)> {
         }
         let mut results = Vec::new();
         for t in tasks {
-            results.push(t.await.unwrap_or((false, None)));
+            results.push(t.await.unwrap_or((false, Cycles::Nothing)));
         }
         spam.abort();
         lp.abort();
@@ -586,10 +601,17 @@ proptest! {
     ) {
         for (i, (executed, cycles)) in adversarial(clients.clone()).into_iter().enumerate() {
             prop_assert!(executed, "client {} ({:?}): its e-stop was not executed while it read nothing", i, clients[i]);
-            let Some((Some(read), Some(done))) = cycles else {
-                return Err(TestCaseError::fail(format!("client {i} ({:?}): no reply with cycles: {cycles:?}", clients[i])));
-            };
-            prop_assert!(done <= read + 1, "client {} ({:?}): read at cycle {}, executed at {}", i, clients[i], read, done);
+            match cycles {
+                Cycles::Reply(Some(read), Some(done)) => prop_assert!(
+                    done <= read + 1,
+                    "client {} ({:?}): read at cycle {}, executed at {}", i, clients[i], read, done
+                ),
+                // Closed for its unread replies before its e-stop's: told, with the reason.
+                Cycles::Bye(reason) => prop_assert!(reason.contains("faster than it read"), "client {}: {}", i, reason),
+                // The same, its socket too full for the bye: only one that reads little.
+                Cycles::Closed if matches!(clients[i].0, Behaviour::Flooding | Behaviour::Slow) => {}
+                other => return Err(TestCaseError::fail(format!("client {i} ({:?}): {other:?}", clients[i]))),
+            }
         }
     }
 }
