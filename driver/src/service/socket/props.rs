@@ -16,7 +16,8 @@
 //!
 //! Cases: `PROPTEST_CASES` (default 256) for the reader; for the client task, whose
 //! cases take tens of ms, a quarter of it (default 24); for the adversarial clients,
-//! whose cases take seconds, a 250th (default 4, 8 in CI's 2000). Failures found are
+//! whose cases take seconds to minutes, 4 (1 when `PROPTEST_CASES` is set: CI's longer
+//! run is for the cheap properties). Failures found are
 //! kept in `proptest-regressions/`.
 
 use std::sync::Arc;
@@ -590,7 +591,7 @@ fn adversarial(clients: Vec<(Behaviour, u64)>) -> Vec<(bool, Cycles)> {
 }
 
 proptest! {
-    #![proptest_config(config(4, 250))]
+    #![proptest_config(config(4, u32::MAX))]
 
     /// Slow, stalled, flooding and well-behaved clients at once: every e-stop is
     /// executed (a stalled client's while it still reads nothing), and within one loop
