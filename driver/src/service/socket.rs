@@ -19,6 +19,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::broadcast;
 
+#[cfg(test)]
+mod adversarial;
 mod command_lines;
 mod connection;
 mod lock;
